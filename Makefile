@@ -1,0 +1,35 @@
+# walkassist: the two front-door commands are `make demo` and `make test`.
+# Every target creates .venv if missing and installs the project into it.
+PYTHON ?= python3
+VENV := .venv
+BIN := $(VENV)/bin
+STAMP := $(VENV)/.installed
+# Small-matrix numerics: one BLAS thread per process (see docs/architecture.md).
+export OPENBLAS_NUM_THREADS ?= 1
+export OMP_NUM_THREADS ?= 1
+export MKL_NUM_THREADS ?= 1
+
+.PHONY: venv fmus demo test paper bench clean
+
+venv: $(STAMP)
+
+$(STAMP): pyproject.toml
+	test -x $(BIN)/python || $(PYTHON) -m venv $(VENV)
+	$(BIN)/python -m pip install --quiet --upgrade "pip>=24" "setuptools>=68" wheel
+	$(BIN)/python -m pip install --quiet -e ".[test]"
+	touch $(STAMP)
+
+fmus: $(STAMP)
+	$(BIN)/walkassist build --out build/fmus
+
+demo: fmus
+	$(BIN)/walkassist run --scenario paper-flat-16 --out runs/demo.mcap
+
+test: venv
+	$(BIN)/python -m pytest
+
+bench: fmus
+	for b in bench/*.py; do $(BIN)/python $$b || exit 1; done
+
+clean:
+	rm -rf build runs .pytest_cache

@@ -1,0 +1,12 @@
+"""The co-simulation master, in libcosim's vocabulary.
+
+- *slave* (:mod:`.slave`): one loaded FMU instance; the only module that calls FMI.
+- *algorithm* (:mod:`.algorithm`): connects variables and steps the slaves
+  (Gauss-Seidel or Jacobi, multirate).
+- *observer* (:mod:`.observer`): reads values after each step (MCAP logger, recorder).
+- *manipulator* (:mod:`.manipulator`): may change values before a step (scenarios).
+- *execution* (:mod:`.execution`): owns all of the above and drives time.
+- *scenario* (:mod:`.scenario`): plain data, a system plus parameter values and events.
+
+Master time is integer nanoseconds; seconds appear only at the edges.
+"""

@@ -1,0 +1,250 @@
+"""Equations of motion of the walker on a slope z(y), paper eq. 12-16.
+
+State ``(x, y, theta, v, omega, e_dissipated, e_injected)``; the height z and the slope
+angle alpha are functions of y and are not integrated (they cannot drift). The braking
+law tau = -K * wheel speed (eq. 13-14) acts inside the plant, saturated at the motor
+torque limit. All terms of eq. 12 are kept: gravity along the heading and the
+alpha-dot terms of omega-dot with I11, I22 and I13.
+
+Integration: classical fourth-order Runge-Kutta with equal sub-steps no longer than
+``max_substep`` (default 2 ms), so that a communication step of any length up to
+0.1 s is integrated with a local error far below the controller's tolerances.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+from ..slope import FlatSlope, Slope
+from ...errors import ParameterError
+
+__all__ = [
+    "WalkerParameters",
+    "WalkerState",
+    "WheelOutputs",
+    "derivatives",
+    "wheel_outputs",
+    "integrate",
+    "STATE_NAMES",
+]
+
+#: Names of the integrated state, in order.
+STATE_NAMES = ("x", "y", "theta", "v", "omega", "e_dissipated", "e_injected")
+
+
+@dataclass(frozen=True)
+class WalkerParameters:
+    """Physical parameters, defaults from the paper's section VI.
+
+    Parameters
+    ----------
+    m : float
+        Mass [kg].
+    I11, I22, I33, I13 : float
+        Body inertia entries [kg m^2] (I12 = I23 = 0 by symmetry).
+    r : float
+        Wheel radius [m].
+    b : float
+        Half the distance between the wheels [m].
+    g : float
+        Gravity [m/s^2].
+    tau_max : float
+        Motor torque limit per wheel [N m]; the braking law saturates there.
+    """
+
+    m: float = 25.0
+    I11: float = 2.0
+    I22: float = 1.5
+    I33: float = 3.0
+    I13: float = 0.2
+    r: float = 0.075
+    b: float = 0.4
+    g: float = 9.81
+    tau_max: float = 5.0
+
+    def validate(self) -> "WalkerParameters":
+        """Raise :class:`~walkassist.errors.ParameterError` naming every bad value."""
+        problems = []
+        for name in ("m", "I33", "r", "b"):
+            value = getattr(self, name)
+            if not (math.isfinite(value) and value > 0.0):
+                problems.append(f"{name} = {value!r} must be finite and > 0")
+        for name in ("I11", "I22", "I13", "g"):
+            value = getattr(self, name)
+            if not math.isfinite(value):
+                problems.append(f"{name} = {value!r} must be finite")
+        if not (self.tau_max >= 0.0):  # also catches NaN
+            problems.append(f"tau_max = {self.tau_max!r} must be >= 0")
+        if problems:
+            raise ParameterError("non-physical walker parameters", problems=problems,
+                                 variable=problems[0].split(" ")[0])
+        return self
+
+
+@dataclass
+class WalkerState:
+    """Integrated state of the walker.
+
+    Attributes
+    ----------
+    x, y : float
+        Position of the centre of mass in the world plane [m].
+    theta : float
+        Heading [rad], measured from the world x axis.
+    v : float
+        Heading speed [m/s].
+    omega : float
+        Turning rate [rad/s].
+    e_dissipated, e_injected : float
+        Energy taken out of / put into the wheels by the motors since t = 0 [J].
+    """
+
+    x: float = 0.0
+    y: float = 0.0
+    theta: float = math.pi / 2
+    v: float = 0.0
+    omega: float = 0.0
+    e_dissipated: float = 0.0
+    e_injected: float = 0.0
+
+    def as_tuple(self) -> tuple:
+        return (self.x, self.y, self.theta, self.v, self.omega,
+                self.e_dissipated, self.e_injected)
+
+
+@dataclass(frozen=True)
+class WheelOutputs:
+    """Algebraic outputs at one instant.
+
+    Attributes
+    ----------
+    z : float
+        Height [m]. alpha : slope angle [rad]. alpha_dot : its rate [rad/s].
+    wheel_speed_r, wheel_speed_l : float
+        Wheel angular speeds [rad/s] (eq. 14).
+    tau_r, tau_l : float
+        Motor torques [N m] after saturation.
+    F_g : float
+        Gravity force along the heading, m g sin(theta) sin(alpha) [N] (opposes motion
+        when positive).
+    power_r, power_l : float
+        Mechanical power of each motor, tau * wheel speed [W]; negative when braking.
+    """
+
+    z: float
+    alpha: float
+    alpha_dot: float
+    wheel_speed_r: float
+    wheel_speed_l: float
+    tau_r: float
+    tau_l: float
+    F_g: float
+    power_r: float
+    power_l: float
+
+
+def _clip(value: float, limit: float) -> float:
+    return limit if value > limit else (-limit if value < -limit else value)
+
+
+def wheel_outputs(state: tuple, K_r: float, K_l: float,
+                  params: WalkerParameters, slope: Slope) -> WheelOutputs:
+    """Slope, wheel speeds, saturated braking torques and powers at one state.
+
+    Parameters
+    ----------
+    state : tuple of float
+        ``(x, y, theta, v, omega, ...)`` as in :data:`STATE_NAMES`.
+    K_r, K_l : float
+        Braking gains [N m s/rad]; K >= 0 brakes, K < 0 drives.
+    """
+    _, y, theta, v, omega = state[:5]
+    z, dz, d2z, _ = slope.derivatives(y)
+    sec2 = 1.0 + dz * dz
+    cos_a = 1.0 / math.sqrt(sec2)
+    sin_a = dz * cos_a
+    sin_t = math.sin(theta)
+    alpha_dot = d2z / sec2 * v * sin_t * cos_a
+    w_r = (v + params.b * omega) / params.r
+    w_l = (v - params.b * omega) / params.r
+    tau_r = _clip(-K_r * w_r, params.tau_max)
+    tau_l = _clip(-K_l * w_l, params.tau_max)
+    return WheelOutputs(
+        z=z, alpha=math.atan(dz), alpha_dot=alpha_dot,
+        wheel_speed_r=w_r, wheel_speed_l=w_l, tau_r=tau_r, tau_l=tau_l,
+        F_g=params.m * params.g * sin_t * sin_a,
+        power_r=tau_r * w_r, power_l=tau_l * w_l,
+    )
+
+
+def derivatives(state: tuple, F: float, K_r: float, K_l: float,
+                params: WalkerParameters, slope: Slope) -> tuple:
+    """Time derivative of the state, eq. 12 with eq. 13-14.
+
+    Parameters
+    ----------
+    state : tuple of float
+        ``(x, y, theta, v, omega, e_dissipated, e_injected)``.
+    F : float
+        User push force along the heading [N].
+    K_r, K_l : float
+        Braking gains [N m s/rad].
+    params : WalkerParameters
+    slope : Slope
+
+    Returns
+    -------
+    tuple of float
+        Derivatives in the order of :data:`STATE_NAMES`.
+    """
+    _, y, theta, v, omega = state[:5]
+    p = params
+    _, dz, d2z, _ = slope.derivatives(y)
+    sec2 = 1.0 + dz * dz
+    cos_a = 1.0 / math.sqrt(sec2)
+    sin_a = dz * cos_a
+    sin_t = math.sin(theta)
+    cos_t = math.cos(theta)
+    y_dot = v * sin_t * cos_a
+    alpha_dot = d2z / sec2 * y_dot
+    w_r = (v + p.b * omega) / p.r
+    w_l = (v - p.b * omega) / p.r
+    tau_r = _clip(-K_r * w_r, p.tau_max)
+    tau_l = _clip(-K_l * w_l, p.tau_max)
+    v_dot = (tau_r + tau_l) / (p.m * p.r) + F / p.m - p.g * sin_t * sin_a
+    omega_dot = (p.b * (tau_r - tau_l) / (p.I33 * p.r)
+                 - alpha_dot * alpha_dot * cos_t * sin_t * (p.I11 - p.I22) / p.I33
+                 - alpha_dot * sin_t * omega * p.I13 / p.I33)
+    power_r = tau_r * w_r
+    power_l = tau_l * w_l
+    e_diss_dot = max(-power_r, 0.0) + max(-power_l, 0.0)
+    e_inj_dot = max(power_r, 0.0) + max(power_l, 0.0)
+    return (v * cos_t, y_dot, omega, v_dot, omega_dot, e_diss_dot, e_inj_dot)
+
+
+def integrate(state: tuple, dt: float, F: float, K_r: float, K_l: float,
+              params: WalkerParameters, slope: Slope, *, max_substep: float = 2e-3) -> tuple:
+    """Advance the state by ``dt`` [s] with inputs held constant (zero-order hold).
+
+    Classical RK4 with ``ceil(dt / max_substep)`` equal sub-steps.
+
+    Returns
+    -------
+    tuple of float
+        The state at the end of the step.
+    """
+    if dt <= 0.0:
+        return tuple(state)
+    n = max(1, math.ceil(dt / max_substep - 1e-9))
+    h = dt / n
+    s = tuple(state)
+    f = derivatives
+    for _ in range(n):
+        k1 = f(s, F, K_r, K_l, params, slope)
+        k2 = f(tuple(a + 0.5 * h * b for a, b in zip(s, k1)), F, K_r, K_l, params, slope)
+        k3 = f(tuple(a + 0.5 * h * b for a, b in zip(s, k2)), F, K_r, K_l, params, slope)
+        k4 = f(tuple(a + h * b for a, b in zip(s, k3)), F, K_r, K_l, params, slope)
+        s = tuple(a + h / 6.0 * (b1 + 2.0 * b2 + 2.0 * b3 + b4)
+                  for a, b1, b2, b3, b4 in zip(s, k1, k2, k3, k4))
+    return s

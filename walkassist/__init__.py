@@ -1,0 +1,16 @@
+"""walkassist: a co-simulation system model of a walk-assist robot.
+
+Three FMUs (walker plant, human model, flatness-MPC controller) meet only through
+FMI, orchestrated by the master in :mod:`walkassist.cosim` and logged to MCAP.
+
+Sub-packages, one concern each:
+
+- :mod:`walkassist.models` -- plain-Python physics and control laws (no FMI).
+- :mod:`walkassist.fmu_build` -- thin FMU classes and the build that exports them.
+- :mod:`walkassist.cosim` -- the co-simulation master (slaves, algorithms, observers).
+- :mod:`walkassist.analysis` -- offline analysis of MCAP runs.
+"""
+
+__all__ = ["__version__"]
+
+__version__ = "0.1.0"
