@@ -1,0 +1,158 @@
+"""In-process closed loop of the controller and the walker model (no FMI).
+
+Used by the tests and ``bench/planner.py`` to run the paper's four cases quickly: the
+walker is integrated with :func:`~walkassist.models.walker.dynamics.integrate` at a fixed
+step with the controller's gains held over each step; the user force is
+F(t) = f_m (1 + ripple sin(pi t / 2)) (paper section VI, ripple 0.2).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from ..slope import FlatSlope, LogisticSlope, Slope
+from ..walker.dynamics import WalkerParameters, integrate, wheel_outputs
+from .mpc import ControllerMode, ControllerSettings, Goal, Measurement, MPCController
+
+__all__ = ["PaperCase", "PAPER_CASES", "ClosedLoopResult", "run_closed_loop"]
+
+
+@dataclass(frozen=True)
+class PaperCase:
+    """One of the paper's simulation cases (section VI).
+
+    Parameters
+    ----------
+    name : str
+    f_m : float
+        Mean user force [N].
+    hill : bool
+        Whether the ground is the logistic hill z = 0.2 / (1 + exp(-2 (y - 3))).
+    """
+
+    name: str
+    f_m: float
+    hill: bool = False
+
+    def slope(self) -> Slope:
+        """The ground of the case."""
+        return LogisticSlope(0.2, 2.0, 3.0) if self.hill else FlatSlope()
+
+
+#: The four cases: flat with 6, 10, 16 N, and 16 N on the hill.
+PAPER_CASES = (
+    PaperCase("flat-6", 6.0),
+    PaperCase("flat-10", 10.0),
+    PaperCase("flat-16", 16.0),
+    PaperCase("hill-16", 16.0, hill=True),
+)
+
+
+@dataclass
+class ClosedLoopResult:
+    """Time series of one closed-loop run.
+
+    Attributes
+    ----------
+    time : ndarray, shape (n,)
+        Simulation time [s].
+    state : ndarray, shape (n, 7)
+        Walker state (x, y, theta, v, omega, e_dissipated, e_injected).
+    K_r, K_l : ndarray, shape (n,)
+        Gains applied over the step starting at ``time`` [N m s/rad].
+    tau_r, tau_l : ndarray, shape (n,)
+        Wheel torques at ``time`` [N m].
+    mode : ndarray of int, shape (n,)
+        Controller mode at ``time``.
+    done : bool
+        Whether the controller signalled done.
+    mode_time : dict
+        Time spent in each controller mode [s], keyed by mode name.
+    replan_times : list of float
+        Wall time of every re-planning cascade [s].
+    events : list of ControllerEvent
+    """
+
+    time: np.ndarray
+    state: np.ndarray
+    K_r: np.ndarray
+    K_l: np.ndarray
+    tau_r: np.ndarray
+    tau_l: np.ndarray
+    mode: np.ndarray
+    done: bool
+    mode_time: dict
+    replan_times: list
+    events: list = field(default_factory=list)
+
+    def final_error(self, goal: Goal) -> tuple:
+        """(distance [m], heading error [rad]) of the last state from the goal."""
+        x, y, th = self.state[-1, :3]
+        dist = math.hypot(x - goal.x, y - goal.y)
+        dth = (th - goal.theta + math.pi) % (2.0 * math.pi) - math.pi
+        return dist, abs(dth)
+
+
+def run_closed_loop(case: PaperCase, *, settings: ControllerSettings | None = None,
+                    dt: float = 0.01, t_max: float = 30.0, ripple: float = 0.2,
+                    start=(0.0, 0.0, math.pi / 2, 1.0, 0.0)) -> ClosedLoopResult:
+    """Run the controller against the walker model until done or ``t_max``.
+
+    Parameters
+    ----------
+    case : PaperCase
+    settings : ControllerSettings, optional
+        Default: paper goal (6, 6, pi/2) at 1 m/s with the goal's height and slope angle
+        taken from the case's ground.
+    dt : float
+        Integration and communication step [s], default 0.01.
+    t_max : float
+        Time limit [s], default 30.
+    ripple : float
+        Relative ripple of the user force, default 0.2.
+    start : tuple of float
+        Initial (x, y, theta, v, omega).
+
+    Returns
+    -------
+    ClosedLoopResult
+    """
+    slope = case.slope()
+    params = WalkerParameters()
+    if settings is None:
+        z_g, dz_g, _, _ = slope.derivatives(6.0)
+        settings = ControllerSettings(goal=Goal(6.0, 6.0, math.pi / 2, 1.0, float(z_g),
+                                                float(math.atan(dz_g))), params=params)
+    ctrl = MPCController(settings)
+    state = tuple(start) + (0.0, 0.0)
+    n_max = int(round(t_max / dt))
+    times, states, Kr, Kl, taur, taul, modes = [], [], [], [], [], [], []
+    done = False
+    for i in range(n_max + 1):
+        t = i * dt
+        F = case.f_m * (1.0 + ripple * math.sin(math.pi * t / 2.0))
+        z, dz, _, _ = slope.derivatives(state[1])
+        meas = Measurement(state[0], state[1], state[2], state[3], state[4],
+                           float(math.atan(dz)), float(z), F)
+        out = ctrl.step(t, meas)
+        wo = wheel_outputs(state, out.K_r, out.K_l, params, slope)
+        times.append(t)
+        states.append(state)
+        Kr.append(out.K_r)
+        Kl.append(out.K_l)
+        taur.append(wo.tau_r)
+        taul.append(wo.tau_l)
+        modes.append(int(out.mode))
+        if out.done:
+            done = True
+            break
+        state = integrate(state, dt, F, out.K_r, out.K_l, params, slope)
+    return ClosedLoopResult(
+        time=np.array(times), state=np.array(states), K_r=np.array(Kr), K_l=np.array(Kl),
+        tau_r=np.array(taur), tau_l=np.array(taul), mode=np.array(modes), done=done,
+        mode_time={m.name.lower(): ctrl.mode_time[m] for m in ControllerMode},
+        replan_times=list(ctrl.replan_times), events=list(ctrl.events),
+    )

@@ -1,0 +1,456 @@
+"""The model-predictive supervisor of paper section V.
+
+Every re-planning period the supervisor reads the measured state, the user force (held
+constant over the prediction) and the slope angle, fits the cubic slope of eq. 28-29
+between here and the goal, and re-plans to the goal with the cascade
+
+    passive  ->  passive with free final heading  ->  active
+
+taking the first mode that yields a plan feasible on the verification grid. Between
+re-plans it outputs the gains of the current plan at the current time.
+
+Lifecycle: construct with validated :class:`ControllerSettings` (bad parameters raise
+:class:`~walkassist.errors.ParameterError` there), then call :meth:`MPCController.step`
+once per communication step with increasing times.
+
+Policies:
+
+- *end-game*: once the current plan has less than ``endgame_time`` left, re-planning
+  stops and the plan is followed to its end (re-planning that close to the goal is
+  ill-posed: the accelerations needed grow like error / tf^2);
+- *stop*: the mode becomes done when the walker crosses the goal line (the line through
+  the goal, normal to the goal heading) near the goal, or when the followed plan ends;
+- *warm start*: every solve starts from the previous plan shifted in time;
+- *fallback*: when the measurement is not finite or every mode fails, the mode is
+  fallback, the reason is logged as an event, and the gains are the passive part
+  (K >= 0) of the previous plan at the current time, or zero without one. Gains are
+  always finite and within [-K_max, K_max].
+"""
+
+from __future__ import annotations
+
+import math
+import time as _time
+from dataclasses import dataclass, field
+from enum import IntEnum
+
+import numpy as np
+
+from ...errors import ParameterError, PlanningError
+from ..slope import fit_cubic_slope
+from ..walker.dynamics import WalkerParameters
+from .planner import BoundaryState, Plan, PlanMode, PlannerSettings, plan_trajectory
+
+__all__ = [
+    "ControllerMode",
+    "Goal",
+    "ControllerSettings",
+    "Measurement",
+    "ControlOutput",
+    "ControllerEvent",
+    "MPCController",
+    "N_PREVIEW",
+]
+
+#: Number of future plan points in the controller's preview outputs.
+N_PREVIEW = 10
+
+
+class ControllerMode(IntEnum):
+    """The controller's ``mode`` output (docs/architecture.md)."""
+
+    PASSIVE = 0
+    PASSIVE_FREE_HEADING = 1
+    ACTIVE = 2
+    FALLBACK = 3
+    DONE = 4
+
+
+@dataclass(frozen=True)
+class Goal:
+    """The goal state.
+
+    Parameters
+    ----------
+    x, y : float
+        Position [m].
+    theta : float
+        Heading [rad].
+    v : float
+        Speed [m/s], > 0 (the walker passes the goal walking).
+    z : float
+        Ground height at the goal [m].
+    alpha : float
+        Slope angle at the goal [rad].
+    """
+
+    x: float = 6.0
+    y: float = 6.0
+    theta: float = math.pi / 2
+    v: float = 1.0
+    z: float = 0.0
+    alpha: float = 0.0
+
+
+@dataclass(frozen=True)
+class ControllerSettings:
+    """Parameters of the controller.
+
+    Parameters
+    ----------
+    goal : Goal
+    period : float
+        Re-planning period [s], > 0; default 0.1.
+    params : WalkerParameters
+        The controller's copy of the walker parameters; ``params.tau_max`` [N m] is the
+        torque limit of the plans.
+    planner : PlannerSettings
+    compute_latency : float
+        Delay [s] before a new plan is applied, >= 0; default 0.
+    endgame_time : float
+        Remaining plan time [s] below which re-planning stops; default 0.6.
+    capture_radius : float
+        Largest distance from the goal [m] at which crossing the goal line stops;
+        default 1.
+    """
+
+    goal: Goal = Goal()
+    period: float = 0.1
+    params: WalkerParameters = WalkerParameters()
+    planner: PlannerSettings = PlannerSettings()
+    compute_latency: float = 0.0
+    endgame_time: float = 0.6
+    capture_radius: float = 1.0
+
+    def validate(self) -> "ControllerSettings":
+        """Raise :class:`~walkassist.errors.ParameterError` naming every bad value."""
+        problems = []
+        g = self.goal
+        for name in ("x", "y", "theta", "z", "alpha"):
+            value = getattr(g, name)
+            if not math.isfinite(value):
+                problems.append(f"goal_{name} = {value!r} must be finite")
+        if not (math.isfinite(g.v) and g.v > 0.0):
+            problems.append(f"goal_v = {g.v!r} must be finite and > 0 "
+                            "(the plans pass the goal walking)")
+        if not (abs(g.alpha) < math.pi / 2):
+            problems.append(f"goal_alpha = {g.alpha!r} must be within (-pi/2, pi/2)")
+        if not (math.isfinite(self.period) and self.period > 0.0):
+            problems.append(f"period = {self.period!r} must be finite and > 0")
+        if not (math.isfinite(self.compute_latency) and self.compute_latency >= 0.0):
+            problems.append(f"compute_latency = {self.compute_latency!r} must be finite and >= 0")
+        if not (math.isfinite(self.endgame_time) and self.endgame_time >= 0.0):
+            problems.append(f"endgame_time = {self.endgame_time!r} must be finite and >= 0")
+        if not (math.isfinite(self.capture_radius) and self.capture_radius > 0.0):
+            problems.append(f"capture_radius = {self.capture_radius!r} must be finite and > 0")
+        if not (math.isfinite(self.params.tau_max) and self.params.tau_max > 0.0):
+            problems.append(f"tau_max = {self.params.tau_max!r} must be finite and > 0")
+        for check in (self.params.validate, self.planner.validate):
+            try:
+                check()
+            except ParameterError as err:
+                problems.extend(err.problems or (err.message,))
+        if problems:
+            raise ParameterError("bad controller parameters", component="controller",
+                                 problems=problems, variable=problems[0].split(" ")[0])
+        return self
+
+
+@dataclass(frozen=True)
+class Measurement:
+    """What the controller reads at a communication point.
+
+    Parameters
+    ----------
+    x, y : float
+        Position [m].
+    theta : float
+        Heading [rad].
+    v : float
+        Speed [m/s].
+    omega : float
+        Turning rate [rad/s].
+    alpha : float
+        Slope angle [rad].
+    z : float
+        Height [m].
+    F : float
+        User force [N].
+    """
+
+    x: float
+    y: float
+    theta: float
+    v: float
+    omega: float
+    alpha: float
+    z: float
+    F: float
+
+    def non_finite(self) -> list:
+        """Names of the fields that are NaN or infinite."""
+        return [k for k, v in self.__dict__.items() if not math.isfinite(v)]
+
+
+@dataclass(frozen=True)
+class ControlOutput:
+    """The controller's outputs after one step (FMI names, docs/architecture.md).
+
+    Attributes
+    ----------
+    K_r, K_l : float
+        Gains [N m s/rad], finite, |K| <= K_max.
+    mode : ControllerMode
+    done : bool
+    plan_tf, plan_cost : float
+        Duration [s] and objective of the plan in use (0 without one).
+    solve_time : float
+        Wall time of the last re-planning cascade [s].
+    solve_iterations : int
+        SLSQP iterations of the last cascade (all modes tried).
+    feasibility_margin : float
+        Verification margin of the plan in use [-] (>= 0).
+    replan_count, fallback_count : int
+    preview_x, preview_y, preview_theta : tuple of float, length N_PREVIEW
+        Future points of the plan in use [m, m, rad] (the measured pose repeated when
+        there is none).
+    """
+
+    K_r: float
+    K_l: float
+    mode: ControllerMode
+    done: bool
+    plan_tf: float
+    plan_cost: float
+    solve_time: float
+    solve_iterations: int
+    feasibility_margin: float
+    replan_count: int
+    fallback_count: int
+    preview_x: tuple
+    preview_y: tuple
+    preview_theta: tuple
+
+
+@dataclass(frozen=True)
+class ControllerEvent:
+    """Something worth a log line: fallback, mode change, stop.
+
+    Attributes
+    ----------
+    time : float
+        Simulation time [s].
+    level : str
+        ``"info"`` or ``"warning"``.
+    message : str
+    """
+
+    time: float
+    level: str
+    message: str
+
+
+class MPCController:
+    """The re-planning supervisor.
+
+    Parameters
+    ----------
+    settings : ControllerSettings
+        Validated on construction.
+
+    Attributes
+    ----------
+    events : list of ControllerEvent
+        Events since the last :meth:`pop_events`.
+    replan_times : list of float
+        Wall time of every re-planning cascade [s].
+    mode_time : dict
+        Simulated time spent in each :class:`ControllerMode` [s] (by output intervals).
+    """
+
+    def __init__(self, settings: ControllerSettings) -> None:
+        self.settings = settings.validate()
+        self.events: list = []
+        self.replan_times: list = []
+        self.mode_time = {m: 0.0 for m in ControllerMode}
+        self._plan: Plan | None = None
+        self._plan_t0 = 0.0
+        self._pending: tuple | None = None  # (apply_time, plan, t0)
+        self._next_replan = -math.inf
+        self._mode = ControllerMode.FALLBACK
+        self._done = False
+        self._fallback_reason: str | None = None
+        self._last_time: float | None = None
+        self._last_along: float | None = None
+        self._replan_count = 0
+        self._fallback_count = 0
+        self._solve_time = 0.0
+        self._solve_iterations = 0
+        self._last_meas: Measurement | None = None
+
+    # -- public ---------------------------------------------------------------------
+    def pop_events(self) -> list:
+        """Return and forget the events logged so far."""
+        out, self.events = self.events, []
+        return out
+
+    @property
+    def plan(self) -> Plan | None:
+        """The plan in use (None before the first plan or after a failure)."""
+        return self._plan
+
+    def step(self, t: float, meas: Measurement, *, output_time: float | None = None) -> ControlOutput:
+        """Read a measurement at time ``t`` [s], re-plan if due, return the outputs.
+
+        Parameters
+        ----------
+        t : float
+            Time of the measurement [s].
+        meas : Measurement
+        output_time : float, optional
+            Time [s] at which the returned gains apply (default ``t``); an FMU without
+            direct feedthrough passes the end of its step.
+
+        Returns
+        -------
+        ControlOutput
+        """
+        t_out = t if output_time is None else output_time
+        if self._done:
+            return self._output(t_out, meas)
+        bad = meas.non_finite()
+        if bad:
+            self._enter_fallback(t, f"non-finite measurement {', '.join(bad)}")
+            return self._output(t_out, meas)
+        self._last_meas = meas
+        if self._pending is not None and t >= self._pending[0] - 1e-12:
+            _, self._plan, self._plan_t0 = self._pending
+            self._pending = None
+        if self._stop_reached(t, meas):
+            return self._output(t_out, meas)
+        in_endgame = (self._plan is not None and self._fallback_reason is None
+                      and self._plan.tf - (t - self._plan_t0) < self.settings.endgame_time)
+        if t >= self._next_replan - 1e-9 and not in_endgame:
+            self._next_replan = t + self.settings.period
+            self._replan(t, meas)
+        if (self._plan is not None and self._fallback_reason is None
+                and t_out - self._plan_t0 >= self._plan.tf):
+            self._finish(t, "plan finished")
+        return self._output(t_out, meas)
+
+    # -- policies -------------------------------------------------------------------
+    def _stop_reached(self, t: float, meas: Measurement) -> bool:
+        g = self.settings.goal
+        dx, dy = meas.x - g.x, meas.y - g.y
+        along = dx * math.cos(g.theta) + dy * math.sin(g.theta)
+        crossed = (self._last_along is not None and self._last_along < 0.0 <= along
+                   and math.hypot(dx, dy) <= self.settings.capture_radius)
+        self._last_along = along
+        if crossed:
+            self._finish(t, "goal line crossed")
+        return crossed
+
+    def _finish(self, t: float, why: str) -> None:
+        self._done = True
+        self._mode = ControllerMode.DONE
+        self.events.append(ControllerEvent(t, "info", f"done: {why}"))
+
+    def _enter_fallback(self, t: float, reason: str) -> None:
+        self._fallback_count += 1
+        if reason != self._fallback_reason:
+            self.events.append(ControllerEvent(t, "warning", f"fallback: {reason}"))
+        self._fallback_reason = reason
+        self._mode = ControllerMode.FALLBACK
+
+    def _replan(self, t: float, meas: Measurement) -> None:
+        s = self.settings
+        g = s.goal
+        t_wall = _time.perf_counter()
+        slope = fit_cubic_slope(meas.y, meas.z, meas.alpha, g.y, g.z, g.alpha)
+        start = BoundaryState(meas.x, meas.y, meas.theta, meas.v, meas.omega)
+        goal = BoundaryState(g.x, g.y, g.theta, g.v, 0.0)
+        warm = None
+        if self._plan is not None:
+            warm = (self._plan, t - self._plan_t0)
+        reasons = []
+        iterations = 0
+        new_plan = None
+        for mode in PlanMode:
+            try:
+                new_plan = plan_trajectory(start, goal, F=meas.F, slope=slope, params=s.params,
+                                           mode=mode, settings=s.planner, warm_start=warm)
+                iterations += new_plan.iterations
+                break
+            except PlanningError as err:
+                reasons.append(str(err))
+        self._solve_time = _time.perf_counter() - t_wall
+        self.replan_times.append(self._solve_time)
+        self._solve_iterations = iterations
+        self._replan_count += 1
+        if new_plan is None:
+            self._enter_fallback(t, "no feasible plan in any mode: " + "; ".join(reasons))
+            return
+        if self._fallback_reason is not None:
+            self.events.append(ControllerEvent(t, "info", f"recovered from fallback "
+                                               f"({self._fallback_reason})"))
+            self._fallback_reason = None
+        if self._plan is not None and new_plan.mode != self._plan.mode:
+            self.events.append(ControllerEvent(
+                t, "info", f"mode {ControllerMode(int(new_plan.mode)).name.lower()}"))
+        if s.compute_latency > 0.0 and self._plan is not None:
+            self._pending = (t + s.compute_latency, new_plan, t)
+        else:
+            self._plan, self._plan_t0 = new_plan, t
+        self._mode = ControllerMode(int(new_plan.mode))
+
+    # -- outputs --------------------------------------------------------------------
+    def _gains(self, t_out: float, meas: Measurement) -> tuple:
+        s = self.settings
+        K_max = s.planner.K_max
+        if self._done:
+            m = self._last_meas
+            if m is None:
+                return 0.0, 0.0
+            K = m.F * s.params.r ** 2 / (2.0 * max(m.v, 0.1))
+            K = min(max(K, 0.0), K_max) if math.isfinite(K) else 0.0
+            return K, K
+        if self._plan is None:
+            return 0.0, 0.0
+        tp = t_out - self._plan_t0
+        if tp > self._plan.tf:
+            return 0.0, 0.0
+        K_r, K_l = self._plan.gains(tp)
+        K_r, K_l = float(K_r[0]), float(K_l[0])
+        if self._fallback_reason is not None:
+            K_r, K_l = max(K_r, 0.0), max(K_l, 0.0)
+        if not (math.isfinite(K_r) and math.isfinite(K_l)):
+            return 0.0, 0.0
+        return min(max(K_r, -K_max), K_max), min(max(K_l, -K_max), K_max)
+
+    def _output(self, t_out: float, meas: Measurement) -> ControlOutput:
+        if self._last_time is not None and t_out > self._last_time:
+            self.mode_time[self._mode] += t_out - self._last_time
+        self._last_time = t_out
+        K_r, K_l = self._gains(t_out, meas)
+        plan = self._plan
+        if plan is not None:
+            tp = max(t_out - self._plan_t0, 0.0)
+            ts = np.linspace(min(tp, plan.tf), plan.tf, N_PREVIEW)
+            tr = plan.sample(ts)
+            th = np.unwrap(tr.theta)
+            th += 2.0 * math.pi * round((plan.start.theta - th[0]) / (2.0 * math.pi))
+            px, py, pth = tuple(map(float, tr.x)), tuple(map(float, tr.y)), tuple(map(float, th))
+            tf, cost, margin = plan.tf, plan.cost, plan.margin
+        else:
+            m = self._last_meas or meas
+            vals = [m.x, m.y, m.theta]
+            vals = [v if math.isfinite(v) else 0.0 for v in vals]
+            px, py, pth = ((vals[0],) * N_PREVIEW, (vals[1],) * N_PREVIEW, (vals[2],) * N_PREVIEW)
+            tf = cost = margin = 0.0
+        return ControlOutput(
+            K_r=K_r, K_l=K_l, mode=self._mode, done=self._done, plan_tf=float(tf),
+            plan_cost=float(cost), solve_time=self._solve_time,
+            solve_iterations=self._solve_iterations, feasibility_margin=float(margin),
+            replan_count=self._replan_count, fallback_count=self._fallback_count,
+            preview_x=px, preview_y=py, preview_theta=pth,
+        )

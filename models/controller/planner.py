@@ -1,0 +1,529 @@
+"""Flatness-based trajectory planner: the nonlinear programs of eq. 26-27.
+
+A plan goes from a measured state to the goal state in time tf. Its decision
+variables are the mode coefficients a and b of both flat outputs (eq. 22), the free
+accelerations v-dot(0) and v-dot(tf), the duration tf and, in the mode with a free final
+heading, the final heading. The constraints are imposed on a coarse grid of
+``n_grid`` points (with a small safety margin) and the result is accepted only after
+every constraint holds on a grid of ``n_check`` points: the optimiser's success flag
+alone is never trusted.
+
+Constraints, per grid point and wheel (all regular, no division by a wheel speed):
+
+- torque limit ``|tau| <= tau_max``;
+- gain limit ``|tau| <= K_max |wheel speed|`` (the gain law tau = -K w cannot make
+  torque at a wheel at rest, so the plan must not ask for it);
+- passivity (passive modes only) ``tau * wheel speed <= 0``;
+- speed floor ``v >= v_lo`` with ``v_lo = min(v_min, v(0) / 2)`` so that the measured
+  start is always admitted.
+
+The objective is one of :class:`Objective`; the default holds the walking speed near the
+goal speed with a small torque effort.
+"""
+
+from __future__ import annotations
+
+import math
+import time as _time
+from dataclasses import dataclass, replace
+from enum import IntEnum
+
+import numpy as np
+from scipy.optimize import minimize
+
+from ...errors import ParameterError, PlanningError
+from ..walker.dynamics import WalkerParameters
+from .flatness import FlatBasis, FlatTrajectory, boundary_derivatives, flat_to_state
+
+__all__ = [
+    "PlanMode",
+    "Objective",
+    "BoundaryState",
+    "PlannerSettings",
+    "Plan",
+    "plan_trajectory",
+]
+
+
+class PlanMode(IntEnum):
+    """Which nonlinear program to solve (codes as the controller's ``mode`` output)."""
+
+    #: Eq. 27: non-negative gains (tau * wheel speed <= 0), torque limits, goal heading.
+    PASSIVE = 0
+    #: Eq. 27 with the final heading as a decision variable.
+    PASSIVE_FREE_HEADING = 1
+    #: Eq. 26: torque limits only.
+    ACTIVE = 2
+
+
+class Objective(IntEnum):
+    """Objective J of the nonlinear programs."""
+
+    #: Mean squared relative deviation of v from the goal speed, plus small effort.
+    WALKING_SPEED = 0
+    #: Duration tf [s] (scaled), plus small effort.
+    MINIMUM_TIME = 1
+    #: Energy the motors put into the wheels [J] (scaled), plus a small speed term.
+    MINIMUM_ACTIVE_ENERGY = 2
+
+
+@dataclass(frozen=True)
+class BoundaryState:
+    """A state at a plan's end.
+
+    Parameters
+    ----------
+    x, y : float
+        Position [m].
+    theta : float
+        Heading [rad].
+    v : float
+        Heading speed [m/s], > 0.
+    omega : float
+        Turning rate [rad/s].
+    """
+
+    x: float
+    y: float
+    theta: float
+    v: float
+    omega: float = 0.0
+
+
+@dataclass(frozen=True)
+class PlannerSettings:
+    """Numerical settings of the planner.
+
+    Parameters
+    ----------
+    n_modes : int
+        Mode functions per flat output (eq. 22), default 3.
+    n_grid : int
+        Points of the optimiser's constraint grid, default 20.
+    n_check : int
+        Points of the verification grid, default 200.
+    K_max : float
+        Gain limit |K| [N m s/rad], default 2.
+    v_min : float
+        Speed floor [m/s], default 0.3 (relaxed to half the start speed if lower).
+    margin : float
+        Safety margin of the scaled constraints on the optimiser's grid, default 1e-3.
+    max_iter : int
+        SLSQP iteration limit, default 40.
+    ftol : float
+        SLSQP tolerance on the objective, default 1e-6.
+    effort_weight : float
+        Weight of the scaled torque effort in the objective, default 0.01.
+    objective : Objective
+        Default :attr:`Objective.WALKING_SPEED`.
+    tf_min, tf_max : float
+        Bounds of the plan duration [s], default 0.2 and 120.
+    """
+
+    n_modes: int = 3
+    n_grid: int = 20
+    n_check: int = 200
+    K_max: float = 2.0
+    v_min: float = 0.3
+    margin: float = 1e-3
+    max_iter: int = 40
+    ftol: float = 1e-6
+    effort_weight: float = 0.01
+    objective: Objective = Objective.WALKING_SPEED
+    tf_min: float = 0.2
+    tf_max: float = 120.0
+
+    def validate(self) -> "PlannerSettings":
+        """Raise :class:`~walkassist.errors.ParameterError` naming every bad value."""
+        problems = []
+        if not (isinstance(self.n_modes, int) and 0 <= self.n_modes <= 12):
+            problems.append(f"n_modes = {self.n_modes!r} must be an integer in 0..12")
+        if not (isinstance(self.n_grid, int) and 6 <= self.n_grid <= 400):
+            problems.append(f"n_grid = {self.n_grid!r} must be an integer in 6..400")
+        if not (isinstance(self.n_check, int) and self.n_check >= 2 * max(self.n_grid, 6)):
+            problems.append(f"n_check = {self.n_check!r} must be >= 2 n_grid")
+        for name in ("K_max", "v_min", "tf_min", "ftol"):
+            value = getattr(self, name)
+            if not (math.isfinite(value) and value > 0.0):
+                problems.append(f"{name} = {value!r} must be finite and > 0")
+        for name in ("margin", "effort_weight"):
+            value = getattr(self, name)
+            if not (math.isfinite(value) and value >= 0.0):
+                problems.append(f"{name} = {value!r} must be finite and >= 0")
+        if not (self.tf_max > self.tf_min):
+            problems.append(f"tf_max = {self.tf_max!r} must exceed tf_min")
+        if not (isinstance(self.max_iter, int) and self.max_iter >= 1):
+            problems.append(f"max_iter = {self.max_iter!r} must be an integer >= 1")
+        try:
+            Objective(self.objective)
+        except ValueError:
+            problems.append(f"objective = {self.objective!r} is not one of "
+                            f"{[o.value for o in Objective]}")
+        if problems:
+            raise ParameterError("bad planner settings", problems=problems,
+                                 variable=problems[0].split(" ")[0])
+        return self
+
+
+_BASIS_CACHE: dict = {}
+
+
+def _grid(n_modes: int, n: int) -> tuple:
+    """(u, weights, H stacked (6, 4n), M stacked (k, 4n)) for n equally spaced points."""
+    key = (n_modes, n)
+    hit = _BASIS_CACHE.get(key)
+    if hit is None:
+        u = np.linspace(0.0, 1.0, n)
+        w = np.full(n, 1.0 / (n - 1))
+        w[0] = w[-1] = 0.5 / (n - 1)
+        H, M = FlatBasis(n_modes).matrices(u)
+        Hs = np.ascontiguousarray(H.transpose(2, 0, 1).reshape(6, 4 * n))
+        Ms = np.ascontiguousarray(M.transpose(2, 0, 1).reshape(n_modes, 4 * n))
+        hit = (u, w, Hs, Ms)
+        _BASIS_CACHE[key] = hit
+    return hit
+
+
+class _Problem:
+    """One nonlinear program: boundary data, grids, batched evaluation."""
+
+    def __init__(self, start, goal, F, slope, params, mode, settings) -> None:
+        self.start = start
+        self.goal = goal
+        self.F = float(F)
+        self.slope = slope
+        self.params = params
+        self.mode = PlanMode(mode)
+        self.settings = settings
+        k = settings.n_modes
+        self.k = k
+        self.n_var = 2 * k + 3 + (1 if self.mode == PlanMode.PASSIVE_FREE_HEADING else 0)
+        _, dz0, d2z0, _ = slope.derivatives(float(start.y))
+        _, dzf, d2zf, _ = slope.derivatives(float(goal.y))
+        self._s0 = (start.x, start.y, math.cos(start.theta), math.sin(start.theta),
+                    start.v, start.omega, float(dz0), float(d2z0))
+        self._sf = (goal.x, goal.y, goal.v, goal.omega, float(dzf), float(d2zf))
+        self.v_ref = max(goal.v, 1e-3)
+        self.w_ref = self.v_ref / params.r
+        self.v_lo = min(settings.v_min, 0.5 * start.v)
+        self.tau_max = params.tau_max
+
+    # -- decision vector ------------------------------------------------------------
+    def split(self, P):
+        k = self.k
+        a = P[:, :k]
+        b = P[:, k:2 * k]
+        vd0 = P[:, 2 * k]
+        vdf = P[:, 2 * k + 1]
+        tf = P[:, 2 * k + 2]
+        if self.mode == PlanMode.PASSIVE_FREE_HEADING:
+            thf = P[:, 2 * k + 3]
+        else:
+            thf = np.full_like(tf, self.goal.theta)
+        return a, b, vd0, vdf, tf, thf
+
+    def boundary_vectors(self, P):
+        """Quintic boundary vectors (B, 6) of both flat outputs, and tf (B,)."""
+        a, b, vd0, vdf, tf, thf = self.split(P)
+        x0, y0, c0, s0, v0, w0, dz0, d2z0 = self._s0
+        xf, yf, vf, wf, dzf, d2zf = self._sf
+        (_, x0d, x0dd), (_, y0d, y0dd) = boundary_derivatives(
+            x0, y0, c0, s0, v0, w0, vd0, dz0, d2z0)
+        (_, xfd, xfdd), (_, yfd, yfdd) = boundary_derivatives(
+            xf, yf, np.cos(thf), np.sin(thf), vf, wf, vdf, dzf, d2zf)
+        tf2 = tf * tf
+        one = np.ones_like(tf)
+        bc1 = np.stack([x0 * one, x0d * tf, x0dd * tf2, xf * one, xfd * tf, xfdd * tf2], axis=1)
+        bc2 = np.stack([y0 * one, y0d * tf, y0dd * tf2, yf * one, yfd * tf, yfdd * tf2], axis=1)
+        return bc1, bc2, a, b, tf
+
+    def trajectory(self, P, n: int) -> FlatTrajectory:
+        """The flat map on an n-point grid for a batch P (B, n_var)."""
+        _, _, Hs, Ms = _grid(self.k, n)
+        bc1, bc2, a, b, tf = self.boundary_vectors(P)
+        Y1 = bc1 @ Hs
+        Y2 = bc2 @ Hs
+        if self.k:
+            Y1 += a @ Ms
+            Y2 += b @ Ms
+        B = P.shape[0]
+        Y1 = Y1.reshape(B, 4, n)
+        Y2 = Y2.reshape(B, 4, n)
+        inv = 1.0 / tf
+        scale = np.stack([np.ones_like(inv), inv, inv * inv, inv ** 3], axis=1)[:, :, None]
+        Y1 = Y1 * scale
+        Y2 = Y2 * scale
+        return flat_to_state(tuple(Y1[:, d] for d in range(4)), tuple(Y2[:, d] for d in range(4)),
+                             self.slope, self.params, self.F)
+
+    # -- objective and constraints --------------------------------------------------
+    def objective(self, tr: FlatTrajectory, P):
+        s = self.settings
+        _, w, _, _ = _grid(self.k, tr.v.shape[-1])
+        tau_n2 = (tr.tau_r ** 2 + tr.tau_l ** 2) / (self.tau_max ** 2)
+        effort = tau_n2 @ w
+        speed = (((tr.v - self.goal.v) / self.v_ref) ** 2) @ w
+        tf = P[:, 2 * self.k + 2]
+        if s.objective == Objective.MINIMUM_TIME:
+            J = tf / 10.0 + s.effort_weight * effort
+        elif s.objective == Objective.MINIMUM_ACTIVE_ENERGY:
+            p_in = np.maximum(tr.tau_r * tr.w_r, 0.0) + np.maximum(tr.tau_l * tr.w_l, 0.0)
+            J = tf * (p_in @ w) / (self.tau_max * self.w_ref) + 0.1 * speed + s.effort_weight * effort
+        else:
+            J = speed + s.effort_weight * effort
+        if self.k:
+            J = J + 1e-4 * np.sum(P[:, :2 * self.k] ** 2, axis=1)
+        return J
+
+    def constraints(self, tr: FlatTrajectory, margin: float):
+        """Scaled inequality constraints (>= 0 when met), shape (B, m)."""
+        tm2 = self.tau_max ** 2
+        Kmax = self.settings.K_max
+        parts = []
+        for tau, wh in ((tr.tau_r, tr.w_r), (tr.tau_l, tr.w_l)):
+            t2 = tau * tau
+            parts.append(1.0 - t2 / tm2)
+            parts.append(((Kmax * wh) ** 2 - t2) / tm2)
+            if self.mode != PlanMode.ACTIVE:
+                parts.append(-tau * wh / (self.tau_max * self.w_ref))
+        parts.append((tr.v - self.v_lo) / self.v_ref)
+        return np.concatenate(parts, axis=-1) - margin
+
+
+@dataclass
+class Plan:
+    """A planned trajectory, feasible on the verification grid.
+
+    Attributes
+    ----------
+    mode : PlanMode
+    tf : float
+        Duration [s]; the plan's own time runs over [0, tf].
+    cost : float
+        Objective value.
+    iterations : int
+        SLSQP iterations.
+    margin : float
+        Smallest scaled constraint value on the verification grid (>= 0) [-].
+    solve_time : float
+        Wall-clock time of the solve [s].
+    theta_final : float
+        Final heading [rad] (the goal's, or the free one).
+    decision : ndarray, shape (n_var,)
+        The decision vector (a, b, v-dot(0), v-dot(tf), tf[, theta(tf)]).
+    """
+
+    mode: PlanMode
+    tf: float
+    cost: float
+    iterations: int
+    margin: float
+    solve_time: float
+    theta_final: float
+    decision: np.ndarray
+    _problem: _Problem
+
+    @property
+    def start(self) -> BoundaryState:
+        return self._problem.start
+
+    @property
+    def goal(self) -> BoundaryState:
+        return self._problem.goal
+
+    @property
+    def F(self) -> float:
+        """The user force the plan assumes [N]."""
+        return self._problem.F
+
+    def sample(self, t) -> FlatTrajectory:
+        """The plan at its own times ``t`` [s] (clipped to [0, tf]).
+
+        Parameters
+        ----------
+        t : float or ndarray, shape (n,)
+        """
+        t = np.atleast_1d(np.asarray(t, dtype=float))
+        u = np.clip(t / self.tf, 0.0, 1.0)
+        pr = self._problem
+        H, M = FlatBasis(pr.k).matrices(u)
+        bc1, bc2, a, b, tf = pr.boundary_vectors(self.decision[None, :])
+        inv = 1.0 / self.tf
+        Y1, Y2 = [], []
+        for d in range(4):
+            f = inv ** d
+            Y1.append(((H[d] @ bc1[0]) + (M[d] @ a[0] if pr.k else 0.0)) * f)
+            Y2.append(((H[d] @ bc2[0]) + (M[d] @ b[0] if pr.k else 0.0)) * f)
+        return flat_to_state(tuple(Y1), tuple(Y2), pr.slope, pr.params, pr.F)
+
+    def gains(self, t) -> tuple:
+        """Planned gains (K_r, K_l) [N m s/rad] at the plan's times ``t`` [s]."""
+        return self.sample(t).gains(self._problem.settings.K_max)
+
+    def check(self, n: int | None = None) -> float:
+        """Smallest scaled constraint on an ``n``-point grid (default ``n_check``)."""
+        pr = self._problem
+        n = pr.settings.n_check if n is None else n
+        tr = pr.trajectory(self.decision[None, :], n)
+        c = pr.constraints(tr, 0.0)
+        return float(np.min(c)) if np.all(np.isfinite(c)) else -math.inf
+
+    def warm_start(self, elapsed: float, problem: "_Problem") -> np.ndarray:
+        """Initial guess for ``problem`` from this plan shifted by ``elapsed`` [s].
+
+        The remainder of this plan is sampled and its deviation from the new problem's
+        boundary quintic is fitted by least squares with the mode functions.
+        """
+        s = problem.settings
+        old = self.decision
+        pk = self._problem.k
+        tf_new = min(max(self.tf - elapsed, s.tf_min * 1.01), s.tf_max * 0.99)
+        n = s.n_grid
+        u = np.linspace(0.0, 1.0, n)
+        ref = self.sample(elapsed + u * tf_new)
+        vd0 = float(ref.v_dot[0])
+        vdf = float(old[2 * pk + 1])
+        P = np.zeros((1, problem.n_var))
+        P[0, 2 * problem.k:2 * problem.k + 3] = (vd0, vdf, tf_new)
+        if problem.mode == PlanMode.PASSIVE_FREE_HEADING:
+            P[0, -1] = self.theta_final
+        if problem.k:
+            _, _, Hs, Ms = _grid(problem.k, n)
+            bc1, bc2, _, _, _ = problem.boundary_vectors(P)
+            base1 = (bc1 @ Hs[:, :n])[0]
+            base2 = (bc2 @ Hs[:, :n])[0]
+            M0 = Ms[:, :n].T
+            sol, *_ = np.linalg.lstsq(M0, np.stack([ref.x - base1, ref.y - base2], axis=1),
+                                      rcond=None)
+            P[0, :problem.k] = sol[:, 0]
+            P[0, problem.k:2 * problem.k] = sol[:, 1]
+        return P[0]
+
+
+def _cold_start(problem: _Problem) -> np.ndarray:
+    st, gl = problem.start, problem.goal
+    dist = math.hypot(gl.x - st.x, gl.y - st.y)
+    # a path that must turn is longer than the chord; heading change lengthens it
+    turn = abs(math.cos(st.theta) * (gl.x - st.x) + math.sin(st.theta) * (gl.y - st.y))
+    length = dist * (1.0 + 0.3 * (1.0 - turn / max(dist, 1e-9)))
+    v_avg = 0.5 * (st.v + gl.v)
+    s = problem.settings
+    tf = min(max(length / max(v_avg, 0.1), s.tf_min * 1.5), s.tf_max * 0.9)
+    P = np.zeros(problem.n_var)
+    P[2 * problem.k + 2] = tf
+    if problem.mode == PlanMode.PASSIVE_FREE_HEADING:
+        P[-1] = gl.theta
+    return P
+
+
+def plan_trajectory(start: BoundaryState, goal: BoundaryState, *, F: float, slope,
+                    params: WalkerParameters, mode: PlanMode = PlanMode.PASSIVE,
+                    settings: PlannerSettings = PlannerSettings(),
+                    warm_start: tuple | None = None) -> Plan:
+    """Solve one nonlinear program (eq. 26 or 27) from ``start`` to ``goal``.
+
+    Parameters
+    ----------
+    start, goal : BoundaryState
+        Measured state and goal state. ``start.v`` must be > 0.05 m/s, ``goal.v`` > 0.
+    F : float
+        User force along the heading, held constant over the plan [N].
+    slope : Slope
+        Ground profile for the plan (the MPC passes the cubic fit of eq. 28-29).
+    params : WalkerParameters
+        The controller's copy of the walker parameters.
+    mode : PlanMode
+        Which program; default passive.
+    settings : PlannerSettings
+    warm_start : (Plan, float), optional
+        A previous plan and the time elapsed since its start [s]; its remainder seeds the
+        optimiser.
+
+    Returns
+    -------
+    Plan
+        A plan whose constraints hold on the verification grid.
+
+    Raises
+    ------
+    PlanningError
+        No feasible plan was found; the message says why.
+    """
+    t_start = _time.perf_counter()
+    vals = (start.x, start.y, start.theta, start.v, start.omega, goal.x, goal.y,
+            goal.theta, goal.v, goal.omega, F)
+    if not all(math.isfinite(v) for v in vals):
+        raise PlanningError("non-finite start, goal or force")
+    if start.v < 0.05:
+        raise PlanningError(f"start speed {start.v:.3g} m/s too low to plan (heading undefined)")
+    if goal.v <= 0.0:
+        raise PlanningError("goal speed must be > 0")
+    problem = _Problem(start, goal, F, slope, params, mode, settings)
+    x0 = None
+    if warm_start is not None:
+        prev, elapsed = warm_start
+        try:
+            x0 = prev.warm_start(elapsed, problem)
+        except (ValueError, np.linalg.LinAlgError):
+            x0 = None
+        if x0 is not None and not np.all(np.isfinite(x0)):
+            x0 = None
+    if x0 is None:
+        x0 = _cold_start(problem)
+
+    n = problem.n_var
+    G = settings.n_grid
+    margin = settings.margin
+    cache = {"x": None, "xj": None}
+
+    def value(x):
+        if cache["x"] is None or not np.array_equal(cache["x"], x):
+            tr = problem.trajectory(x[None, :], G)
+            cache["x"] = x.copy()
+            cache["J"] = float(problem.objective(tr, x[None, :])[0])
+            cache["c"] = problem.constraints(tr, margin)[0]
+        return cache
+
+    def jac(x):
+        if cache["xj"] is None or not np.array_equal(cache["xj"], x):
+            h = 1e-7 * np.maximum(1.0, np.abs(x))
+            P = np.repeat(x[None, :], n + 1, axis=0)
+            P[1:] += np.diag(h)
+            tr = problem.trajectory(P, G)
+            J = problem.objective(tr, P)
+            C = problem.constraints(tr, margin)
+            cache["xj"] = x.copy()
+            cache["gJ"] = (J[1:] - J[0]) / h
+            cache["gC"] = ((C[1:] - C[0]) / h[:, None]).T
+            cache["x"] = x.copy()
+            cache["J"] = float(J[0])
+            cache["c"] = C[0]
+        return cache
+
+    bounds = [(None, None)] * n
+    bounds[2 * problem.k + 2] = (settings.tf_min, settings.tf_max)
+    if problem.mode == PlanMode.PASSIVE_FREE_HEADING:
+        bounds[-1] = (goal.theta - math.pi / 2, goal.theta + math.pi / 2)
+    with np.errstate(all="ignore"):
+        res = minimize(
+            lambda x: value(x)["J"], x0, jac=lambda x: jac(x)["gJ"], method="SLSQP",
+            bounds=bounds,
+            constraints=[{"type": "ineq", "fun": lambda x: value(x)["c"],
+                          "jac": lambda x: jac(x)["gC"]}],
+            options={"maxiter": settings.max_iter, "ftol": settings.ftol},
+        )
+        x = np.asarray(res.x, dtype=float)
+        if not np.all(np.isfinite(x)):
+            raise PlanningError(f"{problem.mode.name.lower()}: optimiser diverged ({res.message})")
+        plan = Plan(mode=problem.mode, tf=float(x[2 * problem.k + 2]),
+                    cost=float(res.fun), iterations=int(res.nit), margin=0.0, solve_time=0.0,
+                    theta_final=float(problem.split(x[None, :])[5][0]), decision=x,
+                    _problem=problem)
+        check = plan.check()
+    plan.margin = check
+    plan.solve_time = _time.perf_counter() - t_start
+    if not check >= 0.0:
+        raise PlanningError(
+            f"{problem.mode.name.lower()}: no feasible plan (constraint margin {check:.3g} "
+            f"on the verification grid after {res.nit} iterations; {res.message})")
+    return plan
