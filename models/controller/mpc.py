@@ -265,7 +265,8 @@ class MPCController:
     replan_times : list of float
         Wall time of every re-planning cascade [s].
     mode_time : dict
-        Simulated time spent in each :class:`ControllerMode` [s] (by output intervals).
+        Simulated time spent in each :class:`ControllerMode` [s]: the interval between
+        two outputs counts for the mode of the earlier one.
     """
 
     def __init__(self, settings: ControllerSettings) -> None:
@@ -281,6 +282,7 @@ class MPCController:
         self._done = False
         self._fallback_reason: str | None = None
         self._last_time: float | None = None
+        self._last_mode = ControllerMode.FALLBACK
         self._last_along: float | None = None
         self._replan_count = 0
         self._fallback_count = 0
@@ -429,8 +431,9 @@ class MPCController:
 
     def _output(self, t_out: float, meas: Measurement) -> ControlOutput:
         if self._last_time is not None and t_out > self._last_time:
-            self.mode_time[self._mode] += t_out - self._last_time
+            self.mode_time[self._last_mode] += t_out - self._last_time
         self._last_time = t_out
+        self._last_mode = self._mode
         K_r, K_l = self._gains(t_out, meas)
         plan = self._plan
         if plan is not None:

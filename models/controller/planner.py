@@ -15,7 +15,10 @@ Constraints, per grid point and wheel (all regular, no division by a wheel speed
   torque at a wheel at rest, so the plan must not ask for it);
 - passivity (passive modes only) ``tau * wheel speed <= 0``;
 - speed floor ``v >= v_lo`` with ``v_lo = min(v_min, v(0) / 2)`` so that the measured
-  start is always admitted.
+  start is always admitted;
+- heading within ``max_heading_error`` of the goal heading (relaxed to admit the start),
+  and a duration of at most ``max_detour`` times the straight-line time plus 2 s: the
+  planner does not send the user round a loop.
 
 The objective is one of :class:`Objective`; the default holds the walking speed near the
 goal speed with a small torque effort.
@@ -118,6 +121,14 @@ class PlannerSettings:
         Default :attr:`Objective.WALKING_SPEED`.
     tf_min, tf_max : float
         Bounds of the plan duration [s], default 0.2 and 120.
+    max_detour : float
+        A plan may last at most ``max_detour`` times the straight-line time
+        (distance / goal speed) plus 2 s; default 3. Goals that need a longer detour
+        (a loop) count as unreachable.
+    max_heading_error : float
+        The plan's heading stays within this angle of the goal heading [rad] (relaxed to
+        admit the start); default 3 pi / 4. Together with ``max_detour`` this makes a
+        goal behind the walker at its own heading unreachable instead of planning a loop.
     """
 
     n_modes: int = 3
@@ -132,6 +143,8 @@ class PlannerSettings:
     objective: Objective = Objective.WALKING_SPEED
     tf_min: float = 0.2
     tf_max: float = 120.0
+    max_detour: float = 3.0
+    max_heading_error: float = 3.0 * math.pi / 4.0
 
     def validate(self) -> "PlannerSettings":
         """Raise :class:`~walkassist.errors.ParameterError` naming every bad value."""
@@ -150,6 +163,10 @@ class PlannerSettings:
             value = getattr(self, name)
             if not (math.isfinite(value) and value >= 0.0):
                 problems.append(f"{name} = {value!r} must be finite and >= 0")
+        if not (math.isfinite(self.max_detour) and self.max_detour >= 1.0):
+            problems.append(f"max_detour = {self.max_detour!r} must be finite and >= 1")
+        if not (0.0 < self.max_heading_error <= math.pi):
+            problems.append(f"max_heading_error = {self.max_heading_error!r} must be in (0, pi]")
         if not (self.tf_max > self.tf_min):
             problems.append(f"tf_max = {self.tf_max!r} must exceed tf_min")
         if not (isinstance(self.max_iter, int) and self.max_iter >= 1):
@@ -207,6 +224,12 @@ class _Problem:
         self.w_ref = self.v_ref / params.r
         self.v_lo = min(settings.v_min, 0.5 * start.v)
         self.tau_max = params.tau_max
+        chord = math.hypot(goal.x - start.x, goal.y - start.y)
+        self.tf_hi = min(settings.tf_max, settings.max_detour * chord / self.v_ref + 2.0)
+        self.tf_hi = max(self.tf_hi, 1.5 * settings.tf_min)
+        self.cg, self.sg = math.cos(goal.theta), math.sin(goal.theta)
+        c_start = math.cos(start.theta - goal.theta)
+        self.heading_lo = min(math.cos(settings.max_heading_error), c_start - 0.05)
 
     # -- decision vector ------------------------------------------------------------
     def split(self, P):
@@ -287,6 +310,7 @@ class _Problem:
             if self.mode != PlanMode.ACTIVE:
                 parts.append(-tau * wh / (self.tau_max * self.w_ref))
         parts.append((tr.v - self.v_lo) / self.v_ref)
+        parts.append(tr.theta_cos * self.cg + tr.theta_sin * self.sg - self.heading_lo)
         return np.concatenate(parts, axis=-1) - margin
 
 
@@ -377,7 +401,7 @@ class Plan:
         s = problem.settings
         old = self.decision
         pk = self._problem.k
-        tf_new = min(max(self.tf - elapsed, s.tf_min * 1.01), s.tf_max * 0.99)
+        tf_new = min(max(self.tf - elapsed, s.tf_min * 1.01), problem.tf_hi * 0.99)
         n = s.n_grid
         u = np.linspace(0.0, 1.0, n)
         ref = self.sample(elapsed + u * tf_new)
@@ -408,7 +432,7 @@ def _cold_start(problem: _Problem) -> np.ndarray:
     length = dist * (1.0 + 0.3 * (1.0 - turn / max(dist, 1e-9)))
     v_avg = 0.5 * (st.v + gl.v)
     s = problem.settings
-    tf = min(max(length / max(v_avg, 0.1), s.tf_min * 1.5), s.tf_max * 0.9)
+    tf = min(max(length / max(v_avg, 0.1), s.tf_min * 1.5), problem.tf_hi * 0.95)
     P = np.zeros(problem.n_var)
     P[2 * problem.k + 2] = tf
     if problem.mode == PlanMode.PASSIVE_FREE_HEADING:
@@ -471,9 +495,43 @@ def plan_trajectory(start: BoundaryState, goal: BoundaryState, *, F: float, slop
     if x0 is None:
         x0 = _cold_start(problem)
 
+    x, res, nit = _slsqp(problem, x0, settings.n_grid, settings.margin)
+    check = _verify(problem, x)
+    if -1.0 < check < 0.0 and 2 * settings.n_grid <= settings.n_check // 2:
+        # violated between the optimiser's grid points: once more on a grid twice as
+        # fine, with the constraints tightened by the violation seen
+        x, res, nit2 = _slsqp(problem, x, 2 * settings.n_grid, settings.margin - 1.5 * check)
+        nit += nit2
+        check = _verify(problem, x)
+    if not np.all(np.isfinite(x)):
+        raise PlanningError(f"{problem.mode.name.lower()}: optimiser diverged ({res.message})")
+    if not check >= 0.0:
+        raise PlanningError(
+            f"{problem.mode.name.lower()}: no feasible plan (constraint margin {check:.3g} "
+            f"on the verification grid after {nit} iterations; {res.message})")
+    return Plan(mode=problem.mode, tf=float(x[2 * problem.k + 2]), cost=float(res.fun),
+                iterations=nit, margin=check, solve_time=_time.perf_counter() - t_start,
+                theta_final=float(problem.split(x[None, :])[5][0]), decision=x,
+                _problem=problem)
+
+
+def _verify(problem: _Problem, x: np.ndarray) -> float:
+    """Smallest scaled constraint on the verification grid (-inf when not finite)."""
+    if not np.all(np.isfinite(x)):
+        return -math.inf
+    with np.errstate(all="ignore"):
+        tr = problem.trajectory(x[None, :], problem.settings.n_check)
+        c = problem.constraints(tr, 0.0)
+    return float(np.min(c)) if np.all(np.isfinite(c)) else -math.inf
+
+
+def _slsqp(problem: _Problem, x0: np.ndarray, G: int, margin: float) -> tuple:
+    """SLSQP on a G-point grid with constraints tightened by ``margin``.
+
+    Returns (x, scipy result, iterations).
+    """
+    settings = problem.settings
     n = problem.n_var
-    G = settings.n_grid
-    margin = settings.margin
     cache = {"x": None, "xj": None}
 
     def value(x):
@@ -501,9 +559,9 @@ def plan_trajectory(start: BoundaryState, goal: BoundaryState, *, F: float, slop
         return cache
 
     bounds = [(None, None)] * n
-    bounds[2 * problem.k + 2] = (settings.tf_min, settings.tf_max)
+    bounds[2 * problem.k + 2] = (settings.tf_min, problem.tf_hi)
     if problem.mode == PlanMode.PASSIVE_FREE_HEADING:
-        bounds[-1] = (goal.theta - math.pi / 2, goal.theta + math.pi / 2)
+        bounds[-1] = (problem.goal.theta - math.pi / 2, problem.goal.theta + math.pi / 2)
     with np.errstate(all="ignore"):
         res = minimize(
             lambda x: value(x)["J"], x0, jac=lambda x: jac(x)["gJ"], method="SLSQP",
@@ -512,18 +570,4 @@ def plan_trajectory(start: BoundaryState, goal: BoundaryState, *, F: float, slop
                           "jac": lambda x: jac(x)["gC"]}],
             options={"maxiter": settings.max_iter, "ftol": settings.ftol},
         )
-        x = np.asarray(res.x, dtype=float)
-        if not np.all(np.isfinite(x)):
-            raise PlanningError(f"{problem.mode.name.lower()}: optimiser diverged ({res.message})")
-        plan = Plan(mode=problem.mode, tf=float(x[2 * problem.k + 2]),
-                    cost=float(res.fun), iterations=int(res.nit), margin=0.0, solve_time=0.0,
-                    theta_final=float(problem.split(x[None, :])[5][0]), decision=x,
-                    _problem=problem)
-        check = plan.check()
-    plan.margin = check
-    plan.solve_time = _time.perf_counter() - t_start
-    if not check >= 0.0:
-        raise PlanningError(
-            f"{problem.mode.name.lower()}: no feasible plan (constraint margin {check:.3g} "
-            f"on the verification grid after {res.nit} iterations; {res.message})")
-    return plan
+    return np.asarray(res.x, dtype=float), res, int(res.nit)

@@ -1,0 +1,72 @@
+"""Tests of models/controller/flatness.py: the flat map against the plant's equations."""
+
+import math
+
+import numpy as np
+import pytest
+from numpy.testing import assert_allclose
+
+from walkassist.models.controller.flatness import FlatBasis, boundary_derivatives
+from walkassist.models.controller.planner import BoundaryState, PlanMode, plan_trajectory
+from walkassist.models.slope import LogisticSlope
+from walkassist.models.walker.dynamics import WalkerParameters, derivatives
+
+PARAMS = WalkerParameters()
+
+
+def test_basis_boundary_values():
+    H, M = FlatBasis(4).matrices(np.array([0.0, 1.0]))
+    # quintic basis: derivative d at the ends picks boundary entry d (u = 0) / 3 + d (u = 1)
+    for d in range(3):
+        assert_allclose(H[d, 0], np.eye(6)[d], atol=1e-12)
+        assert_allclose(H[d, 1], np.eye(6)[3 + d], atol=1e-12)
+        assert_allclose(M[d], 0.0, atol=1e-12)
+    assert np.all(np.abs(M[3]) > 1.0)  # third derivatives free at the ends
+
+
+@pytest.mark.parametrize("mode", [PlanMode.PASSIVE, PlanMode.ACTIVE])
+def test_flat_map_matches_plant_on_slope(mode):
+    """States from the flat map obey eq. 12 with the planned gains (finite differences)."""
+    slope = LogisticSlope(0.2, 2.0, 3.0)
+    _, dz_goal, _, _ = slope.derivatives(6.0)
+    start = BoundaryState(0.0, 0.0, math.pi / 2, 1.0, 0.0)
+    goal = BoundaryState(6.0, 6.0, math.pi / 2, 1.0, 0.0)
+    plan = plan_trajectory(start, goal, F=16.0, slope=slope, params=PARAMS, mode=mode)
+    h = 1e-4
+    t = np.linspace(0.05, plan.tf - 0.05, 41)
+    tr, trp, trm = plan.sample(t), plan.sample(t + h), plan.sample(t - h)
+    fd = lambda a, b: (a - b) / (2 * h)
+    theta = np.unwrap(tr.theta)
+    dtheta = np.angle(np.exp(1j * (trp.theta - trm.theta))) / (2 * h)
+    K_r, K_l = plan.gains(t)
+    for i in range(t.size):
+        state = (tr.x[i], tr.y[i], theta[i], tr.v[i], tr.omega[i], 0.0, 0.0)
+        d = derivatives(state, 16.0, K_r[i], K_l[i], PARAMS, slope)
+        assert_allclose(fd(trp.x[i], trm.x[i]), d[0], atol=1e-6)
+        assert_allclose(fd(trp.y[i], trm.y[i]), d[1], atol=1e-6)
+        assert_allclose(dtheta[i], d[2], atol=1e-6)
+        assert_allclose(fd(trp.v[i], trm.v[i]), d[3], atol=1e-5)
+        assert_allclose(fd(trp.omega[i], trm.omega[i]), d[4], atol=1e-5)
+        # and the map's own rates agree with the plant
+        assert_allclose(tr.v_dot[i], d[3], atol=1e-9)
+        assert_allclose(tr.omega_dot[i], d[4], atol=1e-9)
+
+
+def test_boundary_derivatives_on_slope():
+    """eq. 21: y2'' from the map equals the time derivative of v sin(theta) cos(alpha)."""
+    slope = LogisticSlope(0.2, 2.0, 3.0)
+    y, theta, v, omega, v_dot = 2.7, 1.1, 0.9, 0.3, -0.2
+    _, dz, d2z, _ = slope.derivatives(y)
+    (_, x_d, x_dd), (_, y_d, y_dd) = boundary_derivatives(
+        0.0, y, math.cos(theta), math.sin(theta), v, omega, v_dot, dz, d2z)
+    h = 1e-6
+
+    def y_dot_at(tau):
+        th, vv = theta + omega * tau, v + v_dot * tau
+        yy = y + y_d * tau
+        _, dzz, _, _ = slope.derivatives(yy)
+        return vv * math.sin(th) / math.sqrt(1.0 + dzz * dzz)
+
+    assert_allclose(y_d, y_dot_at(0.0), atol=1e-12)
+    assert_allclose(y_dd, (y_dot_at(h) - y_dot_at(-h)) / (2 * h), atol=1e-6)
+    assert_allclose(x_dd, v_dot * math.cos(theta) - v * math.sin(theta) * omega, atol=1e-12)

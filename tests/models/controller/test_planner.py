@@ -1,0 +1,157 @@
+"""Tests of models/controller/planner.py: boundary conditions, open-loop replay, passivity."""
+
+import math
+
+import numpy as np
+import pytest
+from numpy.testing import assert_allclose
+
+from walkassist.errors import ParameterError, PlanningError
+from walkassist.models.controller.planner import (BoundaryState, Objective, PlanMode,
+                                                  PlannerSettings, plan_trajectory)
+from walkassist.models.slope import FlatSlope, LogisticSlope
+from walkassist.models.walker.dynamics import WalkerParameters, derivatives
+
+PARAMS = WalkerParameters()
+START = BoundaryState(0.0, 0.0, math.pi / 2, 1.0, 0.0)
+GOAL = BoundaryState(6.0, 6.0, math.pi / 2, 1.0, 0.0)
+
+
+def _state_at(plan, t):
+    tr = plan.sample(t)
+    return np.array([tr.x[0], tr.y[0], tr.theta_cos[0], tr.theta_sin[0], tr.v[0], tr.omega[0]])
+
+
+def _expected(b):
+    return np.array([b.x, b.y, math.cos(b.theta), math.sin(b.theta), b.v, b.omega])
+
+
+@pytest.mark.parametrize("mode", list(PlanMode))
+def test_boundary_conditions_met(mode):
+    slope = LogisticSlope(0.2, 2.0, 3.0)
+    start = BoundaryState(0.3, -0.2, 1.4, 0.9, 0.1)
+    plan = plan_trajectory(start, GOAL, F=12.0, slope=slope, params=PARAMS, mode=mode)
+    assert_allclose(_state_at(plan, 0.0), _expected(start), atol=1e-9)
+    end = _state_at(plan, plan.tf)
+    goal = GOAL if mode != PlanMode.PASSIVE_FREE_HEADING else BoundaryState(
+        GOAL.x, GOAL.y, plan.theta_final, GOAL.v, GOAL.omega)
+    assert_allclose(end, _expected(goal), atol=1e-9)
+    assert plan.margin >= 0.0
+
+
+def _replay(plan, F, slope, h=2e-3):
+    """RK4 of the plant with the plan's time-varying gains (evaluated at stage times)."""
+    n = int(math.ceil(plan.tf / h))
+    h = plan.tf / n
+    K_r, K_l = plan.gains(np.arange(2 * n + 1) * (h / 2))
+    tr0 = plan.sample(0.0)
+    s = np.array([tr0.x[0], tr0.y[0], tr0.theta[0], tr0.v[0], tr0.omega[0], 0.0, 0.0])
+    f = lambda st, j: np.array(derivatives(tuple(st), F, K_r[j], K_l[j], PARAMS, slope))
+    for i in range(n):
+        k1 = f(s, 2 * i)
+        k2 = f(s + 0.5 * h * k1, 2 * i + 1)
+        k3 = f(s + 0.5 * h * k2, 2 * i + 1)
+        k4 = f(s + h * k3, 2 * i + 2)
+        s = s + h / 6.0 * (k1 + 2 * k2 + 2 * k3 + k4)
+    return s
+
+
+def _random_plan(seed, mode):
+    """A plan for the first random boundary conditions of ``seed`` that are feasible."""
+    rng = np.random.default_rng(seed)
+    for _ in range(20):
+        start = BoundaryState(rng.uniform(-0.5, 0.5), rng.uniform(-0.5, 0.5),
+                              math.pi / 2 + rng.uniform(-0.4, 0.4), rng.uniform(0.8, 1.2),
+                              rng.uniform(-0.1, 0.1))
+        goal = BoundaryState(rng.uniform(2.0, 4.0), rng.uniform(3.0, 5.0),
+                             math.pi / 2 + rng.uniform(-0.3, 0.3), rng.uniform(0.8, 1.2), 0.0)
+        F = rng.uniform(8.0, 16.0)
+        slope = FlatSlope() if seed % 2 else LogisticSlope(0.2, 2.0, rng.uniform(1.0, 3.0))
+        try:
+            return plan_trajectory(start, goal, F=F, slope=slope, params=PARAMS, mode=mode), F, slope
+        except PlanningError:
+            continue
+    raise AssertionError("no feasible random boundary conditions")
+
+
+@pytest.mark.parametrize("seed, mode", [(1, PlanMode.PASSIVE), (2, PlanMode.PASSIVE),
+                                        (3, PlanMode.ACTIVE), (4, PlanMode.ACTIVE)])
+def test_open_loop_replay_reproduces_plan(seed, mode):
+    """Random feasible boundary conditions: planned gains fed open-loop to the walker model."""
+    plan, F, slope = _random_plan(seed, mode)
+    end = _replay(plan, F, slope)
+    tr = plan.sample(plan.tf)
+    assert math.hypot(end[0] - tr.x[0], end[1] - tr.y[0]) < 1e-6
+    assert abs(np.angle(np.exp(1j * (end[2] - tr.theta[0])))) < 1e-6
+
+
+def test_passive_plan_has_nonnegative_gains():
+    plan = plan_trajectory(START, GOAL, F=6.0, slope=FlatSlope(), params=PARAMS,
+                           mode=PlanMode.PASSIVE)
+    tr = plan.sample(np.linspace(0.0, plan.tf, 2001))
+    # raw torque times wheel speed (no clipping involved): never drives
+    assert np.max(tr.tau_r * tr.w_r) <= 0.0
+    assert np.max(tr.tau_l * tr.w_l) <= 0.0
+    K_r, K_l = -tr.tau_r / tr.w_r, -tr.tau_l / tr.w_l
+    assert K_r.min() >= 0.0 and K_l.min() >= 0.0
+    assert np.max(np.abs(np.concatenate([tr.tau_r, tr.tau_l]))) <= PARAMS.tau_max
+
+
+def test_active_plan_respects_torque_limit_on_fine_grid():
+    plan = plan_trajectory(START, BoundaryState(2.0, 3.0, 0.0, 1.0), F=6.0, slope=FlatSlope(),
+                           params=PARAMS, mode=PlanMode.ACTIVE)
+    tr = plan.sample(np.linspace(0.0, plan.tf, 2001))
+    assert np.max(np.abs(np.concatenate([tr.tau_r, tr.tau_l]))) <= PARAMS.tau_max
+    assert plan.margin >= 0.0
+
+
+@pytest.mark.parametrize("objective", list(Objective))
+def test_objectives_give_feasible_plans(objective):
+    plan = plan_trajectory(START, GOAL, F=10.0, slope=FlatSlope(), params=PARAMS,
+                           mode=PlanMode.ACTIVE, settings=PlannerSettings(objective=objective))
+    assert plan.margin >= 0.0 and math.isfinite(plan.cost)
+
+
+def test_minimum_time_is_faster_than_walking_speed():
+    kw = dict(F=10.0, slope=FlatSlope(), params=PARAMS, mode=PlanMode.ACTIVE)
+    slow = plan_trajectory(START, GOAL, **kw)
+    fast = plan_trajectory(START, GOAL, settings=PlannerSettings(objective=Objective.MINIMUM_TIME), **kw)
+    assert fast.tf < slow.tf - 0.5
+
+
+def test_warm_start_needs_fewer_iterations():
+    kw = dict(F=10.0, slope=FlatSlope(), params=PARAMS, mode=PlanMode.PASSIVE)
+    first = plan_trajectory(START, GOAL, **kw)
+    tr = first.sample(0.1)
+    moved = BoundaryState(float(tr.x[0]), float(tr.y[0]), float(tr.theta[0]),
+                          float(tr.v[0]), float(tr.omega[0]))
+    cold = plan_trajectory(moved, GOAL, **kw)
+    warm = plan_trajectory(moved, GOAL, warm_start=(first, 0.1), **kw)
+    assert warm.iterations < cold.iterations
+    assert_allclose(warm.tf, first.tf - 0.1, atol=0.05)
+
+
+@pytest.mark.parametrize("goal", [
+    BoundaryState(0.0, -3.0, math.pi / 2, 1.0),    # behind, at the walker's own heading
+    BoundaryState(0.2, 0.3, 0.0, 1.0),             # too close to turn there
+])
+def test_unreachable_goal_raises(goal):
+    with pytest.raises(PlanningError, match="no feasible plan"):
+        plan_trajectory(START, goal, F=10.0, slope=FlatSlope(), params=PARAMS,
+                        mode=PlanMode.ACTIVE)
+
+
+def test_bad_measurement_raises():
+    with pytest.raises(PlanningError, match="non-finite"):
+        plan_trajectory(BoundaryState(math.nan, 0.0, 0.0, 1.0), GOAL, F=10.0,
+                        slope=FlatSlope(), params=PARAMS)
+    with pytest.raises(PlanningError, match="too low"):
+        plan_trajectory(BoundaryState(0.0, 0.0, 0.0, 0.0), GOAL, F=10.0,
+                        slope=FlatSlope(), params=PARAMS)
+
+
+def test_settings_validation_gathers_problems():
+    with pytest.raises(ParameterError) as err:
+        PlannerSettings(n_modes=-1, n_grid=3, K_max=0.0).validate()
+    assert len(err.value.problems) >= 3
+    assert isinstance(err.value, ValueError)
