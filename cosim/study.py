@@ -1,0 +1,1027 @@
+"""Parameter studies: a TOML study file expanded into runs, executed on Dask.
+
+A *study* is plain data read from TOML (:func:`read_study`): a base system (a named
+scenario or an SSP file), fixed parameter values, and *axes*. Each axis is a list of
+values, a range (grid) or seeded random samples over one ``comp.var`` parameter, over
+several linked parameters, or over ``--replace`` FMUs of one component. The runs are the
+Cartesian product of the axes, followed by any explicit ``[[cases]]``
+(:func:`expand_runs`).
+
+Every run is named by a hash of its inputs (:func:`RunSpec.name`): the system's and
+every replacing FMU's content hashes, the parameter values, stop time, step and
+algorithm. Its recording goes to ``DIR/runs/<name>.mcap`` and its row (parameters,
+status, error, metrics) to ``DIR/runs/<name>.json``; a run whose row exists is done and is
+skipped the next time (:func:`run_study`). ``DIR/results.csv`` (and ``results.parquet``
+when pyarrow is installed) is rewritten from the rows of all the study's runs, in the
+order of the expansion. A run that fails is a row with ``status = "failed"`` and its error.
+
+Runs execute on a Dask cluster: by default a ``distributed.LocalCluster`` of worker
+processes with one thread and one BLAS thread each; with ``scheduler=ADDRESS`` an existing
+cluster, whose workers must have walkassist installed and see the same file system.
+
+The command ``walkassist sweep STUDY.toml [--out DIR] [--workers N] [--scheduler ADDR]``
+is :func:`main`. The study file format is described in ``docs/studies.md``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import csv
+import hashlib
+import itertools
+import json
+import math
+import os
+import sys
+import time
+import tomllib
+import traceback
+import uuid
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Callable, Iterable, Mapping, Sequence
+
+from ..errors import ConfigurationError, WalkassistError
+
+__all__ = [
+    "Axis",
+    "Case",
+    "Study",
+    "RunSpec",
+    "RunStatus",
+    "StudyResult",
+    "read_study",
+    "expand_runs",
+    "run_study",
+    "execute_run",
+    "file_sha256",
+    "BLAS_ENV",
+    "add_arguments",
+    "main",
+]
+
+#: Environment that pins numerical libraries to one thread in every worker process.
+BLAS_ENV: dict[str, str] = {
+    "OPENBLAS_NUM_THREADS": "1",
+    "OMP_NUM_THREADS": "1",
+    "MKL_NUM_THREADS": "1",
+}
+
+#: Version of the row format and of the run-hash recipe; part of every run's hash.
+_RECIPE = 1
+
+_ALGORITHMS = ("gauss-seidel", "jacobi")
+
+
+class RunStatus:
+    """Values of the ``status`` column."""
+
+    OK = "ok"
+    FAILED = "failed"
+
+
+# --------------------------------------------------------------------------------------
+# Study: plain data
+# --------------------------------------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class Axis:
+    """One dimension of a study.
+
+    Attributes
+    ----------
+    name : str
+        Column label, e.g. ``"human.f_m"`` or ``"replace.human"``.
+    variables : tuple of str
+        The ``comp.var`` parameters this axis sets (linked: all at once), or empty for a
+        replace axis.
+    replace : str or None
+        The component whose FMU this axis swaps (``--replace comp=PATH``).
+    values : tuple of tuple
+        One tuple per point of the axis: parameter values aligned with ``variables``;
+        for a replace axis ``(fmu_path, parameters, rename)``: the absolute FMU path,
+        the parameter values that go with that FMU (tuple of (``comp.var``, value)) and
+        the renaming of other axes' variables for it (tuple of (old, new)), e.g.
+        ``("human.f_m", "human.F_max")`` when that human model calls the user's
+        strength ``F_max``.
+    """
+
+    name: str
+    variables: tuple[str, ...]
+    replace: str | None
+    values: tuple[tuple[Any, ...], ...]
+
+    def assignments(self) -> list[_Point]:
+        """The points of the axis as (parameters, replacements, renames, label)."""
+        out = []
+        for point in self.values:
+            if self.replace is not None:
+                path, params, rename = point
+                out.append(_Point(dict(params), {self.replace: path}, dict(rename),
+                                  [(self.name, Path(path).name)]))
+            else:
+                params = dict(zip(self.variables, point))
+                labels = ([(self.name, point[0])] if len(point) == 1
+                          else list(params.items()))
+                out.append(_Point(params, {}, {}, labels))
+        return out
+
+
+@dataclass(frozen=True)
+class _Point:
+    parameters: dict[str, Any]
+    replace: dict[str, str]
+    rename: dict[str, str]
+    labels: list[tuple[str, Any]]
+
+
+@dataclass(frozen=True)
+class Case:
+    """An explicit extra run: parameter values and replacements on top of the base."""
+
+    parameters: tuple[tuple[str, Any], ...] = ()
+    replace: tuple[tuple[str, str], ...] = ()
+
+
+@dataclass(frozen=True)
+class Study:
+    """A parameter study, as read from its TOML file.
+
+    Attributes
+    ----------
+    name : str
+    path : str
+        The study file.
+    scenario : str or None
+        Named scenario the runs start from (``walkassist scenarios``), or
+    system : str or None
+        path of an SSP system (``.ssp`` archive, ``.ssd`` file or unpacked folder).
+    stop_time : float or None
+        Simulated time of each run [s]; None: the system's default.
+    step_size : float or None
+        Communication step [s]; None: the system's default.
+    algorithm : str or None
+        ``"gauss-seidel"`` or ``"jacobi"``; None: the master's default.
+    parameters : tuple of (str, object)
+        Values set in every run, by ``comp.var``.
+    replace : tuple of (str, str)
+        FMUs replaced in every run, by component.
+    axes : tuple of Axis
+    cases : tuple of Case
+    """
+
+    name: str
+    path: str
+    scenario: str | None = None
+    system: str | None = None
+    stop_time: float | None = None
+    step_size: float | None = None
+    algorithm: str | None = None
+    parameters: tuple[tuple[str, Any], ...] = ()
+    replace: tuple[tuple[str, str], ...] = ()
+    axes: tuple[Axis, ...] = ()
+    cases: tuple[Case, ...] = ()
+
+
+@dataclass(frozen=True)
+class RunSpec:
+    """Everything one run needs, and nothing else: its hash is its name.
+
+    Attributes
+    ----------
+    study : str
+        Name of the study (not part of the hash).
+    index : int
+        Position in the expansion (not part of the hash).
+    scenario, system : str or None
+        The base (see :class:`Study`); ``system`` is an absolute path.
+    system_sha256 : str
+        Content hash of the base system (file or folder; for a scenario, the master's
+        resolved system and FMUs).
+    stop_time, step_size : float or None
+        [s]
+    algorithm : str or None
+    parameters : tuple of (str, object)
+        Every parameter value of the run (study-wide and axes), sorted by name.
+    replace : tuple of (str, str, str)
+        (component, absolute FMU path, FMU SHA-256), sorted by component.
+    labels : tuple of (str, object)
+        The axis values of this run by column name (replace axes: the FMU's file name).
+    """
+
+    study: str
+    index: int
+    scenario: str | None
+    system: str | None
+    system_sha256: str
+    stop_time: float | None
+    step_size: float | None
+    algorithm: str | None
+    parameters: tuple[tuple[str, Any], ...]
+    replace: tuple[tuple[str, str, str], ...]
+    labels: tuple[tuple[str, Any], ...] = field(default=())
+
+    def hash_inputs(self) -> dict[str, Any]:
+        """The inputs that identify the run (file contents by hash, not by path)."""
+        return {
+            "recipe": _RECIPE,
+            "scenario": self.scenario,
+            "system_sha256": self.system_sha256,
+            "stop_time": self.stop_time,
+            "step_size": self.step_size,
+            "algorithm": self.algorithm,
+            "parameters": [[k, _canonical(v)] for k, v in self.parameters],
+            "replace": [[comp, sha] for comp, _path, sha in self.replace],
+        }
+
+    @property
+    def name(self) -> str:
+        """``run-`` and the first 16 hex digits of the SHA-256 of :meth:`hash_inputs`."""
+        text = json.dumps(self.hash_inputs(), sort_keys=True, separators=(",", ":"))
+        return "run-" + hashlib.sha256(text.encode()).hexdigest()[:16]
+
+
+def _canonical(value: Any) -> Any:
+    """A JSON-stable form: floats that are whole stay distinct from ints on purpose."""
+    if isinstance(value, float) and not math.isfinite(value):
+        return repr(value)
+    return value
+
+
+# --------------------------------------------------------------------------------------
+# Reading a study file
+# --------------------------------------------------------------------------------------
+
+_STUDY_KEYS = {"name", "scenario", "system", "stop_time", "step_size", "algorithm",
+               "fmu_dir"}
+_AXIS_KEYS = {"name", "variable", "variables", "replace", "values", "range", "random",
+              "fmus"}
+
+
+def read_study(path: str | os.PathLike) -> Study:
+    """Read and validate a study file.
+
+    Parameters
+    ----------
+    path : path-like
+        The TOML file (format in ``docs/studies.md``). Relative paths inside it (system,
+        ``fmu_dir``, FMUs) are taken relative to the file's folder.
+
+    Returns
+    -------
+    Study
+
+    Raises
+    ------
+    ConfigurationError
+        The file is missing or not TOML, or has problems; all problems are listed.
+    """
+    path = Path(path)
+    try:
+        data = tomllib.loads(path.read_text(encoding="utf-8"))
+    except FileNotFoundError as err:
+        raise ConfigurationError("study file not found", path=str(path)) from err
+    except (OSError, UnicodeDecodeError, tomllib.TOMLDecodeError) as err:
+        raise ConfigurationError(f"cannot read study file: {err}", path=str(path)) from err
+
+    problems: list[str] = []
+    base = path.resolve().parent
+    head = data.get("study", {})
+    if not isinstance(head, dict):
+        problems.append("[study] must be a table")
+        head = {}
+    for key in sorted(set(head) - _STUDY_KEYS):
+        problems.append(f"[study]: unknown key {key!r}")
+    for key in sorted(set(data) - {"study", "parameters", "replace", "axes", "cases"}):
+        problems.append(f"unknown table {key!r}")
+
+    scenario = head.get("scenario")
+    system = head.get("system")
+    if (scenario is None) == (system is None):
+        problems.append("[study] needs exactly one of 'scenario' or 'system'")
+    if system is not None:
+        system_path = (base / str(system)).resolve()
+        if not system_path.exists():
+            problems.append(f"system {str(system)!r} not found ({system_path})")
+        system = str(system_path)
+    if scenario is not None and not isinstance(scenario, str):
+        problems.append("'scenario' must be a string")
+
+    fmu_dir = base / str(head.get("fmu_dir", "."))
+
+    def fmu_path(name: Any, where: str) -> str:
+        if not isinstance(name, str):
+            problems.append(f"{where}: FMU must be a path string, got {name!r}")
+            return str(name)
+        p = Path(name)
+        if not p.is_absolute():
+            candidates = [fmu_dir / p, base / p]
+            p = next((c for c in candidates if c.exists()), candidates[0])
+        if not p.exists():
+            problems.append(f"{where}: FMU {name!r} not found ({p})")
+        return str(p.resolve())
+
+    stop_time = _number(head.get("stop_time"), "stop_time", problems, positive=True)
+    step_size = _number(head.get("step_size"), "step_size", problems, positive=True)
+    algorithm = head.get("algorithm")
+    if algorithm is not None and algorithm not in _ALGORITHMS:
+        problems.append(f"algorithm must be one of {', '.join(_ALGORITHMS)}, got {algorithm!r}")
+
+    parameters = data.get("parameters", {})
+    if not isinstance(parameters, dict):
+        problems.append("[parameters] must be a table of \"comp.var\" = value")
+        parameters = {}
+    for key, value in parameters.items():
+        _check_variable(key, "[parameters]", problems)
+        _check_value(value, f"[parameters] {key}", problems)
+
+    replace_tab = data.get("replace", {})
+    if not isinstance(replace_tab, dict):
+        problems.append("[replace] must be a table of component = \"path.fmu\"")
+        replace_tab = {}
+    replace = tuple(sorted((comp, fmu_path(p, f"[replace] {comp}"))
+                           for comp, p in replace_tab.items()))
+
+    axes = []
+    raw_axes = data.get("axes", [])
+    if not isinstance(raw_axes, list):
+        problems.append("axes must be an array of tables ([[axes]])")
+        raw_axes = []
+    for i, raw in enumerate(raw_axes):
+        axis = _read_axis(raw, f"axes[{i}]", problems, fmu_path)
+        if axis is not None:
+            axes.append(axis)
+    names = [a.name for a in axes]
+    for dup in sorted({n for n in names if names.count(n) > 1}):
+        problems.append(f"axis {dup!r} appears more than once")
+
+    cases = []
+    raw_cases = data.get("cases", [])
+    if not isinstance(raw_cases, list):
+        problems.append("cases must be an array of tables ([[cases]])")
+        raw_cases = []
+    for i, raw in enumerate(raw_cases):
+        where = f"cases[{i}]"
+        if not isinstance(raw, dict) or set(raw) - {"parameters", "replace"}:
+            problems.append(f"{where}: a case has only 'parameters' and 'replace' tables")
+            continue
+        params = raw.get("parameters", {})
+        for key, value in params.items():
+            _check_variable(key, where, problems)
+            _check_value(value, f"{where} {key}", problems)
+        repl = {comp: fmu_path(p, f"{where} replace {comp}")
+                for comp, p in raw.get("replace", {}).items()}
+        cases.append(Case(tuple(sorted(params.items())), tuple(sorted(repl.items()))))
+
+    if problems:
+        raise ConfigurationError("invalid study", path=str(path), problems=problems)
+    return Study(
+        name=str(head.get("name", path.stem)),
+        path=str(path.resolve()),
+        scenario=scenario,
+        system=system,
+        stop_time=stop_time,
+        step_size=step_size,
+        algorithm=algorithm,
+        parameters=tuple(sorted(parameters.items())),
+        replace=replace,
+        axes=tuple(axes),
+        cases=tuple(cases),
+    )
+
+
+def _number(value, name, problems, *, positive=False):
+    if value is None:
+        return None
+    if isinstance(value, bool) or not isinstance(value, (int, float)) or (
+            positive and not value > 0):
+        problems.append(f"{name} must be a {'positive ' if positive else ''}number, "
+                        f"got {value!r}")
+        return None
+    return float(value)
+
+
+def _check_variable(name, where, problems) -> None:
+    if not isinstance(name, str) or name.count(".") < 1 or name.startswith(".") \
+            or name.endswith("."):
+        problems.append(f"{where}: {name!r} is not of the form comp.var")
+
+
+def _check_value(value, where, problems) -> None:
+    if isinstance(value, (dict, list)):
+        problems.append(f"{where}: a parameter value is a number, boolean or string, "
+                        f"got {value!r}")
+
+
+def _read_axis(raw, where, problems, fmu_path) -> Axis | None:
+    if not isinstance(raw, dict):
+        problems.append(f"{where}: must be a table")
+        return None
+    for key in sorted(set(raw) - _AXIS_KEYS):
+        problems.append(f"{where}: unknown key {key!r}")
+    kinds = [k for k in ("variable", "variables", "replace") if k in raw]
+    if len(kinds) != 1:
+        problems.append(f"{where}: needs exactly one of 'variable', 'variables', 'replace'")
+        return None
+    if "replace" in raw:
+        comp = raw["replace"]
+        fmus = raw.get("fmus")
+        if not isinstance(fmus, list) or not fmus:
+            problems.append(f"{where}: a replace axis needs a non-empty list 'fmus'")
+            return None
+        points = []
+        for j, entry in enumerate(fmus):
+            at = f"{where}.fmus[{j}]"
+            if isinstance(entry, str):
+                points.append((fmu_path(entry, at), (), ()))
+                continue
+            if not isinstance(entry, dict) or "fmu" not in entry or \
+                    set(entry) - {"fmu", "parameters", "rename"}:
+                problems.append(f"{at}: an FMU is a path or a table {{fmu, parameters, "
+                                f"rename}}")
+                continue
+            params = entry.get("parameters", {})
+            rename = entry.get("rename", {})
+            for key, value in params.items():
+                _check_variable(key, at, problems)
+                _check_value(value, f"{at} {key}", problems)
+            for old, new in rename.items():
+                _check_variable(old, f"{at} rename", problems)
+                if new != "":
+                    _check_variable(new, f"{at} rename", problems)
+            points.append((fmu_path(entry["fmu"], at), tuple(sorted(params.items())),
+                           tuple(sorted(rename.items()))))
+        return Axis(str(raw.get("name", f"replace.{comp}")), (), str(comp), tuple(points))
+
+    variables = [raw["variable"]] if "variable" in raw else raw["variables"]
+    if not isinstance(variables, list) or not variables:
+        problems.append(f"{where}: 'variables' must be a non-empty list")
+        return None
+    for v in variables:
+        _check_variable(v, where, problems)
+    sources = [k for k in ("values", "range", "random") if k in raw]
+    if len(sources) != 1:
+        problems.append(f"{where}: needs exactly one of 'values', 'range', 'random'")
+        return None
+    linked = "variables" in raw
+    name = str(raw.get("name", "+".join(map(str, variables))))
+    if "values" in raw:
+        values = raw["values"]
+        if not isinstance(values, list) or not values:
+            problems.append(f"{where}: 'values' must be a non-empty list")
+            return None
+        points = []
+        for value in values:
+            point = tuple(value) if linked and isinstance(value, list) else (value,)
+            if len(point) != len(variables):
+                problems.append(f"{where}: value {value!r} does not give one value for "
+                                f"each of {variables}")
+                continue
+            for v in point:
+                _check_value(v, where, problems)
+            points.append(point)
+        return Axis(name, tuple(variables), None, tuple(points))
+    if linked:
+        problems.append(f"{where}: linked 'variables' take explicit 'values' lists")
+        return None
+    if "range" in raw:
+        numbers = _range_values(raw["range"], where, problems)
+    else:
+        numbers = _random_values(raw["random"], where, problems)
+    if numbers is None:
+        return None
+    return Axis(name, tuple(variables), None, tuple((v,) for v in numbers))
+
+
+def _range_values(spec, where, problems) -> list[float] | None:
+    """``{start, stop, num}`` (inclusive linspace) or ``{start, stop, step}``."""
+    if not isinstance(spec, dict) or not {"start", "stop"} <= set(spec) \
+            or len({"num", "step"} & set(spec)) != 1 or set(spec) - {"start", "stop", "num", "step"}:
+        problems.append(f"{where}: range is {{start, stop, num}} or {{start, stop, step}}")
+        return None
+    start, stop = spec["start"], spec["stop"]
+    if not all(isinstance(x, (int, float)) and not isinstance(x, bool) for x in (start, stop)):
+        problems.append(f"{where}: range start and stop must be numbers")
+        return None
+    if "num" in spec:
+        num = spec["num"]
+        if not isinstance(num, int) or isinstance(num, bool) or num < 1:
+            problems.append(f"{where}: range num must be a positive integer")
+            return None
+        if num == 1:
+            return [float(start)]
+        return [float(start + (stop - start) * i / (num - 1)) for i in range(num)]
+    step = spec["step"]
+    if not isinstance(step, (int, float)) or isinstance(step, bool) or step == 0 or \
+            (stop - start) / step < 0:
+        problems.append(f"{where}: range step must be a non-zero number towards stop")
+        return None
+    count = int(math.floor((stop - start) / step + 1e-9)) + 1
+    return [float(start + i * step) for i in range(count)]
+
+
+def _random_values(spec, where, problems) -> list[float] | None:
+    """``{samples, seed, low, high}`` (uniform) or ``{samples, seed, mean, std}`` (normal)."""
+    keys = set(spec) if isinstance(spec, dict) else set()
+    uniform, normal = {"low", "high"} <= keys, {"mean", "std"} <= keys
+    if not {"samples", "seed"} <= keys or uniform == normal or \
+            keys - {"samples", "seed", "low", "high", "mean", "std"}:
+        problems.append(f"{where}: random is {{samples, seed, low, high}} or "
+                        f"{{samples, seed, mean, std}}")
+        return None
+    samples, seed = spec["samples"], spec["seed"]
+    if not isinstance(samples, int) or samples < 1 or not isinstance(seed, int):
+        problems.append(f"{where}: random samples must be a positive integer, seed an integer")
+        return None
+    import numpy as np
+
+    rng = np.random.default_rng(seed)
+    if uniform:
+        if not spec["high"] >= spec["low"]:
+            problems.append(f"{where}: random high must be >= low")
+            return None
+        draws = rng.uniform(spec["low"], spec["high"], samples)
+    else:
+        if not spec["std"] >= 0:
+            problems.append(f"{where}: random std must be >= 0")
+            return None
+        draws = rng.normal(spec["mean"], spec["std"], samples)
+    return [float(x) for x in draws]
+
+
+# --------------------------------------------------------------------------------------
+# Expansion
+# --------------------------------------------------------------------------------------
+
+
+def file_sha256(path: str | os.PathLike) -> str:
+    """SHA-256 (hex) of a file, or of a folder's files (relative names and contents)."""
+    path = Path(path)
+    digest = hashlib.sha256()
+    if path.is_dir():
+        for item in sorted(p for p in path.rglob("*") if p.is_file()):
+            digest.update(item.relative_to(path).as_posix().encode() + b"\0")
+            digest.update(bytes.fromhex(file_sha256(item)))
+        return digest.hexdigest()
+    with open(path, "rb") as f:
+        for block in iter(lambda: f.read(1 << 20), b""):
+            digest.update(block)
+    return digest.hexdigest()
+
+
+def expand_runs(study: Study, *, system_sha256: str | None = None) -> list[RunSpec]:
+    """The runs of a study: the Cartesian product of its axes, then its cases.
+
+    Parameters
+    ----------
+    study : Study
+    system_sha256 : str, optional
+        Content hash of the base system; default: computed from ``study.system`` or,
+        for a scenario, from the master's resolution of it (:func:`_scenario_sha256`).
+
+    Returns
+    -------
+    list of RunSpec
+        In a fixed order: the first axis varies slowest. A study without axes or cases
+        has one run, the base.
+    """
+    if system_sha256 is None:
+        system_sha256 = (file_sha256(study.system) if study.system is not None
+                         else _scenario_sha256(study.scenario))
+    fmu_hashes: dict[str, str] = {}
+
+    def sha(p: str) -> str:
+        if p not in fmu_hashes:
+            fmu_hashes[p] = file_sha256(p)
+        return fmu_hashes[p]
+
+    def spec(index, params, repl, labels, rename=None) -> RunSpec:
+        merged = dict(study.parameters)
+        merged.update(params)
+        for old, new in (rename or {}).items():
+            if old in merged:
+                value = merged.pop(old)
+                if new:  # renamed to "": that FMU has no such parameter, drop it
+                    merged[new] = value
+        replace = dict(study.replace)
+        replace.update(repl)
+        return RunSpec(
+            study=study.name, index=index, scenario=study.scenario, system=study.system,
+            system_sha256=system_sha256, stop_time=study.stop_time,
+            step_size=study.step_size, algorithm=study.algorithm,
+            parameters=tuple(sorted(merged.items())),
+            replace=tuple((c, p, sha(p)) for c, p in sorted(replace.items())),
+            labels=tuple(labels))
+
+    runs: list[RunSpec] = []
+    points = [axis.assignments() for axis in study.axes]
+    for combo in itertools.product(*points):
+        params: dict[str, Any] = {}
+        repl: dict[str, str] = {}
+        rename: dict[str, str] = {}
+        labels: list[tuple[str, Any]] = []
+        for point in combo:
+            params.update(point.parameters)
+            repl.update(point.replace)
+            rename.update(point.rename)
+            labels.extend(point.labels)
+        runs.append(spec(len(runs), params, repl, labels, rename))
+    if not study.axes and study.cases:
+        runs.clear()
+    for case in study.cases:
+        labels = list(case.parameters) + [(f"replace.{c}", Path(p).name)
+                                          for c, p in case.replace]
+        runs.append(spec(len(runs), dict(case.parameters), dict(case.replace), labels))
+    return runs
+
+
+# The three places where a study meets the master and the analysis.
+
+
+def _scenario_sha256(scenario: str) -> str:
+    """Content hash of a named scenario as the master resolves it."""
+    raise NotImplementedError("scenario hashing: waiting for the master's API")
+
+
+def _simulate(spec: RunSpec, mcap_path: str) -> None:
+    """One run through the master, recorded to ``mcap_path``."""
+    raise NotImplementedError("waiting for the master's API")
+
+
+def _metrics(mcap_path: str) -> dict[str, Any]:
+    """The analysis metrics of a recorded run (flat dict of scalars)."""
+    from ..analysis.metrics import compute_metrics
+    from ..analysis.recording import load_run
+
+    return compute_metrics(load_run(mcap_path))
+
+
+# --------------------------------------------------------------------------------------
+# One run (on a worker)
+# --------------------------------------------------------------------------------------
+
+
+def execute_run(spec: RunSpec, runs_dir: str) -> dict[str, Any]:
+    """Run one simulation, record it to MCAP, compute its metrics; never raises.
+
+    Meant to run on a Dask worker. The recording goes to ``runs_dir/<name>.mcap``.
+
+    Parameters
+    ----------
+    spec : RunSpec
+    runs_dir : str
+        Folder of the recordings (absolute; shared with the client).
+
+    Returns
+    -------
+    dict
+        The run's row: ``run``, ``status`` (:class:`RunStatus`), ``error`` (one line, ""
+        when ok), the labels of its axes, the metrics, ``wall_time_s`` [s] and ``mcap``;
+        ``traceback`` only for errors that are not a :class:`WalkassistError` (bugs).
+    """
+    name = spec.name
+    mcap = Path(runs_dir) / f"{name}.mcap"
+    row: dict[str, Any] = {"run": name, "status": RunStatus.OK, "error": ""}
+    row.update(spec.labels)
+    row["inputs"] = {
+        "scenario": spec.scenario, "system": spec.system,
+        "system_sha256": spec.system_sha256, "stop_time": spec.stop_time,
+        "step_size": spec.step_size, "algorithm": spec.algorithm,
+        "parameters": {k: _canonical(v) for k, v in spec.parameters},
+        "replace": {c: {"path": p, "sha256": h} for c, p, h in spec.replace},
+    }
+    start = time.perf_counter()
+    try:
+        mcap.parent.mkdir(parents=True, exist_ok=True)
+        partial = mcap.with_suffix(".mcap.part")
+        try:
+            _simulate(spec, str(partial))
+        finally:
+            if partial.exists():
+                os.replace(partial, mcap)
+        row.update(_metrics(str(mcap)))
+    except WalkassistError as err:
+        row.update(status=RunStatus.FAILED, error=_one_line(err))
+    except Exception as err:  # a bug in a model or the master: keep it in the row
+        row.update(status=RunStatus.FAILED, error=_one_line(err),
+                   traceback=traceback.format_exc())
+    row["wall_time_s"] = time.perf_counter() - start
+    row["mcap"] = str(mcap) if mcap.exists() else ""
+    return row
+
+
+def _one_line(err: BaseException) -> str:
+    text = " | ".join(line.strip() for line in str(err).splitlines() if line.strip())
+    return f"{type(err).__name__}: {text}"
+
+
+# --------------------------------------------------------------------------------------
+# The study on a cluster
+# --------------------------------------------------------------------------------------
+
+
+@dataclass
+class StudyResult:
+    """What a call of :func:`run_study` did.
+
+    Attributes
+    ----------
+    study : Study
+    out_dir : str
+    rows : list of dict
+        One row per run of the study, in expansion order (as in ``results.csv``).
+    executed : list of str
+        Names of the runs executed by this call.
+    skipped : list of str
+        Names of the runs found done and not executed again.
+    results_csv : str
+    results_parquet : str or None
+        None when pyarrow is not installed.
+    """
+
+    study: Study
+    out_dir: str
+    rows: list[dict[str, Any]]
+    executed: list[str]
+    skipped: list[str]
+    results_csv: str
+    results_parquet: str | None
+
+    @property
+    def failed(self) -> list[dict[str, Any]]:
+        """Rows of the runs that failed (now or before)."""
+        return [r for r in self.rows if r.get("status") != RunStatus.OK]
+
+    def to_pandas(self):
+        """The rows as a ``pandas.DataFrame`` (needs pandas)."""
+        import pandas as pd
+
+        return pd.DataFrame(self.rows)
+
+
+def run_study(study: Study, out_dir: str | os.PathLike, *, workers: int = 2,
+              scheduler: str | None = None, retry_failed: bool = False,
+              progress: bool | None = None, runs: Sequence[RunSpec] | None = None
+              ) -> StudyResult:
+    """Execute the runs of a study that are not done yet, and write the results table.
+
+    Parameters
+    ----------
+    study : Study
+    out_dir : path-like
+        Output folder: ``runs/<name>.mcap``, ``runs/<name>.json``, ``results.csv``,
+        ``results.parquet`` (if pyarrow is present) and ``study.toml`` (a copy).
+    workers : int, default 2
+        Worker processes of the local cluster (ignored with ``scheduler``).
+    scheduler : str, optional
+        Address of an existing Dask scheduler, e.g. ``"tcp://10.0.0.5:8786"``.
+    retry_failed : bool, default False
+        Execute again the runs whose row says they failed.
+    progress : bool, optional
+        Draw a progress bar on stderr; default: when stderr is a terminal, else one line
+        per finished run.
+    runs : sequence of RunSpec, optional
+        The expansion, if already computed (default :func:`expand_runs`).
+
+    Returns
+    -------
+    StudyResult
+    """
+    out = Path(out_dir).resolve()
+    runs_dir = out / "runs"
+    runs_dir.mkdir(parents=True, exist_ok=True)
+    if Path(study.path).is_file():
+        (out / "study.toml").write_bytes(Path(study.path).read_bytes())
+    specs = list(expand_runs(study) if runs is None else runs)
+
+    rows: dict[str, dict[str, Any]] = {}
+    todo: list[RunSpec] = []
+    skipped: list[str] = []
+    for spec in specs:
+        if spec.name in rows:
+            continue  # two points of the study are the same run
+        row = _read_row(runs_dir / f"{spec.name}.json")
+        if row is not None and (row.get("status") == RunStatus.OK or not retry_failed):
+            row.update(spec.labels)
+            rows[spec.name] = row
+            skipped.append(spec.name)
+        else:
+            rows[spec.name] = {}
+            todo.append(spec)
+
+    bar = _Progress(len(todo), len(skipped), enabled=progress)
+    executed: list[str] = []
+    try:
+        if todo:
+            for spec, row, persist in _dispatch(todo, str(runs_dir), workers, scheduler):
+                rows[spec.name] = row
+                if persist:
+                    _write_json(runs_dir / f"{spec.name}.json", row)
+                executed.append(spec.name)
+                bar.update(row)
+    finally:
+        bar.close()
+        ordered = [dict(rows[s.name], run=s.name) for s in _unique(specs) if rows[s.name]]
+        label_order = list(dict.fromkeys(k for s in specs for k, _ in s.labels))
+        csv_path, parquet_path = _write_table(out, ordered, label_order)
+    return StudyResult(study, str(out), ordered, executed, skipped, csv_path, parquet_path)
+
+
+def _unique(specs: Iterable[RunSpec]) -> list[RunSpec]:
+    seen, out = set(), []
+    for s in specs:
+        if s.name not in seen:
+            seen.add(s.name)
+            out.append(s)
+    return out
+
+
+def _dispatch(todo: list[RunSpec], runs_dir: str, workers: int, scheduler: str | None):
+    """Yield (spec, row, persist) as runs finish on the cluster."""
+    import dask
+    from distributed import Client, LocalCluster, as_completed
+
+    token = uuid.uuid4().hex[:8]
+    with dask.config.set({"distributed.nanny.pre-spawn-environ": dict(BLAS_ENV),
+                          "distributed.worker.daemon": False}):
+        if scheduler is None:
+            if workers < 1:
+                raise ConfigurationError(f"--workers must be at least 1, got {workers}")
+            saved = {k: os.environ.get(k) for k in BLAS_ENV}
+            os.environ.update(BLAS_ENV)  # inherited by the spawned worker processes
+            try:
+                cluster = LocalCluster(n_workers=workers, threads_per_worker=1,
+                                       processes=True, dashboard_address=None,
+                                       host="127.0.0.1", env=dict(BLAS_ENV))
+            finally:
+                for k, v in saved.items():
+                    if v is None:
+                        os.environ.pop(k, None)
+                    else:
+                        os.environ[k] = v
+        else:
+            cluster = None
+        try:
+            try:
+                client = Client(cluster if cluster is not None else scheduler,
+                                timeout="20s")
+            except (OSError, TimeoutError) as err:
+                raise ConfigurationError(
+                    f"cannot reach the Dask scheduler at {scheduler}: {err}") from err
+            with client:
+                futures = {}
+                for spec in todo:
+                    fut = client.submit(execute_run, spec, runs_dir, pure=False,
+                                        key=f"walkassist-{spec.name}-{token}")
+                    futures[fut] = spec
+                for fut in as_completed(futures):
+                    spec = futures[fut]
+                    try:
+                        row = fut.result()
+                        persist = True
+                    except Exception as err:  # the worker died or the cluster failed
+                        row = {"run": spec.name, "status": RunStatus.FAILED,
+                               "error": _one_line(err), **dict(spec.labels)}
+                        persist = False  # not the run's fault: try it again next time
+                    yield spec, row, persist
+        finally:
+            if cluster is not None:
+                cluster.close()
+
+
+def _read_row(path: Path) -> dict[str, Any] | None:
+    try:
+        return json.loads(path.read_text(encoding="utf-8"))
+    except (OSError, ValueError):
+        return None
+
+
+def _write_json(path: Path, row: Mapping[str, Any]) -> None:
+    tmp = path.with_suffix(".json.tmp")
+    tmp.write_text(json.dumps(row, indent=1, default=str), encoding="utf-8")
+    os.replace(tmp, path)
+
+
+#: Keys of a row that stay in its JSON file and out of the table.
+_JSON_ONLY = ("traceback", "inputs")
+
+
+def _columns(rows: Sequence[Mapping[str, Any]], labels: Sequence[str]) -> list[str]:
+    """run, status, error, the axis columns in axis order, metrics, wall time, mcap."""
+    first = ["run", "status", "error", *labels]
+    last = ["wall_time_s", "mcap"]
+    seen: list[str] = []
+    for row in rows:
+        for key in row:
+            if key not in seen and key not in first and key not in last \
+                    and key not in _JSON_ONLY:
+                seen.append(key)
+    return first + seen + last
+
+
+def _write_table(out: Path, rows: list[dict[str, Any]],
+                 labels: Sequence[str]) -> tuple[str, str | None]:
+    columns = _columns(rows, labels)
+    csv_path = out / "results.csv"
+    tmp = csv_path.with_suffix(".csv.tmp")
+    with open(tmp, "w", newline="", encoding="utf-8") as f:
+        writer = csv.DictWriter(f, fieldnames=columns, extrasaction="ignore")
+        writer.writeheader()
+        for row in rows:
+            writer.writerow({k: _cell(row.get(k)) for k in columns})
+    os.replace(tmp, csv_path)
+    try:
+        import pyarrow as pa
+        import pyarrow.parquet as pq
+    except ImportError:
+        return str(csv_path), None
+    table = pa.Table.from_pylist([{k: _parquet_cell(row.get(k)) for k in columns}
+                                  for row in rows])
+    parquet_path = out / "results.parquet"
+    pq.write_table(table, parquet_path)
+    return str(csv_path), str(parquet_path)
+
+
+def _cell(value: Any) -> Any:
+    if value is None:
+        return ""
+    if isinstance(value, (list, dict)):
+        return json.dumps(value)
+    return value
+
+
+def _parquet_cell(value: Any) -> Any:
+    if isinstance(value, (list, dict)):
+        return json.dumps(value)
+    return value
+
+
+class _Progress:
+    """Runs done and failed on stderr: a redrawn bar on a terminal, else a line per run."""
+
+    def __init__(self, total: int, skipped: int, *, enabled: bool | None) -> None:
+        self.total, self.done, self.failed = total, 0, 0
+        self.tty = sys.stderr.isatty() if enabled is None else bool(enabled)
+        self.start = time.perf_counter()
+        print(f"walkassist sweep: {total} runs to do, {skipped} already done",
+              file=sys.stderr, flush=True)
+
+    def update(self, row: Mapping[str, Any]) -> None:
+        self.done += 1
+        self.failed += row.get("status") != RunStatus.OK
+        width = 30
+        filled = int(width * self.done / max(self.total, 1))
+        text = (f"[{'#' * filled}{'.' * (width - filled)}] {self.done}/{self.total} done, "
+                f"{self.failed} failed, {time.perf_counter() - self.start:.0f} s")
+        if self.tty:
+            print("\r" + text, end="", file=sys.stderr, flush=True)
+        else:
+            status = row.get("status")
+            print(f"{text}  {row.get('run')} {status}"
+                  + (f": {row.get('error')}" if status != RunStatus.OK else ""),
+                  file=sys.stderr, flush=True)
+
+    def close(self) -> None:
+        if self.tty and self.total:
+            print(file=sys.stderr, flush=True)
+            self.total = 0
+
+
+# --------------------------------------------------------------------------------------
+# Command line
+# --------------------------------------------------------------------------------------
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    """Arguments of ``walkassist sweep``."""
+    parser.add_argument("study", help="study file (TOML, see docs/studies.md)")
+    parser.add_argument("--out", metavar="DIR",
+                        help="output folder (default: runs/<study name>)")
+    parser.add_argument("--workers", type=int, default=2, metavar="N",
+                        help="worker processes of the local Dask cluster (default 2)")
+    parser.add_argument("--scheduler", metavar="ADDRESS",
+                        help="use the existing Dask cluster at ADDRESS instead")
+    parser.add_argument("--retry-failed", action="store_true",
+                        help="execute again the runs that failed before")
+    parser.add_argument("--list", action="store_true",
+                        help="print the runs of the study and exit")
+
+
+def main(args: argparse.Namespace) -> int:
+    """``walkassist sweep``: 0 when every run of the study has a row (failed runs too)."""
+    study = read_study(args.study)
+    specs = expand_runs(study)
+    if args.list:
+        for spec in specs:
+            labels = ", ".join(f"{k}={v}" for k, v in spec.labels)
+            print(f"{spec.name}  {labels}")
+        return 0
+    out = args.out or os.path.join("runs", study.name)
+    result = run_study(study, out, workers=args.workers, scheduler=args.scheduler,
+                       retry_failed=args.retry_failed, runs=specs)
+    n_failed = len(result.failed)
+    print(f"{len(result.rows)} runs ({len(result.executed)} executed, "
+          f"{len(result.skipped)} already done), {len(result.rows) - n_failed} ok, "
+          f"{n_failed} failed: {result.results_csv}")
+    return 0
