@@ -1,0 +1,238 @@
+"""Scalar metrics of a recorded run, as one flat dict.
+
+Conventions, so that every number can be checked by hand:
+
+- The walker's samples ``t_0 .. t_n`` cut the run into intervals ``[t_k, t_k+1)``.
+  Everything that happens over an interval is attributed to its left sample: the
+  controller's outputs at ``t_k`` (mode, gains) are what the walker uses during the
+  interval (zero-order hold), and time-weighted statistics use the value at ``t_k``.
+- The goal is reached at the first sample where the controller reports ``mode`` 4
+  (done) or ``done`` true; statistics "before the goal" use the intervals that start
+  before that time (the whole run if the goal is never reached).
+- Distance is the length of the polygon through the logged positions (x, y, z).
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Any
+
+import numpy as np
+
+from .recording import Run
+
+__all__ = ["MODE_NAMES", "compute_metrics", "mode_intervals", "wrap_angle"]
+
+#: Controller mode codes (docs/architecture.md) and their names in metric keys.
+MODE_NAMES = {0: "passive", 1: "passive_free_heading", 2: "active", 3: "fallback", 4: "done"}
+
+_NAN = math.nan
+
+
+def wrap_angle(angle):
+    """Angle wrapped to [-pi, pi) [rad]."""
+    return (np.asarray(angle, dtype=float) + math.pi) % (2.0 * math.pi) - math.pi
+
+
+def _goal_time(run: Run) -> float:
+    """First time [s] the controller reports done, NaN if never."""
+    if "controller" not in run.components:
+        return _NAN
+    t = run.time("controller")
+    done = np.zeros(t.shape, dtype=bool)
+    if "controller.mode" in run:
+        done |= np.round(run["controller.mode"]) == 4
+    if "controller.done" in run:
+        done |= np.nan_to_num(run["controller.done"]) > 0.5
+    hits = np.flatnonzero(done)
+    return float(t[hits[0]]) if hits.size else _NAN
+
+
+def mode_intervals(run: Run) -> tuple[np.ndarray, np.ndarray]:
+    """The controller mode of each walker interval.
+
+    Returns
+    -------
+    dt : ndarray, shape (n_samples - 1,)
+        Interval lengths [s].
+    mode : ndarray of int, shape (n_samples - 1,)
+        The mode at the left end of each interval (-1 where unknown).
+    """
+    t = run.time("walker")
+    dt = np.diff(t)
+    if "controller.mode" not in run:
+        return dt, np.full(dt.shape, -1, dtype=int)
+    mode = run.at("controller.mode", t[:-1])
+    return dt, np.where(np.isfinite(mode), np.round(mode), -1).astype(int)
+
+
+def _weighted_stats(values: np.ndarray, dt: np.ndarray) -> dict[str, float]:
+    ok = np.isfinite(values)
+    if not np.any(ok) or dt[ok].sum() <= 0.0:
+        return {"mean": _NAN, "std": _NAN, "rms": _NAN, "min": _NAN, "max": _NAN}
+    v, w = values[ok], dt[ok]
+    mean = float(np.sum(v * w) / np.sum(w))
+    return {
+        "mean": mean,
+        "std": float(math.sqrt(max(np.sum((v - mean) ** 2 * w) / np.sum(w), 0.0))),
+        "rms": float(math.sqrt(np.sum(v * v * w) / np.sum(w))),
+        "min": float(np.min(v)),
+        "max": float(np.max(v)),
+    }
+
+
+def _replan_metrics(run: Run) -> dict[str, Any]:
+    out: dict[str, Any] = {"n_replans": 0, "replan_latency_median": _NAN,
+                           "replan_latency_p95": _NAN, "replan_latency_max": _NAN,
+                           "n_infeasible_replans": 0, "n_fallback_replans": 0}
+    if "controller" not in run.components:
+        return out
+    n = len(run.components["controller"])
+    if "controller.replan_count" in run:
+        count = np.nan_to_num(run["controller.replan_count"])
+        increase = np.diff(np.concatenate([[0.0], count]))
+        replans = np.flatnonzero(increase > 0)
+        out["n_replans"] = int(round(count.max())) if n else 0
+    elif "controller.solve_time" in run:
+        replans = np.flatnonzero(np.nan_to_num(run["controller.solve_time"]) > 0)
+        out["n_replans"] = int(replans.size)
+    else:
+        replans = np.zeros(0, dtype=int)
+    if replans.size and "controller.solve_time" in run:
+        latency = run["controller.solve_time"][replans]
+        latency = latency[np.isfinite(latency)]
+        if latency.size:
+            out["replan_latency_median"] = float(np.median(latency))
+            out["replan_latency_p95"] = float(np.percentile(latency, 95))
+            out["replan_latency_max"] = float(np.max(latency))
+    if replans.size and "controller.feasibility_margin" in run:
+        out["n_infeasible_replans"] = int(np.sum(run["controller.feasibility_margin"][replans] < 0))
+    if "controller.fallback_count" in run and n:
+        out["n_fallback_replans"] = int(round(np.nanmax(run["controller.fallback_count"])))
+    return out
+
+
+def compute_metrics(run: Run) -> dict[str, Any]:
+    """Every scalar metric of a run, as a flat dict (JSON-ready; NaN where unknown).
+
+    Parameters
+    ----------
+    run : Run
+        A loaded recording (:func:`~walkassist.analysis.recording.load_run`).
+
+    Returns
+    -------
+    dict of str to float, int, bool or str
+        Keys and units:
+
+        - ``duration`` [s], ``n_steps``, ``step_size`` [s], ``truncated``.
+        - ``goal_x``, ``goal_y`` [m], ``goal_theta`` [rad], ``goal_v`` [m/s].
+        - ``final_x``, ``final_y`` [m], ``final_theta`` [rad], ``final_v`` [m/s].
+        - ``final_position_error`` [m] (planar distance to the goal),
+          ``final_heading_error`` [rad] (wrapped, signed: theta - goal_theta).
+        - ``reached_goal`` (the controller reported done), ``time_to_goal`` [s].
+        - ``time_in_<mode>`` [s] and ``distance_in_<mode>`` [m] for every mode of
+          :data:`MODE_NAMES`; ``passive_time_fraction`` (passive and passive free
+          heading over the time before the goal), ``path_length`` [m].
+        - ``energy_dissipated``, ``energy_injected`` [J] by the wheel motors.
+        - ``tau_max`` [N m] (limit), ``tau_peak_r``, ``tau_peak_l`` [N m] (max |tau|),
+          ``tau_peak_ratio`` (largest peak over the limit), ``time_at_torque_limit`` [s].
+        - ``speed_error_rms``, ``speed_error_max`` [m/s]: v - goal_v before the goal.
+        - ``F_mean``, ``F_std``, ``F_rms``, ``F_min``, ``F_max`` [N]: the user force.
+        - ``n_replans``, ``replan_latency_median``, ``replan_latency_p95``,
+          ``replan_latency_max`` [s] (the controller's ``solve_time`` at re-plans),
+          ``n_infeasible_replans`` (re-plans with a negative feasibility margin),
+          ``n_fallback_replans``.
+    """
+    t = run.time("walker")
+    n = t.size
+    m: dict[str, Any] = {
+        "duration": float(t[-1] - t[0]) if n else 0.0,
+        "n_steps": max(n - 1, 0),
+        "step_size": run.step_size,
+        "truncated": bool(run.truncated),
+    }
+    for name in ("goal_x", "goal_y", "goal_theta", "goal_v"):
+        m[name] = run.first(f"controller.{name}")
+    if not math.isfinite(m["goal_v"]):
+        m["goal_v"] = run.first("walker.v_start")
+
+    def last(key):
+        return float(run[key][-1]) if key in run and n else _NAN
+
+    for name in ("x", "y", "theta", "v"):
+        m[f"final_{name}"] = last(f"walker.{name}")
+    m["final_position_error"] = float(math.hypot(m["final_x"] - m["goal_x"],
+                                                 m["final_y"] - m["goal_y"]))
+    m["final_heading_error"] = float(wrap_angle(m["final_theta"] - m["goal_theta"]))
+    t_goal = _goal_time(run)
+    m["reached_goal"] = bool(math.isfinite(t_goal))
+    m["time_to_goal"] = float(t_goal - t[0]) if math.isfinite(t_goal) and n else _NAN
+
+    # -- modes, distance ------------------------------------------------------
+    dt, mode = mode_intervals(run)
+    pos = [run[f"walker.{c}"] for c in ("x", "y") if f"walker.{c}" in run]
+    if "walker.z" in run:
+        pos.append(np.nan_to_num(run["walker.z"]))
+    seg = (np.sqrt(sum(np.diff(p) ** 2 for p in pos)) if len(pos) >= 2 and n > 1
+           else np.zeros(dt.shape))
+    m["path_length"] = float(np.sum(seg))
+    for code, name in MODE_NAMES.items():
+        sel = mode == code
+        m[f"time_in_{name}"] = float(np.sum(dt[sel]))
+        m[f"distance_in_{name}"] = float(np.sum(seg[sel]))
+    before = t[:-1] < t_goal if math.isfinite(t_goal) else np.ones(dt.shape, dtype=bool)
+    t_before = float(np.sum(dt[before]))
+    passive = before & ((mode == 0) | (mode == 1))
+    m["passive_time_fraction"] = float(np.sum(dt[passive]) / t_before) if t_before > 0 else _NAN
+
+    # -- energy ----------------------------------------------------------------
+    for key, name, sign in (("E_dissipated", "energy_dissipated", -1.0),
+                            ("E_injected", "energy_injected", 1.0)):
+        if f"walker.{key}" in run and n:
+            e = run[f"walker.{key}"]
+            m[name] = float(e[-1] - e[0])
+        elif "walker.P_brake" in run and n > 1:
+            p = run["walker.P_brake"][:-1]
+            m[name] = float(np.sum(np.maximum(sign * p, 0.0) * dt))
+        else:
+            m[name] = _NAN
+
+    # -- torques ---------------------------------------------------------------
+    tau_max = run.first("walker.tau_max")
+    m["tau_max"] = tau_max
+    peaks = []
+    at_limit = np.zeros(dt.shape, dtype=bool)
+    for side in ("r", "l"):
+        key = f"walker.tau_{side}"
+        if key in run and n:
+            tau = np.abs(run[key])
+            m[f"tau_peak_{side}"] = float(np.nanmax(tau))
+            peaks.append(m[f"tau_peak_{side}"])
+            if math.isfinite(tau_max) and tau_max > 0:
+                at_limit |= tau[:-1] >= tau_max * (1.0 - 1e-6)
+        else:
+            m[f"tau_peak_{side}"] = _NAN
+    m["tau_peak_ratio"] = (max(peaks) / tau_max if peaks and math.isfinite(tau_max)
+                           and tau_max > 0 else _NAN)
+    m["time_at_torque_limit"] = float(np.sum(dt[at_limit]))
+
+    # -- speed tracking, user force ------------------------------------------
+    if "walker.v" in run and n > 1 and math.isfinite(m["goal_v"]):
+        err = run["walker.v"][:-1][before] - m["goal_v"]
+        stats = _weighted_stats(err, dt[before])
+        m["speed_error_rms"] = stats["rms"]
+        m["speed_error_max"] = float(np.max(np.abs(err))) if err.size else _NAN
+    else:
+        m["speed_error_rms"] = m["speed_error_max"] = _NAN
+    force_key = "human.F" if "human.F" in run else "walker.F"
+    if force_key in run and n > 1:
+        values = run.at(force_key, t[:-1])[before]
+        stats = _weighted_stats(values, dt[before])
+    else:
+        stats = _weighted_stats(np.zeros(0), np.zeros(0))
+    for name, value in stats.items():
+        m[f"F_{name}"] = value
+
+    m.update(_replan_metrics(run))
+    return m

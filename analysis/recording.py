@@ -1,0 +1,389 @@
+"""Load a recorded run (MCAP) into time series by ``component.variable``.
+
+The layout is the one of ``docs/architecture.md``: one JSON channel per component,
+topic ``/<component>``, one message per communication step holding every variable by
+its FMI name plus ``"t"`` [s]; a JSON Schema per channel whose properties carry the
+unit (``x-unit``), the causality (``x-causality``) and a description. Every other
+channel (Foxglove topics, ``/log``, channels of other tools) is ignored.
+
+The file is read linearly, record by record, so a file without summary or indexes (a
+recovered or truncated one) loads as well as a finished one: a file cut in the middle
+of a record yields the messages before the cut, and :attr:`Run.truncated` is set.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+from dataclasses import dataclass, field
+from typing import Any, Iterable, Mapping
+
+import numpy as np
+
+from ..errors import RecordingError
+
+__all__ = [
+    "COMPONENTS",
+    "VariableMeta",
+    "ComponentSeries",
+    "Run",
+    "load_run",
+]
+
+#: The components whose channels a run is made of; ``walker`` is required.
+COMPONENTS = ("walker", "human", "controller")
+_REQUIRED = ("walker",)
+_MCAP_MAGIC = b"\x89MCAP0\r\n"
+
+
+@dataclass(frozen=True)
+class VariableMeta:
+    """What the channel's JSON Schema says about one variable.
+
+    Attributes
+    ----------
+    unit : str or None
+        Unit symbol from ``x-unit``, e.g. ``"m/s"``.
+    causality : str or None
+        From ``x-causality``: ``"input"``, ``"output"``, ``"parameter"``, ...
+    description : str or None
+    type : str or None
+        The JSON type (``"number"``, ``"integer"``, ``"boolean"``, ``"string"``).
+    """
+
+    unit: str | None = None
+    causality: str | None = None
+    description: str | None = None
+    type: str | None = None
+
+
+@dataclass(frozen=True)
+class ComponentSeries:
+    """The samples of one component's channel.
+
+    Attributes
+    ----------
+    name : str
+        Component (instance) name, e.g. ``"walker"``.
+    time : ndarray, shape (n_samples,)
+        Simulation time of each message [s] (field ``t``; else ``log_time``).
+    signals : Mapping[str, ndarray]
+        Every variable by its FMI name, shape (n_samples,). Numbers and booleans as
+        float arrays (NaN where a message lacked the field), strings as object arrays.
+    meta : Mapping[str, VariableMeta]
+        Schema information by variable name (empty entries when the schema lacks it).
+    """
+
+    name: str
+    time: np.ndarray
+    signals: Mapping[str, np.ndarray]
+    meta: Mapping[str, VariableMeta] = field(default_factory=dict)
+
+    def __len__(self) -> int:
+        return int(self.time.size)
+
+
+@dataclass(frozen=True)
+class Run:
+    """A recorded run: time series per component, metadata, units.
+
+    Index it by ``"component.variable"``: ``run["walker.v"]`` is the heading speed
+    [m/s] at ``run.time("walker")``.
+
+    Attributes
+    ----------
+    path : str
+        The file it was read from.
+    components : Mapping[str, ComponentSeries]
+        The components found, by name (a subset of :data:`COMPONENTS`, walker always).
+    metadata : Mapping[str, Mapping[str, str]]
+        MCAP metadata records by name (``walkassist.provenance``, ...).
+    truncated : bool
+        The file ended inside a record (an unfinished or cut recording).
+    ignored_topics : tuple of str
+        Topics present in the file and not used.
+    """
+
+    path: str
+    components: Mapping[str, ComponentSeries]
+    metadata: Mapping[str, Mapping[str, str]]
+    truncated: bool = False
+    ignored_topics: tuple[str, ...] = ()
+
+    # -- access ---------------------------------------------------------------
+    def _split(self, key: str) -> tuple[str, str]:
+        component, _, variable = key.partition(".")
+        if not variable:
+            raise KeyError(f"{key!r}: expected 'component.variable'")
+        return component, variable
+
+    def __getitem__(self, key: str) -> np.ndarray:
+        component, variable = self._split(key)
+        try:
+            return self.components[component].signals[variable]
+        except KeyError:
+            raise KeyError(f"{key!r} is not in the recording {self.path}") from None
+
+    def __contains__(self, key: object) -> bool:
+        if not isinstance(key, str):
+            return False
+        component, _, variable = key.partition(".")
+        series = self.components.get(component)
+        return series is not None and variable in series.signals
+
+    def has(self, *keys: str) -> bool:
+        """True if every ``"component.variable"`` in ``keys`` was recorded."""
+        return all(k in self for k in keys)
+
+    def time(self, component: str = "walker") -> np.ndarray:
+        """Sample times of ``component`` [s], shape (n_samples,)."""
+        return self.components[component].time
+
+    def unit(self, key: str) -> str | None:
+        """Unit of ``"component.variable"`` from the channel's schema, or None."""
+        component, variable = self._split(key)
+        series = self.components.get(component)
+        if series is None:
+            return None
+        meta = series.meta.get(variable)
+        return None if meta is None else meta.unit
+
+    def first(self, key: str, default: float = math.nan) -> float:
+        """The first finite recorded value of a numeric variable (a parameter), else ``default``.
+
+        Falls back to the ``walkassist.parameters`` metadata (``"component.variable"``
+        keys) when the channel does not hold the variable.
+        """
+        if key in self:
+            values = self[key]
+            if values.dtype != object:
+                finite = values[np.isfinite(values)]
+                if finite.size:
+                    return float(finite[0])
+        value = self.parameter(key)
+        if value is None:
+            return default
+        try:
+            return float(value)
+        except (TypeError, ValueError):
+            return default
+
+    def parameter(self, key: str) -> Any:
+        """A parameter from the ``walkassist.parameters`` metadata (decoded JSON), or None."""
+        params = self.metadata.get("walkassist.parameters", {})
+        if key not in params:
+            return None
+        text = params[key]
+        try:
+            return json.loads(text)
+        except (TypeError, ValueError):
+            return text
+
+    def at(self, key: str, time: np.ndarray, *, hold: bool = True) -> np.ndarray:
+        """``key`` resampled at ``time`` [s].
+
+        Parameters
+        ----------
+        key : str
+            ``"component.variable"`` (numeric).
+        time : ndarray, shape (n,)
+            Times [s].
+        hold : bool, default True
+            Zero-order hold (the last sample at or before each time; the first sample
+            before the recording starts). False: linear interpolation.
+        """
+        component, _ = self._split(key)
+        t_src = self.time(component)
+        values = self[key]
+        time = np.asarray(time, dtype=float)
+        if t_src.size == 0:
+            return np.full(time.shape, math.nan)
+        if not hold:
+            return np.interp(time, t_src, values)
+        # A tolerance of 1 ns: samples of two channels at "the same" time compare equal.
+        idx = np.searchsorted(t_src, time + 1e-9, side="right") - 1
+        return values[np.clip(idx, 0, t_src.size - 1)]
+
+    @property
+    def step_size(self) -> float:
+        """The communication step [s]: from the metadata if recorded, else the median
+        spacing of the walker's samples (NaN with fewer than two samples)."""
+        for record in ("walkassist.provenance", "walkassist.parameters"):
+            md = self.metadata.get(record, {})
+            for name in ("step_size", "step_size_s", "step_size_ns"):
+                if name in md:
+                    try:
+                        value = float(json.loads(md[name]))
+                    except (TypeError, ValueError):
+                        continue
+                    return value * 1e-9 if name.endswith("_ns") else value
+        t = self.time("walker")
+        if t.size < 2:
+            return math.nan
+        return float(np.median(np.diff(t)))
+
+    @property
+    def scenario(self) -> str | None:
+        """The scenario name, if the provenance metadata records one."""
+        for record in ("walkassist.provenance", "walkassist.parameters"):
+            name = self.metadata.get(record, {}).get("scenario")
+            if name:
+                return name
+        return None
+
+    def to_pandas(self, component: str = "walker"):
+        """One component's signals as a ``pandas.DataFrame`` indexed by time [s]."""
+        import pandas as pd  # optional dependency
+
+        series = self.components[component]
+        return pd.DataFrame(dict(series.signals), index=pd.Index(series.time, name="t"))
+
+
+# -- reading ---------------------------------------------------------------------
+
+def _schema_meta(data: bytes) -> dict[str, VariableMeta]:
+    try:
+        schema = json.loads(data.decode("utf-8")) if data else {}
+    except (UnicodeDecodeError, ValueError):
+        return {}
+    props = schema.get("properties", {}) if isinstance(schema, dict) else {}
+    meta = {}
+    for name, prop in props.items():
+        if isinstance(prop, dict):
+            kind = prop.get("type")
+            meta[name] = VariableMeta(
+                unit=prop.get("x-unit"), causality=prop.get("x-causality"),
+                description=prop.get("description"),
+                type=kind if isinstance(kind, str) else None)
+    return meta
+
+
+def _to_array(values: list) -> np.ndarray:
+    if all(v is None or isinstance(v, (bool, int, float)) for v in values):
+        return np.array([math.nan if v is None else float(v) for v in values], dtype=float)
+    return np.array(values, dtype=object)
+
+
+def _columns(rows: list[dict], log_times: list[int]) -> tuple[np.ndarray, dict[str, np.ndarray]]:
+    names: dict[str, None] = {}
+    for row in rows:
+        for key in row:
+            names.setdefault(key, None)
+    signals = {name: _to_array([row.get(name) for row in rows]) for name in names}
+    if "t" in signals and signals["t"].dtype != object and np.all(np.isfinite(signals["t"])):
+        time = signals.pop("t")
+    else:
+        signals.pop("t", None)
+        time = np.asarray(log_times, dtype=float) * 1e-9
+    order = np.argsort(time, kind="stable")
+    if np.any(order != np.arange(order.size)):
+        time = time[order]
+        signals = {k: v[order] for k, v in signals.items()}
+    return time, signals
+
+
+def _check_path(path: str) -> None:
+    if not os.path.exists(path):
+        raise RecordingError("no such file", path=path)
+    if os.path.isdir(path):
+        raise RecordingError("is a directory, not an MCAP file", path=path)
+    with open(path, "rb") as f:
+        head = f.read(len(_MCAP_MAGIC))
+    if head != _MCAP_MAGIC:
+        raise RecordingError("not an MCAP file (the file does not start with the MCAP magic)",
+                             path=path)
+
+
+def load_run(path: str | os.PathLike, *, components: Iterable[str] = COMPONENTS) -> Run:
+    """Read a recorded run.
+
+    Parameters
+    ----------
+    path : str or path-like
+        An MCAP file written by walkassist (finished, recovered or truncated).
+    components : iterable of str, default :data:`COMPONENTS`
+        The component channels to load (topics ``/<name>``).
+
+    Returns
+    -------
+    Run
+
+    Raises
+    ------
+    RecordingError
+        The file is missing, is not MCAP, cannot be decoded, or has no ``/walker``
+        channel in the documented layout.
+    """
+    from mcap.exceptions import McapError
+    from mcap.records import Channel, Message, Metadata, Schema
+    from mcap.stream_reader import StreamReader
+
+    path = os.fspath(path)
+    _check_path(path)
+    wanted = {f"/{name}": name for name in components}
+    schemas: dict[int, Schema] = {}
+    channels: dict[int, Channel] = {}
+    rows: dict[str, list[dict]] = {}
+    log_times: dict[str, list[int]] = {}
+    metas: dict[str, dict[str, VariableMeta]] = {}
+    metadata: dict[str, dict[str, str]] = {}
+    topics: dict[str, None] = {}
+    truncated = False
+    with open(path, "rb") as stream:
+        reader = StreamReader(stream, record_size_limit=1 << 30)
+        try:
+            for record in reader.records:
+                if isinstance(record, Schema):
+                    schemas[record.id] = record
+                elif isinstance(record, Channel):
+                    channels[record.id] = record
+                    topics.setdefault(record.topic, None)
+                elif isinstance(record, Metadata):
+                    metadata[record.name] = dict(record.metadata)
+                elif isinstance(record, Message):
+                    channel = channels.get(record.channel_id)
+                    if channel is None or channel.topic not in wanted:
+                        continue
+                    name = wanted[channel.topic]
+                    if channel.message_encoding != "json":
+                        raise RecordingError(
+                            f"channel {channel.topic} has message encoding "
+                            f"{channel.message_encoding!r}, expected 'json'", path=path)
+                    try:
+                        row = json.loads(record.data)
+                    except (UnicodeDecodeError, ValueError) as err:
+                        raise RecordingError(
+                            f"message on {channel.topic} is not JSON ({err})", path=path,
+                            component=name, time=record.log_time * 1e-9) from err
+                    if not isinstance(row, dict):
+                        raise RecordingError(f"message on {channel.topic} is not a JSON object",
+                                             path=path, component=name,
+                                             time=record.log_time * 1e-9)
+                    if name not in metas:
+                        schema = schemas.get(channel.schema_id)
+                        metas[name] = _schema_meta(schema.data) if schema else {}
+                    rows.setdefault(name, []).append(row)
+                    log_times.setdefault(name, []).append(record.log_time)
+        except McapError:
+            # EndOfFile and friends: the recording stops inside a record.
+            truncated = True
+        except (ValueError, KeyError, OSError) as err:  # corrupt record content
+            if not rows:
+                raise RecordingError(f"cannot read the MCAP records ({err})", path=path) from err
+            truncated = True
+    missing = [name for name in _REQUIRED if name not in rows]
+    if missing:
+        found = ", ".join(sorted(topics)) or "none"
+        raise RecordingError(
+            f"not a walkassist recording: no messages on "
+            f"{', '.join('/' + m for m in missing)} (topics found: {found})", path=path)
+    series = {}
+    for name in components:
+        if name in rows:
+            time, signals = _columns(rows[name], log_times[name])
+            series[name] = ComponentSeries(name=name, time=time, signals=signals,
+                                           meta=metas.get(name, {}))
+    ignored = tuple(t for t in topics if t not in wanted)
+    return Run(path=path, components=series, metadata=metadata, truncated=truncated,
+               ignored_topics=ignored)

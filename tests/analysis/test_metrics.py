@@ -1,0 +1,70 @@
+"""Metrics on synthetic runs whose answers are known by construction."""
+
+import math
+
+import pytest
+from numpy.testing import assert_allclose
+
+from walkassist.analysis.metrics import compute_metrics
+from walkassist.analysis.recording import load_run
+
+from conftest import straight_run, write_recording
+
+
+def test_straight_run_at_constant_speed(straight_mcap):
+    m = compute_metrics(load_run(straight_mcap))
+    exact = {
+        "duration": 6.0, "n_steps": 60, "final_position_error": 0.0,
+        "final_heading_error": 0.0, "time_to_goal": 6.0, "time_in_passive": 6.0,
+        "distance_in_passive": 6.0, "time_in_active": 0.0, "distance_in_active": 0.0,
+        "path_length": 6.0, "passive_time_fraction": 1.0,
+        # braking power F v = 10 W for 6 s
+        "energy_dissipated": 60.0, "energy_injected": 0.0,
+        "speed_error_rms": 0.0, "speed_error_max": 0.0,
+        "F_mean": 10.0, "F_std": 0.0, "F_min": 10.0, "F_max": 10.0,
+        # |tau| = K w = F r / 2 = 0.375 N m against 5 N m
+        "tau_peak_r": 0.375, "tau_peak_l": 0.375, "tau_peak_ratio": 0.075,
+        "time_at_torque_limit": 0.0, "replan_latency_median": 0.01,
+        "n_infeasible_replans": 0, "n_fallback_replans": 0,
+    }
+    for key, value in exact.items():
+        assert_allclose(m[key], value, atol=1e-9, err_msg=key)
+    assert m["reached_goal"] is True
+    assert m["n_replans"] == 13  # at t = 0, 0.5, ..., 6.0
+
+
+def test_run_with_a_known_active_segment(active_mcap):
+    m = compute_metrics(load_run(active_mcap))
+    exact = {
+        "final_position_error": 0.5, "final_heading_error": -0.1, "time_to_goal": 5.0,
+        "time_in_passive": 4.0, "time_in_active": 1.0, "time_in_fallback": 0.0,
+        "distance_in_passive": 4.0, "distance_in_active": 1.2, "path_length": 5.2,
+        "passive_time_fraction": 0.8,
+        # active: (4 + 1) N m * 16 rad/s = 80 W for 1 s; passive: 10 W for 4 s
+        "energy_injected": 80.0, "energy_dissipated": 40.0,
+        "tau_peak_r": 4.0, "tau_peak_l": 1.0, "tau_peak_ratio": 0.8,
+        "speed_error_rms": 0.2 / math.sqrt(5.0), "speed_error_max": 0.2,
+        "F_mean": 11.0, "F_std": 2.0, "F_min": 10.0, "F_max": 15.0,
+        "F_rms": math.sqrt(125.0),
+        "replan_latency_median": 0.06, "replan_latency_p95": 0.105,
+        "replan_latency_max": 0.11,
+    }
+    for key, value in exact.items():
+        assert_allclose(m[key], value, atol=1e-9, err_msg=key)
+    assert m["n_replans"] == 11
+    assert m["n_infeasible_replans"] == 2
+    assert m["n_fallback_replans"] == 1
+
+
+def test_run_that_never_reaches_the_goal(tmp_path):
+    path = write_recording(tmp_path / "r.mcap", straight_run(done_at_end=False))
+    m = compute_metrics(load_run(path))
+    assert m["reached_goal"] is False
+    assert math.isnan(m["time_to_goal"])
+    assert_allclose(m["time_in_passive"], 6.0, atol=1e-9)
+
+
+def test_metrics_are_flat_scalars(active_mcap):
+    m = compute_metrics(load_run(active_mcap))
+    assert all(isinstance(v, (bool, int, float, str)) for v in m.values())
+    assert len(m) > 40

@@ -1,0 +1,90 @@
+"""The MCAP loader: layout, units, robustness to truncation, bad input."""
+
+import math
+
+import numpy as np
+import pytest
+from numpy.testing import assert_allclose
+
+from walkassist.analysis.recording import load_run
+from walkassist.errors import RecordingError
+
+from conftest import straight_run, write_recording
+
+
+def test_loads_every_component_with_units(straight_mcap):
+    run = load_run(straight_mcap)
+    assert set(run.components) == {"walker", "human", "controller"}
+    t = run.time("walker")
+    assert t.size == 61
+    assert_allclose(t, np.arange(61) * 0.1, atol=1e-12)
+    assert_allclose(run["walker.y"], t * 1.0, atol=1e-12)
+    assert run.unit("walker.v") == "m/s"
+    assert run.unit("walker.K_r") == "N m s/rad"
+    assert run.components["walker"].meta["v"].causality == "output"
+    assert run["controller.done"][-1] == 1.0 and run["controller.done"][0] == 0.0
+    assert run["walker.slope_table"].dtype == object
+    assert "/log" in run.ignored_topics
+    assert not run.truncated
+    assert run.scenario == "synthetic-straight"
+    assert_allclose(run.step_size, 0.1, atol=1e-12)
+    assert run.first("walker.tau_max") == 5.0
+
+
+def test_zero_order_hold_resampling(straight_mcap):
+    run = load_run(straight_mcap)
+    held = run.at("controller.replan_count", np.array([0.0, 0.49, 0.5, 0.51, 100.0]))
+    assert_allclose(held, [1, 1, 2, 2, 13])
+    lin = run.at("walker.y", np.array([0.05]), hold=False)
+    assert_allclose(lin, [0.05], atol=1e-12)
+
+
+def test_truncated_file_yields_the_messages_before_the_cut(tmp_path):
+    full = write_recording(tmp_path / "full.mcap", straight_run(), chunk_size=2048)
+    data = full.read_bytes()
+    cut = tmp_path / "cut.mcap"
+    cut.write_bytes(data[: len(data) // 2])
+    run = load_run(cut)
+    assert run.truncated
+    n = run.time("walker").size
+    assert 0 < n < 61
+    # what was read is intact
+    assert_allclose(run["walker.y"], run.time("walker"), atol=1e-12)
+
+
+def test_unfinished_file_without_summary_loads(tmp_path):
+    # A writer that never finished: no summary, no footer; the chunks flushed so far
+    # are read, the last open chunk is lost.
+    path = write_recording(tmp_path / "open.mcap", straight_run(), finish=False,
+                           chunk_size=2048)
+    run = load_run(path)
+    assert run.truncated
+    assert 0 < run.time("walker").size < 61
+
+
+def test_missing_file(tmp_path):
+    with pytest.raises(RecordingError, match="no such file") as info:
+        load_run(tmp_path / "nope.mcap")
+    assert info.value.exit_status == 2
+
+
+def test_not_mcap(tmp_path):
+    path = tmp_path / "run.mcap"
+    path.write_text("t,x\n0,0\n")
+    with pytest.raises(RecordingError, match="not an MCAP file"):
+        load_run(path)
+
+
+def test_mcap_of_another_tool(tmp_path):
+    from mcap.writer import Writer
+
+    path = tmp_path / "other.mcap"
+    with open(path, "wb") as f:
+        w = Writer(f)
+        w.start()
+        sid = w.register_schema("sensor_msgs/Imu", "jsonschema", b"{}")
+        cid = w.register_channel("/imu", "json", sid)
+        w.add_message(cid, log_time=1, publish_time=1, data=b'{"ax": 1}')
+        w.finish()
+    with pytest.raises(RecordingError, match=r"no messages on /walker \(topics found: /imu\)"):
+        load_run(path)
