@@ -92,7 +92,8 @@ class Axis:
     Attributes
     ----------
     name : str
-        Column label, e.g. ``"human.f_m"`` or ``"replace.human"``.
+        Column label, e.g. ``"human.f_m"`` or ``"replace.human"``; the column holds the
+        value of the first variable (linked axes) or the FMU's file name (replace axes).
     variables : tuple of str
         The ``comp.var`` parameters this axis sets (linked: all at once), or empty for a
         replace axis.
@@ -122,9 +123,7 @@ class Axis:
                                   [(self.name, Path(path).name)]))
             else:
                 params = dict(zip(self.variables, point))
-                labels = ([(self.name, point[0])] if len(point) == 1
-                          else list(params.items()))
-                out.append(_Point(params, {}, {}, labels))
+                out.append(_Point(params, {}, {}, [(self.name, point[0])]))
         return out
 
 
@@ -163,6 +162,10 @@ class Study:
         Communication step [s]; None: the system's default.
     algorithm : str or None
         ``"gauss-seidel"`` or ``"jacobi"``; None: the master's default.
+    fmu_dir : str
+        Absolute folder where a scenario's FMUs and relatively named replacing FMUs are
+        found: ``fmu_dir`` of the study file, else ``$WALKASSIST_FMU_DIR``, else
+        ``./build/fmus``.
     parameters : tuple of (str, object)
         Values set in every run, by ``comp.var``.
     replace : tuple of (str, str)
@@ -178,6 +181,7 @@ class Study:
     stop_time: float | None = None
     step_size: float | None = None
     algorithm: str | None = None
+    fmu_dir: str = ""
     parameters: tuple[tuple[str, Any], ...] = ()
     replace: tuple[tuple[str, str], ...] = ()
     axes: tuple[Axis, ...] = ()
@@ -208,6 +212,8 @@ class RunSpec:
         (component, absolute FMU path, FMU SHA-256), sorted by component.
     labels : tuple of (str, object)
         The axis values of this run by column name (replace axes: the FMU's file name).
+    fmu_dir : str
+        Where a scenario's FMUs are found (their contents are in ``system_sha256``).
     """
 
     study: str
@@ -221,6 +227,7 @@ class RunSpec:
     parameters: tuple[tuple[str, Any], ...]
     replace: tuple[tuple[str, str, str], ...]
     labels: tuple[tuple[str, Any], ...] = field(default=())
+    fmu_dir: str = ""
 
     def hash_inputs(self) -> dict[str, Any]:
         """The inputs that identify the run (file contents by hash, not by path)."""
@@ -308,7 +315,16 @@ def read_study(path: str | os.PathLike) -> Study:
     if scenario is not None and not isinstance(scenario, str):
         problems.append("'scenario' must be a string")
 
-    fmu_dir = base / str(head.get("fmu_dir", "."))
+    if "fmu_dir" in head:
+        fmu_dir = base / str(head["fmu_dir"])
+    elif os.environ.get("WALKASSIST_FMU_DIR"):
+        fmu_dir = Path(os.environ["WALKASSIST_FMU_DIR"])
+    else:
+        fmu_dir = Path("build", "fmus")
+    fmu_dir = fmu_dir.resolve()
+    if scenario is not None and not fmu_dir.is_dir():
+        problems.append(f"FMU folder {str(fmu_dir)!r} not found (set fmu_dir in [study], "
+                        "or $WALKASSIST_FMU_DIR, or run 'walkassist build')")
 
     def fmu_path(name: Any, where: str) -> str:
         if not isinstance(name, str):
@@ -384,6 +400,7 @@ def read_study(path: str | os.PathLike) -> Study:
         stop_time=stop_time,
         step_size=step_size,
         algorithm=algorithm,
+        fmu_dir=str(fmu_dir),
         parameters=tuple(sorted(parameters.items())),
         replace=replace,
         axes=tuple(axes),
@@ -465,7 +482,7 @@ def _read_axis(raw, where, problems, fmu_path) -> Axis | None:
         problems.append(f"{where}: needs exactly one of 'values', 'range', 'random'")
         return None
     linked = "variables" in raw
-    name = str(raw.get("name", "+".join(map(str, variables))))
+    name = str(raw.get("name", variables[0]))
     if "values" in raw:
         values = raw["values"]
         if not isinstance(values, list) or not values:
@@ -588,7 +605,7 @@ def expand_runs(study: Study, *, system_sha256: str | None = None) -> list[RunSp
     """
     if system_sha256 is None:
         system_sha256 = (file_sha256(study.system) if study.system is not None
-                         else _scenario_sha256(study.scenario))
+                         else _scenario_sha256(study.scenario, study.fmu_dir))
     fmu_hashes: dict[str, str] = {}
 
     def sha(p: str) -> str:
@@ -612,7 +629,7 @@ def expand_runs(study: Study, *, system_sha256: str | None = None) -> list[RunSp
             step_size=study.step_size, algorithm=study.algorithm,
             parameters=tuple(sorted(merged.items())),
             replace=tuple((c, p, sha(p)) for c, p in sorted(replace.items())),
-            labels=tuple(labels))
+            labels=tuple(labels), fmu_dir=study.fmu_dir)
 
     runs: list[RunSpec] = []
     points = [axis.assignments() for axis in study.axes]
@@ -639,14 +656,41 @@ def expand_runs(study: Study, *, system_sha256: str | None = None) -> list[RunSp
 # The three places where a study meets the master and the analysis.
 
 
-def _scenario_sha256(scenario: str) -> str:
-    """Content hash of a named scenario as the master resolves it."""
-    raise NotImplementedError("scenario hashing: waiting for the master's API")
+def _scenario_sha256(scenario: str, fmu_dir: str) -> str:
+    """Content hash of a named scenario: the shipped SSP sources and the FMU folder.
+
+    Every ``.fmu`` of ``fmu_dir`` counts (a scenario's FMUs are looked up there by file
+    name), so a rebuilt FMU makes new runs; the shipped system folder (``.ssd`` and
+    ``.ssv`` files) and the scenario's name count too.
+    """
+    digest = hashlib.sha256(f"scenario:{scenario}\0".encode())
+    systems = Path(__file__).resolve().parent / "systems"
+    if systems.is_dir():
+        digest.update(bytes.fromhex(file_sha256(systems)))
+    for fmu in sorted(Path(fmu_dir).glob("*.fmu")):
+        digest.update(fmu.name.encode() + b"\0" + bytes.fromhex(file_sha256(fmu)))
+    return digest.hexdigest()
 
 
 def _simulate(spec: RunSpec, mcap_path: str) -> None:
-    """One run through the master, recorded to ``mcap_path``."""
-    raise NotImplementedError("waiting for the master's API")
+    """One run through the master (``walkassist.cosim.run_scenario``/``run_system``),
+    recorded to ``mcap_path`` by the MCAP observer."""
+    from . import run_scenario, run_system
+    from .mcap_log import McapObserver
+
+    parameters = dict(spec.parameters)
+    replacements = {comp: path for comp, path, _sha in spec.replace}
+    command = ["walkassist", "sweep", f"--study={spec.study}", f"--run={spec.name}"]
+    with McapObserver(mcap_path, command_line=command) as observer:
+        if spec.scenario is not None:
+            run_scenario(spec.scenario, fmu_dir=spec.fmu_dir, parameters=parameters,
+                         replacements=replacements, stop_time=spec.stop_time,
+                         step_size=spec.step_size, algorithm=spec.algorithm,
+                         observers=(observer,))
+        else:
+            run_system(spec.system, parameters=parameters, replacements=replacements,
+                       stop_time=spec.stop_time, step_size=spec.step_size,
+                       algorithm=spec.algorithm, observers=(observer,))
 
 
 def _metrics(mcap_path: str) -> dict[str, Any]:
@@ -771,7 +815,8 @@ def run_study(study: Study, out_dir: str | os.PathLike, *, workers: int = 2,
     study : Study
     out_dir : path-like
         Output folder: ``runs/<name>.mcap``, ``runs/<name>.json``, ``results.csv``,
-        ``results.parquet`` (if pyarrow is present) and ``study.toml`` (a copy).
+        ``results.parquet`` (if pyarrow is present), ``study.toml`` (a copy) and
+        ``study.json`` (the axis columns and the run names).
     workers : int, default 2
         Worker processes of the local cluster (ignored with ``scheduler``).
     scheduler : str, optional
@@ -794,6 +839,10 @@ def run_study(study: Study, out_dir: str | os.PathLike, *, workers: int = 2,
     if Path(study.path).is_file():
         (out / "study.toml").write_bytes(Path(study.path).read_bytes())
     specs = list(expand_runs(study) if runs is None else runs)
+    label_order = list(dict.fromkeys(k for s in specs for k, _ in s.labels))
+    _write_json(out / "study.json", {"name": study.name, "source": study.path,
+                                     "axes": label_order,
+                                     "runs": [s.name for s in _unique(specs)]})
 
     rows: dict[str, dict[str, Any]] = {}
     todo: list[RunSpec] = []
@@ -814,16 +863,19 @@ def run_study(study: Study, out_dir: str | os.PathLike, *, workers: int = 2,
     executed: list[str] = []
     try:
         if todo:
-            for spec, row, persist in _dispatch(todo, str(runs_dir), workers, scheduler):
-                rows[spec.name] = row
-                if persist:
-                    _write_json(runs_dir / f"{spec.name}.json", row)
-                executed.append(spec.name)
-                bar.update(row)
+            finished = _dispatch(todo, str(runs_dir), workers, scheduler)
+            try:
+                for spec, row, persist in finished:
+                    rows[spec.name] = row
+                    if persist:
+                        _write_json(runs_dir / f"{spec.name}.json", row)
+                    executed.append(spec.name)
+                    bar.update(row)
+            finally:
+                finished.close()  # shuts the local cluster down, also on Ctrl-C
     finally:
         bar.close()
         ordered = [dict(rows[s.name], run=s.name) for s in _unique(specs) if rows[s.name]]
-        label_order = list(dict.fromkeys(k for s in specs for k, _ in s.labels))
         csv_path, parquet_path = _write_table(out, ordered, label_order)
     return StudyResult(study, str(out), ordered, executed, skipped, csv_path, parquet_path)
 
