@@ -1,0 +1,516 @@
+"""The MCAP observer: every signal of a run to an MCAP file, ready for Foxglove.
+
+:class:`McapObserver` is one observer among others (:mod:`.observer`). It writes
+
+- one JSON channel per component, topic ``/<component>``, schema ``walkassist.<component>``
+  generated from the component's variables (:func:`component_schema`), one message at
+  initialisation and one per communication step with every input, output and local
+  variable plus ``"t"`` [s];
+- Foxglove's well-known messages: ``/tf`` and ``/walker/pose`` (the walker's pose, with
+  the rotation of eq. 2), ``/controller/plan`` (whenever the plan preview changes),
+  ``/scene`` (terrain, goal and walker body, written once), ``/walker/user_force`` (the
+  push as an arrow) and ``/log`` (controller mode changes, fallbacks, the master's
+  events);
+- metadata records ``walkassist.provenance``, ``walkassist.parameters`` and
+  ``walkassist.components``.
+
+Chunks are zstd-compressed and closed at least once per ``chunk_period_ns`` of
+simulation time, and the file is flushed then, so that a killed process leaves every
+closed chunk readable by a streaming reader (see :mod:`.recover`). A normal or failed run
+ends with indexes and summary. ``log_time`` and ``publish_time`` are simulation time
+[ns]; the message data depend only on the run's inputs.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import math
+import os
+import platform
+import subprocess
+import sys
+from importlib import metadata as importlib_metadata
+from operator import itemgetter
+from pathlib import Path
+from typing import Any, Mapping, Sequence
+
+from mcap.writer import CompressionType, IndexType, Writer
+
+from . import foxglove
+from .observer import ComponentInfo, EventLevel, ExecutionView, Observer, VariableInfo
+from .. import __version__ as _WALKASSIST_VERSION
+from ..errors import RecordingError
+
+__all__ = [
+    "McapObserver",
+    "CompressionType",
+    "component_schema",
+    "logged_variables",
+    "provenance",
+    "MODE_NAMES",
+    "PROFILE",
+    "LOGGED_CAUSALITIES",
+]
+
+#: MCAP header profile of walkassist recordings.
+PROFILE = ""
+#: Causalities whose variables are written in every step message; parameters go to
+#: the ``walkassist.parameters`` metadata record instead.
+LOGGED_CAUSALITIES = ("input", "output", "local")
+#: ``controller.mode`` codes (docs/architecture.md).
+MODE_NAMES = {0: "passive", 1: "passive, free final heading", 2: "active",
+              3: "fallback", 4: "done"}
+
+_JSON_TYPES = {"Real": "number", "Integer": "integer", "Boolean": "boolean",
+               "String": "string", "Enumeration": "integer"}
+_PACKAGES = ("walkassist", "fmpy", "pythonfmu", "mcap", "zstandard", "numpy", "scipy",
+             "control", "jsonschema")
+_DUMPS = json.JSONEncoder(separators=(",", ":"), allow_nan=False).encode
+
+
+def logged_variables(component: ComponentInfo) -> list[int]:
+    """Indices (into ``component.variables``) of the variables of the step messages."""
+    return [i for i, v in enumerate(component.variables)
+            if v.causality in LOGGED_CAUSALITIES and v.name != "t"]
+
+
+def component_schema(component: ComponentInfo) -> dict:
+    """JSON Schema of a component's step message.
+
+    Each property is one logged variable (see :data:`LOGGED_CAUSALITIES`) with its JSON
+    ``type``, ``description``, and the non-standard keywords ``x-unit`` (unit symbol,
+    ``"1"`` when dimensionless or unknown) and ``x-causality``; ``"t"`` is the
+    simulation time [s]. A Real that is not finite is written as ``null`` (JSON has no
+    NaN), which its ``"number"`` type rejects: such a message records a failed step.
+    """
+    props: dict[str, Any] = {"t": {"type": "number", "description": "Simulation time",
+                                   "x-unit": "s", "x-causality": "independent"}}
+    for i in logged_variables(component):
+        v = component.variables[i]
+        jtype = _JSON_TYPES.get(v.type, "number")
+        props[v.name] = {"type": jtype,
+                         "description": v.description or v.name,
+                         "x-unit": v.unit or "1", "x-causality": v.causality}
+    return {"$schema": "https://json-schema.org/draft/2020-12/schema",
+            "title": f"walkassist.{component.name}",
+            "description": (f"Variables of component '{component.name}' "
+                            f"({component.model_name}, FMI {component.fmi_version}) "
+                            "at one communication step"),
+            "type": "object", "properties": props, "required": list(props)}
+
+
+def _sha256(path: str | os.PathLike) -> str:
+    digest = hashlib.sha256()
+    try:
+        with open(path, "rb") as f:
+            for block in iter(lambda: f.read(1 << 20), b""):
+                digest.update(block)
+    except OSError:
+        return ""
+    return digest.hexdigest()
+
+
+def _sha256_tree(path: str | os.PathLike) -> str:
+    """SHA-256 of a file, or of a folder's files (names and contents, sorted)."""
+    p = Path(path)
+    if p.is_file():
+        return _sha256(p)
+    if not p.is_dir():
+        return ""
+    digest = hashlib.sha256()
+    for f in sorted(q for q in p.rglob("*") if q.is_file()):
+        digest.update(str(f.relative_to(p)).encode() + b"\0" + _sha256(f).encode())
+    return digest.hexdigest()
+
+
+def _git_commit() -> str:
+    here = Path(__file__).resolve().parent
+    try:
+        out = subprocess.run(["git", "describe", "--always", "--dirty", "--abbrev=40"],
+                             cwd=here, capture_output=True, text=True, timeout=10)
+    except (OSError, subprocess.SubprocessError):
+        return "unknown"
+    return out.stdout.strip() if out.returncode == 0 and out.stdout.strip() else "unknown"
+
+
+def provenance(view: ExecutionView, command_line: Sequence[str] | None = None) -> dict:
+    """The ``walkassist.provenance`` record: what made this run.
+
+    Keys: ``system`` and ``system.sha256`` (the system file), ``scenario``,
+    ``fmu.<component>`` and ``fmu.<component>.sha256``, ``version.<package>``,
+    ``git_commit`` (``git describe --dirty`` of the source tree, or ``"unknown"``),
+    ``command_line`` (JSON list), ``python``, ``platform``, ``step_size_ns``,
+    ``start_time_ns``, ``stop_time_ns``.
+    """
+    record = {"system": str(view.system_path),
+              "system.sha256": _sha256_tree(view.system_path) if view.system_path else "",
+              "scenario": view.scenario or ""}
+    for name, comp in view.components.items():
+        record[f"fmu.{name}"] = str(comp.fmu_path)
+        record[f"fmu.{name}.sha256"] = _sha256(comp.fmu_path)
+    for package in _PACKAGES:
+        try:
+            record[f"version.{package}"] = importlib_metadata.version(package)
+        except importlib_metadata.PackageNotFoundError:
+            record[f"version.{package}"] = "not installed"
+    record["git_commit"] = _git_commit()
+    record["command_line"] = json.dumps(list(sys.argv if command_line is None
+                                             else command_line))
+    record["python"] = sys.version.split()[0]
+    record["platform"] = platform.platform()
+    record["step_size_ns"] = str(view.step_size_ns)
+    record["start_time_ns"] = str(view.start_time_ns)
+    record["stop_time_ns"] = "" if view.stop_time_ns is None else str(view.stop_time_ns)
+    return record
+
+
+def _json_value(value: Any) -> str:
+    try:
+        return json.dumps(value, allow_nan=False)
+    except (TypeError, ValueError):
+        return json.dumps(_plain(value))
+
+
+def _plain(value: Any) -> Any:
+    """A JSON-safe copy: numpy scalars to Python, non-finite floats to None."""
+    if isinstance(value, (list, tuple)):
+        return [_plain(v) for v in value]
+    if hasattr(value, "item"):
+        value = value.item()
+    if isinstance(value, float) and not math.isfinite(value):
+        return None
+    if isinstance(value, (bool, int, float, str)) or value is None:
+        return value
+    return str(value)
+
+
+class _Channel:
+    """One component channel: precomputed keys and the getter of its logged values."""
+
+    __slots__ = ("component", "channel_id", "keys", "getter", "single")
+
+    def __init__(self, component: ComponentInfo, channel_id: int) -> None:
+        idx = logged_variables(component)
+        self.component = component.name
+        self.channel_id = channel_id
+        self.keys = ["t"] + [component.variables[i].name for i in idx]
+        self.single = len(idx) == 1
+        self.getter = itemgetter(*idx) if idx else (lambda values: ())
+
+    def encode(self, t: float, values: Sequence[Any]) -> bytes:
+        picked = self.getter(values)
+        row = [t, picked] if self.single else [t, *picked]
+        try:
+            return _DUMPS(dict(zip(self.keys, row))).encode()
+        except (TypeError, ValueError):  # NaN/inf or numpy scalars: the slow path
+            return _DUMPS(dict(zip(self.keys, _plain(row)))).encode()
+
+
+class McapObserver(Observer):
+    """Writes every signal of a run to an MCAP file (see the module docstring).
+
+    Parameters
+    ----------
+    path : str or os.PathLike
+        The ``.mcap`` file to write; its folder is created if missing. An existing
+        file is replaced.
+    command_line : sequence of str, optional
+        The command line to record in the provenance; default ``sys.argv``.
+    chunk_period_ns : int, default 1_000_000_000
+        A chunk is closed and the file flushed whenever this much simulation time [ns]
+        has passed since the last one, so a killed run loses at most this much.
+    viz_period_ns : int, default 50_000_000
+        Period [ns] of the derived visualisation messages (``/tf``, ``/walker/pose``,
+        ``/walker/user_force``); they are written at the first step at or after each
+        multiple, i.e. every step when the step is longer. Component channels get
+        every step regardless.
+    compression : CompressionType, default ``CompressionType.ZSTD``
+    chunk_size : int, default 4 MiB
+        Uncompressed chunk size [bytes] that also closes a chunk.
+
+    Raises
+    ------
+    RecordingError
+        When the file cannot be created.
+    """
+
+    def __init__(self, path: str | os.PathLike, *, command_line: Sequence[str] | None = None,
+                 chunk_period_ns: int = 1_000_000_000, viz_period_ns: int = 50_000_000,
+                 compression: CompressionType = CompressionType.ZSTD,
+                 chunk_size: int = 4 * 1024 * 1024) -> None:
+        if chunk_period_ns <= 0 or viz_period_ns <= 0:
+            raise RecordingError("chunk_period_ns and viz_period_ns must be > 0",
+                                 path=str(path))
+        self.path = Path(path)
+        self.command_line = None if command_line is None else list(command_line)
+        self.chunk_period_ns = int(chunk_period_ns)
+        self.viz_period_ns = int(viz_period_ns)
+        try:
+            self.path.parent.mkdir(parents=True, exist_ok=True)
+            self._file = open(self.path, "wb")
+        except OSError as err:
+            raise RecordingError(f"cannot create the recording: {err.strerror}",
+                                 path=str(path)) from err
+        self._writer = Writer(self._file, chunk_size=chunk_size, compression=compression,
+                              index_types=IndexType.ALL)
+        self._writer.start(profile=PROFILE, library=f"walkassist/{_WALKASSIST_VERSION}")
+        self._closed = False
+        self._initialized = False
+        self._channels: list[_Channel] = []
+        self._topics: dict[str, int] = {}
+        self._pending_events: list[tuple[int, int, str, str]] = []
+        self._last_time_ns = 0
+        self._next_flush_ns = 0
+        self._next_viz_ns = 0
+        self._mode = None
+        self._fallbacks = None
+        self._plan = None
+        self._pose_idx: tuple | None = None
+        self._force_idx: tuple | None = None
+        self._mode_idx: tuple | None = None
+        self._plan_idx: tuple | None = None
+        self._slope = None
+        self.messages_written = 0
+
+    # -- lifecycle --------------------------------------------------------------
+
+    def simulation_initialized(self, view: ExecutionView, time_ns: int) -> None:
+        """Register the channels, write the metadata, the scene and the first messages."""
+        if self._closed or self._initialized:
+            return
+        w = self._writer
+        w.add_metadata("walkassist.provenance", provenance(view, self.command_line))
+        w.add_metadata("walkassist.parameters",
+                       {str(k): _json_value(v) for k, v in view.parameters.items()})
+        w.add_metadata("walkassist.components",
+                       {name: json.dumps(_component_record(c))
+                        for name, c in view.components.items()})
+        for name, comp in view.components.items():
+            schema_id = w.register_schema(
+                f"walkassist.{name}", "jsonschema",
+                json.dumps(component_schema(comp)).encode())
+            cid = w.register_channel(f"/{name}", "json", schema_id,
+                                     {"component": name, "fmu": str(comp.fmu_path)})
+            self._channels.append(_Channel(comp, cid))
+        fox_ids = {name: w.register_schema(name, "jsonschema", text.encode())
+                   for name, text in foxglove.SCHEMAS.items()}
+        for topic, schema in (("/tf", "foxglove.FrameTransform"),
+                              ("/walker/pose", "foxglove.PoseInFrame"),
+                              ("/controller/plan", "foxglove.PosesInFrame"),
+                              ("/scene", "foxglove.SceneUpdate"),
+                              ("/walker/user_force", "foxglove.SceneUpdate"),
+                              ("/log", "foxglove.Log")):
+            self._topics[topic] = w.register_channel(topic, "json", fox_ids[schema])
+        self._find_signals(view)
+        self._initialized = True
+        self._last_time_ns = int(time_ns)
+        self._next_flush_ns = int(time_ns) + self.chunk_period_ns
+        self._next_viz_ns = int(time_ns)
+        self._write_scene(view, int(time_ns))
+        for event in self._pending_events:
+            self.event_logged(*event)
+        self._pending_events.clear()
+        self._write_step(view, int(time_ns))
+        self._writer.flush()  # schemas, channels and the first step are on disk at once
+
+    def step_complete(self, view: ExecutionView, step_size_ns: int, time_ns: int) -> None:
+        """Write one message per component (and the derived visualisation messages)."""
+        if self._closed or not self._initialized:
+            return
+        self._write_step(view, int(time_ns))
+        if time_ns >= self._next_flush_ns:
+            self._writer.flush()
+            self._next_flush_ns = int(time_ns) + self.chunk_period_ns
+
+    def event_logged(self, time_ns: int, level: int, source: str, message: str) -> None:
+        """Write the event to ``/log`` as ``foxglove.Log``."""
+        if self._closed:
+            return
+        if not self._initialized:
+            self._pending_events.append((time_ns, level, source, message))
+            return
+        self._write_log(int(time_ns), level, source, message)
+
+    def simulation_ended(self, view: ExecutionView, time_ns: int,
+                         error: BaseException | None) -> None:
+        """Log how the run ended, then close the file with indexes and summary."""
+        if self._closed:
+            return
+        if self._initialized:
+            if error is None:
+                self._write_log(int(time_ns), EventLevel.INFO, "master", "simulation ended")
+            else:
+                self._write_log(int(time_ns), EventLevel.ERROR, "master",
+                                f"simulation failed: {type(error).__name__}: {error}")
+        self.close()
+
+    def close(self) -> None:
+        """Finish the file (indexes, summary, footer) and close it. Idempotent."""
+        if self._closed:
+            return
+        self._closed = True
+        try:
+            for event in self._pending_events:  # events of a run that never initialised
+                self._write_log(*event)
+            self._writer.finish()
+        finally:
+            self._file.close()
+
+    # -- writing ----------------------------------------------------------------
+
+    def _add(self, channel_id: int, time_ns: int, data: bytes) -> None:
+        t = max(time_ns, self._last_time_ns)  # log_time monotonic in the file
+        self._last_time_ns = t
+        self._writer.add_message(channel_id, t, data, t)
+        self.messages_written += 1
+
+    def _write_step(self, view: ExecutionView, time_ns: int) -> None:
+        t = time_ns * 1e-9
+        for ch in self._channels:
+            self._add(ch.channel_id, time_ns, ch.encode(t, view.values(ch.component)))
+        if self._mode_idx is not None:
+            self._check_mode(view, time_ns)
+        if self._plan_idx is not None:
+            self._check_plan(view, time_ns)
+        if time_ns >= self._next_viz_ns:
+            self._next_viz_ns = time_ns + self.viz_period_ns
+            self._write_viz(view, time_ns)
+
+    def _write_log(self, time_ns: int, level: int, source: str, message: str) -> None:
+        self._add(self._topics["/log"], time_ns,
+                  _DUMPS(foxglove.log(max(time_ns, 0), level, source, message)).encode())
+
+    def _find_signals(self, view: ExecutionView) -> None:
+        """Locate the variables the derived messages need; missing ones disable them."""
+        def index(component, *names):
+            comp = view.components.get(component)
+            if comp is None:
+                return None
+            pos = {v.name: i for i, v in enumerate(comp.variables)}
+            if not all(n in pos for n in names):
+                return None
+            return (component, itemgetter(*(pos[n] for n in names)))
+
+        self._pose_idx = index("walker", "x", "y", "z", "theta", "alpha")
+        self._force_idx = index("human", "F") or index("walker", "F")
+        self._mode_idx = index("controller", "mode", "fallback_count")
+        ctrl = view.components.get("controller")
+        if ctrl is not None:
+            names = {v.name for v in ctrl.variables}
+            n = 0
+            while f"plan_x_{n}" in names and f"plan_y_{n}" in names:
+                n += 1
+            if n:
+                cols = [f"plan_{q}_{i}" for q in ("x", "y", "theta") for i in range(n)]
+                if all(c in names for c in cols):
+                    self._plan_idx = index("controller", *cols)
+        self._slope = _slope_from_parameters(view.parameters)
+
+    def _write_viz(self, view: ExecutionView, time_ns: int) -> None:
+        ts = max(time_ns, 0)
+        if self._pose_idx is not None:
+            comp, get = self._pose_idx
+            x, y, z, theta, alpha = (float(v) for v in get(view.values(comp)))
+            if all(map(math.isfinite, (x, y, z, theta, alpha))):
+                self._add(self._topics["/tf"], time_ns, _DUMPS(
+                    foxglove.frame_transform(ts, x, y, z, theta, alpha)).encode())
+                self._add(self._topics["/walker/pose"], time_ns, _DUMPS(
+                    foxglove.pose_in_frame(ts, x, y, z, theta, alpha)).encode())
+        if self._force_idx is not None:
+            comp, get = self._force_idx
+            force = float(get(view.values(comp)))
+            if math.isfinite(force):
+                self._add(self._topics["/walker/user_force"], time_ns, _DUMPS(
+                    foxglove.scene_update([foxglove.force_arrow_entity(ts, force)])).encode())
+
+    def _check_mode(self, view: ExecutionView, time_ns: int) -> None:
+        comp, get = self._mode_idx
+        mode, fallbacks = (int(v) for v in get(view.values(comp)))
+        if mode != self._mode:
+            if self._mode is not None or mode != 0:
+                before = "start" if self._mode is None else MODE_NAMES.get(self._mode,
+                                                                           str(self._mode))
+                level = EventLevel.WARNING if mode == 3 else EventLevel.INFO
+                self._write_log(time_ns, level, "controller",
+                                f"mode {before} -> {MODE_NAMES.get(mode, str(mode))}")
+            self._mode = mode
+        if self._fallbacks is not None and fallbacks > self._fallbacks:
+            self._write_log(time_ns, EventLevel.WARNING, "controller",
+                            f"fallback: planner failed, fallback_count = {fallbacks}")
+        self._fallbacks = fallbacks
+
+    def _check_plan(self, view: ExecutionView, time_ns: int) -> None:
+        comp, get = self._plan_idx
+        plan = tuple(get(view.values(comp)))
+        if plan == self._plan:
+            return
+        self._plan = plan
+        n = len(plan) // 3
+        if not all(map(math.isfinite, plan)):
+            return
+        msg = foxglove.poses_in_frame(max(time_ns, 0), plan[:n], plan[n:2 * n],
+                                      plan[2 * n:], slope=self._slope)
+        self._add(self._topics["/controller/plan"], time_ns, _DUMPS(msg).encode())
+
+    def _write_scene(self, view: ExecutionView, time_ns: int) -> None:
+        p = view.parameters
+        ts = max(time_ns, 0)
+
+        def par(name, default):
+            value = p.get(name, default)
+            try:
+                return float(value)
+            except (TypeError, ValueError):
+                return default
+
+        entities = [foxglove.walker_body_entity(ts, r=par("walker.r", 0.075),
+                                                b=par("walker.b", 0.4))]
+        xs = [par("walker.x_start", 0.0)]
+        ys = [par("walker.y_start", 0.0)]
+        if "controller.goal_x" in p or "controller.goal_y" in p:
+            gx, gy = par("controller.goal_x", 0.0), par("controller.goal_y", 0.0)
+            gz = (0.0 if self._slope is None else float(self._slope.height(gy)))
+            entities.append(foxglove.goal_entity(ts, gx, gy, gz,
+                                                 par("controller.goal_theta", math.pi / 2)))
+            xs.append(gx)
+            ys.append(gy)
+        margin = 2.0
+        entities.append(foxglove.terrain_entity(
+            ts, self._slope, x_range=(min(xs) - margin, max(xs) + margin),
+            y_range=(min(ys) - margin, max(ys) + margin)))
+        self._add(self._topics["/scene"], time_ns,
+                  _DUMPS(foxglove.scene_update(entities)).encode())
+
+
+def _component_record(comp: ComponentInfo) -> dict:
+    return {"fmu_path": str(comp.fmu_path), "model_name": comp.model_name,
+            "fmi_version": comp.fmi_version, "guid": comp.guid,
+            "generation_tool": comp.generation_tool,
+            "variables": [_variable_record(v) for v in comp.variables]}
+
+
+def _variable_record(v: VariableInfo) -> dict:
+    return {"name": v.name, "type": v.type, "causality": v.causality,
+            "variability": v.variability, "unit": v.unit, "description": v.description,
+            "start": _plain(v.start)}
+
+
+def _slope_from_parameters(parameters: Mapping[str, Any]):
+    """The walker's ground profile from its parameters, or None (flat / unknown)."""
+    from ..models import slope as slope_models  # noqa: PLC0415
+
+    kind = parameters.get("walker.slope_type", 0)
+    try:
+        kind = int(kind)
+        if kind == 1:
+            return slope_models.LogisticSlope(
+                h=float(parameters.get("walker.slope_h", 0.2)),
+                k=float(parameters.get("walker.slope_k", 2.0)),
+                y0=float(parameters.get("walker.slope_y0", 3.0)))
+        if kind == 2:
+            return slope_models.PiecewiseCubicSlope.from_text(
+                str(parameters.get("walker.slope_table", "")))
+    except (TypeError, ValueError, ArithmeticError):
+        return None
+    return None

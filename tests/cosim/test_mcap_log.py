@@ -1,0 +1,220 @@
+"""cosim/mcap_log.py: the MCAP observer, driven by a small in-test ExecutionView.
+
+End-to-end runs with the real master and FMUs are in test_mcap_run.py.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import math
+from collections import Counter, defaultdict
+
+import jsonschema
+import pytest
+from mcap.reader import make_reader
+from mcap.stream_reader import StreamReader
+from mcap.records import Chunk
+
+from walkassist.cosim.mcap_log import McapObserver, component_schema, logged_variables
+from walkassist.cosim.observer import EventLevel
+from walkassist.errors import RecordingError
+
+from mcap_fake_view import FakeView, drive
+
+STEPS = 500  # 5 s of simulation at 10 ms
+
+
+@pytest.fixture(scope="module")
+def run(tmp_path_factory):
+    tmp = tmp_path_factory.mktemp("mcap")
+    view = FakeView(tmp / "fmus")
+    path = tmp / "run.mcap"
+    obs = McapObserver(path, command_line=["walkassist", "run", "fake"])
+    drive(obs, view, STEPS, events=[(250, EventLevel.WARNING, "master",
+                                     "algebraic loop: 3 iterations")])
+    return path, view, obs
+
+
+def _read(path):
+    with open(path, "rb") as f:
+        reader = make_reader(f)
+        summary = reader.get_summary()
+        meta = {m.name: dict(m.metadata) for m in reader.iter_metadata()}
+        msgs = [(c.topic, m.log_time, m.publish_time, m.data, s)
+                for s, c, m in reader.iter_messages(log_time_order=False)]
+    return summary, meta, msgs
+
+
+def test_one_message_per_component_and_step(run):
+    path, view, obs = run
+    summary, _, msgs = _read(path)
+    counts = Counter(topic for topic, *_ in msgs)
+    for name in view.components:
+        assert counts[f"/{name}"] == STEPS + 1
+    assert summary.statistics.message_count == len(msgs) == obs.messages_written
+    assert summary.statistics.chunk_count >= 5
+
+
+def test_every_variable_is_logged_and_validates(run):
+    path, view, _ = run
+    _, _, msgs = _read(path)
+    schemas = {}
+    for topic, _, _, data, schema in msgs:
+        if schema.name.startswith("walkassist."):
+            if schema.id not in schemas:
+                schemas[schema.id] = jsonschema.Draft202012Validator(json.loads(schema.data))
+            schemas[schema.id].validate(json.loads(data))
+    assert len(schemas) == 3
+    walker = [json.loads(d) for t, _, _, d, _ in msgs if t == "/walker"]
+    info = view.components["walker"]
+    names = {info.variables[i].name for i in logged_variables(info)}
+    assert names == {v.name for v in info.variables if v.causality != "parameter"}
+    assert set(walker[0]) == names | {"t"}
+    # values are the view's values at that step
+    view.set_time(1_230_000_000)
+    expected = dict(zip([v.name for v in info.variables], view.values("walker")))
+    row = next(m for m in walker if m["t"] == pytest.approx(1.23, abs=1e-12))
+    for name in names:
+        assert row[name] == expected[name]
+
+
+def test_schema_has_units_and_causality(run):
+    _, view, _ = run
+    schema = component_schema(view.components["controller"])
+    props = schema["properties"]
+    assert props["t"]["x-unit"] == "s"
+    assert props["mode"]["type"] == "integer" and props["done"]["type"] == "boolean"
+    assert props["x"]["x-unit"] == "m" and props["x"]["x-causality"] == "input"
+    assert props["K_r"]["x-causality"] == "output"
+    assert "goal_x" not in props  # parameters go to metadata
+    jsonschema.Draft202012Validator.check_schema(schema)
+
+
+def test_times_are_simulation_time_and_monotonic(run):
+    path, view, _ = run
+    _, _, msgs = _read(path)
+    times = [lt for _, lt, _, _, _ in msgs]
+    assert times == sorted(times)
+    for topic, lt, pt, data, _ in msgs:
+        assert lt == pt
+        if topic in ("/walker", "/human", "/controller"):
+            assert lt == round(json.loads(data)["t"] * 1e9)
+    assert times[-1] == STEPS * view.step_size_ns
+
+
+def test_chunks_close_every_simulated_second(run):
+    path, _, _ = run
+    with open(path, "rb") as f:
+        chunks = [r for r in StreamReader(f, emit_chunks=True).records
+                  if isinstance(r, Chunk)]
+    assert all(c.compression == "zstd" for c in chunks)
+    starts = [c.message_start_time for c in chunks]
+    assert all(b - a <= 1_000_000_000 for a, b in zip(starts, starts[1:]))
+    assert all(c.message_end_time - c.message_start_time <= 1_000_000_000 for c in chunks)
+
+
+def test_provenance_and_parameters(run):
+    path, view, _ = run
+    _, meta, _ = _read(path)
+    prov = meta["walkassist.provenance"]
+    for name, comp in view.components.items():
+        with open(comp.fmu_path, "rb") as f:
+            assert prov[f"fmu.{name}.sha256"] == hashlib.sha256(f.read()).hexdigest()
+    with open(view.system_path, "rb") as f:
+        assert prov["system.sha256"] == hashlib.sha256(f.read()).hexdigest()
+    assert json.loads(prov["command_line"]) == ["walkassist", "run", "fake"]
+    assert prov["version.mcap"] and prov["version.walkassist"] == "0.1.0"
+    assert prov["git_commit"]
+    params = {k: json.loads(v) for k, v in meta["walkassist.parameters"].items()}
+    assert params == view.parameters
+    comps = {k: json.loads(v) for k, v in meta["walkassist.components"].items()}
+    assert [v["name"] for v in comps["walker"]["variables"]] == \
+        [v.name for v in view.components["walker"].variables]
+    assert comps["human"]["variables"][0]["start"] == 10.0
+
+
+def test_log_has_mode_changes_fallbacks_and_master_events(run):
+    path, _, _ = run
+    _, _, msgs = _read(path)
+    logs = [(lt, json.loads(d)) for t, lt, _, d, _ in msgs if t == "/log"]
+    text = [(m["name"], m["level"], m["message"]) for _, m in logs]
+    assert ("controller", EventLevel.INFO, "mode passive -> active") in text
+    assert ("controller", EventLevel.WARNING, "mode active -> fallback") in text
+    assert ("controller", EventLevel.INFO, "mode fallback -> passive") in text
+    assert any(n == "controller" and "fallback_count = 1" in m for n, _, m in text)
+    assert ("master", EventLevel.WARNING, "algebraic loop: 3 iterations") in text
+    assert text[-1] == ("master", EventLevel.INFO, "simulation ended")
+    switch = next(lt for lt, m in logs if m["message"] == "mode passive -> active")
+    assert switch == 2_000_000_000
+
+
+def test_plan_only_when_it_changes_and_static_scene_once(run):
+    path, _, _ = run
+    _, _, msgs = _read(path)
+    counts = Counter(t for t, *_ in msgs)
+    assert counts["/scene"] == 1
+    assert counts["/controller/plan"] == 11  # t = 0, 0.5, ..., 5.0 s
+    assert counts["/tf"] == counts["/walker/pose"] == counts["/walker/user_force"] == 101
+    scene = json.loads(next(d for t, _, _, d, _ in msgs if t == "/scene"))
+    assert {e["id"] for e in scene["entities"]} == {"walker/body", "goal", "terrain"}
+
+
+def test_identical_message_data_for_identical_runs(tmp_path):
+    def record(name):
+        view = FakeView(tmp_path / "fmus")
+        obs = McapObserver(tmp_path / name)
+        drive(obs, view, 120)
+        return [(t, lt, d) for t, lt, _, d, _ in _read(tmp_path / name)[2]]
+
+    first, second = record("a.mcap"), record("b.mcap")
+    assert first == second and len(first) > 360
+
+
+def test_failed_run_is_closed_with_summary_and_error(tmp_path):
+    view = FakeView(tmp_path / "fmus")
+    obs = McapObserver(tmp_path / "failed.mcap")
+    obs.simulation_initialized(view, 0)
+    view.set_time(10_000_000)
+    obs.step_complete(view, 10_000_000, 10_000_000)
+    obs.simulation_ended(view, 10_000_000, RuntimeError("walker diverged"))
+    obs.close()
+    obs.close()  # idempotent
+    summary, _, msgs = _read(tmp_path / "failed.mcap")
+    assert summary is not None and summary.statistics.message_count == len(msgs)
+    last = json.loads(msgs[-1][3])
+    assert msgs[-1][0] == "/log" and last["level"] == EventLevel.ERROR
+    assert "walker diverged" in last["message"]
+
+
+def test_non_finite_values_are_written_as_null(tmp_path):
+    view = FakeView(tmp_path / "fmus")
+    obs = McapObserver(tmp_path / "nan.mcap")
+    obs.simulation_initialized(view, 0)
+    view._values["walker"][6] = math.nan  # y
+    obs.step_complete(view, 10_000_000, 10_000_000)
+    obs.close()
+    _, _, msgs = _read(tmp_path / "nan.mcap")
+    walker = [json.loads(d) for t, _, _, d, _ in msgs if t == "/walker"]
+    assert walker[-1]["y"] is None and math.isfinite(walker[-1]["x"])
+
+
+def test_unwritable_path_is_a_recording_error(tmp_path):
+    blocker = tmp_path / "file"
+    blocker.write_text("")
+    with pytest.raises(RecordingError):
+        McapObserver(blocker / "sub" / "run.mcap")
+
+
+def test_events_before_initialisation_are_kept(tmp_path):
+    view = FakeView(tmp_path / "fmus")
+    obs = McapObserver(tmp_path / "early.mcap")
+    obs.event_logged(0, EventLevel.INFO, "master", "loading")
+    obs.simulation_initialized(view, 0)
+    obs.close()
+    _, _, msgs = _read(tmp_path / "early.mcap")
+    by_topic = defaultdict(list)
+    for t, _, _, d, _ in msgs:
+        by_topic[t].append(json.loads(d))
+    assert by_topic["/log"][0]["message"] == "loading"
+    assert len(by_topic["/walker"]) == 1
