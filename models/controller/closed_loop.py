@@ -73,6 +73,8 @@ class ClosedLoopResult:
         Time spent in each controller mode [s], keyed by mode name.
     replan_times : list of float
         Wall time of every re-planning cascade [s].
+    replan_cpu_times : list of float
+        CPU time of every re-planning cascade [s].
     events : list of ControllerEvent
     """
 
@@ -86,6 +88,7 @@ class ClosedLoopResult:
     done: bool
     mode_time: dict
     replan_times: list
+    replan_cpu_times: list
     events: list = field(default_factory=list)
 
     def final_error(self, goal: Goal) -> tuple:
@@ -154,5 +157,6 @@ def run_closed_loop(case: PaperCase, *, settings: ControllerSettings | None = No
         time=np.array(times), state=np.array(states), K_r=np.array(Kr), K_l=np.array(Kl),
         tau_r=np.array(taur), tau_l=np.array(taul), mode=np.array(modes), done=done,
         mode_time={m.name.lower(): ctrl.mode_time[m] for m in ControllerMode},
-        replan_times=list(ctrl.replan_times), events=list(ctrl.events),
+        replan_times=list(ctrl.replan_times), replan_cpu_times=list(ctrl.replan_cpu_times),
+        events=list(ctrl.events),
     )

@@ -93,8 +93,21 @@ class FlatBasis:
 
     def __init__(self, n_modes: int) -> None:
         self.n_modes = int(n_modes)
-        self._hinv = _hermite_inverse()
-        self._modes = _mode_coefficients(self.n_modes)
+        hinv = _hermite_inverse()  # column j: monomial coefficients of basis function j
+        modes = _mode_coefficients(self.n_modes)
+        degree = max([5] + [len(c) - 1 for c in modes])
+        C = np.zeros((degree + 1, 6 + self.n_modes))
+        C[:6, :6] = hinv
+        for i, c in enumerate(modes):
+            C[:len(c), 6 + i] = c
+        # derivative coefficient matrices: d/du of sum c_j u^j
+        self._coef = [C]
+        for _ in range(3):
+            prev = self._coef[-1]
+            nxt = np.zeros_like(prev)
+            nxt[:-1] = prev[1:] * np.arange(1, degree + 1)[:, None]
+            self._coef.append(nxt)
+        self._powers = np.arange(degree + 1)
 
     def matrices(self, u) -> tuple:
         """Basis values and u-derivatives 0..3 at the normalised times ``u``.
@@ -111,18 +124,10 @@ class FlatBasis:
         M : ndarray, shape (4, n, n_modes)
             Mode functions.
         """
-        u = np.asarray(u, dtype=float)
-        mono = np.zeros((4, u.size, 6))
-        for j in range(6):
-            for d in range(4):
-                if j >= d:
-                    mono[d, :, j] = (np.prod(np.arange(j - d + 1, j + 1)) if d else 1.0) * u ** (j - d)
-        H = mono @ self._hinv
-        M = np.zeros((4, u.size, self.n_modes))
-        for i, c in enumerate(self._modes):
-            for d in range(4):
-                M[d, :, i] = _poly.polyval(u, _poly.polyder(c, d) if d else c)
-        return H, M
+        u = np.atleast_1d(np.asarray(u, dtype=float))
+        V = u[:, None] ** self._powers
+        out = np.stack([V @ c for c in self._coef])
+        return out[:, :, :6], out[:, :, 6:]
 
 
 @dataclass(frozen=True)

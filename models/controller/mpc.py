@@ -20,7 +20,9 @@ Policies:
   ill-posed: the accelerations needed grow like error / tf^2);
 - *stop*: the mode becomes done when the walker crosses the goal line (the line through
   the goal, normal to the goal heading) near the goal, or when the followed plan ends;
-- *warm start*: every solve starts from the previous plan shifted in time;
+- *warm start*: every solve starts from the previous plan shifted in time; a mode that
+  failed at the previous re-plan is tried again first (the cascade's order is kept) but
+  with a budget of ``retry_iterations`` SLSQP iterations and no grid refinement;
 - *fallback*: when the measurement is not finite or every mode fails, the mode is
   fallback, the reason is logged as an event, and the gains are the passive part
   (K >= 0) of the previous plan at the current time, or zero without one. Gains are
@@ -31,7 +33,7 @@ from __future__ import annotations
 
 import math
 import time as _time
-from dataclasses import dataclass, field
+from dataclasses import dataclass, replace
 from enum import IntEnum
 
 import numpy as np
@@ -112,6 +114,10 @@ class ControllerSettings:
     capture_radius : float
         Largest distance from the goal [m] at which crossing the goal line stops;
         default 1.
+    retry_iterations : int
+        SLSQP iteration budget of a mode that failed at the previous re-plan (tried
+        again first, as the cascade demands, but cheaply: also at most three times as
+        many evaluations); default 4.
     """
 
     goal: Goal = Goal()
@@ -121,6 +127,7 @@ class ControllerSettings:
     compute_latency: float = 0.0
     endgame_time: float = 0.6
     capture_radius: float = 1.0
+    retry_iterations: int = 4
 
     def validate(self) -> "ControllerSettings":
         """Raise :class:`~walkassist.errors.ParameterError` naming every bad value."""
@@ -143,6 +150,8 @@ class ControllerSettings:
             problems.append(f"endgame_time = {self.endgame_time!r} must be finite and >= 0")
         if not (math.isfinite(self.capture_radius) and self.capture_radius > 0.0):
             problems.append(f"capture_radius = {self.capture_radius!r} must be finite and > 0")
+        if not (isinstance(self.retry_iterations, int) and self.retry_iterations >= 1):
+            problems.append(f"retry_iterations = {self.retry_iterations!r} must be an integer >= 1")
         if not (math.isfinite(self.params.tau_max) and self.params.tau_max > 0.0):
             problems.append(f"tau_max = {self.params.tau_max!r} must be finite and > 0")
         for check in (self.params.validate, self.planner.validate):
@@ -264,6 +273,9 @@ class MPCController:
         Events since the last :meth:`pop_events`.
     replan_times : list of float
         Wall time of every re-planning cascade [s].
+    replan_cpu_times : list of float
+        CPU time of this process during every re-planning cascade [s] (less sensitive
+        to other processes on a busy machine than the wall time).
     mode_time : dict
         Simulated time spent in each :class:`ControllerMode` [s]: the interval between
         two outputs counts for the mode of the earlier one.
@@ -273,6 +285,7 @@ class MPCController:
         self.settings = settings.validate()
         self.events: list = []
         self.replan_times: list = []
+        self.replan_cpu_times: list = []
         self.mode_time = {m: 0.0 for m in ControllerMode}
         self._plan: Plan | None = None
         self._plan_t0 = 0.0
@@ -289,6 +302,10 @@ class MPCController:
         self._solve_time = 0.0
         self._solve_iterations = 0
         self._last_meas: Measurement | None = None
+        self._failed_modes: set = set()
+        self._retry_settings = replace(
+            settings.planner, max_iter=min(settings.retry_iterations, settings.planner.max_iter),
+            max_evaluations=3 * settings.retry_iterations)
 
     # -- public ---------------------------------------------------------------------
     def pop_events(self) -> list:
@@ -368,6 +385,7 @@ class MPCController:
         s = self.settings
         g = s.goal
         t_wall = _time.perf_counter()
+        t_cpu = _time.process_time()
         slope = fit_cubic_slope(meas.y, meas.z, meas.alpha, g.y, g.z, g.alpha)
         start = BoundaryState(meas.x, meas.y, meas.theta, meas.v, meas.omega)
         goal = BoundaryState(g.x, g.y, g.theta, g.v, 0.0)
@@ -377,16 +395,23 @@ class MPCController:
         reasons = []
         iterations = 0
         new_plan = None
+        failed = set()
         for mode in PlanMode:
+            cheap = mode in self._failed_modes
+            settings = self._retry_settings if cheap else s.planner
             try:
                 new_plan = plan_trajectory(start, goal, F=meas.F, slope=slope, params=s.params,
-                                           mode=mode, settings=s.planner, warm_start=warm)
+                                           mode=mode, settings=settings, warm_start=warm,
+                                           refine=not cheap)
                 iterations += new_plan.iterations
                 break
             except PlanningError as err:
+                failed.add(mode)
                 reasons.append(str(err))
+        self._failed_modes = failed
         self._solve_time = _time.perf_counter() - t_wall
         self.replan_times.append(self._solve_time)
+        self.replan_cpu_times.append(_time.process_time() - t_cpu)
         self._solve_iterations = iterations
         self._replan_count += 1
         if new_plan is None:

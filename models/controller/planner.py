@@ -36,7 +36,7 @@ from scipy.optimize import minimize
 
 from ...errors import ParameterError, PlanningError
 from ..walker.dynamics import WalkerParameters
-from .flatness import FlatBasis, FlatTrajectory, boundary_derivatives, flat_to_state
+from .flatness import FlatBasis, FlatTrajectory, flat_to_state
 
 __all__ = [
     "PlanMode",
@@ -113,6 +113,9 @@ class PlannerSettings:
         Safety margin of the scaled constraints on the optimiser's grid, default 1e-3.
     max_iter : int
         SLSQP iteration limit, default 40.
+    max_evaluations : int
+        Limit of objective/constraint evaluations (line-search steps included), 0 for
+        none (default).
     ftol : float
         SLSQP tolerance on the objective, default 1e-6.
     effort_weight : float
@@ -138,6 +141,7 @@ class PlannerSettings:
     v_min: float = 0.3
     margin: float = 1e-3
     max_iter: int = 40
+    max_evaluations: int = 0
     ftol: float = 1e-6
     effort_weight: float = 0.01
     objective: Objective = Objective.WALKING_SPEED
@@ -169,6 +173,8 @@ class PlannerSettings:
             problems.append(f"max_heading_error = {self.max_heading_error!r} must be in (0, pi]")
         if not (self.tf_max > self.tf_min):
             problems.append(f"tf_max = {self.tf_max!r} must exceed tf_min")
+        if not (isinstance(self.max_evaluations, int) and self.max_evaluations >= 0):
+            problems.append(f"max_evaluations = {self.max_evaluations!r} must be an integer >= 0")
         if not (isinstance(self.max_iter, int) and self.max_iter >= 1):
             problems.append(f"max_iter = {self.max_iter!r} must be an integer >= 1")
         try:
@@ -183,6 +189,14 @@ class PlannerSettings:
 
 
 _BASIS_CACHE: dict = {}
+_FLAT_BASIS: dict = {}
+
+
+def _basis(n_modes: int) -> FlatBasis:
+    hit = _FLAT_BASIS.get(n_modes)
+    if hit is None:
+        hit = _FLAT_BASIS[n_modes] = FlatBasis(n_modes)
+    return hit
 
 
 def _grid(n_modes: int, n: int) -> tuple:
@@ -193,7 +207,7 @@ def _grid(n_modes: int, n: int) -> tuple:
         u = np.linspace(0.0, 1.0, n)
         w = np.full(n, 1.0 / (n - 1))
         w[0] = w[-1] = 0.5 / (n - 1)
-        H, M = FlatBasis(n_modes).matrices(u)
+        H, M = _basis(n_modes).matrices(u)
         Hs = np.ascontiguousarray(H.transpose(2, 0, 1).reshape(6, 4 * n))
         Ms = np.ascontiguousarray(M.transpose(2, 0, 1).reshape(n_modes, 4 * n))
         hit = (u, w, Hs, Ms)
@@ -246,37 +260,54 @@ class _Problem:
         return a, b, vd0, vdf, tf, thf
 
     def boundary_vectors(self, P):
-        """Quintic boundary vectors (B, 6) of both flat outputs, and tf (B,)."""
+        """Quintic boundary vectors (B, 6) of both flat outputs, and a, b, tf."""
         a, b, vd0, vdf, tf, thf = self.split(P)
         x0, y0, c0, s0, v0, w0, dz0, d2z0 = self._s0
         xf, yf, vf, wf, dzf, d2zf = self._sf
-        (_, x0d, x0dd), (_, y0d, y0dd) = boundary_derivatives(
-            x0, y0, c0, s0, v0, w0, vd0, dz0, d2z0)
-        (_, xfd, xfdd), (_, yfd, yfdd) = boundary_derivatives(
-            xf, yf, np.cos(thf), np.sin(thf), vf, wf, vdf, dzf, d2zf)
+        B = P.shape[0]
         tf2 = tf * tf
-        one = np.ones_like(tf)
-        bc1 = np.stack([x0 * one, x0d * tf, x0dd * tf2, xf * one, xfd * tf, xfdd * tf2], axis=1)
-        bc2 = np.stack([y0 * one, y0d * tf, y0dd * tf2, yf * one, yfd * tf, yfdd * tf2], axis=1)
-        return bc1, bc2, a, b, tf
+        bc = np.empty((2, B, 6))
+        # start (eq. 21): only v-dot(0) varies
+        sig0 = math.sqrt(1.0 + dz0 * dz0)
+        y0d = v0 * s0 / sig0
+        bc[0, :, 0] = x0
+        bc[0, :, 1] = v0 * c0 * tf
+        bc[0, :, 2] = (vd0 * c0 - v0 * s0 * w0) * tf2
+        bc[1, :, 0] = y0
+        bc[1, :, 1] = y0d * tf
+        bc[1, :, 2] = ((vd0 * s0 + v0 * c0 * w0 - dz0 * d2z0 * y0d * y0d / sig0) / sig0) * tf2
+        # goal: v-dot(tf) and, with a free heading, theta(tf) vary
+        if self.mode == PlanMode.PASSIVE_FREE_HEADING:
+            cf, sf = np.cos(thf), np.sin(thf)
+        else:
+            cf, sf = self.cg, self.sg
+        sigf = math.sqrt(1.0 + dzf * dzf)
+        yfd = vf * sf / sigf
+        bc[0, :, 3] = xf
+        bc[0, :, 4] = vf * cf * tf
+        bc[0, :, 5] = (vdf * cf - vf * sf * wf) * tf2
+        bc[1, :, 3] = yf
+        bc[1, :, 4] = yfd * tf
+        bc[1, :, 5] = ((vdf * sf + vf * cf * wf - dzf * d2zf * yfd * yfd / sigf) / sigf) * tf2
+        return bc[0], bc[1], a, b, tf
 
     def trajectory(self, P, n: int) -> FlatTrajectory:
         """The flat map on an n-point grid for a batch P (B, n_var)."""
         _, _, Hs, Ms = _grid(self.k, n)
         bc1, bc2, a, b, tf = self.boundary_vectors(P)
-        Y1 = bc1 @ Hs
-        Y2 = bc2 @ Hs
-        if self.k:
-            Y1 += a @ Ms
-            Y2 += b @ Ms
         B = P.shape[0]
-        Y1 = Y1.reshape(B, 4, n)
-        Y2 = Y2.reshape(B, 4, n)
+        Y = np.concatenate([bc1, bc2]) @ Hs
+        if self.k:
+            Y += np.concatenate([a, b]) @ Ms
+        Y = Y.reshape(2, B, 4, n)
         inv = 1.0 / tf
-        scale = np.stack([np.ones_like(inv), inv, inv * inv, inv ** 3], axis=1)[:, :, None]
-        Y1 = Y1 * scale
-        Y2 = Y2 * scale
-        return flat_to_state(tuple(Y1[:, d] for d in range(4)), tuple(Y2[:, d] for d in range(4)),
+        scale = np.empty((B, 4, 1))
+        scale[:, 0, 0] = 1.0
+        scale[:, 1, 0] = inv
+        scale[:, 2, 0] = inv * inv
+        scale[:, 3, 0] = inv * inv * inv
+        Y = Y * scale
+        return flat_to_state(Y[0].transpose(1, 0, 2), Y[1].transpose(1, 0, 2),
                              self.slope, self.params, self.F)
 
     # -- objective and constraints --------------------------------------------------
@@ -301,12 +332,11 @@ class _Problem:
     def constraints(self, tr: FlatTrajectory, margin: float):
         """Scaled inequality constraints (>= 0 when met), shape (B, m)."""
         tm2 = self.tau_max ** 2
-        Kmax = self.settings.K_max
+        K2 = self.settings.K_max ** 2 / tm2
         parts = []
         for tau, wh in ((tr.tau_r, tr.w_r), (tr.tau_l, tr.w_l)):
-            t2 = tau * tau
-            parts.append(1.0 - t2 / tm2)
-            parts.append(((Kmax * wh) ** 2 - t2) / tm2)
+            # |tau| <= min(tau_max, K_max |w|) in one constraint
+            parts.append(np.minimum(1.0, K2 * wh * wh) - tau * tau / tm2)
             if self.mode != PlanMode.ACTIVE:
                 parts.append(-tau * wh / (self.tau_max * self.w_ref))
         parts.append((tr.v - self.v_lo) / self.v_ref)
@@ -370,7 +400,7 @@ class Plan:
         t = np.atleast_1d(np.asarray(t, dtype=float))
         u = np.clip(t / self.tf, 0.0, 1.0)
         pr = self._problem
-        H, M = FlatBasis(pr.k).matrices(u)
+        H, M = _basis(pr.k).matrices(u)
         bc1, bc2, a, b, tf = pr.boundary_vectors(self.decision[None, :])
         inv = 1.0 / self.tf
         Y1, Y2 = [], []
@@ -443,7 +473,7 @@ def _cold_start(problem: _Problem) -> np.ndarray:
 def plan_trajectory(start: BoundaryState, goal: BoundaryState, *, F: float, slope,
                     params: WalkerParameters, mode: PlanMode = PlanMode.PASSIVE,
                     settings: PlannerSettings = PlannerSettings(),
-                    warm_start: tuple | None = None) -> Plan:
+                    warm_start: tuple | None = None, refine: bool = True) -> Plan:
     """Solve one nonlinear program (eq. 26 or 27) from ``start`` to ``goal``.
 
     Parameters
@@ -462,6 +492,9 @@ def plan_trajectory(start: BoundaryState, goal: BoundaryState, *, F: float, slop
     warm_start : (Plan, float), optional
         A previous plan and the time elapsed since its start [s]; its remainder seeds the
         optimiser.
+    refine : bool
+        When the solution violates a constraint on the verification grid, solve once more
+        on a grid twice as fine with the constraints tightened by the violation (default).
 
     Returns
     -------
@@ -495,12 +528,20 @@ def plan_trajectory(start: BoundaryState, goal: BoundaryState, *, F: float, slop
     if x0 is None:
         x0 = _cold_start(problem)
 
-    x, res, nit = _slsqp(problem, x0, settings.n_grid, settings.margin)
+    try:
+        x, res, nit = _slsqp(problem, x0, settings.n_grid, settings.margin)
+    except _BudgetExhausted as stop:
+        raise PlanningError(f"{problem.mode.name.lower()}: no feasible plan within "
+                            f"{stop.evaluations} evaluations") from None
     check = _verify(problem, x)
-    if -1.0 < check < 0.0 and 2 * settings.n_grid <= settings.n_check // 2:
+    if refine and -1.0 < check < 0.0 and 2 * settings.n_grid <= settings.n_check // 2:
         # violated between the optimiser's grid points: once more on a grid twice as
         # fine, with the constraints tightened by the violation seen
-        x, res, nit2 = _slsqp(problem, x, 2 * settings.n_grid, settings.margin - 1.5 * check)
+        try:
+            x, res, nit2 = _slsqp(problem, x, 2 * settings.n_grid, settings.margin - 1.5 * check)
+        except _BudgetExhausted as stop:
+            raise PlanningError(f"{problem.mode.name.lower()}: no feasible plan within "
+                                f"{stop.evaluations} evaluations") from None
         nit += nit2
         check = _verify(problem, x)
     if not np.all(np.isfinite(x)):
@@ -513,6 +554,12 @@ def plan_trajectory(start: BoundaryState, goal: BoundaryState, *, F: float, slop
                 iterations=nit, margin=check, solve_time=_time.perf_counter() - t_start,
                 theta_final=float(problem.split(x[None, :])[5][0]), decision=x,
                 _problem=problem)
+
+
+class _BudgetExhausted(Exception):
+    def __init__(self, evaluations: int) -> None:
+        self.evaluations = evaluations
+        super().__init__(evaluations)
 
 
 def _verify(problem: _Problem, x: np.ndarray) -> float:
@@ -532,10 +579,14 @@ def _slsqp(problem: _Problem, x0: np.ndarray, G: int, margin: float) -> tuple:
     """
     settings = problem.settings
     n = problem.n_var
-    cache = {"x": None, "xj": None}
+    cache = {"x": None, "xj": None, "count": 0}
+    budget = settings.max_evaluations
 
     def value(x):
         if cache["x"] is None or not np.array_equal(cache["x"], x):
+            cache["count"] += 1
+            if budget and cache["count"] > budget:
+                raise _BudgetExhausted(budget)
             tr = problem.trajectory(x[None, :], G)
             cache["x"] = x.copy()
             cache["J"] = float(problem.objective(tr, x[None, :])[0])
