@@ -575,50 +575,56 @@ def _verify(problem: _Problem, x: np.ndarray) -> float:
 def _slsqp(problem: _Problem, x0: np.ndarray, G: int, margin: float) -> tuple:
     """SLSQP on a G-point grid with constraints tightened by ``margin``.
 
-    Returns (x, scipy result, iterations).
+    The optimiser sees the duration divided by its initial value, so that all decision
+    variables are of order one. Returns (x, scipy result, iterations).
     """
     settings = problem.settings
     n = problem.n_var
+    i_tf = 2 * problem.k + 2
+    D = np.ones(n)
+    D[i_tf] = max(float(x0[i_tf]), 1.0)
     cache = {"x": None, "xj": None, "count": 0}
     budget = settings.max_evaluations
 
-    def value(x):
-        if cache["x"] is None or not np.array_equal(cache["x"], x):
+    def value(z):
+        if cache["x"] is None or not np.array_equal(cache["x"], z):
             cache["count"] += 1
             if budget and cache["count"] > budget:
                 raise _BudgetExhausted(budget)
-            tr = problem.trajectory(x[None, :], G)
-            cache["x"] = x.copy()
-            cache["J"] = float(problem.objective(tr, x[None, :])[0])
+            x = (z * D)[None, :]
+            tr = problem.trajectory(x, G)
+            cache["x"] = z.copy()
+            cache["J"] = float(problem.objective(tr, x)[0])
             cache["c"] = problem.constraints(tr, margin)[0]
         return cache
 
-    def jac(x):
-        if cache["xj"] is None or not np.array_equal(cache["xj"], x):
-            h = 1e-7 * np.maximum(1.0, np.abs(x))
-            P = np.repeat(x[None, :], n + 1, axis=0)
-            P[1:] += np.diag(h)
+    def jac(z):
+        if cache["xj"] is None or not np.array_equal(cache["xj"], z):
+            h = 1e-7 * np.maximum(1.0, np.abs(z))
+            Z = np.repeat(z[None, :], n + 1, axis=0)
+            Z[1:] += np.diag(h)
+            P = Z * D
             tr = problem.trajectory(P, G)
             J = problem.objective(tr, P)
             C = problem.constraints(tr, margin)
-            cache["xj"] = x.copy()
+            cache["xj"] = z.copy()
             cache["gJ"] = (J[1:] - J[0]) / h
             cache["gC"] = ((C[1:] - C[0]) / h[:, None]).T
-            cache["x"] = x.copy()
+            cache["x"] = z.copy()
             cache["J"] = float(J[0])
             cache["c"] = C[0]
         return cache
 
     bounds = [(None, None)] * n
-    bounds[2 * problem.k + 2] = (settings.tf_min, problem.tf_hi)
+    bounds[i_tf] = (settings.tf_min / D[i_tf], problem.tf_hi / D[i_tf])
     if problem.mode == PlanMode.PASSIVE_FREE_HEADING:
         bounds[-1] = (problem.goal.theta - math.pi / 2, problem.goal.theta + math.pi / 2)
     with np.errstate(all="ignore"):
         res = minimize(
-            lambda x: value(x)["J"], x0, jac=lambda x: jac(x)["gJ"], method="SLSQP",
+            lambda z: value(z)["J"], x0 / D, jac=lambda z: jac(z)["gJ"], method="SLSQP",
             bounds=bounds,
-            constraints=[{"type": "ineq", "fun": lambda x: value(x)["c"],
-                          "jac": lambda x: jac(x)["gC"]}],
+            constraints=[{"type": "ineq", "fun": lambda z: value(z)["c"],
+                          "jac": lambda z: jac(z)["gC"]}],
             options={"maxiter": settings.max_iter, "ftol": settings.ftol},
         )
-    return np.asarray(res.x, dtype=float), res, int(res.nit)
+    return np.asarray(res.x, dtype=float) * D, res, int(res.nit)
