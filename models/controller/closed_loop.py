@@ -29,17 +29,20 @@ class PaperCase:
     name : str
     f_m : float
         Mean user force [N].
-    hill : bool
-        Whether the ground is the logistic hill z = 0.2 / (1 + exp(-2 (y - 3))).
+    hill_height : float
+        Height h [m] of the logistic hill z = h / (1 + exp(-2 (y - 3))); 0 for flat ground
+        (the paper's hill has h = 0.2 m).
     """
 
     name: str
     f_m: float
-    hill: bool = False
+    hill_height: float = 0.0
 
     def slope(self) -> Slope:
         """The ground of the case."""
-        return LogisticSlope(0.2, 2.0, 3.0) if self.hill else FlatSlope()
+        if self.hill_height:
+            return LogisticSlope(self.hill_height, 2.0, 3.0)
+        return FlatSlope()
 
 
 #: The four cases: flat with 6, 10, 16 N, and 16 N on the hill.
@@ -47,7 +50,7 @@ PAPER_CASES = (
     PaperCase("flat-6", 6.0),
     PaperCase("flat-10", 10.0),
     PaperCase("flat-16", 16.0),
-    PaperCase("hill-16", 16.0, hill=True),
+    PaperCase("hill-16", 16.0, hill_height=0.2),
 )
 
 

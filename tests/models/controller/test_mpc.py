@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from walkassist.errors import ParameterError
-from walkassist.models.controller.closed_loop import PAPER_CASES, run_closed_loop
+from walkassist.models.controller.closed_loop import PAPER_CASES, PaperCase, run_closed_loop
 from walkassist.models.controller.mpc import (ControllerMode, ControllerSettings, Goal,
                                               Measurement, MPCController)
 
@@ -30,6 +30,19 @@ def test_paper_case_reaches_goal(case, record_property):
     passive = res.mode <= int(ControllerMode.PASSIVE_FREE_HEADING)
     assert np.all(res.K_r[passive] >= 0.0) and np.all(res.K_l[passive] >= 0.0)
     assert sum(res.mode_time.values()) == pytest.approx(res.time[-1], abs=1e-9)
+
+
+def test_cascade_goes_active_on_a_steep_hill():
+    """h = 0.5 m with f_m = 4 N: gravity beats the user, passive alone cannot keep going."""
+    res = run_closed_loop(PaperCase("steep-4", 4.0, hill_height=0.5))
+    dist, dtheta = res.final_error(GOAL)
+    print(f"steep-4: error {dist * 100:.2f} cm {math.degrees(dtheta):.2f} deg, "
+          f"time in modes {res.mode_time}")
+    assert res.done and dist < 0.05 and dtheta < math.radians(2.0)
+    assert res.mode_time["active"] > 1.0
+    active = res.mode == int(ControllerMode.ACTIVE)
+    assert np.min(np.minimum(res.K_r[active], res.K_l[active])) < 0.0  # really drives
+    assert res.state[-1, 6] > 1.0  # energy injected [J]
 
 
 @pytest.mark.parametrize("kwargs, variable", [
