@@ -40,7 +40,7 @@ import numpy as np
 
 from ...errors import ParameterError, PlanningError
 from ..slope import fit_cubic_slope
-from ..walker.dynamics import WalkerParameters
+from ..walker.dynamics import WalkerParameters, derivatives
 from .planner import BoundaryState, Plan, PlanMode, PlannerSettings, plan_trajectory
 
 __all__ = [
@@ -108,7 +108,8 @@ class ControllerSettings:
         torque limit of the plans.
     planner : PlannerSettings
     compute_latency : float
-        Delay [s] before a new plan is applied, >= 0; default 0.
+        Delay [s] before a new plan is applied, >= 0; default 0. No new re-plan starts
+        while a plan is pending, so the effective period is at least the latency.
     endgame_time : float
         Remaining plan time [s] below which re-planning stops; default 0.6.
     capture_radius : float
@@ -342,14 +343,16 @@ class MPCController:
             self._enter_fallback(t, f"non-finite measurement {', '.join(bad)}")
             return self._output(t_out, meas)
         self._last_meas = meas
-        if self._pending is not None and t >= self._pending[0] - 1e-12:
+        if self._pending is not None and t >= self._pending[0] - 1e-9:
             _, self._plan, self._plan_t0 = self._pending
+            self._mode = ControllerMode(int(self._plan.mode))
             self._pending = None
         if self._stop_reached(t, meas):
             return self._output(t_out, meas)
         in_endgame = (self._plan is not None and self._fallback_reason is None
                       and self._plan.tf - (t - self._plan_t0) < self.settings.endgame_time)
-        if t >= self._next_replan - 1e-9 and not in_endgame:
+        # one on-board computer: no new solve while the last result is still pending
+        if t >= self._next_replan - 1e-9 and not in_endgame and self._pending is None:
             self._next_replan = t + self.settings.period
             self._replan(t, meas)
         if (self._plan is not None and self._fallback_reason is None
@@ -387,11 +390,18 @@ class MPCController:
         t_wall = _time.perf_counter()
         t_cpu = _time.process_time()
         slope = fit_cubic_slope(meas.y, meas.z, meas.alpha, g.y, g.z, g.alpha)
-        start = BoundaryState(meas.x, meas.y, meas.theta, meas.v, meas.omega)
+        delay = s.compute_latency if (self._plan is not None and
+                                      self._fallback_reason is None) else 0.0
+        t0 = t + delay
+        if delay > 0.0:
+            # the plan will start when it is ready: from the state predicted for then
+            start = BoundaryState(*self._predict(t, meas, delay, slope))
+        else:
+            start = BoundaryState(meas.x, meas.y, meas.theta, meas.v, meas.omega)
         goal = BoundaryState(g.x, g.y, g.theta, g.v, 0.0)
         warm = None
         if self._plan is not None:
-            warm = (self._plan, t - self._plan_t0)
+            warm = (self._plan, t0 - self._plan_t0)
         reasons = []
         iterations = 0
         new_plan = None
@@ -408,7 +418,8 @@ class MPCController:
             except PlanningError as err:
                 failed.add(mode)
                 reasons.append(str(err))
-        self._failed_modes = failed
+        # cheap retries only for modes that failed while a later one succeeded
+        self._failed_modes = failed if new_plan is not None else set()
         self._solve_time = _time.perf_counter() - t_wall
         self.replan_times.append(self._solve_time)
         self.replan_cpu_times.append(_time.process_time() - t_cpu)
@@ -424,11 +435,32 @@ class MPCController:
         if self._plan is not None and new_plan.mode != self._plan.mode:
             self.events.append(ControllerEvent(
                 t, "info", f"mode {ControllerMode(int(new_plan.mode)).name.lower()}"))
-        if s.compute_latency > 0.0 and self._plan is not None:
-            self._pending = (t + s.compute_latency, new_plan, t)
+        if delay > 0.0:
+            self._pending = (t0, new_plan, t0)
         else:
             self._plan, self._plan_t0 = new_plan, t
-        self._mode = ControllerMode(int(new_plan.mode))
+            self._mode = ControllerMode(int(new_plan.mode))
+
+    def _predict(self, t: float, meas: Measurement, delay: float, slope) -> tuple:
+        """State (x, y, theta, v, omega) expected ``delay`` [s] after ``t``.
+
+        The controller's walker model (RK4, steps <= 10 ms) from the measurement, with
+        the gains of the plan in use and the measured force held.
+        """
+        s = self.settings
+        n = max(1, math.ceil(delay / 0.01 - 1e-9))
+        h = delay / n
+        K_r, K_l = self._plan.gains(t - self._plan_t0 + np.arange(2 * n + 1) * (0.5 * h))
+        x = (meas.x, meas.y, meas.theta, meas.v, meas.omega, 0.0, 0.0)
+        f = lambda st, j: derivatives(st, meas.F, float(K_r[j]), float(K_l[j]), s.params, slope)
+        for i in range(n):
+            k1 = f(x, 2 * i)
+            k2 = f(tuple(a + 0.5 * h * b for a, b in zip(x, k1)), 2 * i + 1)
+            k3 = f(tuple(a + 0.5 * h * b for a, b in zip(x, k2)), 2 * i + 1)
+            k4 = f(tuple(a + h * b for a, b in zip(x, k3)), 2 * i + 2)
+            x = tuple(a + h / 6.0 * (b1 + 2.0 * b2 + 2.0 * b3 + b4)
+                      for a, b1, b2, b3, b4 in zip(x, k1, k2, k3, k4))
+        return x[:5]
 
     # -- outputs --------------------------------------------------------------------
     def _gains(self, t_out: float, meas: Measurement) -> tuple:
