@@ -129,3 +129,13 @@ def test_outputs_between_replans_follow_plan():
     assert out.preview_x[-1] == pytest.approx(GOAL.x, abs=1e-9)
     assert out.preview_y[-1] == pytest.approx(GOAL.y, abs=1e-9)
     assert out.preview_theta[-1] == pytest.approx(GOAL.theta, abs=1e-9)
+
+
+def test_latency_is_compensated_in_closed_loop():
+    """With a 0.3 s compute latency (three periods) the goal is still reached."""
+    res = run_closed_loop(PAPER_CASES[1], settings=ControllerSettings(goal=GOAL,
+                                                                      compute_latency=0.3))
+    dist, dtheta = res.final_error(GOAL)
+    assert res.done and dist < 0.05 and dtheta < math.radians(2.0)
+    # one solve at a time: about one re-plan per latency, not per period
+    assert len(res.replan_times) < 0.5 * res.time[-1] / 0.1
