@@ -1,0 +1,42 @@
+"""``walkassist analyze RUN.mcap [--out DIR] [--compare OTHER.mcap ...]``.
+
+Writes ``report.md``, the PNG figures and ``metrics.json`` into ``DIR`` (default: the
+run's file name without ``.mcap`` plus ``-report``, next to it) and prints where the
+report is. Bad input (a missing file, a file that is not MCAP, an MCAP without the
+walkassist channels) is one line on stderr and exit status 2.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+
+__all__ = ["add_arguments", "main", "default_out_dir"]
+
+
+def default_out_dir(run_path: str) -> str:
+    """``runs/demo.mcap`` -> ``runs/demo-report``."""
+    stem, ext = os.path.splitext(run_path)
+    return (stem if ext.lower() == ".mcap" else run_path) + "-report"
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("run", metavar="RUN.mcap", help="the recorded run")
+    parser.add_argument("--out", metavar="DIR", default=None,
+                        help="output folder (default: RUN-report next to the run)")
+    parser.add_argument("--compare", metavar="OTHER.mcap", nargs="+", action="extend",
+                        default=[], help="further runs to overlay and table beside it")
+
+
+def main(args: argparse.Namespace) -> int:
+    from .report import analyze
+
+    out = args.out or default_out_dir(args.run)
+    report = analyze(args.run, out, compare=args.compare)
+    m = report.metrics
+    print(f"report: {report.report}")
+    print(f"metrics: {report.metrics_json}")
+    print(f"reached goal: {'yes' if m['reached_goal'] else 'no'}; final position error "
+          f"{m['final_position_error']:.3g} m; passive {100 * m['passive_time_fraction']:.0f} %"
+          f"; coupling: {'stable' if m['stability_coupling_ok'] else 'UNSTABLE'}")
+    return 0
