@@ -152,8 +152,9 @@ class Run:
     def first(self, key: str, default: float = math.nan) -> float:
         """The first finite recorded value of a numeric variable (a parameter), else ``default``.
 
-        Falls back to the ``walkassist.parameters`` metadata (``"component.variable"``
-        keys) when the channel does not hold the variable.
+        Looks in the component's channel, then in the ``walkassist.parameters``
+        metadata (values applied before initialisation), then at the variable's start
+        value in the ``walkassist.components`` metadata (the FMU's default).
         """
         if key in self:
             values = self[key]
@@ -165,20 +166,45 @@ class Run:
         if value is None:
             return default
         try:
-            return float(value)
+            value = float(value)
         except (TypeError, ValueError):
             return default
+        return value if math.isfinite(value) else default
 
     def parameter(self, key: str) -> Any:
-        """A parameter from the ``walkassist.parameters`` metadata (decoded JSON), or None."""
+        """A parameter's value: from the ``walkassist.parameters`` metadata (decoded
+        JSON), else the start value in ``walkassist.components``, else None."""
         params = self.metadata.get("walkassist.parameters", {})
-        if key not in params:
-            return None
-        text = params[key]
+        if key in params:
+            try:
+                return json.loads(params[key])
+            except (TypeError, ValueError):
+                return params[key]
+        component, _, variable = key.partition(".")
+        for var in self._declared(component):
+            if var.get("name") == variable:
+                return var.get("start")
+        return None
+
+    def _declared(self, component: str) -> list:
+        text = self.metadata.get("walkassist.components", {}).get(component)
+        if not text:
+            return []
         try:
-            return json.loads(text)
+            record = json.loads(text)
         except (TypeError, ValueError):
-            return text
+            return []
+        variables = record.get("variables", []) if isinstance(record, dict) else []
+        return [v for v in variables if isinstance(v, dict)]
+
+    def inputs(self, component: str) -> tuple[str, ...]:
+        """Names of the component's inputs, from its channel schema or its declaration."""
+        series = self.components.get(component)
+        names = [n for n, m in (series.meta.items() if series else ()) if m.causality == "input"]
+        if not names:
+            names = [v["name"] for v in self._declared(component)
+                     if v.get("causality") == "input" and "name" in v]
+        return tuple(names)
 
     def at(self, key: str, time: np.ndarray, *, hold: bool = True) -> np.ndarray:
         """``key`` resampled at ``time`` [s].

@@ -550,8 +550,8 @@ _SPEED_USER_PARAMS = ("v_ref", "K_p", "K_i", "T_m", "F_max", "F_start")
 
 
 def _is_speed_user(run: Run) -> bool:
-    human = run.components.get("human")
-    return human is not None and all(p in human.signals for p in ("v_ref", "K_p", "K_i", "T_m"))
+    """The run's human is a closed-loop user: it reads the walker's speed."""
+    return "human" in run.components and "v" in run.inputs("human")
 
 
 def speed_user_component(run: Run, index: int) -> LinearComponent:

@@ -156,6 +156,36 @@ def straight_mcap(tmp_path):
                            metadata={"walkassist.provenance": {"scenario": "synthetic-straight"}})
 
 
+PARAMETERS = {"walker": tuple(WALKER) + ("v_start",),
+              "controller": ("goal_x", "goal_y", "goal_theta", "goal_v")}
+
+
+def as_written(components: dict) -> tuple[dict, dict]:
+    """Move the parameters out of the step messages into the metadata records, as the
+    project's MCAP logger does: applied values in ``walkassist.parameters``, the FMU's
+    declared start values in ``walkassist.components`` (here: tau_max, not applied)."""
+    applied, declared = {}, {}
+    for name, names in PARAMETERS.items():
+        first = components[name][0]
+        variables = []
+        for key in names:
+            if key not in first:
+                continue
+            if key == "tau_max":
+                variables.append({"name": key, "causality": "parameter", "start": first[key]})
+            else:
+                applied[f"{name}.{key}"] = json.dumps(first[key])
+        variables.append({"name": "F" if name == "walker" else "x", "causality": "input",
+                          "start": 0.0})
+        declared[name] = json.dumps({"fmu_path": f"{name}.fmu", "variables": variables})
+        for row in components[name]:
+            for key in names:
+                row.pop(key, None)
+    return components, {"walkassist.parameters": applied, "walkassist.components": declared}
+
+
 @pytest.fixture
 def active_mcap(tmp_path):
-    return write_recording(tmp_path / "active.mcap", active_segment_run())
+    components, metadata = as_written(active_segment_run())
+    metadata["walkassist.provenance"] = {"step_size_ns": "100000000", "scenario": "active"}
+    return write_recording(tmp_path / "active.mcap", components, metadata=metadata)

@@ -88,3 +88,14 @@ def test_mcap_of_another_tool(tmp_path):
         w.finish()
     with pytest.raises(RecordingError, match=r"no messages on /walker \(topics found: /imu\)"):
         load_run(path)
+
+
+def test_parameters_from_the_metadata_records(active_mcap):
+    run = load_run(active_mcap)
+    assert "walker.m" not in run  # not in the step messages
+    assert run.first("walker.m") == 25.0  # walkassist.parameters
+    assert run.first("walker.tau_max") == 5.0  # start value in walkassist.components
+    assert run.first("controller.goal_y") == 5.6
+    assert math.isnan(run.first("walker.nothing"))
+    assert run.inputs("walker") == ("F",)
+    assert_allclose(run.step_size, 0.1, atol=1e-15)  # provenance step_size_ns
