@@ -253,7 +253,8 @@ class McapObserver(Observer):
             raise RecordingError(f"cannot create the recording: {err.strerror}",
                                  path=str(path)) from err
         self._writer = Writer(self._file, chunk_size=chunk_size, compression=compression,
-                              index_types=IndexType.ALL)
+                              index_types=IndexType.ALL, enable_crcs=True,
+                              enable_data_crcs=True)
         self._writer.start(profile=PROFILE, library=f"walkassist/{_WALKASSIST_VERSION}")
         self._closed = False
         self._initialized = False

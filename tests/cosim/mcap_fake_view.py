@@ -36,6 +36,8 @@ WALKER = _vars(
     ("v", "Real", "output", "m/s", 0.0),
     ("omega", "Real", "output", "rad/s", 0.0),
     ("alpha", "Real", "output", "rad", 0.0),
+    ("wheel_speed_r", "Real", "output", "rad/s", 0.0),
+    ("wheel_speed_l", "Real", "output", "rad/s", 0.0),
     ("tau_r", "Real", "output", "N.m", 0.0),
     ("tau_l", "Real", "output", "N.m", 0.0),
     ("F_g", "Real", "output", "N", 0.0),
@@ -113,7 +115,7 @@ class FakeView:
         plan = ([0.01 * replan] * N_PLAN, [0.2 * replan + 0.5 * i for i in range(N_PLAN)],
                 [math.pi / 2] * N_PLAN)
         self._values["walker"] = [25.0, 0.075, force, *k, x, y, z, theta, v, 0.0, alpha,
-                                  -0.02, -0.018, -24.5 * math.sin(alpha), 0.1 * t]
+                                  v / 0.075, v / 0.075, -0.02, -0.018, -24.5 * math.sin(alpha), 0.1 * t]
         self._values["human"] = [10.0, force]
         self._values["controller"] = [1.0, 6.0, x, y, *k, mode, t > 5.0, fallbacks,
                                       *plan[0], *plan[1], *plan[2]]

@@ -1,0 +1,164 @@
+"""cosim/foxglove.py and the Foxglove side of cosim/mcap_log.py.
+
+Every well-known message of a recording validates against Foxglove's published JSON
+Schemas (the ``@foxglove/schemas`` npm package, installed by the test), the vendored
+copy equals that package, the rotation is that of eq. 2, and every message path of the
+shipped layout (docs/foxglove/) resolves in a recording.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+from pathlib import Path
+
+import jsonschema
+import numpy as np
+import pytest
+from mcap.reader import make_reader
+from numpy.testing import assert_allclose
+
+from walkassist.cosim import foxglove
+from walkassist.cosim.mcap_log import McapObserver
+
+import mcap_npm
+from mcap_fake_view import FakeView, drive
+
+LAYOUT = mcap_npm.ROOT / "docs" / "foxglove" / "walkassist-layout.json"
+
+
+@pytest.fixture(scope="module")
+def npm():
+    return mcap_npm.install()
+
+
+@pytest.fixture(scope="module")
+def fake_run(tmp_path_factory):
+    tmp = tmp_path_factory.mktemp("fox")
+    path = tmp / "run.mcap"
+    drive(McapObserver(path), FakeView(tmp / "fmus"), 400)
+    return path
+
+
+def _quat_to_matrix(q):
+    x, y, z, w = q["x"], q["y"], q["z"], q["w"]
+    return np.array([[1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)],
+                     [2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)],
+                     [2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)]])
+
+
+@pytest.mark.parametrize("theta, alpha", [(0.0, 0.0), (math.pi / 2, 0.0997),
+                                          (math.pi / 2, -0.2), (2.5, 0.3), (-1.0, 0.05)])
+def test_rotation_is_eq_2(theta, alpha):
+    r = foxglove.rotation_matrix(theta, alpha)
+    ct, st, ca, sa = math.cos(theta), math.sin(theta), math.cos(alpha), math.sin(alpha)
+    # eq. 2, element by element
+    assert_allclose(r, [[ct, -st, 0], [ca * st, ca * ct, -sa], [sa * st, sa * ct, ca]],
+                    atol=1e-15)
+    # the heading x' of eq. 3 is R's first column
+    assert_allclose(r[:, 0], [ct, st * ca, st * sa], atol=1e-15)
+    q = foxglove.rotation_quaternion(theta, alpha)
+    assert_allclose(sum(v * v for v in q.values()), 1.0, atol=1e-15)
+    assert_allclose(_quat_to_matrix(q), r, atol=1e-12)
+
+
+def test_uphill_heading_climbs():
+    # walking up the y axis (theta = pi/2) on a rising slope: x' points up
+    q = foxglove.rotation_quaternion(math.pi / 2, 0.1)
+    heading = _quat_to_matrix(q)[:, 0]
+    assert heading[2] > 0 and heading[1] > 0
+
+
+def test_vendored_schemas_equal_the_npm_package(npm):
+    for name, text in foxglove.SCHEMAS.items():
+        assert json.loads(text) == mcap_npm.foxglove_schema(name.split(".", 1)[1])
+
+
+def test_every_well_known_message_validates(npm, fake_run):
+    validators = {}
+    seen = set()
+    with open(fake_run, "rb") as f:
+        for schema, channel, message in make_reader(f).iter_messages():
+            if not schema.name.startswith("foxglove."):
+                continue
+            if schema.name not in validators:
+                published = mcap_npm.foxglove_schema(schema.name.split(".", 1)[1])
+                assert json.loads(schema.data) == published
+                validators[schema.name] = jsonschema.Draft7Validator(published)
+            validators[schema.name].validate(json.loads(message.data))
+            seen.add(channel.topic)
+    assert seen == {"/tf", "/walker/pose", "/controller/plan", "/scene",
+                    "/walker/user_force", "/log"}
+
+
+def test_force_arrow_follows_the_push():
+    fwd = foxglove.force_arrow_entity(0, 10.0, scale=0.05)["arrows"][0]
+    back = foxglove.force_arrow_entity(0, -4.0, scale=0.05)["arrows"][0]
+    assert_allclose(fwd["shaft_length"], 0.5) and assert_allclose(back["shaft_length"], 0.2)
+    assert fwd["pose"]["orientation"]["w"] == 1.0 and back["pose"]["orientation"]["z"] == 1.0
+
+
+def test_terrain_follows_the_slope():
+    from walkassist.models.slope import LogisticSlope
+
+    slope = LogisticSlope(h=0.2, k=2.0, y0=3.0)
+    tri = foxglove.terrain_entity(0, slope, x_range=(-1, 1), y_range=(0, 6), n=31)
+    points = tri["triangles"][0]["points"]
+    ys = np.array([p["y"] for p in points])
+    assert_allclose([p["z"] for p in points], slope.height(ys), atol=1e-12)
+    assert max(tri["triangles"][0]["indices"]) == len(points) - 1
+
+
+def _layout_paths(layout):
+    """(panel id, topic path) for every message path and topic the layout uses."""
+    out = []
+    for pid, cfg in layout["configById"].items():
+        for p in cfg.get("paths", []):
+            out.append((pid, p["value"]))
+        for topic in cfg.get("topics", {}):
+            out.append((pid, topic))
+        if cfg.get("topicToRender"):
+            out.append((pid, cfg["topicToRender"]))
+    return out
+
+
+def _panel_ids(node):
+    if isinstance(node, str):
+        return {node}
+    return _panel_ids(node["first"]) | _panel_ids(node["second"])
+
+
+def check_layout_resolves(path: Path):
+    """Assert every path of the shipped layout resolves in the recording at ``path``."""
+    layout = json.loads(LAYOUT.read_text())
+    assert _panel_ids(layout["layout"]) == set(layout["configById"])
+    first = {}
+    frames = set()
+    with open(path, "rb") as f:
+        for _, channel, message in make_reader(f).iter_messages():
+            data = json.loads(message.data)
+            first.setdefault(channel.topic, data)
+            if channel.topic == "/tf":
+                frames.add(data["child_frame_id"])
+    topics = sorted(first, key=len, reverse=True)
+    checked = 0
+    for pid, value in _layout_paths(layout):
+        topic = next((t for t in topics if value == t or value.startswith(t + ".")), None)
+        assert topic is not None, f"{pid}: no topic for {value}"
+        node = first[topic]
+        for field in value[len(topic):].split(".")[1:]:
+            assert isinstance(node, dict) and field in node, f"{pid}: {value} does not resolve"
+            node = node[field]
+        if value != topic:
+            assert isinstance(node, (int, float)), f"{pid}: {value} is not a number"
+        checked += 1
+    for cfg in layout["configById"].values():
+        if "followTf" in cfg:
+            assert cfg["followTf"] in frames
+    kinds = {pid.split("!")[0] for pid in layout["configById"]}
+    assert {"3D", "Plot", "StateTransitions"} <= kinds
+    return checked
+
+
+def test_layout_paths_resolve_in_a_recording(fake_run):
+    assert check_layout_resolves(fake_run) >= 20

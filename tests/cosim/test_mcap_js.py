@@ -1,0 +1,86 @@
+"""Recordings of cosim/mcap_log.py read by @mcap/core, the TypeScript reader Foxglove
+uses (installed from npm by the test), indexed and streaming, with CRCs checked."""
+
+from __future__ import annotations
+
+import hashlib
+import json
+from collections import defaultdict
+
+import pytest
+from mcap.reader import make_reader
+
+from walkassist.cosim.mcap_log import McapObserver
+
+import mcap_npm
+from mcap_fake_view import FakeView, drive
+
+
+@pytest.fixture(scope="module")
+def npm():
+    return mcap_npm.install()
+
+
+def python_view(path):
+    """Per topic: count, first and last log time, SHA-256 of the data in file order."""
+    out = defaultdict(lambda: {"count": 0, "first": None, "last": None,
+                               "sha256": hashlib.sha256()})
+    with open(path, "rb") as f:
+        for _, channel, message in make_reader(f).iter_messages(log_time_order=False):
+            t = out[channel.topic]
+            t["count"] += 1
+            if t["first"] is None:
+                t["first"] = str(message.log_time)
+            t["last"] = str(message.log_time)
+            t["sha256"].update(message.data)
+    return {k: {**v, "sha256": v["sha256"].hexdigest()} for k, v in out.items()}
+
+
+def test_indexed_and_streaming_reads_agree_with_python(npm, tmp_path):
+    path = tmp_path / "run.mcap"
+    drive(McapObserver(path), FakeView(tmp_path / "fmus"), 300)
+    result = json.loads(mcap_npm.node("read_mcap.js", str(path)))
+    expected = python_view(path)
+    for mode in ("indexed", "streaming"):
+        topics = result[mode]["topics"]
+        assert set(topics) == set(expected), mode
+        for topic, stats in expected.items():
+            assert topics[topic] == stats, (mode, topic)
+        assert sorted(result[mode]["metadata"]) == ["walkassist.components",
+                                                   "walkassist.parameters",
+                                                   "walkassist.provenance"]
+    assert result["streaming"]["done"] is True
+    indexed = result["indexed"]
+    assert indexed["statistics"]["messageCount"] == indexed["messages"]
+    assert indexed["chunks"] == indexed["statistics"]["chunkCount"] >= 3
+    assert indexed["schemas"]["/walker"] == "walkassist.walker"
+    assert indexed["schemas"]["/tf"] == "foxglove.FrameTransform"
+
+
+def test_streaming_reader_reads_a_truncated_file(npm, tmp_path):
+    path = tmp_path / "run.mcap"
+    drive(McapObserver(path), FakeView(tmp_path / "fmus"), 300)
+    data = path.read_bytes()
+    cut = tmp_path / "cut.mcap"
+    cut.write_bytes(data[: len(data) // 3])
+    result = json.loads(mcap_npm.node("read_mcap.js", str(cut), "--stream-only"))
+    stream = result["streaming"]
+    assert stream["done"] is False and stream["bytesRemaining"] > 0
+    walker = stream["topics"]["/walker"]
+    assert 0 < walker["count"] < 301
+    # every step up to the last complete chunk, each component alike
+    assert int(walker["last"]) == (walker["count"] - 1) * 10_000_000
+    assert stream["topics"]["/human"]["count"] == walker["count"]
+
+
+def test_corrupted_chunk_fails_the_crc_check(npm, tmp_path):
+    path = tmp_path / "run.mcap"
+    drive(McapObserver(path), FakeView(tmp_path / "fmus"), 150)
+    data = bytearray(path.read_bytes())
+    # flip one byte inside the first chunk's compressed data
+    start = data.index(b"zstd") + 4 + 8 + 64
+    data[start] ^= 0xFF
+    bad = tmp_path / "bad.mcap"
+    bad.write_bytes(bytes(data))
+    with pytest.raises(AssertionError, match="failed"):
+        mcap_npm.node("read_mcap.js", str(bad), "--stream-only")
