@@ -24,12 +24,21 @@ fmus: $(STAMP)
 
 demo: fmus
 	$(BIN)/walkassist run --scenario paper-flat-16 --out runs/demo.mcap
+	$(BIN)/walkassist analyze runs/demo.mcap --out runs/demo-report
 
 test: venv
 	$(BIN)/python -m pytest
 
 bench: fmus
 	for b in bench/*.py; do $(BIN)/python $$b || exit 1; done
+
+# The paper's four scenarios, their figures and the claims table (docs/analysis.md).
+PAPER_SCENARIOS := paper-flat-6 paper-flat-10 paper-flat-16 paper-slope-16
+paper: fmus
+	mkdir -p runs/paper
+	for s in $(PAPER_SCENARIOS); do \
+	  $(BIN)/walkassist run --scenario $$s --out runs/paper/$$s.mcap || exit 1; done
+	$(BIN)/python -m walkassist.analysis.paper runs/paper --out runs/paper/report
 
 clean:
 	rm -rf build runs .pytest_cache
