@@ -29,10 +29,15 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def main(args: argparse.Namespace) -> int:
+    from .recording import load_run
+
+    # Read the inputs first: bad input fails fast, before the plotting stack is imported.
+    run = load_run(args.run)
+    others = [load_run(p) for p in args.compare]
     from .report import analyze
 
     out = args.out or default_out_dir(args.run)
-    report = analyze(args.run, out, compare=args.compare)
+    report = analyze(run, out, compare=others)
     m = report.metrics
     print(f"report: {report.report}")
     print(f"metrics: {report.metrics_json}")

@@ -16,6 +16,7 @@ from __future__ import annotations
 import json
 import math
 import os
+import struct
 from dataclasses import dataclass, field
 from typing import Any, Iterable, Mapping
 
@@ -309,6 +310,20 @@ def _columns(rows: list[dict], log_times: list[int]) -> tuple[np.ndarray, dict[s
     return time, signals
 
 
+def _truncation_errors() -> tuple[type[BaseException], ...]:
+    from mcap.exceptions import McapError
+
+    errors: list[type[BaseException]] = [McapError, struct.error, EOFError, ValueError,
+                                         KeyError, OSError]
+    try:
+        import zstandard
+
+        errors.append(zstandard.ZstdError)
+    except ImportError:  # pragma: no cover - zstandard is a dependency
+        pass
+    return tuple(errors)
+
+
 def _check_path(path: str) -> None:
     if not os.path.exists(path):
         raise RecordingError("no such file", path=path)
@@ -391,11 +406,10 @@ def load_run(path: str | os.PathLike, *, components: Iterable[str] = COMPONENTS)
                         metas[name] = _schema_meta(schema.data) if schema else {}
                     rows.setdefault(name, []).append(row)
                     log_times.setdefault(name, []).append(record.log_time)
-        except McapError:
-            # EndOfFile and friends: the recording stops inside a record.
-            truncated = True
-        except (ValueError, KeyError, OSError) as err:  # corrupt record content
-            if not rows:
+        except _truncation_errors() as err:
+            # The recording stops inside a record (a killed or cut recording), or its
+            # last bytes are garbage: keep the complete records before.
+            if not rows and not isinstance(err, (McapError, struct.error)):
                 raise RecordingError(f"cannot read the MCAP records ({err})", path=path) from err
             truncated = True
     missing = [name for name in _REQUIRED if name not in rows]

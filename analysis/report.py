@@ -198,17 +198,17 @@ _HEADLINE = ["reached_goal", "time_to_goal", "final_position_error", "final_head
              "n_infeasible_replans", "n_fallback_replans", "duration", "step_size"]
 
 
-def analyze(run_path: str | os.PathLike, out_dir: str | os.PathLike, *,
-            compare: Sequence[str | os.PathLike] = ()) -> Report:
+def analyze(run_path: str | os.PathLike | Run, out_dir: str | os.PathLike, *,
+            compare: Sequence[str | os.PathLike | Run] = ()) -> Report:
     """Analyse a run and write ``report.md``, PNGs and ``metrics.json`` into ``out_dir``.
 
     Parameters
     ----------
-    run_path : path-like
-        The run's MCAP file.
+    run_path : path-like or Run
+        The run's MCAP file (or the run, already loaded).
     out_dir : path-like
         Created if missing.
-    compare : sequence of path-like, optional
+    compare : sequence of path-like or Run, optional
         Further runs: overlaid on the path figure and tabled beside this run.
 
     Raises
@@ -216,8 +216,8 @@ def analyze(run_path: str | os.PathLike, out_dir: str | os.PathLike, *,
     RecordingError
         A file is missing, not MCAP, or not a walkassist recording.
     """
-    run = load_run(run_path)
-    others = [load_run(p) for p in compare]
+    run = run_path if isinstance(run_path, Run) else load_run(run_path)
+    others = [p if isinstance(p, Run) else load_run(p) for p in compare]
     out_dir = os.fspath(out_dir)
     try:
         os.makedirs(out_dir, exist_ok=True)
