@@ -10,3 +10,26 @@
 
 Master time is integer nanoseconds; seconds appear only at the edges.
 """
+
+from .algorithm import Algorithm
+from .api import MODE_NAMES, RunResult, run_scenario, run_system
+from .execution import Execution, StopReason
+from .observer import Observer
+from .recorder import Recorder, Recording
+from .system import System, VariableId, read_system
+
+__all__ = [
+    "Algorithm",
+    "Execution",
+    "MODE_NAMES",
+    "Observer",
+    "Recorder",
+    "Recording",
+    "RunResult",
+    "StopReason",
+    "System",
+    "VariableId",
+    "read_system",
+    "run_scenario",
+    "run_system",
+]

@@ -1,0 +1,380 @@
+"""Algorithms: connect the slaves' variables and step them over one communication step.
+
+:func:`plan_coupling` derives the Gauss-Seidel order from the FMUs' declared
+ModelStructure dependencies and finds algebraic loops; :class:`FixedStepAlgorithm`
+steps the slaves with a fixed communication step, Gauss-Seidel or Jacobi, each
+component every ``step_multiple`` steps (multirate).
+
+Lifecycle, in this order: ``FixedStepAlgorithm(...)``, :meth:`~FixedStepAlgorithm.initialize`,
+:meth:`~FixedStepAlgorithm.do_step` (repeated). Values move through precomputed
+:class:`~walkassist.cosim.slave.ValueBlock` buffers: per FMU and step, one write per
+input type and one read per observed type.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from enum import Enum
+from typing import Mapping, Sequence
+
+from ..errors import ConfigurationError, NonFiniteValueError
+from .slave import Slave, SlaveDescription
+from .system import System, VariableId
+
+__all__ = ["Algorithm", "CouplingPlan", "plan_coupling", "FixedStepAlgorithm"]
+
+_TYPES = ("Real", "Integer", "Enumeration", "Boolean", "String")
+
+
+class Algorithm(str, Enum):
+    """Co-simulation algorithms."""
+
+    GAUSS_SEIDEL = "gauss-seidel"
+    JACOBI = "jacobi"
+
+    @classmethod
+    def parse(cls, value: "Algorithm | str") -> "Algorithm":
+        try:
+            return cls(value)
+        except ValueError:
+            raise ConfigurationError(f"unknown algorithm {value!r}; choose "
+                                     f"{' or '.join(a.value for a in cls)}") from None
+
+
+@dataclass(frozen=True)
+class CouplingPlan:
+    """How the components are coupled.
+
+    Attributes
+    ----------
+    order : tuple of str
+        Gauss-Seidel stepping order (component names).
+    loops : tuple of tuple of str
+        Algebraic loops: cycles of components joined by declared direct feedthrough,
+        each as the component names in the cycle.
+    undeclared_loops : tuple of tuple of str
+        Cycles that exist only because an FMU declares no output dependencies (FMI
+        then assumes every output depends on every input); broken with a one-step
+        delay.
+    iterate : bool
+        Whether the loops are iterated to a fixed point (every FMU in them can get and
+        set its state).
+    """
+
+    order: tuple[str, ...]
+    loops: tuple[tuple[str, ...], ...] = ()
+    undeclared_loops: tuple[tuple[str, ...], ...] = ()
+    iterate: bool = False
+
+    def messages(self) -> list[str]:
+        """One line per loop, for the run's warnings."""
+        out = []
+        for loop in self.loops:
+            how = "iterated to a fixed point" if self.iterate else \
+                "not iterated (an FMU cannot get/set its state): broken with a one-step delay"
+            out.append(f"algebraic loop {' -> '.join(loop + loop[:1])}: {how}")
+        for loop in self.undeclared_loops:
+            out.append(f"possible algebraic loop {' -> '.join(loop + loop[:1])}: FMUs declare "
+                       "no output dependencies; broken by the Gauss-Seidel order")
+        return out
+
+
+def _sccs(nodes: Sequence[str], edges: Mapping[str, set[str]]) -> list[list[str]]:
+    """Tarjan's strongly connected components."""
+    index: dict[str, int] = {}
+    low: dict[str, int] = {}
+    stack: list[str] = []
+    on: set[str] = set()
+    out: list[list[str]] = []
+    counter = [0]
+
+    def visit(v: str) -> None:
+        index[v] = low[v] = counter[0]
+        counter[0] += 1
+        stack.append(v)
+        on.add(v)
+        for w in sorted(edges.get(v, ()), key=nodes.index):
+            if w not in index:
+                visit(w)
+                low[v] = min(low[v], low[w])
+            elif w in on:
+                low[v] = min(low[v], index[w])
+        if low[v] == index[v]:
+            comp = []
+            while True:
+                w = stack.pop()
+                on.discard(w)
+                comp.append(w)
+                if w == v:
+                    break
+            out.append(sorted(comp, key=nodes.index))
+
+    for v in nodes:
+        if v not in index:
+            visit(v)
+    return out
+
+
+def plan_coupling(system: System, descriptions: Mapping[str, SlaveDescription]) -> CouplingPlan:
+    """Derive the stepping order and the algebraic loops from the ModelStructure.
+
+    An edge A -> B exists when an output of A drives an input of B on which some output
+    of B depends directly. Gauss-Seidel steps A before B. Ties keep the system's order.
+    """
+    names = [c.name for c in system.components]
+    declared: dict[str, set[str]] = {n: set() for n in names}
+    assumed: dict[str, set[str]] = {n: set() for n in names}
+    for c in system.connections:
+        d = descriptions[c.end.component]
+        outputs = d.by_causality("output")
+        undeclared = any(o.dependencies is None for o in outputs)
+        feeds = any(o.dependencies is not None and c.end.variable in o.dependencies
+                    for o in outputs)
+        if feeds:
+            declared[c.start.component].add(c.end.component)
+        elif undeclared and outputs:
+            assumed[c.start.component].add(c.end.component)
+    both = {n: declared[n] | assumed[n] for n in names}
+    loops, undeclared_loops = [], []
+    for comp in _sccs(names, declared):
+        if len(comp) > 1 or comp[0] in declared[comp[0]]:
+            loops.append(tuple(comp))
+    for comp in _sccs(names, both):
+        if (len(comp) > 1 or comp[0] in both[comp[0]]) and not any(
+                set(comp) <= set(lp) for lp in loops):
+            undeclared_loops.append(tuple(comp))
+    # Kahn's algorithm on declared edges; cycles broken in system order.
+    indeg = {n: 0 for n in names}
+    for a in names:
+        for b in declared[a]:
+            if b != a:
+                indeg[b] += 1
+    order: list[str] = []
+    remaining = list(names)
+    while remaining:
+        ready = [n for n in remaining if indeg[n] == 0]
+        pick = ready[0] if ready else remaining[0]
+        order.append(pick)
+        remaining.remove(pick)
+        for b in declared[pick]:
+            if b in remaining:
+                indeg[b] -= 1
+    in_loops = {n for lp in loops for n in lp}
+    iterate = bool(loops) and all(descriptions[n].can_get_and_set_state for n in in_loops)
+    return CouplingPlan(tuple(order), tuple(loops), tuple(undeclared_loops), iterate)
+
+
+class _Port:
+    """Per-component buffers: observed blocks (read) and input blocks (write)."""
+
+    __slots__ = ("slave", "name", "multiple", "observed", "observed_names", "inputs",
+                 "links", "real_links", "strings", "static_values")
+
+    def __init__(self, slave: Slave, multiple: int) -> None:
+        self.slave = slave
+        self.name = slave.name
+        self.multiple = multiple
+        d = slave.description
+        self.observed: list = []      # ValueBlocks read every step
+        self.strings = None           # ValueBlock of string outputs/locals
+        self.observed_names: list[str] = []
+        by_type: dict[str, list[str]] = {}
+        for v in d.variables:
+            if v.type == "String" and v.causality not in ("output", "local"):
+                continue
+            by_type.setdefault(v.type, []).append(v.name)
+        for t in _TYPES:
+            if t in by_type:
+                blk = slave.block(by_type[t], t)
+                self.observed.append(blk)
+                if t == "String":
+                    self.strings = blk
+        self.inputs: list = []
+        self.links: list = []         # (input block, [(i, src values, j), ...])
+        self.real_links: list = []    # (i, src values, j, src slave, src var name) for NaN checks
+        self.static_values = None
+
+
+class FixedStepAlgorithm:
+    """Fixed-step co-simulation algorithm (Gauss-Seidel or Jacobi, multirate).
+
+    Parameters
+    ----------
+    system : System
+    slaves : Mapping[str, Slave]
+        Instantiated slaves by component name.
+    plan : CouplingPlan
+    algorithm : Algorithm
+    step_size_ns : int
+        Communication step [ns].
+    """
+
+    def __init__(self, system: System, slaves: Mapping[str, Slave], plan: CouplingPlan, *,
+                 algorithm: Algorithm, step_size_ns: int, max_iterations: int = 20,
+                 tolerance: float = 1e-10) -> None:
+        self.system = system
+        self.algorithm = Algorithm.parse(algorithm)
+        self.step_size_ns = int(step_size_ns)
+        self.plan = plan
+        self.max_iterations = max_iterations
+        self.tolerance = tolerance
+        self.iterations = 0
+        mult = {c.name: c.step_multiple for c in system.components}
+        order = plan.order if self.algorithm is Algorithm.GAUSS_SEIDEL else \
+            tuple(c.name for c in system.components)
+        self.ports: dict[str, _Port] = {n: _Port(slaves[n], mult[n]) for n in order}
+        self._order = [self.ports[n] for n in order]
+        self._index = 0
+        # locate every variable's slot in its component's observed blocks
+        slot: dict[VariableId, tuple] = {}
+        for port in self._order:
+            for blk in port.observed:
+                for j, nm in enumerate(blk.names):
+                    slot[VariableId(port.name, nm)] = (blk, j)
+        self._slot = slot
+        by_end: dict[str, dict[str, list]] = {}
+        for c in system.connections:
+            t = slaves[c.end.component].description.variable(c.end.variable).type
+            by_end.setdefault(c.end.component, {}).setdefault(t, []).append(c)
+        for port in self._order:
+            for t, conns in by_end.get(port.name, {}).items():
+                blk = port.slave.block([c.end.variable for c in conns], t)
+                links = []
+                for i, c in enumerate(conns):
+                    src_blk, j = slot[c.start]
+                    links.append((i, src_blk.values, j))
+                    if t == "Real":
+                        port.real_links.append((blk.values, i, c.start, c.end))
+                port.inputs.append(blk)
+                port.links.append((blk, links))
+
+    # -- initialisation -------------------------------------------------------------
+    def initialize(self, start_time_ns: int, stop_time_ns: int | None) -> None:
+        """Enter and leave initialisation mode, propagating connected values.
+
+        The parameters must already be set (the execution does that)."""
+        t0 = start_time_ns * 1e-9
+        t1 = None if stop_time_ns is None else stop_time_ns * 1e-9
+        for port in self._order:
+            port.slave.enter_initialization(t0, t1)
+        for _ in range(2):  # two passes settle values through feedback connections
+            for port in self._order:
+                self._read(port)
+            for port in self._order:
+                self._transfer(port, t0, check=False)
+        for port in self._order:
+            port.slave.exit_initialization()
+        for port in self._order:
+            self._read(port)
+            if port.strings is None:
+                continue
+        self._index = 0
+
+    # -- stepping -------------------------------------------------------------------
+    def do_step(self, time_ns: int) -> bool:
+        """One communication step from ``time_ns``.
+
+        Returns
+        -------
+        bool
+            ``True`` when a slave asked to terminate the simulation.
+        """
+        h_ns = self.step_size_ns
+        k = self._index
+        self._index += 1
+        if self.plan.iterate:
+            return self._iterated_step(time_ns, k)
+        t = time_ns * 1e-9
+        terminate = False
+        if self.algorithm is Algorithm.GAUSS_SEIDEL:
+            for port in self._order:
+                m = port.multiple
+                if k % m:
+                    continue
+                self._transfer(port, t)
+                terminate |= port.slave.do_step(t, (h_ns * m) * 1e-9)
+                for blk in port.observed:
+                    blk.read()
+        else:
+            active = [p for p in self._order if not k % p.multiple]
+            for port in active:
+                self._transfer(port, t)
+            for port in active:
+                terminate |= port.slave.do_step(t, (h_ns * port.multiple) * 1e-9)
+            for port in active:
+                for blk in port.observed:
+                    blk.read()
+        return terminate
+
+    def _iterated_step(self, time_ns: int, k: int) -> bool:
+        """Gauss-Seidel repeated from saved states until the coupled inputs converge."""
+        t = time_ns * 1e-9
+        active = [p for p in self._order if not k % p.multiple]
+        states = [(p, p.slave.get_state()) for p in active]
+        try:
+            previous = None
+            for it in range(self.max_iterations):
+                terminate = False
+                for port in active:
+                    self._transfer(port, t)
+                    terminate |= port.slave.do_step(t, (self.step_size_ns * port.multiple) * 1e-9)
+                    for blk in port.observed:
+                        blk.read()
+                current = [v for p in active for blk in p.inputs if blk.type == "Real"
+                           for v in blk.values]
+                self.iterations += 1
+                if previous is not None and all(
+                        abs(a - b) <= self.tolerance * (1.0 + abs(b))
+                        for a, b in zip(current, previous)):
+                    break
+                previous = current
+                if it + 1 < self.max_iterations:
+                    for p, s in states:
+                        p.slave.set_state(s)
+            return terminate
+        finally:
+            for p, s in states:
+                p.slave.free_state(s)
+
+    # -- values ---------------------------------------------------------------------
+    @staticmethod
+    def _read(port: _Port) -> None:
+        for blk in port.observed:
+            blk.read()
+
+    @staticmethod
+    def _transfer(port: _Port, t: float, check: bool = True) -> None:
+        for blk, links in port.links:
+            dst = blk.values
+            for i, src, j in links:
+                dst[i] = src[j]
+        if check:
+            for dst, i, start, end in port.real_links:
+                x = dst[i]
+                if x - x != 0.0:  # NaN or +-Inf
+                    raise NonFiniteValueError(
+                        f"non-finite value {x} on connection {start} -> {end}",
+                        component=start.component, variable=start.variable, time=t)
+        for blk in port.inputs:
+            blk.write()
+
+    def values(self, component: str) -> list:
+        """Observed values of ``component`` (aligned with :meth:`observed_names`)."""
+        port = self.ports[component]
+        out: list = []
+        for blk in port.observed:
+            if blk.type in ("String", "Boolean"):
+                out.extend(blk.python_values())
+            else:
+                out.extend(blk.values)
+        return out
+
+    def observed_names(self, component: str) -> list[str]:
+        """Names of ``component``'s observed variables, in :meth:`values` order."""
+        return [n for blk in self.ports[component].observed for n in blk.names]
+
+    def value_slot(self, vid: VariableId):
+        """``(ctypes array, index)`` holding ``vid``'s current value."""
+        blk, j = self._slot[vid]
+        return blk.values, j

@@ -1,0 +1,125 @@
+"""``walkassist run``: run an SSP system or a named scenario.
+
+    walkassist run (--scenario NAME | SYSTEM.ssp) [--fmu-dir DIR] [--stop-time S]
+        [--step S] [--algorithm gauss-seidel|jacobi] [--param comp.var=value ...]
+        [--replace comp=PATH.fmu ...] [--json]
+
+A progress bar on a terminal; at the end a summary (goal error, time in each controller
+mode, wall time, real-time factor), or with ``--json`` that summary as one JSON object.
+Exit status 0 on success, 1 when the run failed, 2 for bad input.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import sys
+
+from ..errors import ConfigurationError
+from .algorithm import Algorithm
+
+__all__ = ["add_arguments", "main", "parse_replacements", "format_summary"]
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    """Options of ``walkassist run``."""
+    parser.add_argument("system", nargs="?", metavar="SYSTEM",
+                        help="an .ssp archive, an SSP folder or an .ssd file")
+    parser.add_argument("--scenario", metavar="NAME",
+                        help="a named scenario (see `walkassist scenarios`)")
+    parser.add_argument("--fmu-dir", metavar="DIR",
+                        help="where scenarios find their FMUs (default $WALKASSIST_FMU_DIR, "
+                             "else ./build/fmus)")
+    parser.add_argument("--stop-time", type=float, metavar="S", help="stop time [s]")
+    parser.add_argument("--step", type=float, metavar="S", help="communication step [s]")
+    parser.add_argument("--algorithm", choices=[a.value for a in Algorithm],
+                        help="co-simulation algorithm (default: the system's)")
+    parser.add_argument("--param", action="append", default=[], metavar="COMP.VAR=VALUE",
+                        help="set a parameter (repeatable)")
+    parser.add_argument("--replace", action="append", default=[], metavar="COMP=PATH.fmu",
+                        help="swap a component's FMU (repeatable)")
+    parser.add_argument("--json", action="store_true", help="print the summary as JSON")
+    parser.add_argument("--no-progress", action="store_true", help="no progress bar")
+
+
+def parse_replacements(items: list[str]) -> dict[str, str]:
+    """``["human=other.fmu"]`` -> ``{"human": "other.fmu"}``."""
+    out = {}
+    for item in items:
+        comp, sep, path = item.partition("=")
+        if not sep or not comp or not path:
+            raise ConfigurationError(f"--replace {item!r}: expected COMPONENT=PATH.fmu")
+        out[comp.strip()] = path.strip()
+    return out
+
+
+class _Progress:
+    """A one-line progress bar on stderr."""
+
+    def __init__(self, stream) -> None:
+        self.stream = stream
+
+    def __call__(self, time_ns: int, stop_ns: int) -> None:
+        frac = min(1.0, time_ns / stop_ns) if stop_ns else 1.0
+        n = int(frac * 30)
+        self.stream.write(f"\r[{'#' * n}{'.' * (30 - n)}] {frac * 100:5.1f}%  "
+                          f"t = {time_ns * 1e-9:7.2f} s")
+        self.stream.flush()
+
+    def done(self) -> None:
+        self.stream.write("\n")
+        self.stream.flush()
+
+
+def format_summary(summary: dict) -> str:
+    """The human-readable summary of a run."""
+    lines = [f"{summary['scenario'] or summary['system']}: stopped by "
+             f"{summary['stop_reason'].replace('_', ' ')} at t = {summary['end_time']:.2f} s "
+             f"({summary['n_steps']} steps of {summary['step_size']:g} s, "
+             f"{summary['algorithm']})"]
+    if summary["goal_error_position"] is not None:
+        lines.append(f"goal error: {summary['goal_error_position'] * 100:.2f} cm, "
+                     f"{summary['goal_error_heading_deg']:+.2f} deg"
+                     + ("" if summary["reached_goal"] is None else
+                        ("  (goal reached)" if summary["reached_goal"] else
+                         "  (goal NOT reached: > 5 cm or > 2 deg)")))
+    if summary["mode_time"]:
+        lines.append("time in mode: " + ", ".join(
+            f"{k} {v:.2f} s" for k, v in summary["mode_time"].items()))
+    rtf = summary["real_time_factor"]
+    lines.append(f"wall time {summary['wall_time']:.2f} s, real-time factor "
+                 f"{rtf:.1f}" if math.isfinite(rtf) else "real-time factor inf")
+    for w in summary["warnings"]:
+        lines.append(f"warning: {w}")
+    return "\n".join(lines)
+
+
+def main(args: argparse.Namespace) -> int:
+    """Run; return the exit status."""
+    from .api import run_scenario, run_system
+
+    if (args.scenario is None) == (args.system is None):
+        raise ConfigurationError("give either --scenario NAME or a SYSTEM file, not both "
+                                 "or neither")
+    replacements = parse_replacements(args.replace)
+    progress = None
+    if not args.no_progress and not args.json and sys.stderr.isatty():
+        progress = _Progress(sys.stderr)
+    common = dict(parameters=args.param, replacements=replacements,
+                  stop_time=args.stop_time, step_size=args.step, algorithm=args.algorithm,
+                  progress=progress)
+    try:
+        if args.scenario is not None:
+            result = run_scenario(args.scenario, fmu_dir=args.fmu_dir, **common)
+        else:
+            result = run_system(args.system, **common)
+    finally:
+        if progress is not None:
+            progress.done()
+    summary = result.summary()
+    if args.json:
+        print(json.dumps(summary))
+    else:
+        print(format_summary(summary))
+    return 0

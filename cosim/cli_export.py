@@ -1,0 +1,35 @@
+"""``walkassist export-ssp --scenario NAME OUT.ssp``: a self-contained SSP archive.
+
+The archive holds SystemStructure.ssd, the FMUs under ``resources/`` and the scenario's
+effective parameter values as ``resources/<NAME>.ssv``; any SSP 1.0 tool, and
+``walkassist run OUT.ssp``, can load it.
+"""
+
+from __future__ import annotations
+
+import argparse
+
+__all__ = ["add_arguments", "main"]
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    """Options of ``walkassist export-ssp``."""
+    parser.add_argument("--scenario", required=True, metavar="NAME")
+    parser.add_argument("--fmu-dir", metavar="DIR",
+                        help="where the FMUs are (default $WALKASSIST_FMU_DIR, else "
+                             "./build/fmus)")
+    parser.add_argument("out", metavar="OUT.ssp")
+
+
+def main(args: argparse.Namespace) -> int:
+    """Write the archive; print its path."""
+    from .scenario import load_scenario
+    from .slave import describe_fmu
+    from .system import check_system, write_ssp
+    system = load_scenario(args.scenario, fmu_dir=args.fmu_dir)
+    descriptions = {c.name: describe_fmu(c.source, component=c.name)
+                    for c in system.components}
+    check_system(system, descriptions)
+    out = write_ssp(system, args.out, name=args.scenario)
+    print(out)
+    return 0

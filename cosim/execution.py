@@ -1,0 +1,323 @@
+"""The execution: owns the slaves, the algorithm, the observers and the manipulators,
+and drives integer-nanosecond time.
+
+Lifecycle, in this order::
+
+    with Execution(system, observers=[...]) as ex:   # loads and checks (setup)
+        ex.initialize()
+        while not ex.finished:
+            ex.step()
+    # leaving the block ends the run, tells the observers, closes them, frees the FMUs
+
+:meth:`Execution.run` does the loop. A step is only: manipulators'
+``step_commencing``, the algorithm's ``do_step``, advance time, observers'
+``step_complete``. The run stops at the stop time or when the stop signal (a Boolean
+output, the controller's ``done``) turns true.
+"""
+
+from __future__ import annotations
+
+import logging
+import shutil
+import tempfile
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any, Callable, Mapping, Sequence
+
+from ..errors import (ConfigurationError, FMUError, SimulationError, SystemStructureError,
+                      WalkassistError)
+from .algorithm import Algorithm, CouplingPlan, FixedStepAlgorithm, plan_coupling
+from .manipulator import Manipulator
+from .observer import ComponentInfo, EventLevel, Observer, ns_to_s, s_to_ns
+from .slave import Slave, SlaveDescription, describe_fmu, load_slave
+from .system import System, VariableId, check_system, parse_value
+
+__all__ = ["StopReason", "Execution"]
+
+_log = logging.getLogger(__name__)
+
+
+class StopReason:
+    """Why a run ended."""
+
+    STOP_TIME = "stop_time"
+    STOP_SIGNAL = "stop_signal"
+    TERMINATED = "terminated"
+
+
+class Execution:
+    """One run of a system. A context manager; closing twice is safe.
+
+    Parameters
+    ----------
+    system : System
+    observers : sequence of Observer
+        Told of every event; closed by the execution.
+    manipulators : sequence of Manipulator
+    algorithm : Algorithm or str, optional
+        Default: the system's.
+    step_size_ns : int, optional
+        Communication step [ns]; default the system's.
+    stop_time_ns : int, optional
+        [ns]; default the system's stop time.
+    scenario : str, optional
+        Name of the scenario (for observers).
+    """
+
+    def __init__(self, system: System, *, observers: Sequence[Observer] = (),
+                 manipulators: Sequence[Manipulator] = (),
+                 algorithm: Algorithm | str | None = None, step_size_ns: int | None = None,
+                 stop_time_ns: int | None = None, scenario: str | None = None,
+                 extra_warnings: Sequence[str] = ()) -> None:
+        self.system = system
+        self.system_path = system.path
+        self.scenario = scenario
+        self.observers = list(observers)
+        self.manipulators = list(manipulators)
+        self.algorithm_kind = Algorithm.parse(algorithm or system.algorithm)
+        self.step_size_ns = int(step_size_ns) if step_size_ns else s_to_ns(system.step_size)
+        if self.step_size_ns <= 0:
+            raise ConfigurationError("the step size must be positive")
+        self.start_time_ns = s_to_ns(system.start_time)
+        if stop_time_ns is None and system.stop_time is not None:
+            stop_time_ns = s_to_ns(system.stop_time)
+        if stop_time_ns is None:
+            raise ConfigurationError("no stop time: give one (--stop-time) or set "
+                                     "DefaultExperiment/@stopTime", path=system.path)
+        self.stop_time_ns = int(stop_time_ns)
+        if self.stop_time_ns <= self.start_time_ns:
+            raise ConfigurationError("the stop time must be after the start time")
+        self.time_ns = self.start_time_ns
+        self.n_steps = 0
+        self.stop_reason: str | None = None
+        self.finished = False
+        self.warnings: list[str] = list(extra_warnings)
+        self.components: dict[str, ComponentInfo] = {}
+        self.parameters: dict[str, Any] = {}
+        self.descriptions: dict[str, SlaveDescription] = {}
+        self.slaves: dict[str, Slave] = {}
+        self.plan: CouplingPlan | None = None
+        self.algorithm: FixedStepAlgorithm | None = None
+        self._tmp = tempfile.mkdtemp(prefix="walkassist-run-")
+        self._closed = False
+        self._ended = False
+        self._initialized = False
+        self._stop_slot = None
+        self._value_cache: dict[str, list] = {}
+        self._cache_time = -1
+        try:
+            self._setup()
+        except BaseException:
+            self._ended = self._closed = True
+            self._close_observers()
+            self._free()
+            raise
+
+    # -- setup ----------------------------------------------------------------------
+    def _setup(self) -> None:
+        system = self.system
+        problems: list[WalkassistError] = []
+        for comp in system.components:
+            try:
+                self.descriptions[comp.name] = describe_fmu(comp.source, component=comp.name)
+            except FMUError as err:
+                problems.append(err)
+        if len(problems) == 1:
+            raise problems[0]
+        if problems:
+            raise FMUError(f"{len(problems)} FMUs cannot be used", path=system.path,
+                           problems=[str(p) for p in problems])
+        check_system(system, self.descriptions)
+        self.plan = plan_coupling(system, self.descriptions)
+        self.warnings.extend(self.plan.messages())
+        for comp in system.components:
+            self.slaves[comp.name] = load_slave(
+                comp.name, self.descriptions[comp.name],
+                unpack_dir=str(Path(self._tmp) / comp.name))
+        params = system.parameter_map()
+        by_comp: dict[str, dict[str, Any]] = {}
+        for vid, p in params.items():
+            v = self.descriptions[vid.component].variable(vid.variable)
+            by_comp.setdefault(vid.component, {})[vid.variable] = parse_value(v.type, p.value)
+            self.parameters[str(vid)] = by_comp[vid.component][vid.variable]
+        for name, values in by_comp.items():
+            self.slaves[name].set_values(values)
+        self.algorithm = FixedStepAlgorithm(system, self.slaves, self.plan,
+                                            algorithm=self.algorithm_kind,
+                                            step_size_ns=self.step_size_ns)
+        for comp in system.components:
+            d = self.descriptions[comp.name]
+            names = self.algorithm.observed_names(comp.name)
+            self.components[comp.name] = ComponentInfo(
+                name=comp.name, fmu_path=d.path, model_name=d.model_name,
+                fmi_version=d.fmi_version, guid=d.guid, generation_tool=d.generation_tool,
+                variables=tuple(d.variable(n).info() for n in names))
+        if system.stop_signal is not None:
+            self._stop_slot = self.algorithm.value_slot(system.stop_signal)
+
+    # -- the view -------------------------------------------------------------------
+    def values(self, component: str) -> Sequence[Any]:
+        """Current observed values of ``component`` (see :class:`ExecutionView`)."""
+        if self._cache_time != self.time_ns:
+            self._value_cache.clear()
+            self._cache_time = self.time_ns
+        vals = self._value_cache.get(component)
+        if vals is None:
+            vals = self._value_cache[component] = self.algorithm.values(component)
+        return vals
+
+    def value(self, variable: VariableId | str) -> Any:
+        """Current value of one observed variable."""
+        vid = VariableId.parse(variable) if isinstance(variable, str) else variable
+        names = self.algorithm.observed_names(vid.component)
+        return self.values(vid.component)[names.index(vid.variable)]
+
+    def set_value(self, variable: VariableId, value: Any) -> None:
+        """Set a parameter or input (for manipulators)."""
+        v = self.descriptions[variable.component].variable(variable.variable)
+        if v is None:
+            raise ConfigurationError("unknown variable", component=variable.component,
+                                     variable=variable.variable)
+        self.slaves[variable.component].set_values({variable.variable: parse_value(v.type, value)})
+
+    # -- running --------------------------------------------------------------------
+    def _emit(self, level: int, source: str, message: str) -> None:
+        for obs in self.observers:
+            obs.event_logged(self.time_ns, level, source, message)
+
+    def _drain_messages(self) -> None:
+        for slave in self.slaves.values():
+            if slave.messages:
+                msgs, slave.messages = slave.messages, []
+                for level, text in msgs:
+                    self._emit(level, slave.name, text)
+
+    def initialize(self) -> None:
+        """Initialise the slaves and tell the observers."""
+        try:
+            self.algorithm.initialize(self.start_time_ns, self.stop_time_ns)
+            self._initialized = True
+            self._drain_messages()
+            for obs in self.observers:
+                obs.simulation_initialized(self, self.time_ns)
+            for w in self.warnings:
+                self._emit(EventLevel.WARNING, "master", w)
+        except BaseException as err:
+            self._end(err)
+            raise
+
+    def step(self) -> None:
+        """One communication step: manipulators, algorithm, advance time, observers."""
+        t = self.time_ns
+        for m in self.manipulators:
+            m.step_commencing(self, t)
+        terminate = self.algorithm.do_step(t)
+        self.n_steps += 1
+        self.time_ns = t + self.step_size_ns
+        for obs in self.observers:
+            obs.step_complete(self, self.step_size_ns, self.time_ns)
+        if self._stop_slot is not None:
+            arr, j = self._stop_slot
+            if arr[j]:
+                self.finished, self.stop_reason = True, StopReason.STOP_SIGNAL
+        if terminate and not self.finished:
+            self.finished, self.stop_reason = True, StopReason.TERMINATED
+        if self.time_ns + self.step_size_ns // 2 >= self.stop_time_ns and not self.finished:
+            self.finished, self.stop_reason = True, StopReason.STOP_TIME
+
+    def run(self, *, progress: Callable[[int, int], None] | None = None,
+            progress_every: int = 50) -> str:
+        """Initialise and step to the end; return the :class:`StopReason`.
+
+        Parameters
+        ----------
+        progress : callable(time_ns, stop_time_ns), optional
+            Called every ``progress_every`` steps.
+        """
+        try:
+            if not self._initialized:
+                self.initialize()
+            step = self.step
+            drain = self._drain_messages
+            slaves = list(self.slaves.values())
+            k = 0
+            while not self.finished:
+                step()
+                k += 1
+                for s in slaves:
+                    if s.messages:
+                        drain()
+                        break
+                if progress is not None and k % progress_every == 0:
+                    progress(self.time_ns, self.stop_time_ns)
+            if progress is not None:
+                progress(self.time_ns, self.stop_time_ns)
+            for s in slaves:
+                s.terminate()
+            self._drain_messages()
+        except BaseException as err:
+            try:
+                self._drain_messages()
+            except Exception:  # pragma: no cover
+                pass
+            self._end(err)
+            raise
+        self._end(None)
+        return self.stop_reason
+
+    # -- ending ---------------------------------------------------------------------
+    def _end(self, error: BaseException | None) -> None:
+        if self._ended:
+            return
+        self._ended = True
+        if error is not None:
+            msg = str(error)
+            self._emit(EventLevel.ERROR, getattr(error, "component", None) or "master", msg)
+        for obs in self.observers:
+            try:
+                obs.simulation_ended(self, self.time_ns, error)
+            except Exception as err:  # an observer failing must not hide the run's error
+                _log.warning("observer %r failed in simulation_ended: %s", obs, err)
+                if error is None:
+                    error = err
+                    self._close_observers()
+                    raise
+        self._close_observers()
+
+    def _close_observers(self) -> None:
+        for obs in self.observers:
+            try:
+                obs.close()
+            except Exception as err:  # pragma: no cover
+                _log.warning("observer %r failed to close: %s", obs, err)
+
+    def _free(self) -> None:
+        for slave in self.slaves.values():
+            slave.close()
+        shutil.rmtree(self._tmp, ignore_errors=True)
+
+    def close(self) -> None:
+        """End the run if it is still going (observers see an interruption), close the
+        observers, free the FMUs. Safe to call more than once."""
+        if self._closed:
+            return
+        self._closed = True
+        try:
+            if not self._ended:
+                if self._initialized and not self.finished:
+                    self._end(SimulationError("run interrupted", time=ns_to_s(self.time_ns)))
+                else:
+                    self._end(None)
+        finally:
+            self._free()
+
+    def __enter__(self) -> "Execution":
+        return self
+
+    def __exit__(self, exc_type, exc, tb) -> None:
+        if exc is not None and not self._ended:
+            try:
+                self._end(exc)
+            except Exception:  # pragma: no cover
+                pass
+        self.close()

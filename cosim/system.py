@@ -1,0 +1,852 @@
+"""Systems: SSP 1.0 system structure descriptions read into frozen dataclasses.
+
+:func:`read_system` reads an ``.ssp`` archive, an unpacked SSP folder or a bare
+``.ssd`` file (SystemStructure.ssd with components, connectors, connections and
+parameter bindings, inline or to ``.ssv`` parameter sets) into a :class:`System`.
+:func:`check_system` checks a system against its FMUs' modelDescriptions before the
+first step; both gather every problem into one
+:class:`~walkassist.errors.SystemStructureError` naming ``component.variable`` and the
+file. :func:`write_ssp` writes a system (or a scenario of it) back as SSP 1.0.
+
+The master's own settings (step size, algorithm, stop signal, step multiples) travel
+in ``org.walkassist.cosim`` annotations that other SSP tools ignore (see
+``docs/architecture.md``).
+"""
+
+from __future__ import annotations
+
+import os
+import shutil
+import tempfile
+import zipfile
+from dataclasses import dataclass, field, replace
+from pathlib import Path
+from typing import Any, Iterable, Mapping
+from xml.etree import ElementTree as ET
+
+from ..errors import ConfigurationError, FMUError, SystemStructureError
+
+__all__ = [
+    "NS",
+    "ANNOTATION_TYPE",
+    "VariableId",
+    "Connector",
+    "Connection",
+    "ParameterValue",
+    "Component",
+    "System",
+    "read_system",
+    "read_parameter_set",
+    "check_system",
+    "write_ssd",
+    "write_parameter_set",
+    "write_ssp",
+    "parse_value",
+    "units_compatible",
+]
+
+#: XML namespaces of SSP 1.0, and walkassist's annotation namespace.
+NS = {
+    "ssd": "http://ssp-standard.org/SSP1/SystemStructureDescription",
+    "ssc": "http://ssp-standard.org/SSP1/SystemStructureCommon",
+    "ssv": "http://ssp-standard.org/SSP1/SystemStructureParameterValues",
+    "wa": "urn:walkassist:cosim:1",
+}
+#: ``type`` of the ``ssc:Annotation`` elements holding walkassist's settings.
+ANNOTATION_TYPE = "org.walkassist.cosim"
+_TYPES = ("Real", "Integer", "Boolean", "String", "Enumeration", "Binary")
+
+for _p, _u in NS.items():
+    ET.register_namespace(_p, _u)
+
+
+def _q(prefix: str, tag: str) -> str:
+    return f"{{{NS[prefix]}}}{tag}"
+
+
+@dataclass(frozen=True, order=True)
+class VariableId:
+    """A variable of a component: ``component.variable``."""
+
+    component: str
+    variable: str
+
+    def __str__(self) -> str:
+        return f"{self.component}.{self.variable}"
+
+    @classmethod
+    def parse(cls, text: str) -> "VariableId":
+        """``"walker.x"`` -> ``VariableId("walker", "x")`` (split at the first dot)."""
+        comp, sep, var = text.partition(".")
+        if not sep or not comp or not var:
+            raise ConfigurationError(f"expected component.variable, got {text!r}")
+        return cls(comp, var)
+
+
+@dataclass(frozen=True)
+class Connector:
+    """A connector of a component as the SSD declares it.
+
+    Attributes
+    ----------
+    name : str
+    kind : str
+        ``"input"``, ``"output"``, ``"parameter"``, ``"calculatedParameter"``,
+        ``"inout"``.
+    type : str or None
+        ``"Real"``, ``"Integer"``, ``"Boolean"``, ``"String"``, ``"Enumeration"``, or
+        ``None`` when the SSD leaves it to the FMU.
+    unit : str or None
+    """
+
+    name: str
+    kind: str
+    type: str | None = None
+    unit: str | None = None
+
+
+@dataclass(frozen=True)
+class Connection:
+    """A connection from an output (``start``) to an input (``end``)."""
+
+    start: VariableId
+    end: VariableId
+
+    def __str__(self) -> str:
+        return f"{self.start} -> {self.end}"
+
+
+@dataclass(frozen=True)
+class ParameterValue:
+    """A value applied to a variable before initialisation.
+
+    Attributes
+    ----------
+    target : VariableId
+    type : str
+        SSP type of the value element (``"Real"``, ...).
+    value : object
+        ``float``, ``int``, ``bool`` or ``str``.
+    unit : str or None
+    source : str
+        The file the value comes from (for messages).
+    """
+
+    target: VariableId
+    type: str
+    value: Any
+    unit: str | None = None
+    source: str = ""
+
+
+@dataclass(frozen=True)
+class Component:
+    """A component (FMU instance) of a system.
+
+    Attributes
+    ----------
+    name : str
+    source : str
+        Path of the FMU (resolved against the SSD's folder).
+    connectors : tuple of Connector
+    step_multiple : int
+        The component steps every ``step_multiple`` communication steps (multirate).
+    """
+
+    name: str
+    source: str
+    connectors: tuple[Connector, ...] = ()
+    step_multiple: int = 1
+
+    def connector(self, name: str) -> Connector | None:
+        for c in self.connectors:
+            if c.name == name:
+                return c
+        return None
+
+
+@dataclass(frozen=True)
+class System:
+    """A system of FMU components, their connections and parameter values.
+
+    Attributes
+    ----------
+    name : str
+    path : str
+        The file or folder it was read from.
+    components : tuple of Component
+    connections : tuple of Connection
+    parameters : tuple of ParameterValue
+        In application order (a later value for the same variable wins).
+    start_time : float
+        [s]
+    stop_time : float or None
+        [s]
+    step_size : float
+        Communication step [s].
+    algorithm : str
+        ``"gauss-seidel"`` or ``"jacobi"``.
+    stop_signal : VariableId or None
+        A Boolean output that ends the run when it turns true.
+    units : Mapping[str, dict]
+        Unit definitions of the SSD (name -> base-unit exponents and factor).
+    """
+
+    name: str
+    path: str
+    components: tuple[Component, ...]
+    connections: tuple[Connection, ...] = ()
+    parameters: tuple[ParameterValue, ...] = ()
+    start_time: float = 0.0
+    stop_time: float | None = None
+    step_size: float = 0.01
+    algorithm: str = "gauss-seidel"
+    stop_signal: VariableId | None = None
+    units: Mapping[str, dict] = field(default_factory=dict)
+
+    def component(self, name: str) -> Component | None:
+        for c in self.components:
+            if c.name == name:
+                return c
+        return None
+
+    def parameter_map(self) -> dict[VariableId, ParameterValue]:
+        """The effective parameter values (later ones win)."""
+        out: dict[VariableId, ParameterValue] = {}
+        for p in self.parameters:
+            out[p.target] = p
+        return out
+
+    def with_parameters(self, values: Iterable[ParameterValue]) -> "System":
+        """A copy with ``values`` appended (they win over the existing ones)."""
+        return replace(self, parameters=self.parameters + tuple(values))
+
+
+# ---------------------------------------------------------------------------------
+# reading
+# ---------------------------------------------------------------------------------
+
+def parse_value(type_: str, text: Any, *, where: str = "") -> Any:
+    """Convert ``text`` to the Python value of SSP/FMI type ``type_``.
+
+    Raises
+    ------
+    ConfigurationError
+        When ``text`` is not a value of that type.
+    """
+    if not isinstance(text, str):
+        if type_ == "Real" and isinstance(text, (int, float)) and not isinstance(text, bool):
+            return float(text)
+        if type_ in ("Integer", "Enumeration") and isinstance(text, int) and not isinstance(text, bool):
+            return int(text)
+        if type_ == "Integer" and isinstance(text, float) and text.is_integer():
+            return int(text)
+        if type_ == "Boolean" and isinstance(text, (bool, int)):
+            return bool(text)
+        if type_ == "String":
+            return str(text)
+        raise ConfigurationError(f"{where}{text!r} is not a {type_} value")
+    s = text.strip()
+    try:
+        if type_ == "Real":
+            return float(s)
+        if type_ in ("Integer", "Enumeration"):
+            return int(s)
+    except ValueError:
+        raise ConfigurationError(f"{where}{text!r} is not a {type_} value") from None
+    if type_ == "Boolean":
+        if s.lower() in ("true", "1"):
+            return True
+        if s.lower() in ("false", "0"):
+            return False
+        raise ConfigurationError(f"{where}{text!r} is not a Boolean value (true/false)")
+    return text
+
+
+def _parse_xml(path: Path, problems: list[str]) -> ET.Element | None:
+    try:
+        return ET.parse(path).getroot()
+    except ET.ParseError as err:
+        problems.append(f"{path.name}: not well-formed XML ({err})")
+    except OSError as err:
+        problems.append(f"{path}: cannot read ({err.strerror})")
+    return None
+
+
+def read_parameter_set(path: str | os.PathLike, *, prefix: str = "",
+                       component: str | None = None) -> tuple[ParameterValue, ...]:
+    """Read an SSP 1.0 ``.ssv`` parameter set.
+
+    Parameters
+    ----------
+    path : path-like
+    prefix : str, optional
+        Prepended to every parameter name (SSP ``ParameterBinding/@prefix``).
+    component : str, optional
+        When the binding belongs to a component, the names are that component's
+        variables; otherwise they are ``component.variable``.
+
+    Raises
+    ------
+    SystemStructureError
+        Listing every problem of the file.
+    """
+    problems: list[str] = []
+    path = Path(path)
+    root = _parse_xml(path, problems)
+    values = _parameter_values(root, path, prefix, component, problems) if root is not None else ()
+    if problems:
+        raise SystemStructureError("invalid parameter set", path=str(path), problems=problems)
+    return values
+
+
+def _parameter_values(root: ET.Element, path: Path, prefix: str, component: str | None,
+                      problems: list[str]) -> tuple[ParameterValue, ...]:
+    if root.tag != _q("ssv", "ParameterSet"):
+        problems.append(f"{path.name}: root element is {root.tag}, expected ssv:ParameterSet")
+        return ()
+    out = []
+    for p in root.iterfind("ssv:Parameters/ssv:Parameter", NS):
+        name = prefix + (p.get("name") or "")
+        if not p.get("name"):
+            problems.append(f"{path.name}: a Parameter has no name")
+            continue
+        typed = [c for c in p if c.tag.split("}")[-1] in _TYPES]
+        if len(typed) != 1:
+            problems.append(f"{path.name}: parameter {name} needs exactly one value element")
+            continue
+        t = typed[0].tag.split("}")[-1]
+        if t == "Binary":
+            problems.append(f"{path.name}: parameter {name}: Binary values are not supported")
+            continue
+        raw = typed[0].get("value")
+        if raw is None:
+            problems.append(f"{path.name}: parameter {name} has no value")
+            continue
+        if component is not None:
+            target = VariableId(component, name)
+        else:
+            comp, sep, var = name.partition(".")
+            if not sep:
+                problems.append(f"{path.name}: parameter {name} is not component.variable")
+                continue
+            target = VariableId(comp, var)
+        try:
+            value = parse_value(t, raw)
+        except ConfigurationError as err:
+            problems.append(f"{path.name}: parameter {target}: {err.message}")
+            continue
+        out.append(ParameterValue(target, t, value, typed[0].get("unit"), str(path)))
+    return tuple(out)
+
+
+def _annotation(elem: ET.Element, tag: str) -> ET.Element | None:
+    for a in elem.iterfind("ssc:Annotations/ssc:Annotation", NS):
+        if a.get("type") == ANNOTATION_TYPE:
+            found = a.find(f"wa:{tag}", NS)
+            if found is not None:
+                return found
+    return None
+
+
+def _bindings(elem: ET.Element, base: Path, component: str | None, where: str,
+              problems: list[str]) -> list[ParameterValue]:
+    out: list[ParameterValue] = []
+    for b in elem.iterfind("ssd:ParameterBindings/ssd:ParameterBinding", NS):
+        prefix = b.get("prefix", "")
+        src = b.get("source")
+        if src:
+            p = (base / src).resolve()
+            if not p.exists():
+                problems.append(f"{where}: parameter set {src} not found")
+                continue
+            root = _parse_xml(p, problems)
+            if root is not None:
+                out.extend(_parameter_values(root, p, prefix, component, problems))
+        else:
+            inline = b.find("ssd:ParameterValues/ssv:ParameterSet", NS)
+            if inline is None:
+                problems.append(f"{where}: a ParameterBinding has neither source nor values")
+                continue
+            out.extend(_parameter_values(inline, Path(where), prefix, component, problems))
+    return out
+
+
+def _read_units(root: ET.Element) -> dict[str, dict]:
+    units = {}
+    for u in root.iterfind("ssd:Units/ssc:Unit", NS):
+        bu = u.find("ssc:BaseUnit", NS)
+        units[u.get("name")] = dict(bu.attrib) if bu is not None else {}
+    return units
+
+
+def _open_ssp(path: Path, problems: list[str]) -> Path | None:
+    """Unpack an .ssp archive into a temporary folder; returns the folder."""
+    if not zipfile.is_zipfile(path):
+        problems.append(f"{path.name}: not an SSP archive (not a ZIP file)")
+        return None
+    tmp = Path(tempfile.mkdtemp(prefix="walkassist-ssp-"))
+    try:
+        with zipfile.ZipFile(path) as zf:
+            for name in zf.namelist():
+                target = (tmp / name).resolve()
+                if not str(target).startswith(str(tmp.resolve())):
+                    problems.append(f"{path.name}: unsafe member path {name}")
+                    return None
+            zf.extractall(tmp)
+    except (zipfile.BadZipFile, OSError) as err:
+        problems.append(f"{path.name}: unreadable SSP archive ({err})")
+        return None
+    return tmp
+
+
+def read_system(path: str | os.PathLike, *, ssd_name: str = "SystemStructure.ssd") -> System:
+    """Read an SSP 1.0 system.
+
+    Parameters
+    ----------
+    path : path-like
+        An ``.ssp`` archive, a folder holding ``SystemStructure.ssd``, or an ``.ssd``
+        file. Relative ``source`` attributes (FMUs, ``.ssv`` files) are resolved
+        against the SSD's folder (for an archive: its unpacked copy).
+    ssd_name : str
+        The SSD to read inside an archive or folder.
+
+    Returns
+    -------
+    System
+
+    Raises
+    ------
+    SystemStructureError
+        Listing every problem (unknown elements in connections, duplicate names, bad
+        values, ...) with the file.
+    """
+    path = Path(path)
+    problems: list[str] = []
+    if not path.exists():
+        raise SystemStructureError("system not found", path=str(path))
+    if path.is_dir():
+        ssd = path / ssd_name
+    elif path.suffix.lower() == ".ssp":
+        folder = _open_ssp(path, problems)
+        if folder is None:
+            raise SystemStructureError("invalid SSP archive", path=str(path), problems=problems)
+        ssd = folder / ssd_name
+    else:
+        ssd = path
+    if not ssd.exists():
+        raise SystemStructureError(f"no {ssd_name} in the system", path=str(path))
+    root = _parse_xml(ssd, problems)
+    if root is None:
+        raise SystemStructureError("invalid system structure", path=str(path), problems=problems)
+    if root.tag != _q("ssd", "SystemStructureDescription"):
+        raise SystemStructureError(
+            f"root element is {root.tag}, expected ssd:SystemStructureDescription "
+            f"({NS['ssd']})", path=str(path))
+    base = ssd.parent
+    sysel = root.find("ssd:System", NS)
+    if sysel is None:
+        raise SystemStructureError("no ssd:System element", path=str(path))
+    if sysel.find("ssd:Elements/ssd:System", NS) is not None:
+        problems.append("nested systems are not supported; flatten the system")
+
+    components: list[Component] = []
+    parameters: list[ParameterValue] = []
+    names: set[str] = set()
+    for c in sysel.iterfind("ssd:Elements/ssd:Component", NS):
+        name = c.get("name") or ""
+        where = f"component {name or '?'}"
+        if not name:
+            problems.append("a Component has no name")
+            continue
+        if name in names:
+            problems.append(f"{where}: duplicate component name")
+        names.add(name)
+        ctype = c.get("type", "application/x-fmu-sharedlibrary")
+        if ctype != "application/x-fmu-sharedlibrary":
+            problems.append(f"{where}: type {ctype} is not an FMU")
+        src = c.get("source")
+        if not src:
+            problems.append(f"{where}: no source")
+            continue
+        if src.startswith("file:"):
+            src = src[5:]
+        connectors = []
+        for k in c.iterfind("ssd:Connectors/ssd:Connector", NS):
+            typed = [x for x in k if x.tag.split("}")[-1] in _TYPES]
+            t = typed[0].tag.split("}")[-1] if typed else None
+            unit = typed[0].get("unit") if typed else None
+            kind = k.get("kind", "")
+            if kind not in ("input", "output", "parameter", "calculatedParameter", "inout"):
+                problems.append(f"{name}.{k.get('name')}: connector kind {kind!r} is not valid")
+            connectors.append(Connector(k.get("name") or "", kind, t, unit))
+        multiple = 1
+        step = _annotation(c, "Stepping")
+        if step is not None:
+            try:
+                multiple = int(step.get("multiple", "1"))
+                if multiple < 1:
+                    raise ValueError
+            except ValueError:
+                problems.append(f"{where}: step multiple {step.get('multiple')!r} is not a "
+                                "positive integer")
+                multiple = 1
+        components.append(Component(name, str((base / src).resolve()), tuple(connectors),
+                                    multiple))
+        parameters.extend(_bindings(c, base, name, where, problems))
+
+    # system-level bindings come after the components' (they override them)
+    parameters.extend(_bindings(sysel, base, None, f"system {sysel.get('name')}", problems))
+
+    connections: list[Connection] = []
+    for k in sysel.iterfind("ssd:Connections/ssd:Connection", NS):
+        se, sc = k.get("startElement"), k.get("startConnector")
+        ee, ec = k.get("endElement"), k.get("endConnector")
+        if not (sc and ec):
+            problems.append("a Connection lacks startConnector or endConnector")
+            continue
+        if not se or not ee:
+            problems.append(f"connection {se}.{sc} -> {ee}.{ec}: connections to the "
+                            "system's own connectors are not supported")
+            continue
+        for e, cn in ((se, sc), (ee, ec)):
+            if e not in names:
+                problems.append(f"connection {se}.{sc} -> {ee}.{ec}: no component {e}")
+        connections.append(Connection(VariableId(se, sc), VariableId(ee, ec)))
+    for p in parameters:
+        if p.target.component not in names:
+            problems.append(f"parameter {p.target} ({Path(p.source).name}): no component "
+                            f"{p.target.component}")
+
+    start, stop, step_size, algorithm, stop_signal = 0.0, None, 0.01, "gauss-seidel", None
+    de = root.find("ssd:DefaultExperiment", NS)
+    if de is not None:
+        try:
+            start = float(de.get("startTime", "0"))
+            stop = float(de.get("stopTime")) if de.get("stopTime") is not None else None
+        except ValueError:
+            problems.append("DefaultExperiment: startTime/stopTime are not numbers")
+        cs = _annotation(de, "CoSimulation")
+        if cs is not None:
+            try:
+                step_size = float(cs.get("stepSize", step_size))
+                if not step_size > 0:
+                    raise ValueError
+            except ValueError:
+                problems.append(f"step size {cs.get('stepSize')!r} is not a positive number")
+            algorithm = cs.get("algorithm", algorithm)
+            if algorithm not in ("gauss-seidel", "jacobi"):
+                problems.append(f"algorithm {algorithm!r} is not gauss-seidel or jacobi")
+            if cs.get("stopSignal"):
+                comp, _, var = cs.get("stopSignal").partition(".")
+                stop_signal = VariableId(comp, var)
+                if comp not in names:
+                    problems.append(f"stop signal {cs.get('stopSignal')}: no component {comp}")
+    if not components:
+        problems.append("the system has no components")
+    if problems:
+        raise SystemStructureError("invalid system structure", path=str(path), problems=problems)
+    return System(
+        name=sysel.get("name") or root.get("name") or path.stem, path=str(path),
+        components=tuple(components), connections=tuple(connections),
+        parameters=tuple(parameters), start_time=start, stop_time=stop,
+        step_size=step_size, algorithm=algorithm, stop_signal=stop_signal,
+        units=_read_units(root),
+    )
+
+
+# ---------------------------------------------------------------------------------
+# checking against the FMUs
+# ---------------------------------------------------------------------------------
+
+#: SI symbols in base units: name -> (factor, kg, m, s, A, K, mol, cd, rad).
+_SI = {
+    "1": (1, 0, 0, 0, 0, 0, 0, 0, 0), "": (1, 0, 0, 0, 0, 0, 0, 0, 0),
+    "m": (1, 0, 1, 0, 0, 0, 0, 0, 0), "cm": (0.01, 0, 1, 0, 0, 0, 0, 0, 0),
+    "mm": (0.001, 0, 1, 0, 0, 0, 0, 0, 0), "km": (1000, 0, 1, 0, 0, 0, 0, 0, 0),
+    "kg": (1, 1, 0, 0, 0, 0, 0, 0, 0), "g": (0.001, 1, 0, 0, 0, 0, 0, 0, 0),
+    "s": (1, 0, 0, 1, 0, 0, 0, 0, 0), "ms": (0.001, 0, 0, 1, 0, 0, 0, 0, 0),
+    "Hz": (1, 0, 0, -1, 0, 0, 0, 0, 0), "1/s": (1, 0, 0, -1, 0, 0, 0, 0, 0),
+    "rad": (1, 0, 0, 0, 0, 0, 0, 0, 1), "deg": (0.017453292519943295, 0, 0, 0, 0, 0, 0, 0, 1),
+    "rad/s": (1, 0, 0, -1, 0, 0, 0, 0, 1), "deg/s": (0.017453292519943295, 0, 0, -1, 0, 0, 0, 0, 1),
+    "m/s": (1, 0, 1, -1, 0, 0, 0, 0, 0), "km/h": (1 / 3.6, 0, 1, -1, 0, 0, 0, 0, 0),
+    "m/s2": (1, 0, 1, -2, 0, 0, 0, 0, 0), "m/s^2": (1, 0, 1, -2, 0, 0, 0, 0, 0),
+    "N": (1, 1, 1, -2, 0, 0, 0, 0, 0), "kN": (1000, 1, 1, -2, 0, 0, 0, 0, 0),
+    "N.m": (1, 1, 2, -2, 0, 0, 0, 0, 0), "N m": (1, 1, 2, -2, 0, 0, 0, 0, 0),
+    "Nm": (1, 1, 2, -2, 0, 0, 0, 0, 0), "J": (1, 1, 2, -2, 0, 0, 0, 0, 0),
+    "W": (1, 1, 2, -3, 0, 0, 0, 0, 0), "kg.m2": (1, 1, 2, 0, 0, 0, 0, 0, 0),
+    "kg m2": (1, 1, 2, 0, 0, 0, 0, 0, 0),
+}
+
+
+def _unit_key(unit: str | None, units: Mapping[str, dict]):
+    if unit is None:
+        return None
+    if unit in units and units[unit]:
+        bu = units[unit]
+        return tuple([float(bu.get("factor", 1))] +
+                     [int(bu.get(k, 0)) for k in ("kg", "m", "s", "A", "K", "mol", "cd", "rad")])
+    if unit in _SI:
+        return tuple(float(x) for x in _SI[unit])
+    return unit
+
+
+def units_compatible(a: str | None, b: str | None,
+                     units: Mapping[str, dict] | None = None) -> bool:
+    """Whether a value in unit ``a`` may be fed unchanged to a variable in unit ``b``.
+
+    Missing units are compatible with anything; otherwise the units must be equal or
+    have the same base-unit exponents and factor (``"N.m"`` and ``"J"``). The master
+    does not convert.
+    """
+    if a is None or b is None or a == b:
+        return True
+    ka, kb = _unit_key(a, units or {}), _unit_key(b, units or {})
+    if isinstance(ka, tuple) and isinstance(kb, tuple):
+        return ka[1:] == kb[1:] and abs(ka[0] - kb[0]) <= 1e-12 * abs(kb[0])
+    return False
+
+
+def check_system(system: System, descriptions: Mapping[str, Any]) -> None:
+    """Check ``system`` against its FMUs before the first step.
+
+    Every connection must join an existing output to an existing input of the same type
+    and a compatible unit; no input may be driven twice; every parameter must name an
+    existing, settable variable with a value of its type; an unconnected input must
+    have a start value (from the FMU or a parameter); SSD connectors must match the FMU;
+    the stop signal must be a Boolean output.
+
+    Parameters
+    ----------
+    system : System
+    descriptions : Mapping[str, SlaveDescription]
+        The FMUs' descriptions by component name.
+
+    Raises
+    ------
+    SystemStructureError
+        Listing every problem, each naming ``component.variable``.
+    """
+    problems: list[str] = []
+    units = system.units
+
+    def var(vid: VariableId):
+        d = descriptions.get(vid.component)
+        return None if d is None else d.variable(vid.variable)
+
+    for comp in system.components:
+        d = descriptions[comp.name]
+        for k in comp.connectors:
+            v = d.variable(k.name)
+            if v is None:
+                problems.append(f"{comp.name}.{k.name}: connector has no variable in "
+                                f"{Path(d.path).name}")
+                continue
+            if k.type is not None and k.type != v.type:
+                problems.append(f"{comp.name}.{k.name}: connector type {k.type} but the FMU "
+                                f"declares {v.type}")
+            if not units_compatible(k.unit, v.unit, units):
+                problems.append(f"{comp.name}.{k.name}: connector unit {k.unit} but the FMU "
+                                f"declares {v.unit}")
+    driven: dict[VariableId, Connection] = {}
+    for c in system.connections:
+        s, e = var(c.start), var(c.end)
+        if s is None:
+            problems.append(f"{c.start}: unknown variable (connection {c})")
+        elif s.causality not in ("output",):
+            problems.append(f"{c.start}: is {s.causality}, not an output (connection {c})")
+        if e is None:
+            problems.append(f"{c.end}: unknown variable (connection {c})")
+        elif e.causality != "input":
+            problems.append(f"{c.end}: is {e.causality}, not an input (connection {c})")
+        if s is not None and e is not None:
+            if s.type != e.type:
+                problems.append(f"{c.end}: type mismatch: {c.start} is {s.type}, "
+                                f"{c.end} is {e.type}")
+            elif not units_compatible(s.unit, e.unit, units):
+                problems.append(f"{c.end}: unit mismatch: {c.start} is in {s.unit}, "
+                                f"{c.end} expects {e.unit}")
+        if c.end in driven:
+            problems.append(f"{c.end}: input driven twice (by {driven[c.end].start} and "
+                            f"{c.start})")
+        else:
+            driven[c.end] = c
+    params = system.parameter_map()
+    for p in params.values():
+        v = var(p.target)
+        if v is None:
+            problems.append(f"{p.target}: unknown variable (parameter from "
+                            f"{Path(p.source).name or 'the command line'})")
+            continue
+        if v.causality not in ("parameter", "input") or v.variability == "constant":
+            problems.append(f"{p.target}: is {v.variability} {v.causality}, it cannot be set")
+            continue
+        try:
+            parse_value(v.type, p.value)
+        except ConfigurationError:
+            problems.append(f"{p.target}: {p.value!r} is not a {v.type} value")
+        if v.type == "Real" and p.unit and not units_compatible(p.unit, v.unit, units):
+            problems.append(f"{p.target}: parameter in {p.unit}, the FMU expects {v.unit}")
+    for comp in system.components:
+        d = descriptions[comp.name]
+        for v in d.by_causality("input"):
+            vid = VariableId(comp.name, v.name)
+            if vid not in driven and vid not in params and v.start is None:
+                problems.append(f"{vid}: unconnected input without a start value")
+    if system.stop_signal is not None:
+        v = var(system.stop_signal)
+        if v is None:
+            problems.append(f"{system.stop_signal}: unknown variable (stop signal)")
+        elif v.type != "Boolean" or v.causality != "output":
+            problems.append(f"{system.stop_signal}: the stop signal must be a Boolean output, "
+                            f"it is a {v.type} {v.causality}")
+    if problems:
+        raise SystemStructureError(f"{len(problems)} problem(s) in the system",
+                                   path=system.path, problems=problems)
+
+
+# ---------------------------------------------------------------------------------
+# writing
+# ---------------------------------------------------------------------------------
+
+def _value_text(p: ParameterValue) -> str:
+    if isinstance(p.value, bool):
+        return "true" if p.value else "false"
+    if isinstance(p.value, float):
+        return repr(p.value)
+    return str(p.value)
+
+
+def write_parameter_set(values: Iterable[ParameterValue], path: str | os.PathLike, *,
+                        name: str, component: str | None = None) -> None:
+    """Write ``values`` as an SSP 1.0 ``.ssv`` (names ``component.variable`` unless
+    ``component`` is given)."""
+    root = ET.Element(_q("ssv", "ParameterSet"), {"version": "1.0", "name": name})
+    ps = ET.SubElement(root, _q("ssv", "Parameters"))
+    for p in values:
+        nm = p.target.variable if component else str(p.target)
+        e = ET.SubElement(ps, _q("ssv", "Parameter"), {"name": nm})
+        attrs = {"value": _value_text(p)}
+        if p.unit and p.type == "Real":
+            attrs["unit"] = p.unit
+        ET.SubElement(e, _q("ssv", p.type), attrs)
+    ET.indent(root)
+    ET.ElementTree(root).write(path, xml_declaration=True, encoding="UTF-8")
+
+
+def write_ssd(system: System, path: str | os.PathLike, *,
+              sources: Mapping[str, str] | None = None,
+              parameter_sets: Iterable[str] = (),
+              inline_parameters: bool = False) -> None:
+    """Write ``system`` as SystemStructure.ssd (SSP 1.0).
+
+    Parameters
+    ----------
+    system : System
+    path : path-like
+    sources : Mapping[str, str], optional
+        Component name -> ``source`` attribute to write (default: the component's path).
+    parameter_sets : iterable of str
+        ``source`` URIs of ``.ssv`` files to bind at system level.
+    inline_parameters : bool
+        Write the system's parameter values inline in the SSD (one ParameterBinding).
+    """
+    sources = dict(sources or {})
+    root = ET.Element(_q("ssd", "SystemStructureDescription"),
+                      {"version": "1.0", "name": system.name,
+                       "generationTool": "walkassist"})
+    sysel = ET.SubElement(root, _q("ssd", "System"), {"name": system.name})
+    pbs = None
+    if parameter_sets or (inline_parameters and system.parameters):
+        pbs = ET.SubElement(sysel, _q("ssd", "ParameterBindings"))
+        for src in parameter_sets:
+            ET.SubElement(pbs, _q("ssd", "ParameterBinding"), {"source": src})
+        if inline_parameters and system.parameters:
+            pb = ET.SubElement(pbs, _q("ssd", "ParameterBinding"))
+            pv = ET.SubElement(pb, _q("ssd", "ParameterValues"))
+            ps = ET.SubElement(pv, _q("ssv", "ParameterSet"), {"version": "1.0",
+                                                                 "name": system.name})
+            plist = ET.SubElement(ps, _q("ssv", "Parameters"))
+            for p in system.parameter_map().values():
+                e = ET.SubElement(plist, _q("ssv", "Parameter"), {"name": str(p.target)})
+                attrs = {"value": _value_text(p)}
+                if p.unit and p.type == "Real":
+                    attrs["unit"] = p.unit
+                ET.SubElement(e, _q("ssv", p.type), attrs)
+    # ssd:System sequence: Connectors?, ElementGeometry?, ParameterBindings?, Elements?, ...
+    elements = ET.SubElement(sysel, _q("ssd", "Elements"))
+    for c in system.components:
+        ce = ET.SubElement(elements, _q("ssd", "Component"), {
+            "name": c.name, "type": "application/x-fmu-sharedlibrary",
+            "source": sources.get(c.name, c.source)})
+        if c.connectors:
+            ks = ET.SubElement(ce, _q("ssd", "Connectors"))
+            for k in c.connectors:
+                ke = ET.SubElement(ks, _q("ssd", "Connector"), {"name": k.name, "kind": k.kind})
+                if k.type:
+                    ET.SubElement(ke, _q("ssc", k.type), {"unit": k.unit} if k.unit else {})
+        if c.step_multiple != 1:
+            an = ET.SubElement(ET.SubElement(ce, _q("ssc", "Annotations")),
+                               _q("ssc", "Annotation"), {"type": ANNOTATION_TYPE})
+            ET.SubElement(an, _q("wa", "Stepping"), {"multiple": str(c.step_multiple)})
+    if system.connections:
+        cs = ET.SubElement(sysel, _q("ssd", "Connections"))
+        for k in system.connections:
+            ET.SubElement(cs, _q("ssd", "Connection"), {
+                "startElement": k.start.component, "startConnector": k.start.variable,
+                "endElement": k.end.component, "endConnector": k.end.variable})
+    if system.units:
+        us = ET.SubElement(root, _q("ssd", "Units"))
+        for name, bu in system.units.items():
+            ET.SubElement(ET.SubElement(us, _q("ssc", "Unit"), {"name": name}),
+                          _q("ssc", "BaseUnit"), {k: str(v) for k, v in bu.items()})
+    de_attrs = {"startTime": repr(float(system.start_time))}
+    if system.stop_time is not None:
+        de_attrs["stopTime"] = repr(float(system.stop_time))
+    de = ET.SubElement(root, _q("ssd", "DefaultExperiment"), de_attrs)
+    an = ET.SubElement(ET.SubElement(de, _q("ssc", "Annotations")), _q("ssc", "Annotation"),
+                       {"type": ANNOTATION_TYPE})
+    cs_attrs = {"stepSize": repr(float(system.step_size)), "algorithm": system.algorithm}
+    if system.stop_signal is not None:
+        cs_attrs["stopSignal"] = str(system.stop_signal)
+    ET.SubElement(an, _q("wa", "CoSimulation"), cs_attrs)
+    ET.indent(root)
+    ET.ElementTree(root).write(path, xml_declaration=True, encoding="UTF-8")
+
+
+def write_ssp(system: System, out: str | os.PathLike, *, name: str | None = None) -> Path:
+    """Write ``system`` as a self-contained ``.ssp`` archive: the FMUs under
+    ``resources/``, the effective parameter values as ``resources/<name>.ssv`` bound at
+    system level, and ``SystemStructure.ssd``.
+
+    Raises
+    ------
+    FMUError
+        When a component's FMU file does not exist.
+    """
+    out = Path(out)
+    name = name or system.name
+    missing = [c for c in system.components if not Path(c.source).is_file()]
+    if missing:
+        raise FMUError("FMU not found", path=missing[0].source, component=missing[0].name)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    with tempfile.TemporaryDirectory(prefix="walkassist-export-") as tmp:
+        tmp = Path(tmp)
+        (tmp / "resources").mkdir()
+        sources = {}
+        for c in system.components:
+            rel = f"resources/{Path(c.source).name}"
+            if not (tmp / rel).exists():
+                shutil.copyfile(c.source, tmp / rel)
+            sources[c.name] = rel
+        ssv = f"resources/{name}.ssv"
+        write_parameter_set(system.parameter_map().values(), tmp / ssv, name=name)
+        write_ssd(system, tmp / "SystemStructure.ssd", sources=sources, parameter_sets=[ssv])
+        partial = out.with_suffix(out.suffix + ".part")
+        with zipfile.ZipFile(partial, "w", zipfile.ZIP_DEFLATED) as zf:
+            zf.write(tmp / "SystemStructure.ssd", "SystemStructure.ssd")
+            for f in sorted((tmp / "resources").iterdir()):
+                zf.write(f, f"resources/{f.name}")
+        os.replace(partial, out)
+    return out

@@ -1,0 +1,437 @@
+"""Build small FMI 2.0 / 3.0 co-simulation FMUs from C in tests (gcc + fmpy's headers).
+
+These FMUs were not made by this project's build: they stand for models "from another
+tool". A model is a list of scalar variables and a few lines of C for the step
+(``t`` start of the step [s], ``h`` step [s], variables as ``V(name)``) and, for direct
+feedthrough, for the outputs (``calc``, run before every get).
+"""
+
+from __future__ import annotations
+
+import shutil
+import subprocess
+import sysconfig
+import uuid
+import zipfile
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import fmpy
+
+__all__ = ["CVar", "CModel", "build_fmu", "have_gcc"]
+
+HEADERS = Path(fmpy.__file__).parent / "c-code"
+
+
+def have_gcc() -> bool:
+    return shutil.which("gcc") is not None
+
+
+@dataclass(frozen=True)
+class CVar:
+    name: str
+    type: str = "Real"            # Real | Integer | Boolean
+    causality: str = "local"      # parameter | input | output | local
+    start: float | int | bool | None = None
+    unit: str | None = None
+    variability: str | None = None
+
+
+@dataclass(frozen=True)
+class CModel:
+    name: str
+    variables: tuple[CVar, ...]
+    step: str = ""
+    calc: str = ""
+    init: str = ""
+    fmi_version: int = 2
+    #: output name -> input names it depends on directly; ``None``: undeclared
+    dependencies: dict | None = field(default_factory=dict)
+    can_get_set_state: bool = True
+    co_simulation: bool = True
+    binary: bool = True
+
+
+def _index(model: CModel):
+    idx = {"Real": 0, "Integer": 0, "Boolean": 0}
+    slots = {}
+    for v in model.variables:
+        slots[v.name] = (v.type, idx[v.type])
+        idx[v.type] += 1
+    return slots, idx
+
+
+def _vr(model: CModel, name: str) -> int:
+    # value references: 1.. in declaration order (0 is FMI 3.0's time)
+    return [v.name for v in model.variables].index(name) + 1
+
+
+def _defines(model: CModel) -> str:
+    slots, _ = _index(model)
+    arr = {"Real": "r", "Integer": "i", "Boolean": "b"}
+    out = []
+    for name, (t, k) in slots.items():
+        out.append(f"#define V_{name} (c->{arr[t]}[{k}])")
+    out.append("#define V(n) V_##n")
+    return "\n".join(out)
+
+
+def _switch(model: CModel, type_: str, op: str) -> str:
+    slots, _ = _index(model)
+    arr = {"Real": "r", "Integer": "i", "Boolean": "b"}[type_]
+    cases = []
+    for v in model.variables:
+        if v.type != type_:
+            continue
+        k = slots[v.name][1]
+        cases.append(f"case {_vr(model, v.name)}: {op.format(arr=arr, k=k)} break;")
+    return "\n            ".join(cases)
+
+
+def _start_values(model: CModel) -> str:
+    slots, _ = _index(model)
+    arr = {"Real": "r", "Integer": "i", "Boolean": "b"}
+    lines = []
+    for v in model.variables:
+        if v.start is not None:
+            t, k = slots[v.name]
+            val = int(v.start) if v.type != "Real" else repr(float(v.start))
+            lines.append(f"c->{arr[t]}[{k}] = {val};")
+    return "\n    ".join(lines)
+
+
+_FMI2_C = r"""
+#include <stdlib.h>
+#include <string.h>
+#include <math.h>
+#include "fmi2Functions.h"
+
+DEFINES
+
+typedef struct {
+    double r[NR + 1]; int i[NI + 1]; int b[NB + 1];
+    double time;
+    fmi2CallbackFunctions cb;
+    char name[128];
+} Comp;
+
+static void logerr(Comp *c, const char *msg) {
+    if (c->cb.logger) c->cb.logger(c->cb.componentEnvironment, c->name, fmi2Error, "error", msg);
+}
+static void calc(Comp *c) { double t = c->time; (void)t; CALC }
+
+const char* fmi2GetTypesPlatform(void) { return fmi2TypesPlatform; }
+const char* fmi2GetVersion(void) { return fmi2Version; }
+fmi2Status fmi2SetDebugLogging(fmi2Component c, fmi2Boolean l, size_t n, const fmi2String x[]) { return fmi2OK; }
+fmi2Component fmi2Instantiate(fmi2String name, fmi2Type type, fmi2String guid, fmi2String res,
+                              const fmi2CallbackFunctions* f, fmi2Boolean vis, fmi2Boolean log) {
+    if (type != fmi2CoSimulation) return NULL;
+    if (strcmp(guid, "GUID") != 0) return NULL;
+    Comp *c = (Comp*)calloc(1, sizeof(Comp));
+    c->cb = *f;
+    strncpy(c->name, name, 127);
+    START
+    return c;
+}
+void fmi2FreeInstance(fmi2Component c) { free(c); }
+fmi2Status fmi2SetupExperiment(fmi2Component x, fmi2Boolean tolDef, fmi2Real tol, fmi2Real t0,
+                               fmi2Boolean stopDef, fmi2Real t1) { ((Comp*)x)->time = t0; return fmi2OK; }
+fmi2Status fmi2EnterInitializationMode(fmi2Component x) { return fmi2OK; }
+fmi2Status fmi2ExitInitializationMode(fmi2Component x) { Comp *c = (Comp*)x; INIT return fmi2OK; }
+fmi2Status fmi2Terminate(fmi2Component c) { return fmi2OK; }
+fmi2Status fmi2Reset(fmi2Component c) { return fmi2OK; }
+fmi2Status fmi2GetReal(fmi2Component x, const fmi2ValueReference vr[], size_t n, fmi2Real v[]) {
+    Comp *c = (Comp*)x; calc(c);
+    for (size_t j = 0; j < n; j++) switch (vr[j]) {
+            GET_REAL
+            default: return fmi2Error; }
+    return fmi2OK;
+}
+fmi2Status fmi2GetInteger(fmi2Component x, const fmi2ValueReference vr[], size_t n, fmi2Integer v[]) {
+    Comp *c = (Comp*)x; calc(c);
+    for (size_t j = 0; j < n; j++) switch (vr[j]) {
+            GET_INT
+            default: return fmi2Error; }
+    return fmi2OK;
+}
+fmi2Status fmi2GetBoolean(fmi2Component x, const fmi2ValueReference vr[], size_t n, fmi2Boolean v[]) {
+    Comp *c = (Comp*)x; calc(c);
+    for (size_t j = 0; j < n; j++) switch (vr[j]) {
+            GET_BOOL
+            default: return fmi2Error; }
+    return fmi2OK;
+}
+fmi2Status fmi2GetString(fmi2Component c, const fmi2ValueReference vr[], size_t n, fmi2String v[]) { return n ? fmi2Error : fmi2OK; }
+fmi2Status fmi2SetReal(fmi2Component x, const fmi2ValueReference vr[], size_t n, const fmi2Real v[]) {
+    Comp *c = (Comp*)x;
+    for (size_t j = 0; j < n; j++) switch (vr[j]) {
+            SET_REAL
+            default: return fmi2Error; }
+    return fmi2OK;
+}
+fmi2Status fmi2SetInteger(fmi2Component x, const fmi2ValueReference vr[], size_t n, const fmi2Integer v[]) {
+    Comp *c = (Comp*)x;
+    for (size_t j = 0; j < n; j++) switch (vr[j]) {
+            SET_INT
+            default: return fmi2Error; }
+    return fmi2OK;
+}
+fmi2Status fmi2SetBoolean(fmi2Component x, const fmi2ValueReference vr[], size_t n, const fmi2Boolean v[]) {
+    Comp *c = (Comp*)x;
+    for (size_t j = 0; j < n; j++) switch (vr[j]) {
+            SET_BOOL
+            default: return fmi2Error; }
+    return fmi2OK;
+}
+fmi2Status fmi2SetString(fmi2Component c, const fmi2ValueReference vr[], size_t n, const fmi2String v[]) { return n ? fmi2Error : fmi2OK; }
+fmi2Status fmi2GetFMUstate(fmi2Component x, fmi2FMUstate* s) {
+    Comp *copy = (Comp*)malloc(sizeof(Comp)); memcpy(copy, x, sizeof(Comp)); *s = copy; return fmi2OK; }
+fmi2Status fmi2SetFMUstate(fmi2Component x, fmi2FMUstate s) { memcpy(x, s, sizeof(Comp)); return fmi2OK; }
+fmi2Status fmi2FreeFMUstate(fmi2Component x, fmi2FMUstate* s) { free(*s); *s = NULL; return fmi2OK; }
+fmi2Status fmi2SerializedFMUstateSize(fmi2Component c, fmi2FMUstate s, size_t *n) { return fmi2Error; }
+fmi2Status fmi2SerializeFMUstate(fmi2Component c, fmi2FMUstate s, fmi2Byte b[], size_t n) { return fmi2Error; }
+fmi2Status fmi2DeSerializeFMUstate(fmi2Component c, const fmi2Byte b[], size_t n, fmi2FMUstate* s) { return fmi2Error; }
+fmi2Status fmi2GetDirectionalDerivative(fmi2Component c, const fmi2ValueReference u[], size_t nu,
+    const fmi2ValueReference z[], size_t nz, const fmi2Real dv[], fmi2Real dz[]) { return fmi2Error; }
+fmi2Status fmi2SetRealInputDerivatives(fmi2Component c, const fmi2ValueReference vr[], size_t n,
+    const fmi2Integer o[], const fmi2Real v[]) { return fmi2Error; }
+fmi2Status fmi2GetRealOutputDerivatives(fmi2Component c, const fmi2ValueReference vr[], size_t n,
+    const fmi2Integer o[], fmi2Real v[]) { return fmi2Error; }
+fmi2Status fmi2DoStep(fmi2Component x, fmi2Real t, fmi2Real h, fmi2Boolean nosp) {
+    Comp *c = (Comp*)x;
+    STEP
+    c->time = t + h;
+    return fmi2OK;
+}
+fmi2Status fmi2CancelStep(fmi2Component c) { return fmi2Error; }
+fmi2Status fmi2GetStatus(fmi2Component c, const fmi2StatusKind s, fmi2Status* v) { return fmi2Error; }
+fmi2Status fmi2GetRealStatus(fmi2Component c, const fmi2StatusKind s, fmi2Real* v) { return fmi2Error; }
+fmi2Status fmi2GetIntegerStatus(fmi2Component c, const fmi2StatusKind s, fmi2Integer* v) { return fmi2Error; }
+fmi2Status fmi2GetBooleanStatus(fmi2Component c, const fmi2StatusKind s, fmi2Boolean* v) { return fmi2Error; }
+fmi2Status fmi2GetStringStatus(fmi2Component c, const fmi2StatusKind s, fmi2String* v) { return fmi2Error; }
+"""
+
+_FMI3_C = r"""
+#include <stdlib.h>
+#include <string.h>
+#include <math.h>
+#include "fmi3Functions.h"
+
+DEFINES
+
+typedef struct {
+    double r[NR + 1]; int i[NI + 1]; int b[NB + 1];
+    double time;
+    fmi3LogMessageCallback log; fmi3InstanceEnvironment env;
+} Comp;
+
+static void logerr(Comp *c, const char *msg) { if (c->log) c->log(c->env, fmi3Error, "error", msg); }
+static void calc(Comp *c) { double t = c->time; (void)t; CALC }
+
+const char* fmi3GetVersion(void) { return fmi3Version; }
+fmi3Status fmi3SetDebugLogging(fmi3Instance c, fmi3Boolean l, size_t n, const fmi3String x[]) { return fmi3OK; }
+fmi3Instance fmi3InstantiateCoSimulation(fmi3String name, fmi3String token, fmi3String res,
+    fmi3Boolean vis, fmi3Boolean log, fmi3Boolean evm, fmi3Boolean early,
+    const fmi3ValueReference req[], size_t nreq, fmi3InstanceEnvironment env,
+    fmi3LogMessageCallback logMessage, fmi3IntermediateUpdateCallback iu) {
+    if (strcmp(token, "GUID") != 0) return NULL;
+    Comp *c = (Comp*)calloc(1, sizeof(Comp));
+    c->log = logMessage; c->env = env;
+    START
+    return c;
+}
+void fmi3FreeInstance(fmi3Instance c) { free(c); }
+fmi3Status fmi3EnterInitializationMode(fmi3Instance x, fmi3Boolean tolDef, fmi3Float64 tol,
+    fmi3Float64 t0, fmi3Boolean stopDef, fmi3Float64 t1) { ((Comp*)x)->time = t0; return fmi3OK; }
+fmi3Status fmi3ExitInitializationMode(fmi3Instance x) { Comp *c = (Comp*)x; INIT return fmi3OK; }
+fmi3Status fmi3Terminate(fmi3Instance c) { return fmi3OK; }
+fmi3Status fmi3Reset(fmi3Instance c) { return fmi3OK; }
+fmi3Status fmi3GetFloat64(fmi3Instance x, const fmi3ValueReference vr[], size_t n, fmi3Float64 v[], size_t nv) {
+    Comp *c = (Comp*)x; calc(c);
+    for (size_t j = 0; j < n; j++) switch (vr[j]) {
+            case 0: v[j] = c->time; break;
+            GET_REAL
+            default: return fmi3Error; }
+    return fmi3OK;
+}
+fmi3Status fmi3GetInt32(fmi3Instance x, const fmi3ValueReference vr[], size_t n, fmi3Int32 v[], size_t nv) {
+    Comp *c = (Comp*)x; calc(c);
+    for (size_t j = 0; j < n; j++) switch (vr[j]) {
+            GET_INT
+            default: return fmi3Error; }
+    return fmi3OK;
+}
+fmi3Status fmi3GetBoolean(fmi3Instance x, const fmi3ValueReference vr[], size_t n, fmi3Boolean v[], size_t nv) {
+    Comp *c = (Comp*)x; calc(c);
+    for (size_t j = 0; j < n; j++) switch (vr[j]) {
+            GET_BOOL
+            default: return fmi3Error; }
+    return fmi3OK;
+}
+fmi3Status fmi3SetFloat64(fmi3Instance x, const fmi3ValueReference vr[], size_t n, const fmi3Float64 v[], size_t nv) {
+    Comp *c = (Comp*)x;
+    for (size_t j = 0; j < n; j++) switch (vr[j]) {
+            SET_REAL
+            default: return fmi3Error; }
+    return fmi3OK;
+}
+fmi3Status fmi3SetInt32(fmi3Instance x, const fmi3ValueReference vr[], size_t n, const fmi3Int32 v[], size_t nv) {
+    Comp *c = (Comp*)x;
+    for (size_t j = 0; j < n; j++) switch (vr[j]) {
+            SET_INT
+            default: return fmi3Error; }
+    return fmi3OK;
+}
+fmi3Status fmi3SetBoolean(fmi3Instance x, const fmi3ValueReference vr[], size_t n, const fmi3Boolean v[], size_t nv) {
+    Comp *c = (Comp*)x;
+    for (size_t j = 0; j < n; j++) switch (vr[j]) {
+            SET_BOOL
+            default: return fmi3Error; }
+    return fmi3OK;
+}
+fmi3Status fmi3GetFMUState(fmi3Instance x, fmi3FMUState* s) {
+    Comp *copy = (Comp*)malloc(sizeof(Comp)); memcpy(copy, x, sizeof(Comp)); *s = copy; return fmi3OK; }
+fmi3Status fmi3SetFMUState(fmi3Instance x, fmi3FMUState s) { memcpy(x, s, sizeof(Comp)); return fmi3OK; }
+fmi3Status fmi3FreeFMUState(fmi3Instance x, fmi3FMUState* s) { free(*s); *s = NULL; return fmi3OK; }
+fmi3Status fmi3EnterStepMode(fmi3Instance x) { return fmi3OK; }
+fmi3Status fmi3DoStep(fmi3Instance x, fmi3Float64 t, fmi3Float64 h, fmi3Boolean nosp,
+    fmi3Boolean* ev, fmi3Boolean* term, fmi3Boolean* early, fmi3Float64* last) {
+    Comp *c = (Comp*)x;
+    *ev = fmi3False; *term = fmi3False; *early = fmi3False;
+    STEP
+    c->time = t + h; *last = c->time;
+    return fmi3OK;
+}
+"""
+
+_IMPLEMENTED3 = {"fmi3GetVersion", "fmi3SetDebugLogging", "fmi3InstantiateCoSimulation",
+                 "fmi3FreeInstance", "fmi3EnterInitializationMode",
+                 "fmi3ExitInitializationMode", "fmi3Terminate", "fmi3Reset", "fmi3GetFloat64",
+                 "fmi3GetInt32", "fmi3GetBoolean", "fmi3SetFloat64", "fmi3SetInt32",
+                 "fmi3SetBoolean", "fmi3GetFMUState", "fmi3SetFMUState", "fmi3FreeFMUState",
+                 "fmi3EnterStepMode", "fmi3DoStep"}
+
+
+def _c_source(model: CModel) -> str:
+    src = _FMI2_C if model.fmi_version == 2 else _FMI3_C
+    _, n = _index(model)
+    b = "(v[j] != 0)"
+    rep = {
+        "DEFINES": _defines(model) + f"\n#define NR {n['Real']}\n#define NI {n['Integer']}"
+                                     f"\n#define NB {n['Boolean']}",
+        "START": _start_values(model),
+        "CALC": model.calc,
+        "INIT": model.init,
+        "STEP": model.step,
+        "GET_REAL": _switch(model, "Real", "v[j] = c->{arr}[{k}];"),
+        "GET_INT": _switch(model, "Integer", "v[j] = c->{arr}[{k}];"),
+        "GET_BOOL": _switch(model, "Boolean", "v[j] = c->{arr}[{k}];"),
+        "SET_REAL": _switch(model, "Real", "c->{arr}[{k}] = v[j];"),
+        "SET_INT": _switch(model, "Integer", "c->{arr}[{k}] = v[j];"),
+        "SET_BOOL": _switch(model, "Boolean", "c->{arr}[{k}] = " + b + ";"),
+    }
+    for k in ("DEFINES", "GET_REAL", "GET_INT", "GET_BOOL", "SET_REAL", "SET_INT", "SET_BOOL",
+              "START", "CALC", "INIT", "STEP"):
+        src = src.replace(k, rep[k])
+    return src
+
+
+def _stubs3(model: CModel) -> str:
+    from fmpy.fmi3 import FMU3Slave
+    names = sorted(n for n in dir(FMU3Slave) if n.startswith("fmi3") and n not in _IMPLEMENTED3)
+    return "\n".join(f"int {n}(void) {{ return 3; }}" for n in names)
+
+
+def _xml2(model: CModel) -> str:
+    vars_xml, outputs = [], []
+    for k, v in enumerate(model.variables, start=1):
+        variability = v.variability or ("fixed" if v.causality == "parameter" else
+                                        ("discrete" if v.type != "Real" else "continuous"))
+        attrs = f'name="{v.name}" valueReference="{k}" causality="{v.causality}" ' \
+                f'variability="{variability}"'
+        if v.causality in ("parameter",) or (v.causality == "output" and v.start is not None):
+            attrs += ' initial="exact"'
+        if v.causality == "output" and v.start is None:
+            attrs += ' initial="calculated"'
+        t_attrs = ""
+        if v.start is not None and not (v.causality == "output" and False):
+            val = ("true" if v.start else "false") if v.type == "Boolean" else v.start
+            t_attrs += f' start="{val}"'
+        if v.unit:
+            t_attrs += f' unit="{v.unit}"'
+        vars_xml.append(f'    <ScalarVariable {attrs}><{v.type}{t_attrs}/></ScalarVariable>')
+        if v.causality == "output":
+            if model.dependencies is None:
+                outputs.append(f'      <Unknown index="{k}"/>')
+            else:
+                deps = " ".join(str(_vr(model, d)) for d in model.dependencies.get(v.name, ()))
+                outputs.append(f'      <Unknown index="{k}" dependencies="{deps}"/>')
+    cs = (f'  <CoSimulation modelIdentifier="{model.name}" '
+          f'canHandleVariableCommunicationStepSize="true" '
+          f'canGetAndSetFMUstate="{str(model.can_get_set_state).lower()}"/>'
+          if model.co_simulation else
+          f'  <ModelExchange modelIdentifier="{model.name}"/>')
+    outs = ("    <Outputs>\n" + "\n".join(outputs) + "\n    </Outputs>\n") if outputs else ""
+    return (f'<?xml version="1.0" encoding="UTF-8"?>\n'
+            f'<fmiModelDescription fmiVersion="2.0" modelName="{model.name}" guid="GUID" '
+            f'generationTool="walkassist tests (C)" variableNamingConvention="flat" '
+            f'numberOfEventIndicators="0">\n{cs}\n  <ModelVariables>\n'
+            + "\n".join(vars_xml) +
+            f"\n  </ModelVariables>\n  <ModelStructure>\n{outs}  </ModelStructure>\n"
+            f"</fmiModelDescription>\n")
+
+
+def _xml3(model: CModel) -> str:
+    tmap = {"Real": "Float64", "Integer": "Int32", "Boolean": "Boolean"}
+    vars_xml = ['    <Float64 name="time" valueReference="0" causality="independent" '
+                'variability="continuous"/>']
+    outputs = []
+    for k, v in enumerate(model.variables, start=1):
+        variability = v.variability or ("fixed" if v.causality == "parameter" else
+                                        ("discrete" if v.type != "Real" else "continuous"))
+        attrs = f'name="{v.name}" valueReference="{k}" causality="{v.causality}" ' \
+                f'variability="{variability}"'
+        if v.start is not None:
+            val = ("true" if v.start else "false") if v.type == "Boolean" else v.start
+            attrs += f' start="{val}"'
+        if v.unit:
+            attrs += f' unit="{v.unit}"'
+        vars_xml.append(f"    <{tmap[v.type]} {attrs}/>")
+        if v.causality == "output":
+            if model.dependencies is None:
+                outputs.append(f'    <Output valueReference="{k}"/>')
+            else:
+                deps = " ".join(str(_vr(model, d)) for d in model.dependencies.get(v.name, ()))
+                outputs.append(f'    <Output valueReference="{k}" dependencies="{deps}"/>')
+    return (f'<?xml version="1.0" encoding="UTF-8"?>\n'
+            f'<fmiModelDescription fmiVersion="3.0" modelName="{model.name}" '
+            f'instantiationToken="GUID" generationTool="walkassist tests (C, FMI 3)">\n'
+            f'  <CoSimulation modelIdentifier="{model.name}" '
+            f'canHandleVariableCommunicationStepSize="true" '
+            f'canGetAndSetFMUState="{str(model.can_get_set_state).lower()}"/>\n'
+            f"  <ModelVariables>\n" + "\n".join(vars_xml) + "\n  </ModelVariables>\n"
+            f"  <ModelStructure>\n" + "\n".join(outputs) + "\n  </ModelStructure>\n"
+            f"</fmiModelDescription>\n")
+
+
+def build_fmu(model: CModel, out_dir: Path) -> Path:
+    """Compile ``model`` and pack it as ``out_dir/<name>.fmu``."""
+    out_dir = Path(out_dir)
+    work = out_dir / f"{model.name}-{uuid.uuid4().hex[:6]}"
+    work.mkdir(parents=True)
+    (work / "model.c").write_text(_c_source(model))
+    sources = [str(work / "model.c")]
+    if model.fmi_version == 3:
+        (work / "stubs.c").write_text(_stubs3(model))
+        sources.append(str(work / "stubs.c"))
+    lib = work / f"{model.name}.so"
+    subprocess.run(["gcc", "-shared", "-fPIC", "-O1", "-w", f"-I{HEADERS}", "-o", str(lib),
+                    *sources, "-lm"], check=True, capture_output=True, text=True)
+    plat = "linux64" if model.fmi_version == 2 else "x86_64-linux"
+    fmu = out_dir / f"{model.name}.fmu"
+    with zipfile.ZipFile(fmu, "w") as zf:
+        zf.writestr("modelDescription.xml", _xml2(model) if model.fmi_version == 2
+                    else _xml3(model))
+        if model.binary:
+            zf.write(lib, f"binaries/{plat}/{model.name}.so")
+    return fmu
