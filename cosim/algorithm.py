@@ -169,7 +169,7 @@ class _Port:
     """Per-component buffers: observed blocks (read) and input blocks (write)."""
 
     __slots__ = ("slave", "name", "multiple", "observed", "observed_names", "inputs",
-                 "links", "real_links", "strings", "static_values")
+                 "links", "real_links", "strings", "static_values", "value_time")
 
     def __init__(self, slave: Slave, multiple: int) -> None:
         self.slave = slave
@@ -194,6 +194,7 @@ class _Port:
         self.links: list = []         # (input block, [(i, src values, j), ...])
         self.real_links: list = []    # (i, src values, j, src slave, src var name) for NaN checks
         self.static_values = None
+        self.value_time = 0.0         # simulation time of the values in ``observed`` [s]
 
 
 class FixedStepAlgorithm:
@@ -245,7 +246,8 @@ class FixedStepAlgorithm:
                     src_blk, j = slot[c.start]
                     links.append((i, src_blk.values, j))
                     if t == "Real":
-                        port.real_links.append((blk.values, i, c.start, c.end))
+                        port.real_links.append((blk.values, i, c.start, c.end,
+                                                self.ports[c.start.component]))
                 port.inputs.append(blk)
                 port.links.append((blk, links))
 
@@ -267,8 +269,7 @@ class FixedStepAlgorithm:
             port.slave.exit_initialization()
         for port in self._order:
             self._read(port)
-            if port.strings is None:
-                continue
+            port.value_time = t0
         self._index = 0
 
     # -- stepping -------------------------------------------------------------------
@@ -296,6 +297,7 @@ class FixedStepAlgorithm:
                 terminate |= port.slave.do_step(t, (h_ns * m) * 1e-9)
                 for blk in port.observed:
                     blk.read()
+                port.value_time = (time_ns + h_ns * m) * 1e-9
         else:
             active = [p for p in self._order if not k % p.multiple]
             for port in active:
@@ -305,6 +307,7 @@ class FixedStepAlgorithm:
             for port in active:
                 for blk in port.observed:
                     blk.read()
+                port.value_time = (time_ns + h_ns * port.multiple) * 1e-9
         return terminate
 
     def _iterated_step(self, time_ns: int, k: int) -> bool:
@@ -321,6 +324,7 @@ class FixedStepAlgorithm:
                     terminate |= port.slave.do_step(t, (self.step_size_ns * port.multiple) * 1e-9)
                     for blk in port.observed:
                         blk.read()
+                    port.value_time = (time_ns + self.step_size_ns * port.multiple) * 1e-9
                 current = [v for p in active for blk in p.inputs if blk.type == "Real"
                            for v in blk.values]
                 self.iterations += 1
@@ -350,12 +354,13 @@ class FixedStepAlgorithm:
             for i, src, j in links:
                 dst[i] = src[j]
         if check:
-            for dst, i, start, end in port.real_links:
+            for dst, i, start, end, src in port.real_links:
                 x = dst[i]
                 if x - x != 0.0:  # NaN or +-Inf
                     raise NonFiniteValueError(
                         f"non-finite value {x} on connection {start} -> {end}",
-                        component=start.component, variable=start.variable, time=t)
+                        component=start.component, variable=start.variable,
+                        time=src.value_time)
         for blk in port.inputs:
             blk.write()
 

@@ -340,9 +340,17 @@ def run_scenario(name: str, *, fmu_dir: str | os.PathLike | None = None,
     ``fmu_dir`` defaults to ``$WALKASSIST_FMU_DIR``, else ``./build/fmus``. The other
     parameters are those of :func:`run_system`.
     """
-    from .scenario import load_scenario
-    system = load_scenario(name, fmu_dir=fmu_dir)
-    return run_system(system, parameters=parameters, replacements=replacements,
-                      stop_time=stop_time, step_size=step_size, algorithm=algorithm,
-                      observers=observers, manipulators=manipulators, record=record,
-                      scenario=name, progress=progress)
+    from .scenario import get_scenario, load_scenario
+    from .manipulator import ScheduledValues
+    with contextlib.ExitStack() as stack:
+        for obs in observers:  # closed on bad input too (closing twice is safe)
+            stack.callback(obs.close)
+        system = load_scenario(name, fmu_dir=fmu_dir)
+        events = get_scenario(name).events
+        if events:
+            manipulators = tuple(manipulators) + (ScheduledValues(
+                [(e.time_ns, e.variable, e.value) for e in events]),)
+        return run_system(system, parameters=parameters, replacements=replacements,
+                          stop_time=stop_time, step_size=step_size, algorithm=algorithm,
+                          observers=observers, manipulators=manipulators, record=record,
+                          scenario=name, progress=progress)

@@ -2,7 +2,10 @@
 
     walkassist run (--scenario NAME | SYSTEM.ssp) [--fmu-dir DIR] [--stop-time S]
         [--step S] [--algorithm gauss-seidel|jacobi] [--param comp.var=value ...]
-        [--replace comp=PATH.fmu ...] [--json]
+        [--replace comp=PATH.fmu ...] [--out RUN.mcap | --no-log] [--json]
+
+Every run is logged to MCAP by default (``--out``, default
+``runs/<scenario or system>-<timestamp>.mcap``).
 
 A progress bar on a terminal; at the end a summary (goal error, time in each controller
 mode, wall time, real-time factor), or with ``--json`` that summary as one JSON object.
@@ -15,11 +18,14 @@ import argparse
 import json
 import math
 import sys
+import time
+from pathlib import Path
 
 from ..errors import ConfigurationError
 from .algorithm import Algorithm
 
-__all__ = ["add_arguments", "main", "parse_replacements", "format_summary"]
+__all__ = ["add_arguments", "main", "parse_replacements", "format_summary",
+           "default_recording_path"]
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -39,6 +45,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="set a parameter (repeatable)")
     parser.add_argument("--replace", action="append", default=[], metavar="COMP=PATH.fmu",
                         help="swap a component's FMU (repeatable)")
+    parser.add_argument("--out", metavar="RUN.mcap",
+                        help="MCAP recording (default runs/<scenario>-<timestamp>.mcap)")
+    parser.add_argument("--no-log", action="store_true", help="do not record the run")
     parser.add_argument("--json", action="store_true", help="print the summary as JSON")
     parser.add_argument("--no-progress", action="store_true", help="no progress bar")
 
@@ -90,9 +99,18 @@ def format_summary(summary: dict) -> str:
     rtf = summary["real_time_factor"]
     lines.append(f"wall time {summary['wall_time']:.2f} s, real-time factor "
                  f"{rtf:.1f}" if math.isfinite(rtf) else "real-time factor inf")
+    if summary.get("recording"):
+        lines.append(f"recording: {summary['recording']}")
     for w in summary["warnings"]:
         lines.append(f"warning: {w}")
     return "\n".join(lines)
+
+
+def default_recording_path(name: str) -> Path:
+    """``runs/<name>-<UTC timestamp>.mcap`` (``name``: a scenario or a system path)."""
+    stem = Path(str(name).rstrip("/")).stem or "run"
+    stamp = time.strftime("%Y%m%d-%H%M%S", time.gmtime())
+    return Path("runs") / f"{stem}-{stamp}.mcap"
 
 
 def main(args: argparse.Namespace) -> int:
@@ -103,12 +121,18 @@ def main(args: argparse.Namespace) -> int:
         raise ConfigurationError("give either --scenario NAME or a SYSTEM file, not both "
                                  "or neither")
     replacements = parse_replacements(args.replace)
+    observers = []
+    out = None
+    if not args.no_log:
+        from .mcap_log import McapObserver
+        out = args.out or default_recording_path(args.scenario or args.system)
+        observers.append(McapObserver(out, command_line=["walkassist", *sys.argv[1:]]))
     progress = None
     if not args.no_progress and not args.json and sys.stderr.isatty():
         progress = _Progress(sys.stderr)
     common = dict(parameters=args.param, replacements=replacements,
                   stop_time=args.stop_time, step_size=args.step, algorithm=args.algorithm,
-                  progress=progress)
+                  progress=progress, observers=observers)
     try:
         if args.scenario is not None:
             result = run_scenario(args.scenario, fmu_dir=args.fmu_dir, **common)
@@ -118,6 +142,7 @@ def main(args: argparse.Namespace) -> int:
         if progress is not None:
             progress.done()
     summary = result.summary()
+    summary["recording"] = None if out is None else str(out)
     if args.json:
         print(json.dumps(summary))
     else:

@@ -197,6 +197,15 @@ class Execution:
         try:
             self.algorithm.initialize(self.start_time_ns, self.stop_time_ns)
             self._initialized = True
+            # every parameter's value: the applied ones and the FMUs' own defaults
+            all_params: dict[str, Any] = {}
+            for comp in self.system.components:
+                names = [v.name for v in self.descriptions[comp.name].by_causality("parameter")]
+                if names:
+                    for n, val in self.slaves[comp.name].get_values(names).items():
+                        all_params[f"{comp.name}.{n}"] = val
+            all_params.update(self.parameters)
+            self.parameters = all_params
             self._drain_messages()
             for obs in self.observers:
                 obs.simulation_initialized(self, self.time_ns)
@@ -270,9 +279,6 @@ class Execution:
         if self._ended:
             return
         self._ended = True
-        if error is not None:
-            msg = str(error)
-            self._emit(EventLevel.ERROR, getattr(error, "component", None) or "master", msg)
         for obs in self.observers:
             try:
                 obs.simulation_ended(self, self.time_ns, error)

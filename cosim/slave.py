@@ -28,6 +28,7 @@ import ctypes
 import logging
 import os
 import sys
+import weakref
 import zipfile
 from dataclasses import dataclass
 from pathlib import Path
@@ -592,15 +593,40 @@ class Slave:
         del self.messages[:-1000]
 
     def _fmi2_callbacks(self):
+        _FMI2_LOG_TARGETS[self.name] = weakref.ref(self)
+        return _shared_fmi2_callbacks()
+
+    def _make_fmi3_logger(self):
+        def logger(env, status, category, message):
+            self._record(int(status), category, message)
+        return logger
+
+
+#: FMI 2.0 log messages are routed by instance name: fmpy's printf-formatting proxy is
+#: one per process (it keeps the last callbacks it was given), so every FMI 2.0 instance
+#: shares one callbacks structure that lives as long as the process.
+_FMI2_LOG_TARGETS: dict[str, "weakref.ref[Slave]"] = {}
+_FMI2_CALLBACKS = None
+
+
+def _fmi2_logger(component, instance_name, status, category, message):
+    name = instance_name.decode("utf-8", "replace") if instance_name else ""
+    ref = _FMI2_LOG_TARGETS.get(name)
+    slave = ref() if ref is not None else None
+    if slave is not None:
+        slave._record(int(status), category, message)
+    else:
+        _log.info("[%s] %s", name, message.decode("utf-8", "replace") if message else "")
+
+
+def _shared_fmi2_callbacks():
+    global _FMI2_CALLBACKS
+    if _FMI2_CALLBACKS is None:
         from fmpy import calloc, free
         from fmpy.fmi2 import (fmi2CallbackAllocateMemoryTYPE, fmi2CallbackFreeMemoryTYPE,
                                fmi2CallbackFunctions, fmi2CallbackLoggerTYPE)
-
-        def logger(component, instance_name, status, category, message):
-            self._record(int(status), category, message)
-
         cb = fmi2CallbackFunctions()
-        cb.logger = fmi2CallbackLoggerTYPE(logger)
+        cb.logger = fmi2CallbackLoggerTYPE(_fmi2_logger)
         cb.allocateMemory = fmi2CallbackAllocateMemoryTYPE(calloc)
         cb.freeMemory = fmi2CallbackFreeMemoryTYPE(free)
         try:
@@ -608,13 +634,8 @@ class Slave:
             addLoggerProxy(ctypes.byref(cb))
         except Exception:  # pragma: no cover - the proxy only formats printf arguments
             pass
-        self._callbacks = cb  # keep alive
-        return cb
-
-    def _make_fmi3_logger(self):
-        def logger(env, status, category, message):
-            self._record(int(status), category, message)
-        return logger
+        _FMI2_CALLBACKS = cb
+    return _FMI2_CALLBACKS
 
 
 def _to_c(type_: str, value: Any):
