@@ -63,8 +63,7 @@ def _slope_background(ax, runs: Sequence[Run], xlim, ylim) -> None:
     xs = np.linspace(xlim[0], xlim[1], 2)
     Z = np.tile(z[:, None], (1, xs.size))
     cf = ax.contourf(xs, ys, Z, levels=12, cmap="Greys", alpha=0.35)
-    cs = ax.contour(xs, ys, Z, levels=6, colors="0.4", linewidths=0.6)
-    ax.clabel(cs, fmt="%.2f m", fontsize=7)
+    ax.contour(xs, ys, Z, levels=6, colors="0.4", linewidths=0.6)
     cbar = ax.figure.colorbar(cf, ax=ax, shrink=0.8, pad=0.02)
     cbar.set_label("slope height z [m]")
 
@@ -178,8 +177,8 @@ def _shade_modes(ax, run: Run) -> set[int]:
     ends = np.concatenate([starts[1:], [t.size - 1]])
     for s, e in zip(starts, ends):
         code = int(mode[s])
-        if code == 0:
-            continue  # passive is the background
+        if code in (0, 4):
+            continue  # passive is the background; done is the end of the run
         ax.axvspan(t[s], t[e], color=MODE_COLORS.get(code, "0.6"), alpha=0.15, lw=0)
         used.add(code)
     return used
@@ -217,6 +216,12 @@ def _series(run: Run, key: str, label: str | None = None, **style):
     return (run.time(component), run[key], label or key.split(".")[1], style)
 
 
+def _unit(run: Run, key: str, fallback: str) -> str:
+    # "1" is the logger's placeholder for a unit the FMU does not declare
+    unit = run.unit(key)
+    return fallback if unit in (None, "", "1") else unit
+
+
 def plot_states(run: Run, out: str | os.PathLike) -> str:
     """x, y, theta, v and omega against time (paper Fig. 5, 9); goal values dashed."""
     goal = {"x": run.first("controller.goal_x"), "y": run.first("controller.goal_y"),
@@ -233,7 +238,7 @@ def plot_states(run: Run, out: str | os.PathLike) -> str:
             series.append((t[[0, -1]], [goal[name]] * 2, f"goal {name}",
                            dict(color="k", ls="--", lw=1.0)))
         symbol = {"theta": "\u03b8", "omega": "\u03c9"}.get(name, name)
-        panels.append((f"{symbol} [{run.unit('walker.' + name) or unit}]", series))
+        panels.append((f"{symbol} [{_unit(run, 'walker.' + name, unit)}]", series))
     return _time_panels(run, panels, out, f"State of the walker: {_label(run)}")
 
 
