@@ -288,8 +288,13 @@ def plot_poles(result, out: str | os.PathLike, *, title: str = "") -> str:
             sel = mode == code
             ax.scatter(t[sel], np.max(result.speed_poles[sel].real, axis=1), s=6,
                        color=MODE_COLORS[code], label=f"mode: {_MODE_LABELS[code]}", zorder=3)
+    ax.plot(t, result.poles.real.max(axis=1), color="0.5", ls="--", lw=1.0,
+            label="max Re of the full Jacobian (x, y, \u03b8, v, \u03c9)")
     ax.axhline(0.0, color="k", lw=0.8)
-    ax.set_yscale("symlog", linthresh=1.0)
+    span = np.ptp(result.speed_poles.real) if t.size else 0.0
+    low = np.min(np.abs(result.speed_poles.real)) if t.size else 0.0
+    if t.size and low > 0 and span / low > 100:
+        ax.set_yscale("symlog", linthresh=max(low, 1e-3))
     ax.set_xlabel("t [s]")
     ax.set_ylabel("pole real part [1/s]")
     ax.grid(True, alpha=0.3)

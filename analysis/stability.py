@@ -28,6 +28,7 @@ computes its outputs in ``doStep`` reports them.
 
 from __future__ import annotations
 
+import json
 import math
 from dataclasses import dataclass, field
 from enum import Enum
@@ -652,11 +653,27 @@ class CouplingStability:
 
 
 def _run_algorithm(run: Run) -> Algorithm:
-    for record in ("walkassist.provenance", "walkassist.parameters"):
-        text = str(run.metadata.get(record, {}).get("algorithm", "")).strip('"').lower()
-        if text in ("jacobi", "gauss-seidel", "gauss_seidel", "gaussseidel"):
-            return Algorithm.JACOBI if text == "jacobi" else Algorithm.GAUSS_SEIDEL
-    return Algorithm.GAUSS_SEIDEL  # the master's default (docs/architecture.md)
+    """The run's coupling algorithm: an ``algorithm`` metadata entry, else the
+    ``--algorithm`` of the recorded command line, else Gauss-Seidel (the default of the
+    shipped systems, docs/architecture.md)."""
+    provenance = run.metadata.get("walkassist.provenance", {})
+    candidates = [provenance.get("algorithm", ""),
+                  run.metadata.get("walkassist.parameters", {}).get("algorithm", "")]
+    try:
+        argv = json.loads(provenance.get("command_line", "[]"))
+    except ValueError:
+        argv = []
+    if isinstance(argv, list):
+        for k, arg in enumerate(argv):
+            if arg == "--algorithm" and k + 1 < len(argv):
+                candidates.append(argv[k + 1])
+            elif isinstance(arg, str) and arg.startswith("--algorithm="):
+                candidates.append(arg.split("=", 1)[1])
+    for text in candidates:
+        text = str(text).strip('"').lower().replace("_", "-")
+        if text in ("jacobi", "gauss-seidel"):
+            return Algorithm(text)
+    return Algorithm.GAUSS_SEIDEL
 
 
 def coupling_stability(run: Run, *, n_points: int = 5,

@@ -104,3 +104,15 @@ def test_coupling_check_on_a_synthetic_run(straight_mcap):
     # walker alone (open-loop user, controller a held source): the map is exp(A H)
     assert_allclose(res.rho, res.rho_exact, atol=1e-9)
     assert res.ok
+
+
+def test_the_runs_algorithm_comes_from_the_recorded_command_line(tmp_path):
+    import json
+
+    from conftest import straight_run, write_recording
+
+    argv = ["walkassist", "run", "--scenario", "paper-flat-10", "--algorithm", "jacobi"]
+    path = write_recording(tmp_path / "j.mcap", straight_run(t_end=1.0), metadata={
+        "walkassist.provenance": {"command_line": json.dumps(argv)}})
+    res = st.coupling_stability(load_run(path), n_points=1)
+    assert res.algorithm is st.Algorithm.JACOBI
