@@ -341,7 +341,9 @@ def _parameter_values(root: ET.Element, path: Path, prefix: str, component: str 
 
 
 def _annotation(elem: ET.Element, tag: str) -> ET.Element | None:
-    for a in elem.iterfind("ssc:Annotations/ssc:Annotation", NS):
+    annotations = list(elem.iterfind("ssd:Annotations/ssc:Annotation", NS)) + \
+        list(elem.iterfind("ssc:Annotations/ssc:Annotation", NS))  # tolerate ssc:Annotations
+    for a in annotations:
         if a.get("type") == ANNOTATION_TYPE:
             found = a.find(f"wa:{tag}", NS)
             if found is not None:
@@ -787,7 +789,7 @@ def write_ssd(system: System, path: str | os.PathLike, *,
                 if k.type:
                     ET.SubElement(ke, _q("ssc", k.type), {"unit": k.unit} if k.unit else {})
         if c.step_multiple != 1:
-            an = ET.SubElement(ET.SubElement(ce, _q("ssc", "Annotations")),
+            an = ET.SubElement(ET.SubElement(ce, _q("ssd", "Annotations")),
                                _q("ssc", "Annotation"), {"type": ANNOTATION_TYPE})
             ET.SubElement(an, _q("wa", "Stepping"), {"multiple": str(c.step_multiple)})
     if system.connections:
@@ -805,7 +807,7 @@ def write_ssd(system: System, path: str | os.PathLike, *,
     if system.stop_time is not None:
         de_attrs["stopTime"] = repr(float(system.stop_time))
     de = ET.SubElement(root, _q("ssd", "DefaultExperiment"), de_attrs)
-    an = ET.SubElement(ET.SubElement(de, _q("ssc", "Annotations")), _q("ssc", "Annotation"),
+    an = ET.SubElement(ET.SubElement(de, _q("ssd", "Annotations")), _q("ssc", "Annotation"),
                        {"type": ANNOTATION_TYPE})
     cs_attrs = {"stepSize": repr(float(system.step_size)), "algorithm": system.algorithm}
     if system.stop_signal is not None:

@@ -1,0 +1,67 @@
+"""cosim/slave.py: FMI 2.0 and 3.0 slaves through fmpy."""
+
+from __future__ import annotations
+
+import pytest
+from numpy.testing import assert_allclose
+
+from cfmu import build_fmu
+from conftest import coupled_linear_system, linear_model
+from walkassist.cosim import run_system
+from walkassist.cosim.slave import describe_fmu, load_slave
+from walkassist.errors import FMICallError
+
+
+@pytest.fixture(scope="module")
+def fmi3_linear(fmu_dir):
+    return build_fmu(linear_model("lin3", fmi_version=3), fmu_dir)
+
+
+def test_fmi3_description_folds_types(fmi3_linear):
+    d = describe_fmu(fmi3_linear)
+    assert d.fmi_version == "3.0"
+    y = d.variable("y")
+    assert (y.type, y.fmi_type, y.causality, y.dependencies) == ("Real", "Float64", "output", ())
+    assert d.variable("time").causality == "independent"
+
+
+@pytest.mark.parametrize("version", [2, 3])
+def test_slave_lifecycle_values_and_state(version, fmu_dir, tmp_path, linear_fmus, fmi3_linear):
+    path = linear_fmus[0] if version == 2 else fmi3_linear
+    with load_slave("A", path, unpack_dir=str(tmp_path / "A")) as s:
+        s.set_values({"a": -2.0, "x0": 1.0, "u": 0.5})
+        s.enter_initialization(0.0, 1.0)
+        s.exit_initialization()
+        blk = s.block(["y", "u"], "Real")
+        assert list(blk.read()) == [1.0, 0.5]
+        state = s.get_state()
+        s.do_step(0.0, 0.1)
+        after = s.get_values(["y"])["y"]
+        s.set_state(state)
+        assert s.get_values(["y"])["y"] == 1.0
+        s.do_step(0.0, 0.1)
+        assert s.get_values(["y"])["y"] == after
+        s.free_state(state)
+        s.terminate()
+        s.close()
+        s.close()  # twice is safe
+
+
+def test_unknown_value_reference_is_a_typed_error(tmp_path, linear_fmus):
+    from walkassist.cosim.slave import ValueBlock
+    with load_slave("A", linear_fmus[0], unpack_dir=str(tmp_path / "A")) as s:
+        s.enter_initialization(0.0)
+        blk = s.block(["y"], "Real")
+        blk._args[1][0] = 999  # a reference the FMU does not know
+        with pytest.raises(FMICallError) as info:
+            blk.read()
+        assert info.value.function == "fmi2GetReal" and info.value.status == "fmi2Error"
+        assert info.value.component == "A"
+
+
+def test_fmi3_fmu_swapped_in_runs_like_the_fmi2_one(linear_fmus, fmi3_linear):
+    system = coupled_linear_system(*linear_fmus)
+    ref = run_system(system, record=True)
+    swapped = run_system(system, replacements={"B": fmi3_linear}, record=True)
+    assert_allclose(swapped.recording.signal("A.y"), ref.recording.signal("A.y"), rtol=1e-14)
+    assert_allclose(swapped.recording.signal("B.y"), ref.recording.signal("B.y"), rtol=1e-14)

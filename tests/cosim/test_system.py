@@ -1,0 +1,143 @@
+"""cosim/system.py: SSP 1.0 reading, checking and writing."""
+
+from __future__ import annotations
+
+import os
+import zipfile
+
+import pytest
+from lxml import etree
+
+import fmpy.ssp
+from conftest import coupled_linear_system
+from walkassist.cosim import run_system
+from walkassist.cosim.scenario import SCENARIOS, SYSTEMS_DIR, load_scenario
+from walkassist.cosim.system import (VariableId, read_parameter_set, read_system,
+                                     units_compatible, write_ssd, write_ssp)
+from walkassist.errors import ConfigurationError, SystemStructureError
+
+SCHEMAS = os.path.join(os.path.dirname(fmpy.ssp.__file__), "schema")
+PAPER = SYSTEMS_DIR / "paper"
+
+
+def _schema(name):
+    return etree.XMLSchema(etree.parse(os.path.join(SCHEMAS, name)))
+
+
+def test_shipped_sources_are_valid_ssp_1_0():
+    ssd = _schema("SystemStructureDescription.xsd")
+    assert ssd.validate(etree.parse(str(PAPER / "SystemStructure.ssd"))), ssd.error_log
+    ssv = _schema("SystemStructureParameterValues.xsd")
+    sets = sorted((PAPER / "resources").glob("*.ssv"))
+    assert len(sets) == 5
+    for f in sets:
+        assert ssv.validate(etree.parse(str(f))), (f, ssv.error_log)
+
+
+def test_paper_system_reads_with_settings_and_parameters():
+    s = read_system(PAPER)
+    assert [c.name for c in s.components] == ["walker", "human", "controller"]
+    assert len(s.connections) == 11
+    assert s.step_size == 0.01 and s.algorithm == "gauss-seidel" and s.stop_time == 40
+    assert s.stop_signal == VariableId("controller", "done")
+    p = s.parameter_map()
+    assert p[VariableId("walker", "m")].value == 25.0
+    assert p[VariableId("controller", "goal_x")].value == 6.0
+    assert p[VariableId("walker", "slope_type")].value == 0
+    assert p[VariableId("walker", "slope_type")].type == "Integer"
+
+
+@pytest.mark.parametrize("name", list(SCENARIOS))
+def test_scenarios_resolve_fmus_by_name_in_the_fmu_dir(name, tmp_path, monkeypatch):
+    monkeypatch.setenv("WALKASSIST_FMU_DIR", str(tmp_path))
+    s = load_scenario(name)
+    assert {os.path.basename(c.source) for c in s.components} == \
+        {"walker.fmu", "human_paper.fmu", "controller.fmu"}
+    assert all(os.path.dirname(c.source) == str(tmp_path) for c in s.components)
+    f_m = s.parameter_map()[VariableId("human", "f_m")].value
+    assert f_m == float(name.rsplit("-", 1)[1])
+    slope = s.parameter_map()[VariableId("walker", "slope_type")].value
+    assert slope == (1 if "slope" in name else 0)
+
+
+def test_validation_gathers_every_problem(tmp_path):
+    (tmp_path / "SystemStructure.ssd").write_text(
+        '<ssd:SystemStructureDescription xmlns:ssd="http://ssp-standard.org/SSP1/'
+        'SystemStructureDescription" version="1.0" name="x"><ssd:System name="s">'
+        '<ssd:Elements><ssd:Component name="a" source="a.fmu"/>'
+        '<ssd:Component name="a" source="b.fmu"/></ssd:Elements><ssd:Connections>'
+        '<ssd:Connection startElement="a" startConnector="y" endElement="ghost" endConnector="u"/>'
+        '</ssd:Connections></ssd:System></ssd:SystemStructureDescription>')
+    with pytest.raises(SystemStructureError) as info:
+        read_system(tmp_path)
+    err = info.value
+    assert isinstance(err, ValueError) and err.exit_status == 2
+    assert err.path == str(tmp_path)
+    assert any("duplicate component name" in p for p in err.problems)
+    assert any("no component ghost" in p for p in err.problems)
+
+
+def test_malformed_xml_names_the_file(tmp_path):
+    (tmp_path / "SystemStructure.ssd").write_text("<ssd:oops")
+    with pytest.raises(SystemStructureError, match="not well-formed XML"):
+        read_system(tmp_path)
+    with pytest.raises(SystemStructureError, match="system not found"):
+        read_system(tmp_path / "missing.ssp")
+
+
+def test_bad_parameter_value_is_reported(tmp_path):
+    f = tmp_path / "p.ssv"
+    f.write_text('<ssv:ParameterSet xmlns:ssv="http://ssp-standard.org/SSP1/'
+                 'SystemStructureParameterValues" version="1.0" name="p"><ssv:Parameters>'
+                 '<ssv:Parameter name="walker.m"><ssv:Real value="heavy"/></ssv:Parameter>'
+                 '<ssv:Parameter name="nodot"><ssv:Real value="1"/></ssv:Parameter>'
+                 '</ssv:Parameters></ssv:ParameterSet>')
+    with pytest.raises(SystemStructureError) as info:
+        read_parameter_set(f)
+    assert len(info.value.problems) == 2
+    assert "walker.m" in info.value.problems[0] and "'heavy' is not a Real" in info.value.problems[0]
+
+
+def test_units():
+    assert units_compatible("N.m", "J") and units_compatible(None, "m")
+    assert not units_compatible("m", "N") and not units_compatible("m", "cm")
+    assert not units_compatible("furlong", "m")
+
+
+def test_written_ssd_reads_back_and_runs_the_same(tmp_path, linear_fmus):
+    system = coupled_linear_system(*linear_fmus, algorithm="jacobi", step_size=0.05)
+    write_ssd(system, tmp_path / "SystemStructure.ssd", inline_parameters=True)
+    ssd = _schema("SystemStructureDescription.xsd")
+    assert ssd.validate(etree.parse(str(tmp_path / "SystemStructure.ssd"))), ssd.error_log
+    back = read_system(tmp_path)
+    assert back.algorithm == "jacobi" and back.step_size == 0.05
+    assert back.connections == system.connections
+    assert back.parameter_map().keys() == system.parameter_map().keys()
+    a, b = run_system(system), run_system(back)
+    assert a.final["A.y"] == b.final["A.y"] and a.final["B.y"] == b.final["B.y"]
+
+
+def test_exported_ssp_is_self_contained_and_loads_in_fmpy(tmp_path, linear_fmus):
+    from fmpy.ssp.ssd import read_ssd
+
+    system = coupled_linear_system(*linear_fmus)
+    out = write_ssp(system, tmp_path / "coupled.ssp")
+    with zipfile.ZipFile(out) as zf:
+        names = set(zf.namelist())
+    assert names == {"SystemStructure.ssd", "resources/lin_a.fmu", "resources/lin_b.fmu",
+                     "resources/coupled.ssv"}
+    other = read_ssd(str(out))  # another SSP reader
+    assert sorted(e.name for e in other.system.elements) == ["A", "B"]
+    assert len(other.system.connections) == 2
+    # moved elsewhere, still runs (sources are inside)
+    moved = tmp_path / "elsewhere" / "c.ssp"
+    moved.parent.mkdir()
+    out.rename(moved)
+    assert run_system(moved).final["A.y"] == run_system(system).final["A.y"]
+
+
+def test_variable_id_parse():
+    assert VariableId.parse("walker.slope_k") == VariableId("walker", "slope_k")
+    assert str(VariableId("a", "b.c")) == "a.b.c"
+    with pytest.raises(ConfigurationError):
+        VariableId.parse("nodot")
