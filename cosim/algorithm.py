@@ -169,7 +169,8 @@ class _Port:
     """Per-component buffers: observed blocks (read) and input blocks (write)."""
 
     __slots__ = ("slave", "name", "multiple", "observed", "observed_names", "inputs",
-                 "links", "real_links", "strings", "static_values", "value_time")
+                 "links", "real_links", "strings", "static_values", "value_time", "copies",
+                 "real_inputs", "reads", "writes")
 
     def __init__(self, slave: Slave, multiple: int) -> None:
         self.slave = slave
@@ -195,6 +196,10 @@ class _Port:
         self.real_links: list = []    # (i, src values, j, src slave, src var name) for NaN checks
         self.static_values = None
         self.value_time = 0.0         # simulation time of the values in ``observed`` [s]
+        self.copies: list = []        # flat (dst values, i, src values, j)
+        self.real_inputs = None       # the Real input buffer (NaN/Inf check in one sum)
+        self.reads: list = []         # bound ValueBlock.read of the observed blocks
+        self.writes: list = []        # bound ValueBlock.write of the input blocks
 
 
 class FixedStepAlgorithm:
@@ -250,6 +255,13 @@ class FixedStepAlgorithm:
                                                 self.ports[c.start.component]))
                 port.inputs.append(blk)
                 port.links.append((blk, links))
+                port.copies.extend((blk.values, i, src, j) for i, src, j in links)
+                port.writes.append(blk.write)
+                if t == "Real":
+                    port.real_inputs = blk.values
+        for port in self._order:
+            port.reads = [blk.read for blk in port.observed]
+        self._gauss_seidel = self.algorithm is Algorithm.GAUSS_SEIDEL
 
     # -- initialisation -------------------------------------------------------------
     def initialize(self, start_time_ns: int, stop_time_ns: int | None) -> None:
@@ -288,25 +300,26 @@ class FixedStepAlgorithm:
             return self._iterated_step(time_ns, k)
         t = time_ns * 1e-9
         terminate = False
-        if self.algorithm is Algorithm.GAUSS_SEIDEL:
+        transfer = self._transfer
+        if self._gauss_seidel:
             for port in self._order:
                 m = port.multiple
                 if k % m:
                     continue
-                self._transfer(port, t)
+                transfer(port, t)
                 terminate |= port.slave.do_step(t, (h_ns * m) * 1e-9)
-                for blk in port.observed:
-                    blk.read()
+                for read in port.reads:
+                    read()
                 port.value_time = (time_ns + h_ns * m) * 1e-9
         else:
             active = [p for p in self._order if not k % p.multiple]
             for port in active:
-                self._transfer(port, t)
+                transfer(port, t)
             for port in active:
                 terminate |= port.slave.do_step(t, (h_ns * port.multiple) * 1e-9)
             for port in active:
-                for blk in port.observed:
-                    blk.read()
+                for read in port.reads:
+                    read()
                 port.value_time = (time_ns + h_ns * port.multiple) * 1e-9
         return terminate
 
@@ -349,20 +362,20 @@ class FixedStepAlgorithm:
 
     @staticmethod
     def _transfer(port: _Port, t: float, check: bool = True) -> None:
-        for blk, links in port.links:
-            dst = blk.values
-            for i, src, j in links:
-                dst[i] = src[j]
-        if check:
-            for dst, i, start, end, src in port.real_links:
-                x = dst[i]
-                if x - x != 0.0:  # NaN or +-Inf
-                    raise NonFiniteValueError(
-                        f"non-finite value {x} on connection {start} -> {end}",
-                        component=start.component, variable=start.variable,
-                        time=src.value_time)
-        for blk in port.inputs:
-            blk.write()
+        for dst, i, src, j in port.copies:
+            dst[i] = src[j]
+        if check and port.real_inputs is not None:
+            total = sum(port.real_inputs)  # NaN and Inf survive the sum: one check
+            if total - total != 0.0:
+                for dst, i, start, end, src in port.real_links:
+                    x = dst[i]
+                    if x - x != 0.0:
+                        raise NonFiniteValueError(
+                            f"non-finite value {x} on connection {start} -> {end}",
+                            component=start.component, variable=start.variable,
+                            time=src.value_time)
+        for write in port.writes:
+            write()
 
     def values(self, component: str) -> list:
         """Observed values of ``component`` (aligned with :meth:`observed_names`)."""
