@@ -70,3 +70,39 @@ def test_boundary_derivatives_on_slope():
     assert_allclose(y_d, y_dot_at(0.0), atol=1e-12)
     assert_allclose(y_dd, (y_dot_at(h) - y_dot_at(-h)) / (2 * h), atol=1e-6)
     assert_allclose(x_dd, v_dot * math.cos(theta) - v * math.sin(theta) * omega, atol=1e-12)
+
+
+def test_mode_basis_is_well_conditioned():
+    """Normalised time: the basis does not depend on tf and stays well conditioned."""
+    u = np.linspace(0.0, 1.0, 200)
+    _, M = FlatBasis(6).matrices(u)
+    assert np.linalg.cond(M[0]) < 1e3
+    assert 0.5 < np.max(np.abs(M[0])) < 2.0
+    # the paper's t^(i+3) (t - tf)^3 at tf = 10 s, for comparison
+    t = 10.0 * u
+    paper = np.stack([t ** (i + 3) * (t - 10.0) ** 3 for i in range(1, 7)], axis=1)
+    assert np.max(np.abs(paper)) > 1e9
+
+
+def test_gains_regular_at_a_wheel_at_rest():
+    from walkassist.models.controller.flatness import FlatTrajectory
+    z = np.zeros(3)
+    tr = FlatTrajectory(x=z, y=z, theta_cos=z + 1, theta_sin=z, v=z + 0.4, v_dot=z,
+                        omega=z + 1.0, omega_dot=z, alpha_sin=z, alpha_dot=z,
+                        tau_r=np.array([-1.0, -1.0, -1.0]), tau_l=np.array([0.0, 1e-3, -1e-3]),
+                        w_r=z + 10.0, w_l=np.array([0.0, 0.0, 1e-12]))
+    K_r, K_l = tr.gains(2.0)
+    assert np.all(np.isfinite(K_l)) and np.all(np.abs(K_l) <= 2.0)
+    assert K_l[0] == 0.0 and K_r[0] == pytest.approx(0.1)
+
+
+def test_heading_at_plus_minus_half_pi_is_regular():
+    """Start and goal heading exactly pi/2 and -pi/2 (x' = 0 there): finite states."""
+    from walkassist.models.slope import FlatSlope
+    start = BoundaryState(0.0, 0.0, -math.pi / 2, 1.0, 0.0)
+    goal = BoundaryState(1.0, -6.0, -math.pi / 2, 1.0, 0.0)
+    plan = plan_trajectory(start, goal, F=10.0, slope=FlatSlope(), params=PARAMS,
+                           mode=PlanMode.PASSIVE)
+    tr = plan.sample(np.linspace(0.0, plan.tf, 501))
+    assert np.all(np.isfinite(tr.omega)) and np.all(np.isfinite(tr.tau_r))
+    assert tr.theta[0] == pytest.approx(-math.pi / 2, abs=1e-9)
