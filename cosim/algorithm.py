@@ -68,12 +68,17 @@ class CouplingPlan:
     iterate: bool = False
 
     def messages(self) -> list[str]:
-        """One line per loop, for the run's warnings."""
+        """One line per algebraic loop, for the run's warnings."""
         out = []
         for loop in self.loops:
             how = "iterated to a fixed point" if self.iterate else \
                 "not iterated (an FMU cannot get/set its state): broken with a one-step delay"
             out.append(f"algebraic loop {' -> '.join(loop + loop[:1])}: {how}")
+        return out
+
+    def notes(self) -> list[str]:
+        """One line per possible loop (undeclared dependencies), for the run's log."""
+        out = []
         for loop in self.undeclared_loops:
             out.append(f"possible algebraic loop {' -> '.join(loop + loop[:1])}: FMUs declare "
                        "no output dependencies; broken by the Gauss-Seidel order")

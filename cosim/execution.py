@@ -130,6 +130,7 @@ class Execution:
         check_system(system, self.descriptions)
         self.plan = plan_coupling(system, self.descriptions)
         self.warnings.extend(self.plan.messages())
+        self.notes: list[str] = self.plan.notes()
         for comp in system.components:
             self.slaves[comp.name] = load_slave(
                 comp.name, self.descriptions[comp.name],
@@ -211,6 +212,8 @@ class Execution:
                 obs.simulation_initialized(self, self.time_ns)
             for w in self.warnings:
                 self._emit(EventLevel.WARNING, "master", w)
+            for n in self.notes:
+                self._emit(EventLevel.INFO, "master", n)
         except BaseException as err:
             self._end(err)
             raise

@@ -363,8 +363,12 @@ class Slave:
         self._last_log: list[str] = []
 
     # -- lifecycle ----------------------------------------------------------------
-    def instantiate(self, *, logging_on: bool = False) -> None:
-        """Load the binary and create the instance."""
+    def instantiate(self, *, logging_on: bool = True) -> None:
+        """Load the binary and create the instance.
+
+        ``logging_on`` is FMI's ``loggingOn``: some exporters (pythonfmu) say why a call
+        failed only with it; messages of status OK are dropped, warnings and errors go to
+        :attr:`messages` and into the text of the error raised."""
         from fmpy import extract
         d = self.description
         try:
@@ -585,10 +589,12 @@ class Slave:
 
     def _record(self, status: int, category: bytes | None, message: bytes | None) -> None:
         text = message.decode("utf-8", "replace") if message else ""
-        level = {0: EventLevel.INFO, 1: EventLevel.WARNING}.get(status, EventLevel.ERROR)
         if status >= 2:
             self._last_log.append(text)
             del self._last_log[:-5]
+        if status == 0:
+            return  # debug chatter (logging is on so that errors come with their reason)
+        level = EventLevel.WARNING if status == 1 else EventLevel.ERROR
         self.messages.append((level, text))
         del self.messages[:-1000]
 

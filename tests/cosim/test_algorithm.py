@@ -123,3 +123,22 @@ def test_undeclared_dependencies_are_a_possible_loop(fmu_dir):
     plan = plan_coupling(system, {c.name: describe_fmu(c.source) for c in system.components})
     assert plan.loops == () and plan.undeclared_loops == (("A", "B"),)
     assert plan.order == ("A", "B")
+
+
+def test_possible_loop_is_logged_not_warned(fmu_dir):
+    from walkassist.cosim import Observer
+
+    class Events(Observer):
+        def __init__(self):
+            self.events = []
+
+        def event_logged(self, time_ns, level, source, message):
+            self.events.append((level, source, message))
+
+    a = build_fmu(linear_model("undeclared_c", dependencies=None), fmu_dir)
+    b = build_fmu(linear_model("undeclared_d", dependencies=None), fmu_dir)
+    ev = Events()
+    r = run_system(coupled_linear_system(a, b), observers=[ev])
+    assert r.warnings == ()
+    assert (2, "master", "possible algebraic loop A -> B -> A: FMUs declare no output "
+            "dependencies; broken by the Gauss-Seidel order") in ev.events
