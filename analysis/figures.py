@@ -63,8 +63,7 @@ def _slope_background(ax, runs: Sequence[Run], xlim, ylim) -> None:
     xs = np.linspace(xlim[0], xlim[1], 2)
     Z = np.tile(z[:, None], (1, xs.size))
     cf = ax.contourf(xs, ys, Z, levels=12, cmap="Greys", alpha=0.35)
-    cs = ax.contour(xs, ys, Z, levels=6, colors="0.4", linewidths=0.6)
-    ax.clabel(cs, fmt="%.2f m", fontsize=7)
+    ax.contour(xs, ys, Z, levels=6, colors="0.4", linewidths=0.6)
     cbar = ax.figure.colorbar(cf, ax=ax, shrink=0.8, pad=0.02)
     cbar.set_label("slope height z [m]")
 
@@ -178,8 +177,8 @@ def _shade_modes(ax, run: Run) -> set[int]:
     ends = np.concatenate([starts[1:], [t.size - 1]])
     for s, e in zip(starts, ends):
         code = int(mode[s])
-        if code == 0:
-            continue  # passive is the background
+        if code in (0, 4):
+            continue  # passive is the background; done is the end of the run
         ax.axvspan(t[s], t[e], color=MODE_COLORS.get(code, "0.6"), alpha=0.15, lw=0)
         used.add(code)
     return used
@@ -217,6 +216,12 @@ def _series(run: Run, key: str, label: str | None = None, **style):
     return (run.time(component), run[key], label or key.split(".")[1], style)
 
 
+def _unit(run: Run, key: str, fallback: str) -> str:
+    # "1" is the logger's placeholder for a unit the FMU does not declare
+    unit = run.unit(key)
+    return fallback if unit in (None, "", "1") else unit
+
+
 def plot_states(run: Run, out: str | os.PathLike) -> str:
     """x, y, theta, v and omega against time (paper Fig. 5, 9); goal values dashed."""
     goal = {"x": run.first("controller.goal_x"), "y": run.first("controller.goal_y"),
@@ -233,7 +238,7 @@ def plot_states(run: Run, out: str | os.PathLike) -> str:
             series.append((t[[0, -1]], [goal[name]] * 2, f"goal {name}",
                            dict(color="k", ls="--", lw=1.0)))
         symbol = {"theta": "\u03b8", "omega": "\u03c9"}.get(name, name)
-        panels.append((f"{symbol} [{run.unit('walker.' + name) or unit}]", series))
+        panels.append((f"{symbol} [{_unit(run, 'walker.' + name, unit)}]", series))
     return _time_panels(run, panels, out, f"State of the walker: {_label(run)}")
 
 
@@ -283,8 +288,13 @@ def plot_poles(result, out: str | os.PathLike, *, title: str = "") -> str:
             sel = mode == code
             ax.scatter(t[sel], np.max(result.speed_poles[sel].real, axis=1), s=6,
                        color=MODE_COLORS[code], label=f"mode: {_MODE_LABELS[code]}", zorder=3)
+    ax.plot(t, result.poles.real.max(axis=1), color="0.5", ls="--", lw=1.0,
+            label="max Re of the full Jacobian (x, y, \u03b8, v, \u03c9)")
     ax.axhline(0.0, color="k", lw=0.8)
-    ax.set_yscale("symlog", linthresh=1.0)
+    span = np.ptp(result.speed_poles.real) if t.size else 0.0
+    low = np.min(np.abs(result.speed_poles.real)) if t.size else 0.0
+    if t.size and low > 0 and span / low > 100:
+        ax.set_yscale("symlog", linthresh=max(low, 1e-3))
     ax.set_xlabel("t [s]")
     ax.set_ylabel("pole real part [1/s]")
     ax.grid(True, alpha=0.3)
