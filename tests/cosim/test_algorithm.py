@@ -10,7 +10,7 @@ from numpy.testing import assert_allclose
 from scipy.linalg import expm
 
 from cfmu import CModel, CVar, build_fmu
-from conftest import coupled_linear_system, linear_model
+from cosim_fixtures import coupled_linear_system, linear_model, fmu_dir, linear_fmus  # noqa: F401 (fixtures)
 from walkassist.cosim import run_system
 from walkassist.cosim.algorithm import plan_coupling
 from walkassist.cosim.slave import describe_fmu

@@ -9,6 +9,7 @@ import math
 import pytest
 
 from cfmu import CModel, CVar, build_fmu
+from cosim_fixtures import fmu_dir  # noqa: F401 (fixture)
 from walkassist import cli
 from walkassist.cosim import run_scenario, run_system
 from walkassist.cosim.system import Component, Connection, ParameterValue, System, VariableId

@@ -11,7 +11,7 @@ from pathlib import Path
 import pytest
 
 from cfmu import CModel, CVar, build_fmu
-from conftest import coupled_linear_system, linear_model
+from cosim_fixtures import coupled_linear_system, linear_model, fmu_dir, linear_fmus  # noqa: F401 (fixtures)
 from walkassist import cli
 from walkassist.cosim.system import Component, Connection, System, VariableId, write_ssd
 

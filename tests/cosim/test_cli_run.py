@@ -8,7 +8,7 @@ import pytest
 from mcap.reader import make_reader
 
 from cfmu import build_fmu
-from conftest import coupled_linear_system, linear_model
+from cosim_fixtures import coupled_linear_system, linear_model, fmu_dir, linear_fmus  # noqa: F401 (fixtures)
 from walkassist import cli
 from walkassist.cosim import run_system
 from walkassist.cosim.scenario import SCENARIOS

@@ -7,7 +7,7 @@ import pytest
 from numpy.testing import assert_allclose
 
 from cfmu import CModel, CVar, build_fmu
-from conftest import coupled_linear_system
+from cosim_fixtures import coupled_linear_system, fmu_dir, linear_fmus  # noqa: F401 (fixtures)
 from walkassist.cosim import Execution, Observer, Recorder, run_system
 from walkassist.cosim.manipulator import ScheduledValues
 from walkassist.cosim.system import Component, Connection, System, VariableId

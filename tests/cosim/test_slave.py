@@ -6,7 +6,7 @@ import pytest
 from numpy.testing import assert_allclose
 
 from cfmu import build_fmu
-from conftest import coupled_linear_system, linear_model
+from cosim_fixtures import coupled_linear_system, linear_model, fmu_dir, linear_fmus  # noqa: F401 (fixtures)
 from walkassist.cosim import run_system
 from walkassist.cosim.slave import describe_fmu, load_slave
 from walkassist.errors import FMICallError

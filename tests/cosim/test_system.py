@@ -9,7 +9,7 @@ import pytest
 from lxml import etree
 
 import fmpy.ssp
-from conftest import coupled_linear_system
+from cosim_fixtures import coupled_linear_system, fmu_dir, linear_fmus  # noqa: F401 (fixtures)
 from walkassist.cosim import run_system
 from walkassist.cosim.scenario import SCENARIOS, SYSTEMS_DIR, load_scenario
 from walkassist.cosim.system import (VariableId, read_parameter_set, read_system,

@@ -1,13 +1,14 @@
-"""Fixtures of the master's tests: small FMUs compiled from C (see ``cfmu.py``)."""
+"""Fixtures and helpers of the master's tests: small FMUs compiled from C (``cfmu.py``).
+
+Not a ``conftest.py``: every test folder's conftest is imported as the module
+``conftest``, so helpers imported from one would shadow another folder's. Test modules
+import the fixtures they use from here."""
 
 from __future__ import annotations
 
-import sys
 from pathlib import Path
 
 import pytest
-
-sys.path.insert(0, str(Path(__file__).parent))
 
 from cfmu import CModel, CVar, build_fmu, have_gcc  # noqa: E402
 
