@@ -272,7 +272,10 @@ class McapObserver(Observer):
         self._mode_idx: tuple | None = None
         self._plan_idx: tuple | None = None
         self._slope = None
+        #: Messages written so far (all channels).
         self.messages_written = 0
+        #: Simulation time [ns] up to which every message is on disk (-1: none yet).
+        self.flushed_until_ns = -1
 
     # -- lifecycle --------------------------------------------------------------
 
@@ -313,7 +316,7 @@ class McapObserver(Observer):
             self.event_logged(*event)
         self._pending_events.clear()
         self._write_step(view, int(time_ns))
-        self._writer.flush()  # schemas, channels and the first step are on disk at once
+        self._flush()  # schemas, channels and the first step are on disk at once
 
     def step_complete(self, view: ExecutionView, step_size_ns: int, time_ns: int) -> None:
         """Write one message per component (and the derived visualisation messages)."""
@@ -321,7 +324,7 @@ class McapObserver(Observer):
             return
         self._write_step(view, int(time_ns))
         if time_ns >= self._next_flush_ns:
-            self._writer.flush()
+            self._flush()
             self._next_flush_ns = int(time_ns) + self.chunk_period_ns
 
     def event_logged(self, time_ns: int, level: int, source: str, message: str) -> None:
@@ -359,6 +362,11 @@ class McapObserver(Observer):
             self._file.close()
 
     # -- writing ----------------------------------------------------------------
+
+    def _flush(self) -> None:
+        """Close the chunk in progress and hand everything to the operating system."""
+        self._writer.flush()
+        self.flushed_until_ns = self._last_time_ns
 
     def _add(self, channel_id: int, time_ns: int, data: bytes) -> None:
         t = max(time_ns, self._last_time_ns)  # log_time monotonic in the file
