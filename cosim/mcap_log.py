@@ -18,7 +18,8 @@ Chunks are zstd-compressed and closed at least once per ``chunk_period_ns`` of
 simulation time, and the file is flushed then, so that a killed process leaves every
 closed chunk readable by a streaming reader (see :mod:`.recover`). A normal or failed run
 ends with indexes and summary. ``log_time`` and ``publish_time`` are simulation time
-[ns]; the message data depend only on the run's inputs.
+[ns]; the message data depend only on the run's inputs, except the variables that
+measure the host's wall clock (:data:`WALL_CLOCK_VARIABLES`; see :class:`WallClock`).
 """
 
 from __future__ import annotations
@@ -30,6 +31,7 @@ import os
 import platform
 import subprocess
 import sys
+from enum import Enum
 from importlib import metadata as importlib_metadata
 from operator import itemgetter
 from pathlib import Path
@@ -44,6 +46,8 @@ from ..errors import RecordingError
 
 __all__ = [
     "McapObserver",
+    "WallClock",
+    "WALL_CLOCK_VARIABLES",
     "CompressionType",
     "component_schema",
     "logged_variables",
@@ -58,6 +62,9 @@ PROFILE = ""
 #: Causalities whose variables are written in every step message; parameters go to
 #: the ``walkassist.parameters`` metadata record instead.
 LOGGED_CAUSALITIES = ("input", "output", "local")
+#: Variables that measure the host's wall clock, not the simulation: their values differ
+#: between two runs of the same input (see :class:`WallClock`).
+WALL_CLOCK_VARIABLES = ("controller.solve_time",)
 #: ``controller.mode`` codes (docs/architecture.md).
 MODE_NAMES = {0: "passive", 1: "passive, free final heading", 2: "active",
               3: "fallback", 4: "done"}
@@ -185,22 +192,38 @@ def _plain(value: Any) -> Any:
     return str(value)
 
 
+class WallClock(Enum):
+    """What to write for variables that measure the host's wall clock
+    (:data:`WALL_CLOCK_VARIABLES`, e.g. the controller's ``solve_time``)."""
+
+    #: The measured values: the message data of two runs differ in these variables.
+    RECORD = "record"
+    #: Zero instead: two runs of the same input give byte-identical message data.
+    OMIT = "omit"
+
+
 class _Channel:
     """One component channel: precomputed keys and the getter of its logged values."""
 
-    __slots__ = ("component", "channel_id", "keys", "getter", "single")
+    __slots__ = ("component", "channel_id", "keys", "getter", "single", "zeroed")
 
-    def __init__(self, component: ComponentInfo, channel_id: int) -> None:
+    def __init__(self, component: ComponentInfo, channel_id: int,
+                 zeroed: frozenset = frozenset()) -> None:
         idx = logged_variables(component)
         self.component = component.name
         self.channel_id = channel_id
         self.keys = ["t"] + [component.variables[i].name for i in idx]
         self.single = len(idx) == 1
         self.getter = itemgetter(*idx) if idx else (lambda values: ())
+        #: positions in the row (after "t") written as 0.0
+        self.zeroed = tuple(k for k, name in enumerate(self.keys)
+                            if f"{component.name}.{name}" in zeroed)
 
     def encode(self, t: float, values: Sequence[Any]) -> bytes:
         picked = self.getter(values)
         row = [t, picked] if self.single else [t, *picked]
+        for k in self.zeroed:
+            row[k] = 0.0
         try:
             return _DUMPS(dict(zip(self.keys, row))).encode()
         except (TypeError, ValueError):  # NaN/inf or numpy scalars: the slow path
@@ -225,6 +248,10 @@ class McapObserver(Observer):
         ``/walker/user_force``); they are written at the first step at or after each
         multiple, i.e. every step when the step is longer. Component channels get
         every step regardless.
+    wall_clock : WallClock, default ``WallClock.RECORD``
+        Whether variables that measure the host's wall clock
+        (:data:`WALL_CLOCK_VARIABLES`) are written as measured or as zero. All other
+        message data depend only on the run's inputs.
     compression : CompressionType, default ``CompressionType.ZSTD``
     chunk_size : int, default 4 MiB
         Uncompressed chunk size [bytes] that also closes a chunk.
@@ -237,6 +264,7 @@ class McapObserver(Observer):
 
     def __init__(self, path: str | os.PathLike, *, command_line: Sequence[str] | None = None,
                  chunk_period_ns: int = 1_000_000_000, viz_period_ns: int = 50_000_000,
+                 wall_clock: WallClock = WallClock.RECORD,
                  compression: CompressionType = CompressionType.ZSTD,
                  chunk_size: int = 4 * 1024 * 1024) -> None:
         if chunk_period_ns <= 0 or viz_period_ns <= 0:
@@ -246,6 +274,7 @@ class McapObserver(Observer):
         self.command_line = None if command_line is None else list(command_line)
         self.chunk_period_ns = int(chunk_period_ns)
         self.viz_period_ns = int(viz_period_ns)
+        self.wall_clock = WallClock(wall_clock)
         try:
             self.path.parent.mkdir(parents=True, exist_ok=True)
             self._file = open(self.path, "wb")
@@ -284,7 +313,10 @@ class McapObserver(Observer):
         if self._closed or self._initialized:
             return
         w = self._writer
-        w.add_metadata("walkassist.provenance", provenance(view, self.command_line))
+        record = provenance(view, self.command_line)
+        record["wall_clock"] = self.wall_clock.value
+        record["wall_clock_variables"] = json.dumps(list(WALL_CLOCK_VARIABLES))
+        w.add_metadata("walkassist.provenance", record)
         w.add_metadata("walkassist.parameters",
                        {str(k): _json_value(v) for k, v in view.parameters.items()})
         w.add_metadata("walkassist.components",
@@ -296,7 +328,9 @@ class McapObserver(Observer):
                 json.dumps(component_schema(comp)).encode())
             cid = w.register_channel(f"/{name}", "json", schema_id,
                                      {"component": name, "fmu": str(comp.fmu_path)})
-            self._channels.append(_Channel(comp, cid))
+            self._channels.append(_Channel(
+                comp, cid, frozenset(WALL_CLOCK_VARIABLES)
+                if self.wall_clock is WallClock.OMIT else frozenset()))
         fox_ids = {name: w.register_schema(name, "jsonschema", text.encode())
                    for name, text in foxglove.SCHEMAS.items()}
         for topic, schema in (("/tf", "foxglove.FrameTransform"),

@@ -57,6 +57,7 @@ CONTROLLER = _vars(
     ("mode", "Integer", "output", "1", 0),
     ("done", "Boolean", "output", "1", False),
     ("fallback_count", "Integer", "output", "1", 0),
+    ("solve_time", "Real", "output", "s", 0.0),
     *[(f"plan_{q}_{i}", "Real", "output", u, 0.0)
       for q, u in (("x", "m"), ("y", "m"), ("theta", "rad")) for i in range(N_PLAN)],
 )
@@ -118,6 +119,7 @@ class FakeView:
                                   v / 0.075, v / 0.075, -0.02, -0.018, -24.5 * math.sin(alpha), 0.1 * t]
         self._values["human"] = [10.0, force]
         self._values["controller"] = [1.0, 6.0, x, y, *k, mode, t > 5.0, fallbacks,
+                                      time.perf_counter() % 1e-3,  # a wall-clock figure
                                       *plan[0], *plan[1], *plan[2]]
 
     def values(self, component):
@@ -145,11 +147,11 @@ def drive(observer, view: FakeView, n_steps: int, *, sleep_s: float = 0.0,
 
 
 if __name__ == "__main__":  # crash driver: python mcap_fake_view.py OUT.mcap FMU_DIR
-    from walkassist.cosim.mcap_log import McapObserver
+    from walkassist.cosim.mcap_log import McapObserver, WallClock
 
     out, fmu_dir = sys.argv[1], Path(sys.argv[2])
     view = FakeView(fmu_dir)
-    obs = McapObserver(out, command_line=sys.argv)
+    obs = McapObserver(out, command_line=sys.argv, wall_clock=WallClock.OMIT)
     obs.simulation_initialized(view, 0)
     k = 0
     while True:  # until killed

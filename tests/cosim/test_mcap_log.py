@@ -16,7 +16,8 @@ from mcap.reader import make_reader
 from mcap.stream_reader import StreamReader
 from mcap.records import Chunk
 
-from walkassist.cosim.mcap_log import McapObserver, component_schema, logged_variables
+from walkassist.cosim.mcap_log import (WALL_CLOCK_VARIABLES, McapObserver, WallClock,
+                                       component_schema, logged_variables)
 from walkassist.cosim.observer import EventLevel
 from walkassist.errors import RecordingError
 
@@ -160,15 +161,29 @@ def test_plan_only_when_it_changes_and_static_scene_once(run):
     assert {e["id"] for e in scene["entities"]} == {"walker/body", "goal", "terrain"}
 
 
-def test_identical_message_data_for_identical_runs(tmp_path):
-    def record(name):
-        view = FakeView(tmp_path / "fmus")
-        obs = McapObserver(tmp_path / name)
-        drive(obs, view, 120)
-        return [(t, lt, d) for t, lt, _, d, _ in _read(tmp_path / name)[2]]
+def _record(path, wall_clock):
+    drive(McapObserver(path, wall_clock=wall_clock), FakeView(path.parent / "fmus"), 120)
+    return [(t, lt, d) for t, lt, _, d, _ in _read(path)[2]]
 
-    first, second = record("a.mcap"), record("b.mcap")
+
+def test_identical_message_data_for_identical_runs(tmp_path):
+    first = _record(tmp_path / "a.mcap", WallClock.OMIT)
+    second = _record(tmp_path / "b.mcap", WallClock.OMIT)
     assert first == second and len(first) > 360
+    rows = [json.loads(d) for t, _, d in first if t == "/controller"]
+    assert {r["solve_time"] for r in rows} == {0.0}
+
+
+def test_only_wall_clock_variables_differ_when_recorded(tmp_path):
+    first = _record(tmp_path / "a.mcap", WallClock.RECORD)
+    second = _record(tmp_path / "b.mcap", WallClock.RECORD)
+    assert first != second  # the fake's solve_time reads the clock
+    assert [(t, lt) for t, lt, _ in first] == [(t, lt) for t, lt, _ in second]
+    differing = set()
+    for (topic, _, a), (_, _, b) in zip(first, second):
+        a, b = json.loads(a), json.loads(b)
+        differing |= {f"{topic[1:]}.{k}" for k in a if a[k] != b[k]}
+    assert differing == set(WALL_CLOCK_VARIABLES)
 
 
 def test_failed_run_is_closed_with_summary_and_error(tmp_path):

@@ -20,7 +20,7 @@ from mcap.exceptions import McapError
 from mcap.reader import make_reader
 
 from walkassist import cli
-from walkassist.cosim.mcap_log import McapObserver
+from walkassist.cosim.mcap_log import McapObserver, WallClock
 from walkassist.cosim.recover import recover, scan
 
 from mcap_fake_view import FakeView, drive
@@ -82,7 +82,8 @@ def test_sigkill_loses_nothing_before_the_last_flushed_second(tmp_path):
         assert times[:len(expected)] == expected
     # the recovered messages equal those of an undisturbed run of the same input
     ref = tmp_path / "ref.mcap"
-    drive(McapObserver(ref), FakeView(tmp_path / "fmus"), last_ns // 10_000_000)
+    drive(McapObserver(ref, wall_clock=WallClock.OMIT), FakeView(tmp_path / "fmus"),
+          last_ns // 10_000_000)
     ref_msgs = [m for m in _messages(ref) if m[1] <= last_ns and m[0] != "/log"]
     got = [m for m in msgs if m[1] <= last_ns and m[0] != "/log"]
     assert Counter(got) == Counter(ref_msgs)
