@@ -285,11 +285,15 @@ class McapObserver(Observer):
                               index_types=IndexType.ALL, enable_crcs=True,
                               enable_data_crcs=True)
         self._writer.start(profile=PROFILE, library=f"walkassist/{_WALKASSIST_VERSION}")
+        # /log first, so that events and errors before initialisation have a channel
+        self._fox_schema_ids = {"foxglove.Log": self._writer.register_schema(
+            "foxglove.Log", "jsonschema", foxglove.SCHEMAS["foxglove.Log"].encode())}
+        self._topics: dict[str, int] = {
+            "/log": self._writer.register_channel("/log", "json",
+                                                  self._fox_schema_ids["foxglove.Log"])}
         self._closed = False
         self._initialized = False
         self._channels: list[_Channel] = []
-        self._topics: dict[str, int] = {}
-        self._pending_events: list[tuple[int, int, str, str]] = []
         self._last_time_ns = 0
         self._next_flush_ns = 0
         self._next_viz_ns = 0
@@ -331,14 +335,15 @@ class McapObserver(Observer):
             self._channels.append(_Channel(
                 comp, cid, frozenset(WALL_CLOCK_VARIABLES)
                 if self.wall_clock is WallClock.OMIT else frozenset()))
-        fox_ids = {name: w.register_schema(name, "jsonschema", text.encode())
-                   for name, text in foxglove.SCHEMAS.items()}
+        fox_ids = self._fox_schema_ids
+        for name, text in foxglove.SCHEMAS.items():
+            if name not in fox_ids:
+                fox_ids[name] = w.register_schema(name, "jsonschema", text.encode())
         for topic, schema in (("/tf", "foxglove.FrameTransform"),
                               ("/walker/pose", "foxglove.PoseInFrame"),
                               ("/controller/plan", "foxglove.PosesInFrame"),
                               ("/scene", "foxglove.SceneUpdate"),
-                              ("/walker/user_force", "foxglove.SceneUpdate"),
-                              ("/log", "foxglove.Log")):
+                              ("/walker/user_force", "foxglove.SceneUpdate")):
             self._topics[topic] = w.register_channel(topic, "json", fox_ids[schema])
         self._find_signals(view)
         self._initialized = True
@@ -346,9 +351,6 @@ class McapObserver(Observer):
         self._next_flush_ns = int(time_ns) + self.chunk_period_ns
         self._next_viz_ns = int(time_ns)
         self._write_scene(view, int(time_ns))
-        for event in self._pending_events:
-            self.event_logged(*event)
-        self._pending_events.clear()
         self._write_step(view, int(time_ns))
         self._flush()  # schemas, channels and the first step are on disk at once
 
@@ -365,9 +367,6 @@ class McapObserver(Observer):
         """Write the event to ``/log`` as ``foxglove.Log``."""
         if self._closed:
             return
-        if not self._initialized:
-            self._pending_events.append((time_ns, level, source, message))
-            return
         self._write_log(int(time_ns), level, source, message)
 
     def simulation_ended(self, view: ExecutionView, time_ns: int,
@@ -375,12 +374,11 @@ class McapObserver(Observer):
         """Log how the run ended, then close the file with indexes and summary."""
         if self._closed:
             return
-        if self._initialized:
-            if error is None:
-                self._write_log(int(time_ns), EventLevel.INFO, "master", "simulation ended")
-            else:
-                self._write_log(int(time_ns), EventLevel.ERROR, "master",
-                                f"simulation failed: {type(error).__name__}: {error}")
+        if error is None:
+            self._write_log(int(time_ns), EventLevel.INFO, "master", "simulation ended")
+        else:
+            self._write_log(int(time_ns), EventLevel.ERROR, "master",
+                            f"simulation failed: {type(error).__name__}: {error}")
         self.close()
 
     def close(self) -> None:
@@ -389,8 +387,6 @@ class McapObserver(Observer):
             return
         self._closed = True
         try:
-            for event in self._pending_events:  # events of a run that never initialised
-                self._write_log(*event)
             self._writer.finish()
         finally:
             self._file.close()

@@ -10,8 +10,6 @@ from __future__ import annotations
 
 import json
 import math
-from pathlib import Path
-
 import jsonschema
 import numpy as np
 import pytest
@@ -22,10 +20,8 @@ from walkassist.cosim import foxglove
 from walkassist.cosim.mcap_log import McapObserver
 
 import mcap_npm
+from mcap_checks import check_layout_resolves
 from mcap_fake_view import FakeView, drive
-
-LAYOUT = mcap_npm.ROOT / "docs" / "foxglove" / "walkassist-layout.json"
-
 
 @pytest.fixture(scope="module")
 def npm():
@@ -107,57 +103,6 @@ def test_terrain_follows_the_slope():
     ys = np.array([p["y"] for p in points])
     assert_allclose([p["z"] for p in points], slope.height(ys), atol=1e-12)
     assert max(tri["triangles"][0]["indices"]) == len(points) - 1
-
-
-def _layout_paths(layout):
-    """(panel id, topic path) for every message path and topic the layout uses."""
-    out = []
-    for pid, cfg in layout["configById"].items():
-        for p in cfg.get("paths", []):
-            out.append((pid, p["value"]))
-        for topic in cfg.get("topics", {}):
-            out.append((pid, topic))
-        if cfg.get("topicToRender"):
-            out.append((pid, cfg["topicToRender"]))
-    return out
-
-
-def _panel_ids(node):
-    if isinstance(node, str):
-        return {node}
-    return _panel_ids(node["first"]) | _panel_ids(node["second"])
-
-
-def check_layout_resolves(path: Path):
-    """Assert every path of the shipped layout resolves in the recording at ``path``."""
-    layout = json.loads(LAYOUT.read_text())
-    assert _panel_ids(layout["layout"]) == set(layout["configById"])
-    first = {}
-    frames = set()
-    with open(path, "rb") as f:
-        for _, channel, message in make_reader(f).iter_messages():
-            data = json.loads(message.data)
-            first.setdefault(channel.topic, data)
-            if channel.topic == "/tf":
-                frames.add(data["child_frame_id"])
-    topics = sorted(first, key=len, reverse=True)
-    checked = 0
-    for pid, value in _layout_paths(layout):
-        topic = next((t for t in topics if value == t or value.startswith(t + ".")), None)
-        assert topic is not None, f"{pid}: no topic for {value}"
-        node = first[topic]
-        for field in value[len(topic):].split(".")[1:]:
-            assert isinstance(node, dict) and field in node, f"{pid}: {value} does not resolve"
-            node = node[field]
-        if value != topic:
-            assert isinstance(node, (int, float)), f"{pid}: {value} is not a number"
-        checked += 1
-    for cfg in layout["configById"].values():
-        if "followTf" in cfg:
-            assert cfg["followTf"] in frames
-    kinds = {pid.split("!")[0] for pid in layout["configById"]}
-    assert {"3D", "Plot", "StateTransitions"} <= kinds
-    return checked
 
 
 def test_layout_paths_resolve_in_a_recording(fake_run):
