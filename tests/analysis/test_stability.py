@@ -9,7 +9,7 @@ from numpy.testing import assert_allclose
 from walkassist.analysis import stability as st
 from walkassist.analysis.recording import load_run
 
-from conftest import WALKER
+from conftest import WALKER, straight_run, write_recording
 
 
 def test_walker_under_a_known_gain_has_the_known_poles(straight_mcap):
@@ -109,7 +109,6 @@ def test_coupling_check_on_a_synthetic_run(straight_mcap):
 def test_the_runs_algorithm_comes_from_the_recorded_command_line(tmp_path):
     import json
 
-    from conftest import straight_run, write_recording
 
     argv = ["walkassist", "run", "--scenario", "paper-flat-10", "--algorithm", "jacobi"]
     path = write_recording(tmp_path / "j.mcap", straight_run(t_end=1.0), metadata={
