@@ -18,7 +18,8 @@ Chunks are zstd-compressed and closed at least once per ``chunk_period_ns`` of
 simulation time, and the file is flushed then, so that a killed process leaves every
 closed chunk readable by a streaming reader (see :mod:`.recover`). A normal or failed run
 ends with indexes and summary. ``log_time`` and ``publish_time`` are simulation time
-[ns]; the message data depend only on the run's inputs.
+[ns]; the message data depend only on the run's inputs, except the variables that
+measure the host's wall clock (:data:`WALL_CLOCK_VARIABLES`; see :class:`WallClock`).
 """
 
 from __future__ import annotations
@@ -30,6 +31,7 @@ import os
 import platform
 import subprocess
 import sys
+from enum import Enum
 from importlib import metadata as importlib_metadata
 from operator import itemgetter
 from pathlib import Path
@@ -44,6 +46,8 @@ from ..errors import RecordingError
 
 __all__ = [
     "McapObserver",
+    "WallClock",
+    "WALL_CLOCK_VARIABLES",
     "CompressionType",
     "component_schema",
     "logged_variables",
@@ -58,6 +62,9 @@ PROFILE = ""
 #: Causalities whose variables are written in every step message; parameters go to
 #: the ``walkassist.parameters`` metadata record instead.
 LOGGED_CAUSALITIES = ("input", "output", "local")
+#: Variables that measure the host's wall clock, not the simulation: their values differ
+#: between two runs of the same input (see :class:`WallClock`).
+WALL_CLOCK_VARIABLES = ("controller.solve_time",)
 #: ``controller.mode`` codes (docs/architecture.md).
 MODE_NAMES = {0: "passive", 1: "passive, free final heading", 2: "active",
               3: "fallback", 4: "done"}
@@ -185,22 +192,38 @@ def _plain(value: Any) -> Any:
     return str(value)
 
 
+class WallClock(Enum):
+    """What to write for variables that measure the host's wall clock
+    (:data:`WALL_CLOCK_VARIABLES`, e.g. the controller's ``solve_time``)."""
+
+    #: The measured values: the message data of two runs differ in these variables.
+    RECORD = "record"
+    #: Zero instead: two runs of the same input give byte-identical message data.
+    OMIT = "omit"
+
+
 class _Channel:
     """One component channel: precomputed keys and the getter of its logged values."""
 
-    __slots__ = ("component", "channel_id", "keys", "getter", "single")
+    __slots__ = ("component", "channel_id", "keys", "getter", "single", "zeroed")
 
-    def __init__(self, component: ComponentInfo, channel_id: int) -> None:
+    def __init__(self, component: ComponentInfo, channel_id: int,
+                 zeroed: frozenset = frozenset()) -> None:
         idx = logged_variables(component)
         self.component = component.name
         self.channel_id = channel_id
         self.keys = ["t"] + [component.variables[i].name for i in idx]
         self.single = len(idx) == 1
         self.getter = itemgetter(*idx) if idx else (lambda values: ())
+        #: positions in the row (after "t") written as 0.0
+        self.zeroed = tuple(k for k, name in enumerate(self.keys)
+                            if f"{component.name}.{name}" in zeroed)
 
     def encode(self, t: float, values: Sequence[Any]) -> bytes:
         picked = self.getter(values)
         row = [t, picked] if self.single else [t, *picked]
+        for k in self.zeroed:
+            row[k] = 0.0
         try:
             return _DUMPS(dict(zip(self.keys, row))).encode()
         except (TypeError, ValueError):  # NaN/inf or numpy scalars: the slow path
@@ -225,6 +248,10 @@ class McapObserver(Observer):
         ``/walker/user_force``); they are written at the first step at or after each
         multiple, i.e. every step when the step is longer. Component channels get
         every step regardless.
+    wall_clock : WallClock, default ``WallClock.RECORD``
+        Whether variables that measure the host's wall clock
+        (:data:`WALL_CLOCK_VARIABLES`) are written as measured or as zero. All other
+        message data depend only on the run's inputs.
     compression : CompressionType, default ``CompressionType.ZSTD``
     chunk_size : int, default 4 MiB
         Uncompressed chunk size [bytes] that also closes a chunk.
@@ -237,6 +264,7 @@ class McapObserver(Observer):
 
     def __init__(self, path: str | os.PathLike, *, command_line: Sequence[str] | None = None,
                  chunk_period_ns: int = 1_000_000_000, viz_period_ns: int = 50_000_000,
+                 wall_clock: WallClock = WallClock.RECORD,
                  compression: CompressionType = CompressionType.ZSTD,
                  chunk_size: int = 4 * 1024 * 1024) -> None:
         if chunk_period_ns <= 0 or viz_period_ns <= 0:
@@ -246,6 +274,7 @@ class McapObserver(Observer):
         self.command_line = None if command_line is None else list(command_line)
         self.chunk_period_ns = int(chunk_period_ns)
         self.viz_period_ns = int(viz_period_ns)
+        self.wall_clock = WallClock(wall_clock)
         try:
             self.path.parent.mkdir(parents=True, exist_ok=True)
             self._file = open(self.path, "wb")
@@ -256,11 +285,15 @@ class McapObserver(Observer):
                               index_types=IndexType.ALL, enable_crcs=True,
                               enable_data_crcs=True)
         self._writer.start(profile=PROFILE, library=f"walkassist/{_WALKASSIST_VERSION}")
+        # /log first, so that events and errors before initialisation have a channel
+        self._fox_schema_ids = {"foxglove.Log": self._writer.register_schema(
+            "foxglove.Log", "jsonschema", foxglove.SCHEMAS["foxglove.Log"].encode())}
+        self._topics: dict[str, int] = {
+            "/log": self._writer.register_channel("/log", "json",
+                                                  self._fox_schema_ids["foxglove.Log"])}
         self._closed = False
         self._initialized = False
         self._channels: list[_Channel] = []
-        self._topics: dict[str, int] = {}
-        self._pending_events: list[tuple[int, int, str, str]] = []
         self._last_time_ns = 0
         self._next_flush_ns = 0
         self._next_viz_ns = 0
@@ -272,7 +305,10 @@ class McapObserver(Observer):
         self._mode_idx: tuple | None = None
         self._plan_idx: tuple | None = None
         self._slope = None
+        #: Messages written so far (all channels).
         self.messages_written = 0
+        #: Simulation time [ns] up to which every message is on disk (-1: none yet).
+        self.flushed_until_ns = -1
 
     # -- lifecycle --------------------------------------------------------------
 
@@ -281,7 +317,10 @@ class McapObserver(Observer):
         if self._closed or self._initialized:
             return
         w = self._writer
-        w.add_metadata("walkassist.provenance", provenance(view, self.command_line))
+        record = provenance(view, self.command_line)
+        record["wall_clock"] = self.wall_clock.value
+        record["wall_clock_variables"] = json.dumps(list(WALL_CLOCK_VARIABLES))
+        w.add_metadata("walkassist.provenance", record)
         w.add_metadata("walkassist.parameters",
                        {str(k): _json_value(v) for k, v in view.parameters.items()})
         w.add_metadata("walkassist.components",
@@ -293,15 +332,18 @@ class McapObserver(Observer):
                 json.dumps(component_schema(comp)).encode())
             cid = w.register_channel(f"/{name}", "json", schema_id,
                                      {"component": name, "fmu": str(comp.fmu_path)})
-            self._channels.append(_Channel(comp, cid))
-        fox_ids = {name: w.register_schema(name, "jsonschema", text.encode())
-                   for name, text in foxglove.SCHEMAS.items()}
+            self._channels.append(_Channel(
+                comp, cid, frozenset(WALL_CLOCK_VARIABLES)
+                if self.wall_clock is WallClock.OMIT else frozenset()))
+        fox_ids = self._fox_schema_ids
+        for name, text in foxglove.SCHEMAS.items():
+            if name not in fox_ids:
+                fox_ids[name] = w.register_schema(name, "jsonschema", text.encode())
         for topic, schema in (("/tf", "foxglove.FrameTransform"),
                               ("/walker/pose", "foxglove.PoseInFrame"),
                               ("/controller/plan", "foxglove.PosesInFrame"),
                               ("/scene", "foxglove.SceneUpdate"),
-                              ("/walker/user_force", "foxglove.SceneUpdate"),
-                              ("/log", "foxglove.Log")):
+                              ("/walker/user_force", "foxglove.SceneUpdate")):
             self._topics[topic] = w.register_channel(topic, "json", fox_ids[schema])
         self._find_signals(view)
         self._initialized = True
@@ -309,11 +351,8 @@ class McapObserver(Observer):
         self._next_flush_ns = int(time_ns) + self.chunk_period_ns
         self._next_viz_ns = int(time_ns)
         self._write_scene(view, int(time_ns))
-        for event in self._pending_events:
-            self.event_logged(*event)
-        self._pending_events.clear()
         self._write_step(view, int(time_ns))
-        self._writer.flush()  # schemas, channels and the first step are on disk at once
+        self._flush()  # schemas, channels and the first step are on disk at once
 
     def step_complete(self, view: ExecutionView, step_size_ns: int, time_ns: int) -> None:
         """Write one message per component (and the derived visualisation messages)."""
@@ -321,15 +360,12 @@ class McapObserver(Observer):
             return
         self._write_step(view, int(time_ns))
         if time_ns >= self._next_flush_ns:
-            self._writer.flush()
+            self._flush()
             self._next_flush_ns = int(time_ns) + self.chunk_period_ns
 
     def event_logged(self, time_ns: int, level: int, source: str, message: str) -> None:
         """Write the event to ``/log`` as ``foxglove.Log``."""
         if self._closed:
-            return
-        if not self._initialized:
-            self._pending_events.append((time_ns, level, source, message))
             return
         self._write_log(int(time_ns), level, source, message)
 
@@ -338,12 +374,11 @@ class McapObserver(Observer):
         """Log how the run ended, then close the file with indexes and summary."""
         if self._closed:
             return
-        if self._initialized:
-            if error is None:
-                self._write_log(int(time_ns), EventLevel.INFO, "master", "simulation ended")
-            else:
-                self._write_log(int(time_ns), EventLevel.ERROR, "master",
-                                f"simulation failed: {type(error).__name__}: {error}")
+        if error is None:
+            self._write_log(int(time_ns), EventLevel.INFO, "master", "simulation ended")
+        else:
+            self._write_log(int(time_ns), EventLevel.ERROR, "master",
+                            f"simulation failed: {type(error).__name__}: {error}")
         self.close()
 
     def close(self) -> None:
@@ -352,13 +387,16 @@ class McapObserver(Observer):
             return
         self._closed = True
         try:
-            for event in self._pending_events:  # events of a run that never initialised
-                self._write_log(*event)
             self._writer.finish()
         finally:
             self._file.close()
 
     # -- writing ----------------------------------------------------------------
+
+    def _flush(self) -> None:
+        """Close the chunk in progress and hand everything to the operating system."""
+        self._writer.flush()
+        self.flushed_until_ns = self._last_time_ns
 
     def _add(self, channel_id: int, time_ns: int, data: bytes) -> None:
         t = max(time_ns, self._last_time_ns)  # log_time monotonic in the file
