@@ -119,6 +119,10 @@ class ControllerSettings:
         SLSQP iteration budget of a mode that failed at the previous re-plan (tried
         again first, as the cascade demands, but cheaply: also at most three times as
         many evaluations); default 4.
+    free_heading_min_time : float
+        The mode with a free final heading is tried only while the plan in use has more
+        than this left [s]; closer to the goal the cascade is passive -> active, so the
+        goal heading is reached (with active steering if need be); default 2.
     """
 
     goal: Goal = Goal()
@@ -129,6 +133,7 @@ class ControllerSettings:
     endgame_time: float = 0.6
     capture_radius: float = 1.0
     retry_iterations: int = 4
+    free_heading_min_time: float = 2.0
 
     def validate(self) -> "ControllerSettings":
         """Raise :class:`~walkassist.errors.ParameterError` naming every bad value."""
@@ -153,6 +158,9 @@ class ControllerSettings:
             problems.append(f"capture_radius = {self.capture_radius!r} must be finite and > 0")
         if not (isinstance(self.retry_iterations, int) and self.retry_iterations >= 1):
             problems.append(f"retry_iterations = {self.retry_iterations!r} must be an integer >= 1")
+        if not (math.isfinite(self.free_heading_min_time) and self.free_heading_min_time >= 0.0):
+            problems.append(f"free_heading_min_time = {self.free_heading_min_time!r} must be "
+                            "finite and >= 0")
         if not (math.isfinite(self.params.tau_max) and self.params.tau_max > 0.0):
             problems.append(f"tau_max = {self.params.tau_max!r} must be finite and > 0")
         for check in (self.params.validate, self.planner.validate):
@@ -406,7 +414,11 @@ class MPCController:
         iterations = 0
         new_plan = None
         failed = set()
-        for mode in PlanMode:
+        modes = list(PlanMode)
+        if self._plan is not None and self._plan.tf - (t0 - self._plan_t0) < s.free_heading_min_time:
+            # close to the goal the heading must be reached: passive, else active
+            modes.remove(PlanMode.PASSIVE_FREE_HEADING)
+        for mode in modes:
             cheap = mode in self._failed_modes
             settings = self._retry_settings if cheap else s.planner
             try:

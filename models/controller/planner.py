@@ -13,6 +13,9 @@ Constraints, per grid point and wheel (all regular, no division by a wheel speed
 - torque limit ``|tau| <= tau_max``;
 - gain limit ``|tau| <= K_max |wheel speed|`` (the gain law tau = -K w cannot make
   torque at a wheel at rest, so the plan must not ask for it);
+- wheel speed floor ``w >= w_lo`` with ``w_lo = min(tau_max / K_max, w(0) / 2)``: both
+  wheels keep rolling forward fast enough for the gain law to reach the torque limit
+  (no pivot turns about a stopped wheel, where the gain would have to be infinite);
 - passivity (passive modes only) ``tau * wheel speed <= 0``;
 - speed floor ``v >= v_lo`` with ``v_lo = min(v_min, v(0) / 2)`` so that the measured
   start is always admitted;
@@ -112,7 +115,9 @@ class PlannerSettings:
     margin : float
         Safety margin of the scaled constraints on the optimiser's grid, default 1e-3.
     max_iter : int
-        SLSQP iteration limit, default 40.
+        SLSQP iteration limit with a warm start, default 40.
+    max_iter_cold : int
+        SLSQP iteration limit without one (first plan, after a fallback), default 100.
     max_evaluations : int
         Limit of objective/constraint evaluations (line-search steps included), 0 for
         none (default).
@@ -141,6 +146,7 @@ class PlannerSettings:
     v_min: float = 0.3
     margin: float = 1e-3
     max_iter: int = 40
+    max_iter_cold: int = 100
     max_evaluations: int = 0
     ftol: float = 1e-6
     effort_weight: float = 0.01
@@ -175,8 +181,10 @@ class PlannerSettings:
             problems.append(f"tf_max = {self.tf_max!r} must exceed tf_min")
         if not (isinstance(self.max_evaluations, int) and self.max_evaluations >= 0):
             problems.append(f"max_evaluations = {self.max_evaluations!r} must be an integer >= 0")
-        if not (isinstance(self.max_iter, int) and self.max_iter >= 1):
-            problems.append(f"max_iter = {self.max_iter!r} must be an integer >= 1")
+        for name in ("max_iter", "max_iter_cold"):
+            value = getattr(self, name)
+            if not (isinstance(value, int) and value >= 1):
+                problems.append(f"{name} = {value!r} must be an integer >= 1")
         try:
             Objective(self.objective)
         except ValueError:
@@ -237,6 +245,10 @@ class _Problem:
         self.v_ref = max(goal.v, 1e-3)
         self.w_ref = self.v_ref / params.r
         self.v_lo = min(settings.v_min, 0.5 * start.v)
+        # wheels keep rolling forward fast enough for the gain law to make tau_max
+        # (K_max w >= tau_max), relaxed to admit the measured start
+        w0 = min(start.v + params.b * start.omega, start.v - params.b * start.omega) / params.r
+        self.w_lo = min(params.tau_max / settings.K_max, 0.5 * w0)
         self.tau_max = params.tau_max
         chord = math.hypot(goal.x - start.x, goal.y - start.y)
         self.tf_hi = min(settings.tf_max, settings.max_detour * chord / self.v_ref + 2.0)
@@ -327,6 +339,9 @@ class _Problem:
             J = speed + s.effort_weight * effort
         if self.k:
             J = J + 1e-4 * np.sum(P[:, :2 * self.k] ** 2, axis=1)
+        if self.mode == PlanMode.PASSIVE_FREE_HEADING:
+            # miss the goal heading as little as the passivity allows
+            J = J + 0.1 * (1.0 - np.cos(P[:, -1] - self.goal.theta))
         return J
 
     def constraints(self, tr: FlatTrajectory, margin: float):
@@ -339,6 +354,7 @@ class _Problem:
             parts.append(np.minimum(1.0, K2 * wh * wh) - tau * tau / tm2)
             if self.mode != PlanMode.ACTIVE:
                 parts.append(-tau * wh / (self.tau_max * self.w_ref))
+            parts.append((wh - self.w_lo) / self.w_ref)
         parts.append((tr.v - self.v_lo) / self.v_ref)
         parts.append(tr.theta_cos * self.cg + tr.theta_sin * self.sg - self.heading_lo)
         return np.concatenate(parts, axis=-1) - margin
@@ -493,8 +509,9 @@ def plan_trajectory(start: BoundaryState, goal: BoundaryState, *, F: float, slop
         A previous plan and the time elapsed since its start [s]; its remainder seeds the
         optimiser.
     refine : bool
-        When the solution violates a constraint on the verification grid, solve once more
-        on a grid twice as fine with the constraints tightened by the violation (default).
+        When the solution violates a constraint on the verification grid, solve again on
+        a grid twice as fine with the constraints tightened by the violation, at most
+        twice (default).
 
     Returns
     -------
@@ -528,22 +545,24 @@ def plan_trajectory(start: BoundaryState, goal: BoundaryState, *, F: float, slop
     if x0 is None:
         x0 = _cold_start(problem)
 
+    max_iter = settings.max_iter if warm_start is not None else settings.max_iter_cold
+    name = problem.mode.name.lower()
     try:
-        x, res, nit = _slsqp(problem, x0, settings.n_grid, settings.margin)
-    except _BudgetExhausted as stop:
-        raise PlanningError(f"{problem.mode.name.lower()}: no feasible plan within "
-                            f"{stop.evaluations} evaluations") from None
-    check = _verify(problem, x)
-    if refine and -1.0 < check < 0.0 and 2 * settings.n_grid <= settings.n_check // 2:
-        # violated between the optimiser's grid points: once more on a grid twice as
-        # fine, with the constraints tightened by the violation seen
-        try:
-            x, res, nit2 = _slsqp(problem, x, 2 * settings.n_grid, settings.margin - 1.5 * check)
-        except _BudgetExhausted as stop:
-            raise PlanningError(f"{problem.mode.name.lower()}: no feasible plan within "
-                                f"{stop.evaluations} evaluations") from None
-        nit += nit2
+        x, res, nit = _slsqp(problem, x0, settings.n_grid, settings.margin, max_iter)
         check = _verify(problem, x)
+        grid, margin = settings.n_grid, settings.margin
+        for _ in range(2 if refine else 0):
+            # violated between the optimiser's grid points: again on a grid twice as
+            # fine, with the constraints tightened by the violation seen
+            if not (-1.0 < check < 0.0 and 2 * grid <= settings.n_check // 2):
+                break
+            grid, margin = 2 * grid, margin - 1.5 * check
+            x, res, nit2 = _slsqp(problem, x, grid, margin, max_iter)
+            nit += nit2
+            check = _verify(problem, x)
+    except _BudgetExhausted as stop:
+        raise PlanningError(f"{name}: no feasible plan within {stop.evaluations} "
+                            "evaluations") from None
     if not np.all(np.isfinite(x)):
         raise PlanningError(f"{problem.mode.name.lower()}: optimiser diverged ({res.message})")
     if not check >= 0.0:
@@ -572,7 +591,7 @@ def _verify(problem: _Problem, x: np.ndarray) -> float:
     return float(np.min(c)) if np.all(np.isfinite(c)) else -math.inf
 
 
-def _slsqp(problem: _Problem, x0: np.ndarray, G: int, margin: float) -> tuple:
+def _slsqp(problem: _Problem, x0: np.ndarray, G: int, margin: float, max_iter: int) -> tuple:
     """SLSQP on a G-point grid with constraints tightened by ``margin``.
 
     The optimiser sees the duration divided by its initial value, so that all decision
@@ -625,6 +644,6 @@ def _slsqp(problem: _Problem, x0: np.ndarray, G: int, margin: float) -> tuple:
             bounds=bounds,
             constraints=[{"type": "ineq", "fun": lambda z: value(z)["c"],
                           "jac": lambda z: jac(z)["gC"]}],
-            options={"maxiter": settings.max_iter, "ftol": settings.ftol},
+            options={"maxiter": max_iter, "ftol": settings.ftol},
         )
     return np.asarray(res.x, dtype=float) * D, res, int(res.nit)

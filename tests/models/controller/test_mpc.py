@@ -139,3 +139,16 @@ def test_latency_is_compensated_in_closed_loop():
     assert res.done and dist < 0.05 and dtheta < math.radians(2.0)
     # one solve at a time: about one re-plan per latency, not per period
     assert len(res.replan_times) < 0.5 * res.time[-1] / 0.1
+
+
+def test_active_steering_reaches_a_hard_goal_heading():
+    """Goal heading 126 deg with a weak user (2 N): passive on the way, active at the end."""
+    goal = Goal(6.0, 6.0, 2.2, 1.0)
+    res = run_closed_loop(PaperCase("turn-2", 2.0), settings=ControllerSettings(goal=goal))
+    dist, dtheta = res.final_error(goal)
+    print(f"turn-2: error {dist * 100:.2f} cm {math.degrees(dtheta):.2f} deg, "
+          f"time in modes {res.mode_time}")
+    assert res.done and dist < 0.05 and dtheta < math.radians(2.0)
+    assert res.mode_time["passive"] > 5.0
+    assert res.mode_time["active"] > 0.5
+    assert res.mode[-2] == int(ControllerMode.ACTIVE)  # the approach is steered actively
