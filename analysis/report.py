@@ -149,10 +149,16 @@ def _stability_section(details: dict) -> list[str]:
     else:
         lines += [f"Closed-loop user linearised at t = {loop.time:.2f} s; loop cut at the "
                   f"walker's speed, L(s) = {_tf_text(loop.loop)}.", "",
-                  f"- gain margin: {format_value(loop.gain_margin)} "
-                  f"(phase crossover {format_value(loop.phase_crossover)} rad/s)",
-                  f"- phase margin: {format_value(loop.phase_margin)} deg "
-                  f"(gain crossover {format_value(loop.gain_crossover)} rad/s)",
+                  "- gain margin: " + (
+                      f"{format_value(loop.gain_margin)} (phase crossover "
+                      f"{format_value(loop.phase_crossover)} rad/s)"
+                      if math.isfinite(loop.gain_margin) else
+                      "inf (the phase does not cross -180 deg above 1e-3 rad/s)"),
+                  "- phase margin: " + (
+                      f"{format_value(loop.phase_margin)} deg (gain crossover "
+                      f"{format_value(loop.gain_crossover)} rad/s)"
+                      if math.isfinite(loop.phase_margin) else
+                      "inf (|L| does not cross 1)"),
                   f"- closed-loop poles [1/s]: "
                   f"{', '.join(f'{p:.4g}' for p in loop.closed_loop_poles)}",
                   f"- verdict: {'stable' if loop.stable else '**unstable**'}"]

@@ -55,6 +55,8 @@ __all__ = [
     "speed_user_component",
     "walker_component",
     "coupled_map",
+    "reduce_component",
+    "connected_part",
     "spectral_radius",
     "largest_stable_step",
     "CouplingStability",
@@ -363,6 +365,59 @@ class LinearComponent:
         if self.n_states == 0:
             return control.tf(self.D.tolist(), [[[1.0]] * len(self.inputs)] * len(self.outputs))
         return control.ss2tf(control.ss(self.A, self.B, self.C, self.D))
+
+
+def _orth(matrix: np.ndarray, rtol: float) -> np.ndarray:
+    if matrix.size == 0:
+        return np.zeros((matrix.shape[0], 0))
+    u, sv, _ = np.linalg.svd(matrix, full_matrices=False)
+    if sv.size == 0 or sv[0] == 0.0:
+        return np.zeros((matrix.shape[0], 0))
+    return u[:, sv > rtol * sv[0]]
+
+
+def reduce_component(comp: LinearComponent, inputs: Sequence[str], outputs: Sequence[str], *,
+                     rtol: float = 1e-7) -> LinearComponent:
+    """The part of ``comp`` seen from ``inputs`` to ``outputs``: controllable from those
+    inputs and observable from those outputs (orthonormal Krylov bases, singular values
+    below ``rtol`` times the largest dropped). Modes it removes, e.g. the walker's
+    position and heading integrators seen from F to v on flat ground, cannot take part in
+    the coupling."""
+    ii = [comp.inputs.index(n) for n in inputs]
+    oo = [comp.outputs.index(n) for n in outputs]
+    A, B, C, D = comp.A, comp.B[:, ii], comp.C[oo, :], comp.D[np.ix_(oo, ii)]
+    n = comp.n_states
+    if n:
+        scale = max(1.0, float(np.max(np.abs(A))))
+        blocks, Bk = [], B.copy()
+        for _ in range(n):
+            blocks.append(Bk)
+            Bk = (A / scale) @ Bk
+        Q = _orth(np.hstack(blocks), rtol) if blocks else np.zeros((n, 0))
+        A, B, C = Q.T @ A @ Q, Q.T @ B, C @ Q
+        m = A.shape[0]
+        rows, Ck = [], C.copy()
+        for _ in range(m):
+            rows.append(Ck)
+            Ck = Ck @ (A / scale)
+        P = _orth(np.vstack(rows).T, rtol) if rows and m else np.zeros((m, 0))
+        A, B, C = P.T @ A @ P, P.T @ B, C @ P
+    return LinearComponent(name=comp.name, inputs=tuple(inputs), outputs=tuple(outputs),
+                           A=A, B=B, C=C, D=D)
+
+
+def connected_part(components: Sequence[LinearComponent]) -> list[LinearComponent]:
+    """Each component reduced to its connected inputs and outputs (connections by name
+    between different components); components without any connection are dropped."""
+    comps = list(components)
+    used_in = {i: [n for n in c.inputs
+                   if any(n in d.outputs for j, d in enumerate(comps) if j != i)]
+               for i, c in enumerate(comps)}
+    used_out = {i: [n for n in c.outputs
+                    if any(n in d.inputs for j, d in enumerate(comps) if j != i)]
+                for i, c in enumerate(comps)}
+    return [reduce_component(c, used_in[i], used_out[i]) for i, c in enumerate(comps)
+            if used_in[i] or used_out[i]]
 
 
 def _zoh(comp: LinearComponent, step: float) -> tuple[np.ndarray, np.ndarray]:
@@ -701,8 +756,11 @@ def coupling_stability(run: Run, *, n_points: int = 5,
     idx = np.unique(np.linspace(0, t.size - 1, max(1, n_points)).round().astype(int))
     rho, rho_x, h_max, rho_o = [], [], [], []
     notes: list[str] = []
+    n_states = []
     for i in idx:
         comps, notes = run_components(run, int(i))
+        comps = connected_part(comps)
+        n_states.append(sum(c.n_states for c in comps))
         A_cl = _monolithic(comps)
 
         def bound(h, A_cl=A_cl):
@@ -712,6 +770,14 @@ def coupling_stability(run: Run, *, n_points: int = 5,
         rho_o.append(spectral_radius(coupled_map(comps, step, other)))
         rho_x.append(spectral_radius(scipy.linalg.expm(A_cl * step)))
         h_max.append(largest_stable_step(comps, algo, bound=bound, n_grid=60))
+    if max(n_states, default=0) == 0:
+        notes = notes + ["no feedback path joins two components at the communication "
+                         "step: the coupled map is empty and the coupling cannot "
+                         "destabilise the run at any step"]
+    else:
+        notes = notes + ["each component reduced to the part controllable from its "
+                         "connected inputs and observable from its connected outputs "
+                         f"({max(n_states)} coupled states)"]
     return CouplingStability(algorithm=algo, step_size=step, times=t[idx],
                              rho=np.array(rho), rho_exact=np.array(rho_x),
                              max_stable_step=np.array(h_max), rho_other=np.array(rho_o),
@@ -753,16 +819,34 @@ class LoopMargins:
         return bool(np.all(self.closed_loop_poles.real < 0))
 
 
+#: Crossovers below this frequency [rad/s] are not margins: a loop with poles at s = 0
+#: (an integrating user, an undamped wheel) starts at -180 deg, and round-off moves the
+#: phase across it at 1e-7 rad/s.
+MARGIN_FREQUENCY_FLOOR = 1e-3
+
+
 def _margins(L, time: float) -> LoopMargins:
     import control
 
-    gm, pm, sm, wpc, wgc, wms = control.stability_margins(L)
-    gm = math.inf if gm is None or not np.isfinite(gm) else float(gm)
-    pm = math.inf if pm is None or not np.isfinite(pm) else float(pm)
+    gm, pm, _, wpc, wgc, _ = control.stability_margins(L, returnall=True)
+    gm, pm = np.atleast_1d(gm).astype(float), np.atleast_1d(pm).astype(float)
+    wpc, wgc = np.atleast_1d(wpc).astype(float), np.atleast_1d(wgc).astype(float)
+    keep_g = np.isfinite(gm) & (wpc > MARGIN_FREQUENCY_FLOOR)
+    keep_p = np.isfinite(pm) & (wgc > MARGIN_FREQUENCY_FLOOR)
+    # the margin is the smallest one (closest to instability): gain in dB terms
+    if np.any(keep_g):
+        k = np.argmin(np.abs(np.log(gm[keep_g])))
+        gain_margin, phase_crossover = float(gm[keep_g][k]), float(wpc[keep_g][k])
+    else:
+        gain_margin, phase_crossover = math.inf, math.nan
+    if np.any(keep_p):
+        k = np.argmin(pm[keep_p])
+        phase_margin, gain_crossover = float(pm[keep_p][k]), float(wgc[keep_p][k])
+    else:
+        phase_margin, gain_crossover = math.inf, math.nan
     closed = control.feedback(L, 1)
-    return LoopMargins(loop=L, gain_margin=gm, phase_margin=pm,
-                       gain_crossover=float(wgc) if np.isfinite(wgc) else math.nan,
-                       phase_crossover=float(wpc) if np.isfinite(wpc) else math.nan,
+    return LoopMargins(loop=L, gain_margin=gain_margin, phase_margin=phase_margin,
+                       gain_crossover=gain_crossover, phase_crossover=phase_crossover,
                        closed_loop_poles=np.asarray(closed.poles()), time=time)
 
 
@@ -785,8 +869,8 @@ def loop_margins(plant: LinearComponent, user: LinearComponent, *,
     """
     import control
 
-    P = plant.to_control()[plant.outputs.index(signal), plant.inputs.index(force)]
-    U = user.to_control()[user.outputs.index(force), user.inputs.index(signal)]
+    P = reduce_component(plant, (force,), (signal,)).to_control()
+    U = reduce_component(user, (signal,), (force,)).to_control()
     L = control.minreal(-U * P, verbose=False)
     return _margins(L, time)
 
