@@ -29,17 +29,20 @@ class PaperCase:
     name : str
     f_m : float
         Mean user force [N].
-    hill : bool
-        Whether the ground is the logistic hill z = 0.2 / (1 + exp(-2 (y - 3))).
+    hill_height : float
+        Height h [m] of the logistic hill z = h / (1 + exp(-2 (y - 3))); 0 for flat ground
+        (the paper's hill has h = 0.2 m).
     """
 
     name: str
     f_m: float
-    hill: bool = False
+    hill_height: float = 0.0
 
     def slope(self) -> Slope:
         """The ground of the case."""
-        return LogisticSlope(0.2, 2.0, 3.0) if self.hill else FlatSlope()
+        if self.hill_height:
+            return LogisticSlope(self.hill_height, 2.0, 3.0)
+        return FlatSlope()
 
 
 #: The four cases: flat with 6, 10, 16 N, and 16 N on the hill.
@@ -47,7 +50,7 @@ PAPER_CASES = (
     PaperCase("flat-6", 6.0),
     PaperCase("flat-10", 10.0),
     PaperCase("flat-16", 16.0),
-    PaperCase("hill-16", 16.0, hill=True),
+    PaperCase("hill-16", 16.0, hill_height=0.2),
 )
 
 
@@ -73,6 +76,8 @@ class ClosedLoopResult:
         Time spent in each controller mode [s], keyed by mode name.
     replan_times : list of float
         Wall time of every re-planning cascade [s].
+    replan_cpu_times : list of float
+        CPU time of every re-planning cascade [s].
     events : list of ControllerEvent
     """
 
@@ -86,6 +91,7 @@ class ClosedLoopResult:
     done: bool
     mode_time: dict
     replan_times: list
+    replan_cpu_times: list
     events: list = field(default_factory=list)
 
     def final_error(self, goal: Goal) -> tuple:
@@ -154,5 +160,6 @@ def run_closed_loop(case: PaperCase, *, settings: ControllerSettings | None = No
         time=np.array(times), state=np.array(states), K_r=np.array(Kr), K_l=np.array(Kl),
         tau_r=np.array(taur), tau_l=np.array(taul), mode=np.array(modes), done=done,
         mode_time={m.name.lower(): ctrl.mode_time[m] for m in ControllerMode},
-        replan_times=list(ctrl.replan_times), events=list(ctrl.events),
+        replan_times=list(ctrl.replan_times), replan_cpu_times=list(ctrl.replan_cpu_times),
+        events=list(ctrl.events),
     )
