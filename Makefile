@@ -19,13 +19,14 @@ $(STAMP): pyproject.toml
 	$(BIN)/python -m pip install --quiet -e ".[test]"
 	touch $(STAMP)
 
+# Every slave module of fmu_build/slaves/ becomes build/fmus/<name>.fmu (reproducible).
 fmus: $(STAMP)
 	$(BIN)/walkassist build --out build/fmus
 
 demo: fmus
 	$(BIN)/walkassist run --scenario paper-flat-16 --out runs/demo.mcap
 
-test: venv
+test: fmus
 	$(BIN)/python -m pytest
 
 bench: fmus

@@ -7,6 +7,8 @@ both need. All functions accept floats or numpy arrays of any shape.
 
 from __future__ import annotations
 
+import bisect
+import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -52,6 +54,8 @@ class FlatSlope(Slope):
     """Flat ground, z = 0."""
 
     def derivatives(self, y):
+        if type(y) is float:  # the plant's scalar fast path
+            return 0.0, 0.0, 0.0, 0.0
         zero = np.zeros_like(np.asarray(y, dtype=float))
         if zero.ndim == 0:
             return 0.0, 0.0, 0.0, 0.0
@@ -81,6 +85,12 @@ class LogisticSlope(Slope):
 
     def derivatives(self, y):
         c = 0.5 * self.k
+        if type(y) is float:  # the plant's scalar fast path: math, not numpy
+            t = math.tanh(c * (y - self.y0))
+            s = 1.0 - t * t
+            half_h = 0.5 * self.h
+            return (half_h * (1.0 + t), half_h * c * s, half_h * c * c * (-2.0 * t * s),
+                    half_h * c ** 3 * (-2.0 * s * (1.0 - 3.0 * t * t)))
         t = np.tanh(c * (np.asarray(y, dtype=float) - self.y0))
         s = 1.0 - t * t  # sech^2
         half_h = 0.5 * self.h
@@ -104,6 +114,11 @@ class CubicSlope(Slope):
     d3: float
 
     def derivatives(self, y):
+        if type(y) is float:  # scalar fast path
+            u = y - self.y_ref
+            return (self.d0 + u * (self.d1 + u * (self.d2 + u * self.d3)),
+                    self.d1 + u * (2.0 * self.d2 + 3.0 * self.d3 * u),
+                    2.0 * self.d2 + 6.0 * self.d3 * u, 6.0 * self.d3)
         u = np.asarray(y, dtype=float) - self.y_ref
         z = self.d0 + u * (self.d1 + u * (self.d2 + u * self.d3))
         dz = self.d1 + u * (2.0 * self.d2 + 3.0 * self.d3 * u)
@@ -142,8 +157,27 @@ class PiecewiseCubicSlope(Slope):
         self.z_points = z_points
         self._spline = CubicSpline(y_points, z_points, bc_type="natural", extrapolate=True)
         self._d = [self._spline.derivative(n) for n in (1, 2, 3)]
+        # Plain-float copies of the knots and coefficients for the scalar fast path.
+        self._knots = [float(v) for v in y_points]
+        self._coef = [tuple(float(c) for c in self._spline.c[:, i])
+                      for i in range(y_points.size - 1)]
+
+    def _scalar(self, y: float) -> tuple:
+        knots = self._knots
+        lo, hi = knots[0], knots[-1]
+        yc = lo if y < lo else (hi if y > hi else y)
+        i = min(max(bisect.bisect_right(knots, yc) - 1, 0), len(self._coef) - 1)
+        c3, c2, c1, c0 = self._coef[i]
+        u = yc - knots[i]
+        z = c0 + u * (c1 + u * (c2 + u * c3))
+        dz = c1 + u * (2.0 * c2 + 3.0 * c3 * u)
+        if y != yc:
+            return z + dz * (y - yc), dz, 0.0, 0.0
+        return z, dz, 2.0 * c2 + 6.0 * c3 * u, 6.0 * c3
 
     def derivatives(self, y):
+        if type(y) is float:
+            return self._scalar(y)
         y_arr = np.asarray(y, dtype=float)
         lo, hi = self.y_points[0], self.y_points[-1]
         yc = np.clip(y_arr, lo, hi)

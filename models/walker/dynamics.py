@@ -25,6 +25,7 @@ __all__ = [
     "WheelOutputs",
     "derivatives",
     "wheel_outputs",
+    "brake_torque",
     "integrate",
     "STATE_NAMES",
 ]
@@ -148,6 +149,11 @@ def _clip(value: float, limit: float) -> float:
     return limit if value > limit else (-limit if value < -limit else value)
 
 
+def brake_torque(K: float, wheel_speed: float, tau_max: float) -> float:
+    """Braking law of one wheel, eq. 13, saturated: clip(-K w, -tau_max, tau_max) [N m]."""
+    return _clip(-K * wheel_speed, tau_max)
+
+
 def wheel_outputs(state: tuple, K_r: float, K_l: float,
                   params: WalkerParameters, slope: Slope) -> WheelOutputs:
     """Slope, wheel speeds, saturated braking torques and powers at one state.
@@ -238,13 +244,24 @@ def integrate(state: tuple, dt: float, F: float, K_r: float, K_l: float,
         return tuple(state)
     n = max(1, math.ceil(dt / max_substep - 1e-9))
     h = dt / n
-    s = tuple(state)
+    h2 = 0.5 * h
+    h6 = h / 6.0
     f = derivatives
+    x, y, th, v, om, ed, ei = state
     for _ in range(n):
-        k1 = f(s, F, K_r, K_l, params, slope)
-        k2 = f(tuple(a + 0.5 * h * b for a, b in zip(s, k1)), F, K_r, K_l, params, slope)
-        k3 = f(tuple(a + 0.5 * h * b for a, b in zip(s, k2)), F, K_r, K_l, params, slope)
-        k4 = f(tuple(a + h * b for a, b in zip(s, k3)), F, K_r, K_l, params, slope)
-        s = tuple(a + h / 6.0 * (b1 + 2.0 * b2 + 2.0 * b3 + b4)
-                  for a, b1, b2, b3, b4 in zip(s, k1, k2, k3, k4))
-    return s
+        # Unrolled over the seven states: this loop runs thousands of times per run.
+        a = f((x, y, th, v, om), F, K_r, K_l, params, slope)
+        b = f((x + h2 * a[0], y + h2 * a[1], th + h2 * a[2], v + h2 * a[3], om + h2 * a[4]),
+              F, K_r, K_l, params, slope)
+        c = f((x + h2 * b[0], y + h2 * b[1], th + h2 * b[2], v + h2 * b[3], om + h2 * b[4]),
+              F, K_r, K_l, params, slope)
+        d = f((x + h * c[0], y + h * c[1], th + h * c[2], v + h * c[3], om + h * c[4]),
+              F, K_r, K_l, params, slope)
+        x += h6 * (a[0] + 2.0 * (b[0] + c[0]) + d[0])
+        y += h6 * (a[1] + 2.0 * (b[1] + c[1]) + d[1])
+        th += h6 * (a[2] + 2.0 * (b[2] + c[2]) + d[2])
+        v += h6 * (a[3] + 2.0 * (b[3] + c[3]) + d[3])
+        om += h6 * (a[4] + 2.0 * (b[4] + c[4]) + d[4])
+        ed += h6 * (a[5] + 2.0 * (b[5] + c[5]) + d[5])
+        ei += h6 * (a[6] + 2.0 * (b[6] + c[6]) + d[6])
+    return (x, y, th, v, om, ed, ei)
