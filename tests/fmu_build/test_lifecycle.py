@@ -6,6 +6,8 @@ test instead of killing the test session.
 
 from __future__ import annotations
 
+from fmu_support import fmu_paths, fmu_run  # noqa: F401  (fixtures)
+
 import json
 import subprocess
 import sys

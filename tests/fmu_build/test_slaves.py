@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from fmu_support import fmu_paths, fmu_run  # noqa: F401  (fixtures)
+
 import math
 
 import pytest

@@ -1,4 +1,5 @@
-"""Fixtures: the built FMUs (``build/fmus`` if current, else a fresh build) and a small
+"""Test support for the FMU tests (not a conftest, so that other folders' `from conftest
+import ...` stay unambiguous): the built FMUs (``build/fmus`` if current, else a fresh build) and a small
 fmpy driver addressing variables by name."""
 
 from __future__ import annotations
