@@ -1,0 +1,138 @@
+"""The analysis on real runs: the real FMUs through the real master, logged by the real
+MCAP observer.
+
+The user-walker system (walker.fmu + human_speed.fmu, no controller) is a true
+co-simulation loop: the user reads the walker's speed, the walker gets the user's push.
+Its linearisation from the log must give the loop the models' equations give, and the
+largest stable step predicted from the log must separate the real master's runs that
+settle from those that do not.
+"""
+
+from __future__ import annotations
+
+import math
+import shutil
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+from numpy.testing import assert_allclose
+
+from walkassist.analysis import stability as st
+from walkassist.analysis.metrics import compute_metrics
+from walkassist.analysis.recording import load_run
+
+_SSD = """<?xml version="1.0" encoding="UTF-8"?>
+<ssd:SystemStructureDescription xmlns:ssd="http://ssp-standard.org/SSP1/SystemStructureDescription"
+    xmlns:ssc="http://ssp-standard.org/SSP1/SystemStructureCommon"
+    version="1.0" name="user-walker" generationTool="walkassist-tests">
+  <ssd:System name="user-walker">
+    <ssd:Elements>
+      <ssd:Component name="walker" type="application/x-fmu-sharedlibrary" source="resources/walker.fmu">
+        <ssd:Connectors>
+          <ssd:Connector name="F" kind="input"><ssc:Real unit="N"/></ssd:Connector>
+          <ssd:Connector name="v" kind="output"><ssc:Real unit="m/s"/></ssd:Connector>
+        </ssd:Connectors>
+      </ssd:Component>
+      <ssd:Component name="human" type="application/x-fmu-sharedlibrary" source="resources/human_speed.fmu">
+        <ssd:Connectors>
+          <ssd:Connector name="v" kind="input"><ssc:Real unit="m/s"/></ssd:Connector>
+          <ssd:Connector name="F" kind="output"><ssc:Real unit="N"/></ssd:Connector>
+        </ssd:Connectors>
+      </ssd:Component>
+    </ssd:Elements>
+    <ssd:Connections>
+      <ssd:Connection startElement="human" startConnector="F" endElement="walker" endConnector="F"/>
+      <ssd:Connection startElement="walker" startConnector="v" endElement="human" endConnector="v"/>
+    </ssd:Connections>
+  </ssd:System>
+  <ssd:DefaultExperiment startTime="0" stopTime="5">
+    <ssd:Annotations>
+      <ssc:Annotation type="org.walkassist.cosim">
+        <wa:CoSimulation xmlns:wa="urn:walkassist:cosim:1" stepSize="0.01" algorithm="gauss-seidel"/>
+      </ssc:Annotation>
+    </ssd:Annotations>
+  </ssd:DefaultExperiment>
+</ssd:SystemStructureDescription>
+"""
+
+#: Both wheels brake with K = 0.02 N m s/rad: the walker's speed is first order,
+#: v' = (F - 2 K v / r^2) / m, and the user pushes it from 0.95 towards 1 m/s.
+_GAIN = 0.02
+_PARAMS = {"walker.v_start": 0.95, "walker.K_r": _GAIN, "walker.K_l": _GAIN}
+
+
+@pytest.fixture(scope="module")
+def fmu_dir(tmp_path_factory) -> Path:
+    out = tmp_path_factory.mktemp("fmus")
+    done = subprocess.run([sys.executable, "-m", "walkassist.cli", "build", "--out", str(out)],
+                          capture_output=True, text=True)
+    assert done.returncode == 0, done.stderr
+    return out
+
+
+@pytest.fixture(scope="module")
+def user_walker(fmu_dir, tmp_path_factory) -> Path:
+    folder = tmp_path_factory.mktemp("user-walker")
+    (folder / "resources").mkdir()
+    for name in ("walker.fmu", "human_speed.fmu"):
+        shutil.copy(fmu_dir / name, folder / "resources" / name)
+    (folder / "SystemStructure.ssd").write_text(_SSD)
+    return folder
+
+
+def _run(system: Path, out: Path, **kwargs) -> Path:
+    from walkassist.cosim import run_system
+    from walkassist.cosim.mcap_log import McapObserver
+
+    run_system(system, parameters=dict(_PARAMS), observers=(McapObserver(out),), **kwargs)
+    return out
+
+
+def test_user_walker_loop_margins_match_the_models(user_walker, tmp_path):
+    from walkassist.models.human import speed
+
+    import control
+
+    run = load_run(_run(user_walker, tmp_path / "run.mcap", stop_time=5.0))
+    assert run.time("walker").size == 501 and not run.truncated
+    res = st.run_loop_margins(run)
+    assert res is not None
+    # the loop from the models' own equations: user PI with lag, first-order walker
+    p = speed.SpeedUserParameters()
+    num, den = speed.transfer_function(p)
+    walker = st.walker_parameters(run)
+    plant = control.tf([1.0], [walker.m, 2 * _GAIN / walker.r ** 2])
+    expected = st._margins(control.tf(list(num), list(den)) * plant, math.nan)
+    assert_allclose(res.phase_margin, expected.phase_margin, atol=1e-6)
+    assert_allclose(res.gain_crossover, expected.gain_crossover, rtol=1e-6)
+    assert math.isinf(res.gain_margin) and math.isinf(expected.gain_margin)
+    assert_allclose(np.sort_complex(res.closed_loop_poles),
+                    np.sort_complex(expected.closed_loop_poles), atol=1e-6)
+    assert res.stable
+    m = compute_metrics(run)
+    assert m["energy_injected"] == 0.0 and m["energy_dissipated"] > 0.0
+
+
+@pytest.mark.parametrize("algorithm", ["jacobi", "gauss-seidel"])
+def test_predicted_largest_stable_step_separates_real_runs(user_walker, tmp_path, algorithm):
+    base = load_run(_run(user_walker, tmp_path / "base.mcap", stop_time=1.0,
+                         algorithm=algorithm))
+    comps, _ = st.run_components(base, base.time("walker").size - 1)
+    h_max = st.largest_stable_step(st.connected_part(comps), st.Algorithm(algorithm))
+    assert 0.05 < h_max < 2.0
+    settled = {}
+    for factor in (0.85, 1.15):
+        step = round(factor * h_max, 4)
+        run = load_run(_run(user_walker, tmp_path / f"{factor}.mcap", stop_time=60.0,
+                            step_size=step, algorithm=algorithm))
+        # the recording does not name the algorithm of an API run (only the command
+        # line of `walkassist run`), so it is given here
+        check = st.coupling_stability(run, n_points=2, algorithm=st.Algorithm(algorithm))
+        assert check.ok is (factor < 1.0), check.verdict
+        error = np.abs(run["walker.v"] - 1.0)
+        n = error.size
+        settled[factor] = error[-n // 3:].max() < 0.1 * error[: n // 3].max()
+    assert settled == {0.85: True, 1.15: False}
