@@ -1,0 +1,120 @@
+"""controller.fmu through fmpy: the same gains as the plain model, bad input, the master."""
+
+from __future__ import annotations
+
+from fmu_support import fmu_paths, fmu_run  # noqa: F401  (fixtures)
+
+import math
+
+import pytest
+from fmpy import read_model_description
+from fmpy.fmi1 import FMICallException
+
+from walkassist.models.controller.mpc import (N_PREVIEW, ControllerMode, ControllerSettings,
+                                              Goal, Measurement, MPCController)
+from walkassist.models.slope import FlatSlope
+from walkassist.models.walker.dynamics import WalkerParameters, integrate
+
+INPUTS = ("x", "y", "theta", "v", "omega", "alpha", "z", "F")
+
+
+def _measure(state, F):
+    return Measurement(state[0], state[1], state[2], state[3], state[4], 0.0, 0.0, F)
+
+
+def test_model_description_has_no_direct_feedthrough(fmu_paths):
+    md = read_model_description(str(fmu_paths["controller"]))
+    names = {v.name: v for v in md.modelVariables}
+    for name in ("K_r", "K_l", "mode", "done", "plan_tf", "plan_cost", "solve_time",
+                 "solve_iterations", "feasibility_margin", "replan_count", "fallback_count"):
+        assert names[name].causality == "output"
+    for i in range(N_PREVIEW):
+        for kind in ("x", "y", "theta"):
+            assert names[f"plan_{kind}_{i}"].causality == "output"
+    assert names["mode"].type == "Integer" and names["done"].type == "Boolean"
+    outputs = {u.variable.name: u for u in md.outputs}
+    assert all(not u.dependencies for u in outputs.values())
+    assert names["K_r"].unit == "N.m.s/rad"
+    assert names["tau_max"].start == "5.0" or float(names["tau_max"].start) == 5.0
+
+
+def test_fmu_gives_the_model_gains(fmu_paths, fmu_run):
+    """Closed loop with the walker model: FMU and MPCController agree step by step."""
+    h, F = 0.01, 10.0
+    run = fmu_run(fmu_paths["controller"]).init()
+    model = MPCController(ControllerSettings(goal=Goal()))
+    params, slope = WalkerParameters(), FlatSlope()
+    state = (0.0, 0.0, math.pi / 2, 1.0, 0.0, 0.0, 0.0)
+    K_r = K_l = 0.0
+    for k in range(150):
+        t = k * h
+        meas = _measure(state, F)
+        run.set(**{n: getattr(meas, n) for n in INPUTS})
+        run.step(h)
+        ref = model.step(t, meas, output_time=t + h)
+        got = run.get("K_r", "K_l", "mode", "replan_count", "plan_tf")
+        assert got[0] == pytest.approx(ref.K_r, abs=1e-12)
+        assert got[1] == pytest.approx(ref.K_l, abs=1e-12)
+        assert got[2] == int(ref.mode) and got[3] == ref.replan_count
+        assert got[4] == pytest.approx(ref.plan_tf, abs=1e-12)
+        state = integrate(state, h, F, K_r, K_l, params, slope)
+        K_r, K_l = got[0], got[1]
+    assert run.get("replan_count") == 15
+    assert run.get("mode") == int(ControllerMode.PASSIVE)
+    assert run.get("feasibility_margin") >= 0.0
+    assert run.get("plan_y_9") == pytest.approx(6.0, abs=1e-9)
+
+
+@pytest.mark.parametrize("name, value", [("period", 0.0), ("period", -0.1), ("goal_v", 0.0)])
+def test_bad_parameter_is_refused_naming_it(fmu_paths, fmu_run, name, value):
+    run = fmu_run(fmu_paths["controller"])
+    with pytest.raises(FMICallException):
+        run.init(**{name: value})
+    assert any(name in msg for status, msg in run.log if status >= 3), run.log
+
+
+def test_bad_grid_fails_initialisation_naming_it(fmu_paths, fmu_run):
+    run = fmu_run(fmu_paths["controller"])
+    with pytest.raises(FMICallException):
+        run.init(n_grid=2, objective=7)
+    text = "\n".join(msg for status, msg in run.log if status >= 3)
+    assert "n_grid" in text and "objective" in text, run.log
+
+
+def test_nan_measurement_gives_fallback_not_error(fmu_paths, fmu_run):
+    run = fmu_run(fmu_paths["controller"]).init()
+    run.set(x=0.0, y=0.0, theta=math.pi / 2, v=1.0, omega=0.0, F=10.0)
+    run.step(0.01)
+    assert run.get("mode") == int(ControllerMode.PASSIVE)
+    run.set(v=math.nan)
+    run.step(0.01)
+    K_r, K_l, mode, count = run.get("K_r", "K_l", "mode", "fallback_count")
+    assert mode == int(ControllerMode.FALLBACK) and count == 1
+    assert math.isfinite(K_r) and math.isfinite(K_l) and K_r >= 0.0 and K_l >= 0.0
+    assert any("fallback: non-finite measurement v" in msg for _, msg in run.log), run.log
+
+
+def test_unreachable_goal_gives_fallback_with_reason(fmu_paths, fmu_run):
+    run = fmu_run(fmu_paths["controller"]).init(goal_x=0.0, goal_y=-3.0)
+    run.set(x=0.0, y=0.0, theta=math.pi / 2, v=1.0, omega=0.0, F=10.0)
+    run.step(0.01)
+    assert run.get("mode") == int(ControllerMode.FALLBACK)
+    assert any("no feasible plan in any mode" in msg for _, msg in run.log), run.log
+    assert math.isfinite(run.get("K_r")) and math.isfinite(run.get("K_l"))
+
+
+def test_paper_case_through_the_master(fmu_paths):
+    """End to end: walker, human and controller FMUs in the real master, stop on done."""
+    from pathlib import Path
+
+    from walkassist.cosim import run_scenario
+
+    res = run_scenario("paper-flat-10", fmu_dir=Path(fmu_paths["controller"]).parent)
+    print(f"paper-flat-10 through the master: {res.end_time:.2f} s, "
+          f"error {res.goal_error_position * 100:.2f} cm "
+          f"{math.degrees(res.goal_error_heading):.2f} deg, modes {dict(res.mode_time)}")
+    assert res.stop_reason == "stop_signal"
+    assert res.goal_error_position < 0.05
+    assert abs(res.goal_error_heading) < math.radians(2.0)
+    assert res.mode_time["fallback"] == 0.0
+    assert 8.0 < res.end_time < 12.0
