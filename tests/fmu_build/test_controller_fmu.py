@@ -103,14 +103,15 @@ def test_unreachable_goal_gives_fallback_with_reason(fmu_paths, fmu_run):
     assert math.isfinite(run.get("K_r")) and math.isfinite(run.get("K_l"))
 
 
-def test_paper_case_through_the_master(fmu_paths):
+@pytest.mark.parametrize("scenario", ["paper-flat-10", "paper-slope-16"])
+def test_paper_case_through_the_master(fmu_paths, scenario):
     """End to end: walker, human and controller FMUs in the real master, stop on done."""
     from pathlib import Path
 
     from walkassist.cosim import run_scenario
 
-    res = run_scenario("paper-flat-10", fmu_dir=Path(fmu_paths["controller"]).parent)
-    print(f"paper-flat-10 through the master: {res.end_time:.2f} s, "
+    res = run_scenario(scenario, fmu_dir=Path(fmu_paths["controller"]).parent)
+    print(f"{scenario} through the master: {res.end_time:.2f} s, "
           f"error {res.goal_error_position * 100:.2f} cm "
           f"{math.degrees(res.goal_error_heading):.2f} deg, modes {dict(res.mode_time)}")
     assert res.stop_reason == "stop_signal"
