@@ -112,7 +112,9 @@ class ExecutionView(Protocol):
     scenario : str or None
         Name of the scenario, when run as one.
     parameters : Mapping[str, object]
-        Every parameter value applied before initialisation, by ``"component.variable"``.
+        Every parameter's value, by ``"component.variable"``: those applied before
+        initialisation (system, scenario, command line) and the FMUs' own defaults,
+        as read back after initialisation.
     step_size_ns : int
         Communication step [ns].
     start_time_ns : int
