@@ -8,6 +8,7 @@ FMU folder: ``fmu_dir``, else ``$WALKASSIST_FMU_DIR``, else ``./build/fmus``.
 from __future__ import annotations
 
 import os
+import zipfile
 from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Any
@@ -16,7 +17,7 @@ from ..errors import ConfigurationError
 from .system import System, VariableId, read_parameter_set, read_system
 
 __all__ = ["ValueEvent", "Scenario", "SCENARIOS", "SYSTEMS_DIR", "default_fmu_dir",
-           "load_scenario", "get_scenario"]
+           "load_scenario", "get_scenario", "write_system_archives"]
 
 #: Folder of the shipped SSP sources.
 SYSTEMS_DIR = Path(__file__).resolve().parent / "systems"
@@ -92,3 +93,33 @@ def load_scenario(name: str, *, fmu_dir: str | os.PathLike | None = None) -> Sys
                   for c in system.components)
     return replace(system, name=sc.name, components=comps,
                    parameters=system.parameters + values)
+
+
+def write_system_archives(fmu_dir: str | os.PathLike) -> list[Path]:
+    """Pack each shipped system whose FMUs are all in ``fmu_dir`` as
+    ``fmu_dir/<system>.ssp``: its SSD, every ``.ssv`` and the FMUs (``walkassist build``
+    calls this). Systems with an FMU missing are skipped.
+
+    Returns
+    -------
+    list of Path
+        The archives written.
+    """
+    fmu_dir = Path(fmu_dir)
+    written = []
+    for folder in sorted(p for p in SYSTEMS_DIR.iterdir() if (p / "SystemStructure.ssd").is_file()):
+        system = read_system(folder)
+        fmus = [fmu_dir / Path(c.source).name for c in system.components]
+        if not all(f.is_file() for f in fmus):
+            continue
+        out = fmu_dir / f"{folder.name}.ssp"
+        part = out.with_suffix(".ssp.part")
+        with zipfile.ZipFile(part, "w", zipfile.ZIP_DEFLATED) as zf:
+            zf.write(folder / "SystemStructure.ssd", "SystemStructure.ssd")
+            for ssv in sorted((folder / "resources").glob("*.ssv")):
+                zf.write(ssv, f"resources/{ssv.name}")
+            for f in sorted(set(fmus)):
+                zf.write(f, f"resources/{f.name}")
+        os.replace(part, out)
+        written.append(out)
+    return written

@@ -21,4 +21,7 @@ def main(args: argparse.Namespace) -> int:
 
     for fmu in build_all(args.out, args.names or None):
         print(f"{fmu.path}  {fmu.guid}  ({fmu.package})")
+    from ..cosim.scenario import write_system_archives  # the paper's system as .ssp
+    for archive in write_system_archives(args.out):
+        print(f"{archive}  (SSP system)")
     return 0

@@ -141,3 +141,22 @@ def test_variable_id_parse():
     assert str(VariableId("a", "b.c")) == "a.b.c"
     with pytest.raises(ConfigurationError):
         VariableId.parse("nodot")
+
+
+def test_build_packs_the_paper_system_next_to_the_fmus(tmp_path, linear_fmus):
+    import shutil
+
+    from walkassist.cosim.scenario import write_system_archives
+
+    assert write_system_archives(tmp_path) == []  # FMUs missing: nothing written
+    for name in ("walker", "human_paper", "controller"):
+        shutil.copyfile(linear_fmus[0], tmp_path / f"{name}.fmu")
+    (archive,) = write_system_archives(tmp_path)
+    assert archive == tmp_path / "paper.ssp"
+    with zipfile.ZipFile(archive) as zf:
+        names = set(zf.namelist())
+    assert {"SystemStructure.ssd", "resources/walker.fmu", "resources/controller.fmu",
+            "resources/paper.ssv", "resources/paper-slope-16.ssv"} <= names
+    system = read_system(archive)
+    assert all(os.path.isfile(c.source) and "walkassist-ssp-" in c.source
+               for c in system.components)
