@@ -15,6 +15,7 @@ in ``org.walkassist.cosim`` annotations that other SSP tools ignore (see
 
 from __future__ import annotations
 
+import atexit
 import os
 import shutil
 import tempfile
@@ -388,6 +389,8 @@ def _open_ssp(path: Path, problems: list[str]) -> Path | None:
         problems.append(f"{path.name}: not an SSP archive (not a ZIP file)")
         return None
     tmp = Path(tempfile.mkdtemp(prefix="walkassist-ssp-"))
+    # the FMUs are loaded from this copy during the run: removed when the process ends
+    atexit.register(shutil.rmtree, tmp, True)
     try:
         with zipfile.ZipFile(path) as zf:
             for name in zf.namelist():
