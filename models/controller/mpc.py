@@ -21,8 +21,9 @@ Policies:
 - *stop*: the mode becomes done when the walker crosses the goal line (the line through
   the goal, normal to the goal heading) near the goal, or when the followed plan ends;
 - *warm start*: every solve starts from the previous plan shifted in time; a mode that
-  failed at the previous re-plan is tried again first (the cascade's order is kept) but
-  with a budget of ``retry_iterations`` SLSQP iterations and no grid refinement;
+  failed while a later one succeeded is skipped for ``retry_period`` and then tried
+  again first (the cascade's order is kept) with a budget of ``retry_iterations`` SLSQP
+  iterations and no grid refinement;
 - *fallback*: when the measurement is not finite or every mode fails, the mode is
   fallback, the reason is logged as an event, and the gains are the passive part
   (K >= 0) of the previous plan at the current time, or zero without one. Gains are
@@ -119,6 +120,9 @@ class ControllerSettings:
         SLSQP iteration budget of a mode that failed at the previous re-plan (tried
         again first, as the cascade demands, but cheaply: also at most three times as
         many evaluations); default 4.
+    retry_period : float
+        A mode that failed while a later one succeeded is tried again (cheaply) only
+        this long [s] after its failure; until then the cascade skips it; default 0.5.
     free_heading_min_time : float
         The mode with a free final heading is tried only while the plan in use has more
         than this left [s]; closer to the goal the cascade is passive -> active, so the
@@ -133,6 +137,7 @@ class ControllerSettings:
     endgame_time: float = 0.6
     capture_radius: float = 1.0
     retry_iterations: int = 4
+    retry_period: float = 0.5
     free_heading_min_time: float = 2.0
 
     def validate(self) -> "ControllerSettings":
@@ -158,6 +163,8 @@ class ControllerSettings:
             problems.append(f"capture_radius = {self.capture_radius!r} must be finite and > 0")
         if not (isinstance(self.retry_iterations, int) and self.retry_iterations >= 1):
             problems.append(f"retry_iterations = {self.retry_iterations!r} must be an integer >= 1")
+        if not (math.isfinite(self.retry_period) and self.retry_period >= 0.0):
+            problems.append(f"retry_period = {self.retry_period!r} must be finite and >= 0")
         if not (math.isfinite(self.free_heading_min_time) and self.free_heading_min_time >= 0.0):
             problems.append(f"free_heading_min_time = {self.free_heading_min_time!r} must be "
                             "finite and >= 0")
@@ -225,7 +232,7 @@ class ControlOutput:
     solve_time : float
         Wall time of the last re-planning cascade [s].
     solve_iterations : int
-        SLSQP iterations of the last cascade (all modes tried).
+        SLSQP iterations of the solve that gave the last plan (0 when it failed).
     feasibility_margin : float
         Verification margin of the plan in use [-] (>= 0).
     replan_count, fallback_count : int
@@ -311,7 +318,7 @@ class MPCController:
         self._solve_time = 0.0
         self._solve_iterations = 0
         self._last_meas: Measurement | None = None
-        self._failed_modes: set = set()
+        self._failed_modes: dict = {}  # mode -> time of its last failed attempt [s]
         self._retry_settings = replace(
             settings.planner, max_iter=min(settings.retry_iterations, settings.planner.max_iter),
             max_evaluations=3 * settings.retry_iterations)
@@ -413,13 +420,19 @@ class MPCController:
         reasons = []
         iterations = 0
         new_plan = None
-        failed = set()
+        failed = {}
         modes = list(PlanMode)
         if self._plan is not None and self._plan.tf - (t0 - self._plan_t0) < s.free_heading_min_time:
             # close to the goal the heading must be reached: passive, else active
             modes.remove(PlanMode.PASSIVE_FREE_HEADING)
         for mode in modes:
-            cheap = mode in self._failed_modes
+            last_failure = self._failed_modes.get(mode)
+            if last_failure is not None and t - last_failure < s.retry_period - 1e-9:
+                failed[mode] = last_failure
+                reasons.append(f"{mode.name.lower()}: not retried before "
+                               f"t = {last_failure + s.retry_period:.3g} s")
+                continue
+            cheap = last_failure is not None
             settings = self._retry_settings if cheap else s.planner
             try:
                 new_plan = plan_trajectory(start, goal, F=meas.F, slope=slope, params=s.params,
@@ -428,10 +441,10 @@ class MPCController:
                 iterations += new_plan.iterations
                 break
             except PlanningError as err:
-                failed.add(mode)
+                failed[mode] = t
                 reasons.append(str(err))
-        # cheap retries only for modes that failed while a later one succeeded
-        self._failed_modes = failed if new_plan is not None else set()
+        # retries (later, cheap) only for modes that failed while a later one succeeded
+        self._failed_modes = failed if new_plan is not None else {}
         self._solve_time = _time.perf_counter() - t_wall
         self.replan_times.append(self._solve_time)
         self.replan_cpu_times.append(_time.process_time() - t_cpu)
