@@ -15,7 +15,7 @@ from typing import Any, Sequence
 
 import numpy as np
 
-from ..errors import RecordingError
+from ..errors import RecordingError, WalkassistError
 from . import figures, stability
 from .metrics import MODE_NAMES, compute_metrics
 from .recording import Run, load_run
@@ -98,9 +98,17 @@ def stability_summary(run: Run) -> tuple[dict[str, Any], dict[str, Any]]:
     details : dict
         ``plant`` (PlantStability), ``loop`` (LoopMargins or None), ``coupling``.
     """
+    from .fmu_check import fmu_cross_check
+
     plant = stability.plant_stability(run)
     loop = stability.run_loop_margins(run)
     coupling = stability.coupling_stability(run)
+    fmu_checks = {}
+    for component in ("walker", "human"):
+        try:
+            fmu_checks[component] = fmu_cross_check(run, component)
+        except WalkassistError as err:  # an FMU that fails to replay: say so, go on
+            fmu_checks[component] = str(err)
     flat = {
         "stability_plant_ok": plant.ok,
         "stability_plant_flagged_segments": sum(not s.ok for s in plant.segments),
@@ -111,8 +119,11 @@ def stability_summary(run: Run) -> tuple[dict[str, Any], dict[str, Any]]:
         "stability_coupling_ok": coupling.ok,
         "stability_coupling_rho": float(np.max(coupling.rho)),
         "stability_max_stable_step": float(np.min(coupling.max_stable_step)),
+        "stability_fmu_check_max_rel_difference": max(
+            (c.max_rel_difference for c in fmu_checks.values() if hasattr(c, "ok")),
+            default=math.nan),
     }
-    return flat, {"plant": plant, "loop": loop, "coupling": coupling}
+    return flat, {"plant": plant, "loop": loop, "coupling": coupling, "fmu": fmu_checks}
 
 
 def _metrics_table(metrics: dict, keys: Sequence[str] | None = None,
@@ -172,7 +183,23 @@ def _stability_section(details: dict) -> list[str]:
         lines.append(f"| {coupling.times[k]:.2f} | {coupling.rho[k]:.6f} | "
                      f"{coupling.rho_other[k]:.6f} | {coupling.rho_exact[k]:.6f} | "
                      f"{format_value(float(coupling.max_stable_step[k]))} |")
-    lines += ["", f"Verdict: {coupling.verdict}.", ""]
+    lines += ["", f"Verdict: {coupling.verdict}.", "",
+              "Cross-check against the FMUs (replayed with the logged inputs to the middle "
+              "of the run, state saved, each input perturbed over one step with the state "
+              "restored, `walkassist.analysis.fmu_check`):", ""]
+    for component, check in details.get("fmu", {}).items():
+        if check is None:
+            lines.append(f"- {component}: not checked (no plain model, FMU file not found, "
+                         "or the FMU cannot save and restore its state)")
+        elif isinstance(check, str):
+            lines.append(f"- {component}: the FMU could not be replayed: {check}")
+        else:
+            lines.append(f"- {component} (`{os.path.basename(check.fmu_path)}`, t = "
+                         f"{check.time:.2f} s): replay error {check.replay_error:.2g}, "
+                         f"one-step input sensitivity d y/d u of the FMU vs the model "
+                         f"{check.max_rel_difference:.2g} (relative): "
+                         f"{'agree' if check.ok else '**disagree**'}")
+    lines.append("")
     return lines
 
 

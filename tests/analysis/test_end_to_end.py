@@ -136,3 +136,22 @@ def test_predicted_largest_stable_step_separates_real_runs(user_walker, tmp_path
         n = error.size
         settled[factor] = error[-n // 3:].max() < 0.1 * error[: n // 3].max()
     assert settled == {0.85: True, 1.15: False}
+
+
+def test_fmus_reproduce_the_log_and_the_linearisation(user_walker, tmp_path):
+    from walkassist.analysis.fmu_check import fmu_cross_check
+
+    run = load_run(_run(user_walker, tmp_path / "run.mcap", stop_time=3.0))
+    walker = fmu_cross_check(run, "walker")
+    human = fmu_cross_check(run, "human")
+    assert walker.inputs == ("F", "K_r", "K_l") and human.inputs == ("v",)
+    # the FMU replayed with the logged inputs lands on the logged outputs
+    assert walker.replay_error < 1e-9 and human.replay_error < 1e-9
+    # frozen-Jacobian ZOH over 10 ms vs the FMU's RK4 on the nonlinear model
+    assert walker.max_rel_difference < 1e-3
+    assert human.max_rel_difference < 1e-6  # linear between saturations
+    # dv(t+H)/dF = (1 - exp(-c H / m)) / c for the first-order walker
+    p = st.walker_parameters(run)
+    c = 2 * _GAIN / p.r ** 2
+    expected = (1.0 - math.exp(-c * walker.step / p.m)) / c
+    assert_allclose(walker.fmu_sensitivity[walker.outputs.index("v"), 0], expected, rtol=1e-6)
