@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
+from typing import NamedTuple
 
 from ..slope import FlatSlope, Slope
 from ...errors import ParameterError
@@ -114,8 +115,7 @@ class WalkerState:
                 self.e_dissipated, self.e_injected)
 
 
-@dataclass(frozen=True)
-class WheelOutputs:
+class WheelOutputs(NamedTuple):
     """Algebraic outputs at one instant.
 
     Attributes
@@ -229,6 +229,47 @@ def derivatives(state: tuple, F: float, K_r: float, K_l: float,
     return (v * cos_t, y_dot, omega, v_dot, omega_dot, e_diss_dot, e_inj_dot)
 
 
+def _step_rhs(F: float, K_r: float, K_l: float, p: WalkerParameters, slope: Slope):
+    """The right-hand side of :func:`derivatives` with the inputs of one step bound.
+
+    Same equations, constants folded once per step and the flat ground special-cased:
+    this runs 20 times per 0.01 s step (tested equal to :func:`derivatives`).
+    """
+    b, inv_r, tau_max, g = p.b, 1.0 / p.r, p.tau_max, p.g
+    a_F, inv_mr = F / p.m, 1.0 / (p.m * p.r)
+    k_w, k_11, k_13 = p.b / (p.I33 * p.r), (p.I11 - p.I22) / p.I33, p.I13 / p.I33
+    flat = isinstance(slope, FlatSlope)
+    slope_at = slope.derivatives
+    sin, cos, sqrt = math.sin, math.cos, math.sqrt
+
+    def rhs(y, theta, v, omega):
+        sin_t, cos_t = sin(theta), cos(theta)
+        w_r = (v + b * omega) * inv_r
+        w_l = (v - b * omega) * inv_r
+        tr = -K_r * w_r
+        tr = tau_max if tr > tau_max else (-tau_max if tr < -tau_max else tr)
+        tl = -K_l * w_l
+        tl = tau_max if tl > tau_max else (-tau_max if tl < -tau_max else tl)
+        if flat:
+            y_dot = v * sin_t
+            v_dot = (tr + tl) * inv_mr + a_F
+            om_dot = k_w * (tr - tl)
+        else:
+            _, dz, d2z, _ = slope_at(y)
+            sec2 = 1.0 + dz * dz
+            cos_a = 1.0 / sqrt(sec2)
+            y_dot = v * sin_t * cos_a
+            ad = d2z / sec2 * y_dot
+            v_dot = (tr + tl) * inv_mr + a_F - g * sin_t * dz * cos_a
+            om_dot = k_w * (tr - tl) - ad * ad * cos_t * sin_t * k_11 - ad * sin_t * omega * k_13
+        pr, pl = tr * w_r, tl * w_l
+        e_diss = (-pr if pr < 0.0 else 0.0) + (-pl if pl < 0.0 else 0.0)
+        e_inj = (pr if pr > 0.0 else 0.0) + (pl if pl > 0.0 else 0.0)
+        return v * cos_t, y_dot, omega, v_dot, om_dot, e_diss, e_inj
+
+    return rhs
+
+
 def integrate(state: tuple, dt: float, F: float, K_r: float, K_l: float,
               params: WalkerParameters, slope: Slope, *, max_substep: float = 2e-3) -> tuple:
     """Advance the state by ``dt`` [s] with inputs held constant (zero-order hold).
@@ -246,17 +287,14 @@ def integrate(state: tuple, dt: float, F: float, K_r: float, K_l: float,
     h = dt / n
     h2 = 0.5 * h
     h6 = h / 6.0
-    f = derivatives
+    f = _step_rhs(F, K_r, K_l, params, slope)
     x, y, th, v, om, ed, ei = state
     for _ in range(n):
-        # Unrolled over the seven states: this loop runs thousands of times per run.
-        a = f((x, y, th, v, om), F, K_r, K_l, params, slope)
-        b = f((x + h2 * a[0], y + h2 * a[1], th + h2 * a[2], v + h2 * a[3], om + h2 * a[4]),
-              F, K_r, K_l, params, slope)
-        c = f((x + h2 * b[0], y + h2 * b[1], th + h2 * b[2], v + h2 * b[3], om + h2 * b[4]),
-              F, K_r, K_l, params, slope)
-        d = f((x + h * c[0], y + h * c[1], th + h * c[2], v + h * c[3], om + h * c[4]),
-              F, K_r, K_l, params, slope)
+        # Unrolled over the states: this loop runs thousands of times per run.
+        a = f(y, th, v, om)
+        b = f(y + h2 * a[1], th + h2 * a[2], v + h2 * a[3], om + h2 * a[4])
+        c = f(y + h2 * b[1], th + h2 * b[2], v + h2 * b[3], om + h2 * b[4])
+        d = f(y + h * c[1], th + h * c[2], v + h * c[3], om + h * c[4])
         x += h6 * (a[0] + 2.0 * (b[0] + c[0]) + d[0])
         y += h6 * (a[1] + 2.0 * (b[1] + c[1]) + d[1])
         th += h6 * (a[2] + 2.0 * (b[2] + c[2]) + d[2])

@@ -118,3 +118,40 @@ def test_walker_state_save_and_restore(fmu_paths, fmu_run):
     run.step(0.3)
     assert run.get(*WALKER_OUT, "tau_r") == after  # bit-identical
     run.fmu.freeFMUstate(saved)
+
+
+def test_human_speed_fmu_responds_to_the_walker_speed_as_documented(fmu_paths, fmu_run):
+    p = speed.SpeedUserParameters()
+    run = fmu_run(fmu_paths["human_speed"]).init()
+    q0, F0 = run.get("q", "F")
+    assert (q0, F0) == pytest.approx(speed.initial_state(p), abs=1e-12)
+    run.set(v=0.97)  # 3 cm/s too slow: the push grows along the closed form
+    for k in range(1, 51):
+        run.step(0.02)
+        assert run.get("q", "F") == pytest.approx(
+            speed.response_constant_error(0.02 * k, q0, F0, 0.03, p), abs=1e-8)
+    forces = []
+    for k in range(800):  # wild speeds: the push stays in [0, F_max]
+        run.set(v=3.0 if (k // 200) % 2 == 0 else -1.0)
+        run.step(0.01)
+        forces.append(run.get("F"))
+    assert min(forces) >= 0.0 and max(forces) <= p.F_max
+    assert min(forces) < 1e-2 and max(forces) > p.F_max - 1e-2  # saturated both ways
+
+
+@pytest.mark.parametrize("fmu, inputs", [("human_paper", {}), ("human_speed", {"v": 0.8})])
+def test_human_state_save_and_restore(fmu_paths, fmu_run, fmu, inputs):
+    run = fmu_run(fmu_paths[fmu]).init()
+    assert run.md.coSimulation.canGetAndSetFMUstate
+    run.set(**inputs)
+    run.step(0.7)
+    saved, t, at_save = run.fmu.getFMUstate(), run.time, run.get("F")
+    run.step(0.4)
+    after = run.get("F")
+    assert after != at_save
+    run.fmu.setFMUstate(saved)
+    assert run.get("F") == at_save
+    run.time = t
+    run.step(0.4)
+    assert run.get("F") == after
+    run.fmu.freeFMUstate(saved)
