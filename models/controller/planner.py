@@ -438,7 +438,7 @@ class Plan:
         c = pr.constraints(tr, 0.0)
         return float(np.min(c)) if np.all(np.isfinite(c)) else -math.inf
 
-    def warm_start(self, elapsed: float, problem: "_Problem") -> np.ndarray:
+    def _warm_start(self, elapsed: float, problem: "_Problem") -> np.ndarray:
         """Initial guess for ``problem`` from this plan shifted by ``elapsed`` [s].
 
         The remainder of this plan is sampled and its deviation from the new problem's
@@ -524,6 +524,7 @@ def plan_trajectory(start: BoundaryState, goal: BoundaryState, *, F: float, slop
         No feasible plan was found; the message says why.
     """
     t_start = _time.perf_counter()
+    settings.validate()
     vals = (start.x, start.y, start.theta, start.v, start.omega, goal.x, goal.y,
             goal.theta, goal.v, goal.omega, F)
     if not all(math.isfinite(v) for v in vals):
@@ -537,7 +538,7 @@ def plan_trajectory(start: BoundaryState, goal: BoundaryState, *, F: float, slop
     if warm_start is not None:
         prev, elapsed = warm_start
         try:
-            x0 = prev.warm_start(elapsed, problem)
+            x0 = prev._warm_start(elapsed, problem)
         except (ValueError, np.linalg.LinAlgError):
             x0 = None
         if x0 is not None and not np.all(np.isfinite(x0)):
