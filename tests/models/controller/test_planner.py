@@ -155,3 +155,23 @@ def test_settings_validation_gathers_problems():
         PlannerSettings(n_modes=-1, n_grid=3, K_max=0.0).validate()
     assert len(err.value.problems) >= 3
     assert isinstance(err.value, ValueError)
+
+
+def _injected_energy(plan):
+    t = np.linspace(0.0, plan.tf, 4001)
+    tr = plan.sample(t)
+    power = np.maximum(tr.tau_r * tr.w_r, 0.0) + np.maximum(tr.tau_l * tr.w_l, 0.0)
+    return float(np.sum(0.5 * (power[1:] + power[:-1]) * np.diff(t)))
+
+
+def test_objectives_trade_as_named_on_a_steep_hill():
+    """Uphill with a weak user: each objective wins on its own measure."""
+    kw = dict(F=4.0, slope=LogisticSlope(0.5, 2.0, 3.0), params=PARAMS, mode=PlanMode.ACTIVE)
+    plans = {o: plan_trajectory(START, GOAL, settings=PlannerSettings(objective=o), **kw)
+             for o in Objective}
+    speed_err = {o: float(np.sqrt(np.mean((p.sample(np.linspace(0, p.tf, 500)).v - 1.0) ** 2)))
+                 for o, p in plans.items()}
+    energy = {o: _injected_energy(p) for o, p in plans.items()}
+    assert min(plans.values(), key=lambda p: p.tf) is plans[Objective.MINIMUM_TIME]
+    assert min(speed_err, key=speed_err.get) == Objective.WALKING_SPEED
+    assert min(energy, key=energy.get) == Objective.MINIMUM_ACTIVE_ENERGY
