@@ -395,10 +395,12 @@ class Plan:
 
     @property
     def start(self) -> BoundaryState:
+        """The state the plan starts from (measured, or predicted for a latency)."""
         return self._problem.start
 
     @property
     def goal(self) -> BoundaryState:
+        """The goal state (with the goal heading even when the final heading was free)."""
         return self._problem.goal
 
     @property
@@ -432,11 +434,7 @@ class Plan:
 
     def check(self, n: int | None = None) -> float:
         """Smallest scaled constraint on an ``n``-point grid (default ``n_check``)."""
-        pr = self._problem
-        n = pr.settings.n_check if n is None else n
-        tr = pr.trajectory(self.decision[None, :], n)
-        c = pr.constraints(tr, 0.0)
-        return float(np.min(c)) if np.all(np.isfinite(c)) else -math.inf
+        return _verify(self._problem, self.decision, n)
 
     def _warm_start(self, elapsed: float, problem: "_Problem") -> np.ndarray:
         """Initial guess for ``problem`` from this plan shifted by ``elapsed`` [s].
@@ -582,12 +580,13 @@ class _BudgetExhausted(Exception):
         super().__init__(evaluations)
 
 
-def _verify(problem: _Problem, x: np.ndarray) -> float:
-    """Smallest scaled constraint on the verification grid (-inf when not finite)."""
+def _verify(problem: _Problem, x: np.ndarray, n: int | None = None) -> float:
+    """Smallest scaled constraint on an n-point grid (default: the verification grid;
+    -inf when not finite)."""
     if not np.all(np.isfinite(x)):
         return -math.inf
     with np.errstate(all="ignore"):
-        tr = problem.trajectory(x[None, :], problem.settings.n_check)
+        tr = problem.trajectory(x[None, :], problem.settings.n_check if n is None else n)
         c = problem.constraints(tr, 0.0)
     return float(np.min(c)) if np.all(np.isfinite(c)) else -math.inf
 
