@@ -782,6 +782,10 @@ class StudyResult:
     results_csv : str
     results_parquet : str or None
         None when pyarrow is not installed.
+    wall_time : float
+        Wall time of the call [s].
+    cluster_time : float
+        Of which starting the cluster and connecting to it [s] (0 when nothing ran).
     """
 
     study: Study
@@ -791,6 +795,8 @@ class StudyResult:
     skipped: list[str]
     results_csv: str
     results_parquet: str | None
+    wall_time: float = 0.0
+    cluster_time: float = 0.0
 
     @property
     def failed(self) -> list[dict[str, Any]]:
@@ -833,6 +839,8 @@ def run_study(study: Study, out_dir: str | os.PathLike, *, workers: int = 2,
     -------
     StudyResult
     """
+    started = time.perf_counter()
+    timing = {"cluster": 0.0}
     out = Path(out_dir).resolve()
     runs_dir = out / "runs"
     runs_dir.mkdir(parents=True, exist_ok=True)
@@ -863,7 +871,7 @@ def run_study(study: Study, out_dir: str | os.PathLike, *, workers: int = 2,
     executed: list[str] = []
     try:
         if todo:
-            finished = _dispatch(todo, str(runs_dir), workers, scheduler)
+            finished = _dispatch(todo, str(runs_dir), workers, scheduler, timing)
             try:
                 for spec, row, persist in finished:
                     rows[spec.name] = row
@@ -877,7 +885,9 @@ def run_study(study: Study, out_dir: str | os.PathLike, *, workers: int = 2,
         bar.close()
         ordered = [dict(rows[s.name], run=s.name) for s in _unique(specs) if rows[s.name]]
         csv_path, parquet_path = _write_table(out, ordered, label_order)
-    return StudyResult(study, str(out), ordered, executed, skipped, csv_path, parquet_path)
+    return StudyResult(study, str(out), ordered, executed, skipped, csv_path, parquet_path,
+                       wall_time=time.perf_counter() - started,
+                       cluster_time=timing["cluster"])
 
 
 def _unique(specs: Iterable[RunSpec]) -> list[RunSpec]:
@@ -889,12 +899,15 @@ def _unique(specs: Iterable[RunSpec]) -> list[RunSpec]:
     return out
 
 
-def _dispatch(todo: list[RunSpec], runs_dir: str, workers: int, scheduler: str | None):
-    """Yield (spec, row, persist) as runs finish on the cluster."""
+def _dispatch(todo: list[RunSpec], runs_dir: str, workers: int, scheduler: str | None,
+              timing: dict[str, float]):
+    """Yield (spec, row, persist) as runs finish on the cluster; time the cluster's
+    start into ``timing["cluster"]`` [s]."""
     import dask
     from distributed import Client, LocalCluster, as_completed
 
     token = uuid.uuid4().hex[:8]
+    started = time.perf_counter()
     with dask.config.set({"distributed.nanny.pre-spawn-environ": dict(BLAS_ENV),
                           "distributed.worker.daemon": False}):
         if scheduler is None:
@@ -922,6 +935,9 @@ def _dispatch(todo: list[RunSpec], runs_dir: str, workers: int, scheduler: str |
                 raise ConfigurationError(
                     f"cannot reach the Dask scheduler at {scheduler}: {err}") from err
             with client:
+                if cluster is not None:
+                    client.wait_for_workers(workers)
+                timing["cluster"] = time.perf_counter() - started
                 futures = {}
                 for spec in todo:
                     fut = client.submit(execute_run, spec, runs_dir, pure=False,
