@@ -722,7 +722,9 @@ def execute_run(spec: RunSpec, runs_dir: str) -> dict[str, Any]:
     dict
         The run's row: ``run``, ``status`` (:class:`RunStatus`), ``error`` (one line, ""
         when ok), the labels of its axes, the metrics, ``wall_time_s`` [s] and ``mcap``;
-        ``traceback`` only for errors that are not a :class:`WalkassistError` (bugs).
+        ``traceback`` only for errors that are not a :class:`WalkassistError` (bugs);
+        ``inputs`` (everything the run was made of) and ``worker`` (process id and BLAS
+        thread settings) are kept in the run's JSON file, not in the table.
     """
     name = spec.name
     mcap = Path(runs_dir) / f"{name}.mcap"
@@ -735,6 +737,7 @@ def execute_run(spec: RunSpec, runs_dir: str) -> dict[str, Any]:
         "parameters": {k: _canonical(v) for k, v in spec.parameters},
         "replace": {c: {"path": p, "sha256": h} for c, p, h in spec.replace},
     }
+    row["worker"] = {"pid": os.getpid(), **{k: os.environ.get(k) for k in BLAS_ENV}}
     start = time.perf_counter()
     try:
         mcap.parent.mkdir(parents=True, exist_ok=True)
@@ -972,7 +975,7 @@ def _write_json(path: Path, row: Mapping[str, Any]) -> None:
 
 
 #: Keys of a row that stay in its JSON file and out of the table.
-_JSON_ONLY = ("traceback", "inputs")
+_JSON_ONLY = ("traceback", "inputs", "worker")
 
 
 def _columns(rows: Sequence[Mapping[str, Any]], labels: Sequence[str]) -> list[str]:

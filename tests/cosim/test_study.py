@@ -209,3 +209,215 @@ def test_study_without_axes_is_one_run_and_duplicates_are_one_run(folder):
     study = read_study(_write(folder / "dup.toml", text))
     runs = expand_runs(study)
     assert len(runs) == 3 and runs[0].name == runs[2].name != runs[1].name
+
+
+# --------------------------------------------------------------------------------------
+# Sweeps: the real FMUs through the real master, on Dask
+# --------------------------------------------------------------------------------------
+
+REPO = Path(__file__).resolve().parents[2]
+
+SMALL = """
+[study]
+name = "small"
+scenario = "paper-flat-16"
+fmu_dir = "{fmu_dir}"
+stop_time = 0.6
+step_size = 0.02
+
+[[axes]]
+variable = "human.f_m"
+values = [8.0, 12.0, 16.0]
+
+[[axes]]
+replace = "human"
+fmus = ["human_paper.fmu",
+        {{ fmu = "human_speed.fmu", rename = {{ "human.f_m" = "human.F_max" }}, parameters = {{ "human.F_start" = 6.0 }} }}]
+
+[[cases]]                      # fails on purpose: a NaN user strength
+parameters = {{ "human.f_m" = nan }}
+"""
+
+#: Columns that hold wall-clock measurements, not results of the model.
+_CLOCK_COLUMNS = ("wall_time_s", "mcap", "replan_latency_median", "replan_latency_p95",
+                  "replan_latency_max")
+
+
+@pytest.fixture(scope="module")
+def fmu_dir(tmp_path_factory) -> Path:
+    """A current build of every FMU: ``build/fmus`` if up to date, else a fresh one."""
+    from walkassist.fmu_build.build import discover_slaves, ensure_built, is_up_to_date
+
+    names = discover_slaves()
+    built = REPO / "build" / "fmus"
+    if all(is_up_to_date(built / f"{n}.fmu", n) for n in names):
+        return built
+    out = tmp_path_factory.mktemp("fmus")
+    ensure_built(out, names)
+    return out
+
+
+@pytest.fixture(scope="module")
+def small_study(tmp_path_factory, fmu_dir) -> Path:
+    folder = tmp_path_factory.mktemp("study")
+    return _write(folder / "small.toml", SMALL.format(fmu_dir=fmu_dir))
+
+
+@pytest.fixture(scope="module")
+def local_sweep(small_study, tmp_path_factory):
+    """The small study on a local cluster of 2 workers."""
+    from walkassist.cosim.study import run_study
+
+    out = tmp_path_factory.mktemp("local")
+    return run_study(read_study(small_study), out, workers=2, progress=False)
+
+
+def _table(path: Path) -> list[dict[str, str]]:
+    import csv
+
+    with open(path, newline="", encoding="utf-8") as f:
+        return list(csv.DictReader(f))
+
+
+def test_local_sweep_table_and_failure_row(local_sweep, small_study):
+    import json
+
+    from walkassist.analysis.study import read_path
+
+    runs = expand_runs(read_study(small_study))
+    assert len(runs) == 7
+    assert local_sweep.executed and sorted(local_sweep.executed) == sorted(r.name for r in runs)
+    assert local_sweep.skipped == []
+    table = _table(Path(local_sweep.results_csv))
+    assert [row["run"] for row in table] == [r.name for r in runs]
+    assert {"status", "error", "human.f_m", "replace.human", "final_position_error",
+            "passive_time_fraction", "energy_injected"} <= set(table[0])
+
+    failed = [row for row in table if row["status"] != "ok"]
+    assert len(failed) == 1
+    assert failed[0]["run"] == runs[-1].name and failed[0]["human.f_m"] == "nan"
+    assert failed[0]["error"] and failed[0]["final_position_error"] == ""
+
+    ok = [row for row in table if row["status"] == "ok"]
+    assert len(ok) == 6
+    pids = set()
+    for row, spec in zip(ok, runs[:-1]):
+        assert row["error"] == ""
+        f_m = dict(spec.labels)["human.f_m"]
+        assert float(row["human.f_m"]) == f_m
+        if row["replace.human"] == "human_paper.fmu":
+            # F = f_m (1 + 0.2 sin(pi t / 2)) >= f_m on [0, 2 s], equal at t = 0
+            assert float(row["F_min"]) == pytest.approx(f_m, abs=1e-9)
+        else:
+            assert row["replace.human"] == "human_speed.fmu"
+            assert float(row["F_max"]) <= f_m + 1e-9  # f_m was renamed to its F_max
+            assert float(row["F_min"]) >= 0.0
+        # the recording is there and has every step
+        xs, _ys = read_path(row["mcap"])
+        assert len(xs) == int(float(row["n_steps"])) + 1 == round(0.6 / 0.02) + 1
+        record = json.loads(Path(row["mcap"]).with_suffix(".json").read_text())
+        assert record["inputs"]["parameters"] == dict(spec.parameters)
+        assert record["worker"]["OPENBLAS_NUM_THREADS"] == "1"
+        pids.add(record["worker"]["pid"])
+    assert len(pids) == 2  # both worker processes ran runs
+    # different users give different results
+    assert len({row["final_x"] for row in ok}) > 1
+
+
+def test_second_invocation_runs_nothing_new(local_sweep, small_study):
+    from walkassist.cosim.study import run_study
+
+    out = Path(local_sweep.out_dir)
+    before = {p.name: p.stat().st_mtime_ns for p in (out / "runs").iterdir()}
+    table = (out / "results.csv").read_text()
+    again = run_study(read_study(small_study), out, workers=2, progress=False)
+    assert again.executed == []
+    assert sorted(again.skipped) == sorted(r["run"] for r in local_sweep.rows)
+    assert again.cluster_time == 0.0  # not even a cluster was started
+    assert {p.name: p.stat().st_mtime_ns for p in (out / "runs").iterdir()} == before
+    assert (out / "results.csv").read_text() == table
+    assert [r["status"] for r in again.rows] == [r["status"] for r in local_sweep.rows]
+
+
+def test_sweep_command_through_a_separate_scheduler_and_worker(local_sweep, small_study,
+                                                               tmp_path):
+    import json
+    import os
+    import subprocess
+    import sys
+    import time
+
+    bin_dir = Path(sys.executable).parent
+    env = dict(os.environ, OPENBLAS_NUM_THREADS="1", OMP_NUM_THREADS="1",
+               MKL_NUM_THREADS="1")
+    scheduler_file = tmp_path / "scheduler.json"
+    procs = []
+    try:
+        procs.append(subprocess.Popen(
+            [str(bin_dir / "dask"), "scheduler", "--host", "127.0.0.1", "--port", "0",
+             "--no-dashboard", "--scheduler-file", str(scheduler_file)],
+            env=env, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL))
+        deadline = time.monotonic() + 60
+        while not scheduler_file.exists() and time.monotonic() < deadline:
+            assert procs[0].poll() is None, "dask scheduler exited"
+            time.sleep(0.2)
+        address = json.loads(scheduler_file.read_text())["address"]
+        assert address.startswith("tcp://127.0.0.1:")
+        procs.append(subprocess.Popen(
+            [str(bin_dir / "dask"), "worker", address, "--nworkers", "2", "--nthreads", "1",
+             "--host", "127.0.0.1", "--no-dashboard"],
+            env=env, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL))
+        out = tmp_path / "remote"
+        done = subprocess.run(
+            [str(bin_dir / "walkassist"), "sweep", str(small_study), "--out", str(out),
+             "--scheduler", address], env=env, capture_output=True, text=True, timeout=300)
+    finally:
+        for proc in reversed(procs):
+            proc.terminate()
+        for proc in reversed(procs):
+            try:
+                proc.wait(timeout=20)
+            except subprocess.TimeoutExpired:
+                proc.kill()
+    assert done.returncode == 0, done.stderr
+    assert "7 runs (7 executed, 0 already done), 6 ok, 1 failed" in done.stdout
+    assert "7/7 done, 1 failed" in done.stderr
+    local = _table(Path(local_sweep.results_csv))
+    remote = _table(out / "results.csv")
+    assert [r["run"] for r in remote] == [r["run"] for r in local]
+    for a, b in zip(local, remote):
+        for key in a:
+            if key in _CLOCK_COLUMNS:
+                continue
+            try:
+                assert float(b[key]) == pytest.approx(float(a[key]), rel=1e-9, abs=1e-12,
+                                                      nan_ok=True), key
+            except ValueError:
+                assert b[key] == a[key], key
+
+
+def test_sweep_command_lists_and_retries_failed_runs(local_sweep, small_study, capsys):
+    from walkassist import cli
+
+    assert cli.main(["sweep", str(small_study), "--list"]) == 0
+    listed = capsys.readouterr().out.splitlines()
+    assert [line.split()[0] for line in listed] == [r["run"] for r in local_sweep.rows]
+    out = Path(local_sweep.out_dir)
+    failed = next(r["run"] for r in local_sweep.rows if r["status"] != "ok")
+    stamp = (out / "runs" / f"{failed}.json").stat().st_mtime_ns
+    assert cli.main(["sweep", str(small_study), "--out", str(out), "--workers", "1",
+                     "--retry-failed"]) == 0
+    captured = capsys.readouterr()
+    assert "7 runs (1 executed, 6 already done), 6 ok, 1 failed" in captured.out
+    assert (out / "runs" / f"{failed}.json").stat().st_mtime_ns > stamp
+
+
+def test_sweep_command_bad_study_is_one_line(tmp_path, capsys):
+    from walkassist import cli
+
+    bad = _write(tmp_path / "bad.toml", '[study]\nscenario = "x"\nalgorithm = "euler"\n'
+                                        f'fmu_dir = "{tmp_path}"\n')
+    assert cli.main(["sweep", str(bad)]) == 2
+    err = capsys.readouterr().err
+    assert err.startswith("walkassist sweep: error: ") and "algorithm must be one of" in err
+    assert "Traceback" not in err
