@@ -243,7 +243,7 @@ def _summary(table: StudyTable, figures: list[Path]) -> str:
                   "|---" * (len(table.axes) + 2) + "|"]
         for r in failed:
             cells = [str(r.get(a, "")) for a in table.axes]
-            error = str(r.get("error") or "").replace("|", "/")
+            error = str(r.get("error") or "").replace("|", "\\|")
             lines.append(f"| {r['run']} | " + " | ".join(cells) + f" | {error} |")
         lines.append("")
     for axis in table.axes:

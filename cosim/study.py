@@ -911,8 +911,7 @@ def _dispatch(todo: list[RunSpec], runs_dir: str, workers: int, scheduler: str |
 
     token = uuid.uuid4().hex[:8]
     started = time.perf_counter()
-    with dask.config.set({"distributed.nanny.pre-spawn-environ": dict(BLAS_ENV),
-                          "distributed.worker.daemon": False}):
+    with dask.config.set({"distributed.nanny.pre-spawn-environ": dict(BLAS_ENV)}):
         if scheduler is None:
             if workers < 1:
                 raise ConfigurationError(f"--workers must be at least 1, got {workers}")

@@ -74,7 +74,8 @@ def test_figures_and_summary(study_dir, tmp_path):
     summary = (tmp_path / "summary.md").read_text()
     assert "3 runs: 2 ok, 1 failed." in summary
     failed = rows[2]
-    assert f"| {failed['run']} | nan | {failed['error']} |" in summary
+    error = failed["error"].replace("|", "\\|")
+    assert error and f"| {failed['run']} | nan | {error} |" in summary
     for row in rows[:2]:  # one run per axis value: the mean is the run's own value
         means = [f"{float(row[m]):.4g}" for m, _ in SUMMARY_METRICS]
         assert f"| {float(row['human.f_m'])} | 1 | " + " | ".join(means) + " |" in summary
