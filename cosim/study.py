@@ -657,18 +657,19 @@ def expand_runs(study: Study, *, system_sha256: str | None = None) -> list[RunSp
 
 
 def _scenario_sha256(scenario: str, fmu_dir: str) -> str:
-    """Content hash of a named scenario: the shipped SSP sources and the FMU folder.
+    """Content hash of a named scenario as the master resolves it: its name and timed
+    events, the shipped SSP sources of its system (``.ssd`` and every ``.ssv``), and
+    each component's FMU in ``fmu_dir`` (``"missing"`` for an FMU not there: the runs
+    then fail, and are new runs once the FMU is built)."""
+    from .scenario import SYSTEMS_DIR, get_scenario, load_scenario
 
-    Every ``.fmu`` of ``fmu_dir`` counts (a scenario's FMUs are looked up there by file
-    name), so a rebuilt FMU makes new runs; the shipped system folder (``.ssd`` and
-    ``.ssv`` files) and the scenario's name count too.
-    """
-    digest = hashlib.sha256(f"scenario:{scenario}\0".encode())
-    systems = Path(__file__).resolve().parent / "systems"
-    if systems.is_dir():
-        digest.update(bytes.fromhex(file_sha256(systems)))
-    for fmu in sorted(Path(fmu_dir).glob("*.fmu")):
-        digest.update(fmu.name.encode() + b"\0" + bytes.fromhex(file_sha256(fmu)))
+    found = get_scenario(scenario)
+    digest = hashlib.sha256(f"scenario:{scenario}\0{found.events!r}\0".encode())
+    digest.update(bytes.fromhex(file_sha256(SYSTEMS_DIR / found.system)))
+    for component in load_scenario(scenario, fmu_dir=fmu_dir).components:
+        source = Path(component.source)
+        sha = file_sha256(source) if source.is_file() else "missing"
+        digest.update(f"{component.name}\0{sha}\0".encode())
     return digest.hexdigest()
 
 

@@ -244,7 +244,7 @@ _CLOCK_COLUMNS = ("wall_time_s", "mcap", "replan_latency_median", "replan_latenc
 
 
 @pytest.fixture(scope="module")
-def fmu_dir(tmp_path_factory) -> Path:
+def built_fmus(tmp_path_factory) -> Path:
     """A current build of every FMU: ``build/fmus`` if up to date, else a fresh one."""
     from walkassist.fmu_build.build import discover_slaves, ensure_built, is_up_to_date
 
@@ -258,9 +258,9 @@ def fmu_dir(tmp_path_factory) -> Path:
 
 
 @pytest.fixture(scope="module")
-def small_study(tmp_path_factory, fmu_dir) -> Path:
+def small_study(tmp_path_factory, built_fmus) -> Path:
     folder = tmp_path_factory.mktemp("study")
-    return _write(folder / "small.toml", SMALL.format(fmu_dir=fmu_dir))
+    return _write(folder / "small.toml", SMALL.format(fmu_dir=built_fmus))
 
 
 @pytest.fixture(scope="module")
