@@ -940,6 +940,7 @@ def _dispatch(todo: list[RunSpec], runs_dir: str, workers: int, scheduler: str |
             with client:
                 if cluster is not None:
                     client.wait_for_workers(workers)
+                    client.run(_warm_up)
                 timing["cluster"] = time.perf_counter() - started
                 futures = {}
                 for spec in todo:
@@ -959,6 +960,14 @@ def _dispatch(todo: list[RunSpec], runs_dir: str, workers: int, scheduler: str |
         finally:
             if cluster is not None:
                 cluster.close()
+
+
+def _warm_up() -> None:
+    """Import what a run needs, once per local worker, before the runs are timed."""
+    import fmpy  # noqa: F401
+
+    from ..analysis import metrics, recording  # noqa: F401
+    from . import api, mcap_log  # noqa: F401
 
 
 def _read_row(path: Path) -> dict[str, Any] | None:
