@@ -20,7 +20,9 @@ Policies:
   ill-posed: the accelerations needed grow like error / tf^2);
 - *stop*: the mode becomes done when the walker crosses the goal line (the line through
   the goal, normal to the goal heading) near the goal, or when the followed plan ends;
-- *warm start*: every solve starts from the previous plan shifted in time;
+- *warm start*: every solve starts from the previous plan shifted in time; a mode that
+  failed at the previous re-plan is tried again first (the cascade's order is kept) but
+  with a budget of ``retry_iterations`` SLSQP iterations and no grid refinement;
 - *fallback*: when the measurement is not finite or every mode fails, the mode is
   fallback, the reason is logged as an event, and the gains are the passive part
   (K >= 0) of the previous plan at the current time, or zero without one. Gains are
@@ -31,14 +33,14 @@ from __future__ import annotations
 
 import math
 import time as _time
-from dataclasses import dataclass, field
+from dataclasses import dataclass, replace
 from enum import IntEnum
 
 import numpy as np
 
 from ...errors import ParameterError, PlanningError
 from ..slope import fit_cubic_slope
-from ..walker.dynamics import WalkerParameters
+from ..walker.dynamics import WalkerParameters, derivatives
 from .planner import BoundaryState, Plan, PlanMode, PlannerSettings, plan_trajectory
 
 __all__ = [
@@ -106,12 +108,17 @@ class ControllerSettings:
         torque limit of the plans.
     planner : PlannerSettings
     compute_latency : float
-        Delay [s] before a new plan is applied, >= 0; default 0.
+        Delay [s] before a new plan is applied, >= 0; default 0. No new re-plan starts
+        while a plan is pending, so the effective period is at least the latency.
     endgame_time : float
         Remaining plan time [s] below which re-planning stops; default 0.6.
     capture_radius : float
         Largest distance from the goal [m] at which crossing the goal line stops;
         default 1.
+    retry_iterations : int
+        SLSQP iteration budget of a mode that failed at the previous re-plan (tried
+        again first, as the cascade demands, but cheaply: also at most three times as
+        many evaluations); default 4.
     """
 
     goal: Goal = Goal()
@@ -121,6 +128,7 @@ class ControllerSettings:
     compute_latency: float = 0.0
     endgame_time: float = 0.6
     capture_radius: float = 1.0
+    retry_iterations: int = 4
 
     def validate(self) -> "ControllerSettings":
         """Raise :class:`~walkassist.errors.ParameterError` naming every bad value."""
@@ -143,6 +151,8 @@ class ControllerSettings:
             problems.append(f"endgame_time = {self.endgame_time!r} must be finite and >= 0")
         if not (math.isfinite(self.capture_radius) and self.capture_radius > 0.0):
             problems.append(f"capture_radius = {self.capture_radius!r} must be finite and > 0")
+        if not (isinstance(self.retry_iterations, int) and self.retry_iterations >= 1):
+            problems.append(f"retry_iterations = {self.retry_iterations!r} must be an integer >= 1")
         if not (math.isfinite(self.params.tau_max) and self.params.tau_max > 0.0):
             problems.append(f"tau_max = {self.params.tau_max!r} must be finite and > 0")
         for check in (self.params.validate, self.planner.validate):
@@ -264,6 +274,9 @@ class MPCController:
         Events since the last :meth:`pop_events`.
     replan_times : list of float
         Wall time of every re-planning cascade [s].
+    replan_cpu_times : list of float
+        CPU time of this process during every re-planning cascade [s] (less sensitive
+        to other processes on a busy machine than the wall time).
     mode_time : dict
         Simulated time spent in each :class:`ControllerMode` [s]: the interval between
         two outputs counts for the mode of the earlier one.
@@ -273,6 +286,7 @@ class MPCController:
         self.settings = settings.validate()
         self.events: list = []
         self.replan_times: list = []
+        self.replan_cpu_times: list = []
         self.mode_time = {m: 0.0 for m in ControllerMode}
         self._plan: Plan | None = None
         self._plan_t0 = 0.0
@@ -289,6 +303,10 @@ class MPCController:
         self._solve_time = 0.0
         self._solve_iterations = 0
         self._last_meas: Measurement | None = None
+        self._failed_modes: set = set()
+        self._retry_settings = replace(
+            settings.planner, max_iter=min(settings.retry_iterations, settings.planner.max_iter),
+            max_evaluations=3 * settings.retry_iterations)
 
     # -- public ---------------------------------------------------------------------
     def pop_events(self) -> list:
@@ -325,14 +343,16 @@ class MPCController:
             self._enter_fallback(t, f"non-finite measurement {', '.join(bad)}")
             return self._output(t_out, meas)
         self._last_meas = meas
-        if self._pending is not None and t >= self._pending[0] - 1e-12:
+        if self._pending is not None and t >= self._pending[0] - 1e-9:
             _, self._plan, self._plan_t0 = self._pending
+            self._mode = ControllerMode(int(self._plan.mode))
             self._pending = None
         if self._stop_reached(t, meas):
             return self._output(t_out, meas)
         in_endgame = (self._plan is not None and self._fallback_reason is None
                       and self._plan.tf - (t - self._plan_t0) < self.settings.endgame_time)
-        if t >= self._next_replan - 1e-9 and not in_endgame:
+        # one on-board computer: no new solve while the last result is still pending
+        if t >= self._next_replan - 1e-9 and not in_endgame and self._pending is None:
             self._next_replan = t + self.settings.period
             self._replan(t, meas)
         if (self._plan is not None and self._fallback_reason is None
@@ -368,25 +388,41 @@ class MPCController:
         s = self.settings
         g = s.goal
         t_wall = _time.perf_counter()
+        t_cpu = _time.process_time()
         slope = fit_cubic_slope(meas.y, meas.z, meas.alpha, g.y, g.z, g.alpha)
-        start = BoundaryState(meas.x, meas.y, meas.theta, meas.v, meas.omega)
+        delay = s.compute_latency if (self._plan is not None and
+                                      self._fallback_reason is None) else 0.0
+        t0 = t + delay
+        if delay > 0.0:
+            # the plan will start when it is ready: from the state predicted for then
+            start = BoundaryState(*self._predict(t, meas, delay, slope))
+        else:
+            start = BoundaryState(meas.x, meas.y, meas.theta, meas.v, meas.omega)
         goal = BoundaryState(g.x, g.y, g.theta, g.v, 0.0)
         warm = None
         if self._plan is not None:
-            warm = (self._plan, t - self._plan_t0)
+            warm = (self._plan, t0 - self._plan_t0)
         reasons = []
         iterations = 0
         new_plan = None
+        failed = set()
         for mode in PlanMode:
+            cheap = mode in self._failed_modes
+            settings = self._retry_settings if cheap else s.planner
             try:
                 new_plan = plan_trajectory(start, goal, F=meas.F, slope=slope, params=s.params,
-                                           mode=mode, settings=s.planner, warm_start=warm)
+                                           mode=mode, settings=settings, warm_start=warm,
+                                           refine=not cheap)
                 iterations += new_plan.iterations
                 break
             except PlanningError as err:
+                failed.add(mode)
                 reasons.append(str(err))
+        # cheap retries only for modes that failed while a later one succeeded
+        self._failed_modes = failed if new_plan is not None else set()
         self._solve_time = _time.perf_counter() - t_wall
         self.replan_times.append(self._solve_time)
+        self.replan_cpu_times.append(_time.process_time() - t_cpu)
         self._solve_iterations = iterations
         self._replan_count += 1
         if new_plan is None:
@@ -399,11 +435,32 @@ class MPCController:
         if self._plan is not None and new_plan.mode != self._plan.mode:
             self.events.append(ControllerEvent(
                 t, "info", f"mode {ControllerMode(int(new_plan.mode)).name.lower()}"))
-        if s.compute_latency > 0.0 and self._plan is not None:
-            self._pending = (t + s.compute_latency, new_plan, t)
+        if delay > 0.0:
+            self._pending = (t0, new_plan, t0)
         else:
             self._plan, self._plan_t0 = new_plan, t
-        self._mode = ControllerMode(int(new_plan.mode))
+            self._mode = ControllerMode(int(new_plan.mode))
+
+    def _predict(self, t: float, meas: Measurement, delay: float, slope) -> tuple:
+        """State (x, y, theta, v, omega) expected ``delay`` [s] after ``t``.
+
+        The controller's walker model (RK4, steps <= 10 ms) from the measurement, with
+        the gains of the plan in use and the measured force held.
+        """
+        s = self.settings
+        n = max(1, math.ceil(delay / 0.01 - 1e-9))
+        h = delay / n
+        K_r, K_l = self._plan.gains(t - self._plan_t0 + np.arange(2 * n + 1) * (0.5 * h))
+        x = (meas.x, meas.y, meas.theta, meas.v, meas.omega, 0.0, 0.0)
+        f = lambda st, j: derivatives(st, meas.F, float(K_r[j]), float(K_l[j]), s.params, slope)
+        for i in range(n):
+            k1 = f(x, 2 * i)
+            k2 = f(tuple(a + 0.5 * h * b for a, b in zip(x, k1)), 2 * i + 1)
+            k3 = f(tuple(a + 0.5 * h * b for a, b in zip(x, k2)), 2 * i + 1)
+            k4 = f(tuple(a + h * b for a, b in zip(x, k3)), 2 * i + 2)
+            x = tuple(a + h / 6.0 * (b1 + 2.0 * b2 + 2.0 * b3 + b4)
+                      for a, b1, b2, b3, b4 in zip(x, k1, k2, k3, k4))
+        return x[:5]
 
     # -- outputs --------------------------------------------------------------------
     def _gains(self, t_out: float, meas: Measurement) -> tuple:
