@@ -174,6 +174,7 @@ def _plot_metric(table: StudyTable, metric: str, label: str, out: Path):
                     if _is_number(g) else f"{colour_by} = {g}")
         if not numeric:
             ax.set_xticks(range(len(values)), [str(v) for v in values])
+            ax.set_xlim(-0.5, len(values) - 0.5)
         ax.set_xlabel(axis)
         ax.grid(True, alpha=0.3)
         if colour_by is not None and len(groups) <= 8:
@@ -219,6 +220,11 @@ def _plot_paths(table: StudyTable, study_dir: Path, out: Path):
     if not drawn:
         plt.close(fig)
         return None
+    goals = {(r["goal_x"], r["goal_y"]) for r in rows
+             if _is_number(r.get("goal_x")) and _is_number(r.get("goal_y"))}
+    for i, (gx, gy) in enumerate(sorted(goals)):
+        ax.plot(gx, gy, "r*", ms=12, label="goal" if i == 0 else None)
+        labelled.add("goal")
     ax.set_xlabel("x [m]")
     ax.set_ylabel("y [m]")
     ax.set_aspect("equal", adjustable="datalim")
@@ -242,7 +248,7 @@ def _summary(table: StudyTable, figures: list[Path]) -> str:
         lines += ["## Failed runs", "", "| run | " + " | ".join(table.axes) + " | error |",
                   "|---" * (len(table.axes) + 2) + "|"]
         for r in failed:
-            cells = [str(r.get(a, "")) for a in table.axes]
+            cells = ["" if r.get(a) is None else str(r.get(a)) for a in table.axes]
             error = str(r.get("error") or "").replace("|", "\\|")
             lines.append(f"| {r['run']} | " + " | ".join(cells) + f" | {error} |")
         lines.append("")
