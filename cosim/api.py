@@ -310,10 +310,10 @@ def run_system(system: System | str | os.PathLike, *,
             head_err = math.atan2(math.sin(d), math.cos(d))
         mode_time = {}
         if timer is not None:
-            mode_time = {MODE_NAMES.get(m, f"mode_{m}"): ns_to_s(t)
-                         for m, t in sorted(timer.counts.items())}
-            for name in MODE_NAMES.values():
-                mode_time.setdefault(name, 0.0)
+            mode_time = {name: ns_to_s(timer.counts.get(m, 0)) for m, name in MODE_NAMES.items()}
+            for m, t in sorted(timer.counts.items()):
+                if m not in MODE_NAMES:
+                    mode_time[f"mode_{m}"] = ns_to_s(t)
         sim = ns_to_s(ex.time_ns - ex.start_time_ns)
         return RunResult(
             scenario=scenario, system_path=system.path, stop_reason=reason,
