@@ -14,12 +14,17 @@ Timings on a shared machine are noisy: the best of ``--repeat`` runs is reported
 
 from __future__ import annotations
 
-import argparse
 import os
 import sys
-import tempfile
-import time
-from pathlib import Path
+
+# bench/ holds a script called logging.py: keep it from shadowing the standard library
+sys.path[:] = [p for p in sys.path
+               if os.path.abspath(p or ".") != os.path.dirname(os.path.abspath(__file__))]
+
+import argparse  # noqa: E402
+import tempfile  # noqa: E402
+import time  # noqa: E402
+from pathlib import Path  # noqa: E402
 
 os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 
@@ -43,23 +48,56 @@ def _fresh(system, args, **kw):
                      algorithm=Algorithm.GAUSS_SEIDEL, **kw)
 
 
-def master_loop(system, args):
-    """The master's own loop (no observers). Returns (wall [s], steps)."""
+class _Clock:
+    """Accumulates the time spent inside the FMI calls it wraps."""
+
+    def __init__(self) -> None:
+        self.inside = 0.0
+
+    def wrap(self, fn):
+        pc = time.perf_counter
+
+        def timed(*a):
+            t0 = pc()
+            try:
+                return fn(*a)
+            finally:
+                self.inside += pc() - t0
+        return timed
+
+
+def _instrument(ex, clock):
+    """Time every per-step FMI call of ``ex`` (reads, writes, doStep)."""
+    for port in ex.algorithm._order:
+        for blk in port.observed + port.inputs:
+            blk._get = clock.wrap(blk._get)
+            blk._set = clock.wrap(blk._set)
+        port.slave._do_step = clock.wrap(port.slave._do_step)
+
+
+def master_loop(system, args, *, timed=False):
+    """The master's own loop (no observers). Returns (wall [s], steps, inside FMI [s])."""
+    clock = _Clock()
     with _fresh(system, args) as ex:
         ex.initialize()
+        if timed:
+            _instrument(ex, clock)
         t0 = time.perf_counter()
         while not ex.finished:
             ex.step()
         wall = time.perf_counter() - t0
-        return wall, ex.n_steps
+        return wall, ex.n_steps, clock.inside
 
 
 def bare_loop(system, args, n_steps, *, timed=False):
     """The same fmpy calls with as little Python as possible around them.
 
     Returns (wall [s], time inside the FMI calls [s] if ``timed``)."""
+    clock = _Clock()
     with _fresh(system, args) as ex:
         ex.initialize()
+        if timed:
+            _instrument(ex, clock)
         alg = ex.algorithm
         plan = []
         for port in alg._order:
@@ -73,7 +111,6 @@ def bare_loop(system, args, n_steps, *, timed=False):
         h = ex.step_size_ns * 1e-9
         t_ns = ex.time_ns
         step_ns = ex.step_size_ns
-        inside = 0.0
         pc = time.perf_counter
         t0 = pc()
         for _ in range(n_steps):
@@ -81,8 +118,6 @@ def bare_loop(system, args, n_steps, *, timed=False):
             for copies, sets, do_step, comp, gets, fmi3, slave in plan:
                 for dst, i, src, j in copies:
                     dst[i] = src[j]
-                if timed:
-                    a = pc()
                 for fn, fargs in sets:
                     fn(*fargs)
                 if fmi3:
@@ -91,10 +126,8 @@ def bare_loop(system, args, n_steps, *, timed=False):
                     do_step(comp, t, h, 1)
                 for fn, fargs in gets:
                     fn(*fargs)
-                if timed:
-                    inside += pc() - a
             t_ns += step_ns
-        return pc() - t0, inside
+        return pc() - t0, clock.inside
 
 
 def logged_run(system, args):
@@ -139,15 +172,18 @@ def main(argv=None) -> int:
     n = nolog.n_steps
     master = min(master_loop(system, args)[0] for _ in range(args.repeat))
     bare = min(bare_loop(system, args, n)[0] for _ in range(args.repeat))
-    inside = min(bare_loop(system, args, n, timed=True)[1] for _ in range(args.repeat))
-    over_master = max(master - inside, 0.0) / n
-    over_bare = max(bare - inside, 1e-12) / n
+    # time outside the FMI calls, measured inside one instrumented run each
+    m_runs = [master_loop(system, args, timed=True) for _ in range(args.repeat)]
+    b_runs = [bare_loop(system, args, n, timed=True) for _ in range(args.repeat)]
+    m_out = min(w - inside for w, _, inside in m_runs) / n
+    b_out = min(w - inside for w, inside in b_runs) / n
+    m_in = min(inside for _, _, inside in m_runs) / n
     print(f"  master loop       : {master / n * 1e6:8.1f} us/step")
-    print(f"  bare fmpy loop    : {bare / n * 1e6:8.1f} us/step")
-    print(f"  inside FMU calls  : {inside / n * 1e6:8.1f} us/step")
-    print(f"  overhead per step : master {over_master * 1e6:.1f} us, bare loop "
-          f"{over_bare * 1e6:.1f} us; master loop / bare loop = {master / bare:.3f} "
-          f"(goal <= 1.2)")
+    print(f"  bare fmpy loop    : {bare / n * 1e6:8.1f} us/step "
+          f"(master / bare = {master / bare:.3f}, goal <= 1.2)")
+    print(f"  inside FMU calls  : {m_in * 1e6:8.1f} us/step")
+    print(f"  outside FMU calls : master {m_out * 1e6:.1f} us/step, bare loop "
+          f"{b_out * 1e6:.1f} us/step (ratio {m_out / b_out:.2f})")
     return 0
 
 
