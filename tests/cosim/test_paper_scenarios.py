@@ -1,0 +1,100 @@
+"""The paper's system through the three real FMUs (walker, human, controller).
+
+Kept in one module (the slow part of the master's tests) so that it can run in parallel
+with the rest. The FMUs are those of ``build/fmus`` when current, else a fresh build.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+from cfmu import build_fmu
+from cosim_fixtures import human_model
+from walkassist.cosim import run_scenario, run_system
+from walkassist.cosim.scenario import SCENARIOS
+from walkassist.fmu_build.build import discover_slaves, ensure_built, is_up_to_date
+
+REPO = Path(__file__).resolve().parents[2]
+GOAL_POSITION = 0.05            # [m]
+GOAL_HEADING = math.radians(2)  # [rad]
+
+
+@pytest.fixture(scope="module")
+def paper_fmus(tmp_path_factory) -> Path:
+    names = discover_slaves()
+    assert {"walker", "human_paper", "controller"} <= set(names)
+    built = REPO / "build" / "fmus"
+    if all(is_up_to_date(built / f"{n}.fmu", n) for n in names):
+        return built
+    out = tmp_path_factory.mktemp("paper_fmus")
+    ensure_built(out, ["walker", "human_paper", "controller"])
+    return out
+
+
+def _assert_reached(r):
+    assert r.stop_reason == "stop_signal", r.summary()
+    assert r.goal_error_position <= GOAL_POSITION, r.summary()
+    assert abs(r.goal_error_heading) <= GOAL_HEADING, r.summary()
+
+
+@pytest.mark.parametrize("name", list(SCENARIOS))
+def test_paper_scenarios_reach_the_goal(name, paper_fmus):
+    r = run_scenario(name, fmu_dir=paper_fmus)
+    _assert_reached(r)
+    assert r.reached_goal is True
+    assert sum(r.mode_time.values()) == pytest.approx(r.end_time, abs=1e-9)
+    assert r.mode_time["passive"] > 0  # the paper's scheme: passive as much as possible
+
+
+@pytest.mark.parametrize("fmi_version", [2, 3])
+def test_human_model_from_c_swapped_in(fmi_version, paper_fmus, tmp_path):
+    # a user model this project's build did not make: compiled C, FMI 2.0 or 3.0,
+    # one input (v) of the interface, connected by name
+    fmu = build_fmu(human_model(f"c_human{fmi_version}", fmi_version=fmi_version), tmp_path)
+    r = run_scenario("paper-flat-16", fmu_dir=paper_fmus, replacements={"human": fmu},
+                     record=True)
+    _assert_reached(r)
+    assert any("human.v: connected by name from walker.v" in w for w in r.warnings)
+    # it is really the C model: it has the input v (human_paper has none) and pushes
+    # f_m (1 + ripple sin(2 pi f t)), halved above 1.2 m/s
+    assert "human.v" in r.final
+    t = r.recording.time[1:]
+    f = r.recording.signal("human.F")[1:]
+    v_seen = r.recording.signal("human.v")[1:]
+    for k in (0, len(t) // 2, len(t) - 1):
+        push = 16 * (1 + 0.2 * math.sin(2 * math.pi * 0.25 * t[k]))
+        assert f[k] == pytest.approx(push * (0.5 if v_seen[k] > 1.2 else 1.0), rel=1e-12)
+    assert r.final["human.f_m"] == 16.0
+
+
+def test_walkassist_run_from_the_command_line(paper_fmus, tmp_path):
+    out = tmp_path / "flat16.mcap"
+    proc = subprocess.run([sys.executable, "-m", "walkassist.cli", "run", "--scenario",
+                           "paper-flat-16", "--fmu-dir", str(paper_fmus), "--out", str(out),
+                           "--json"], capture_output=True, text=True, timeout=600)
+    assert proc.returncode == 0, proc.stderr
+    summary = json.loads(proc.stdout)
+    assert summary["reached_goal"] is True and summary["recording"] == str(out)
+    assert set(summary["mode_time"]) == {"passive", "passive_free_heading", "active",
+                                         "fallback", "done"}
+    from mcap.reader import make_reader
+    with open(out, "rb") as f:
+        topics = {c.topic for c in make_reader(f).get_summary().channels.values()}
+    assert {"/walker", "/human", "/controller"} <= topics
+
+
+def test_exported_archive_runs_like_the_scenario(paper_fmus, tmp_path):
+    from walkassist import cli
+    ssp = tmp_path / "slope.ssp"
+    assert cli.main(["export-ssp", "--scenario", "paper-slope-16", "--fmu-dir",
+                     str(paper_fmus), str(ssp)]) == 0
+    a = run_scenario("paper-slope-16", fmu_dir=paper_fmus, stop_time=3.0)
+    b = run_system(ssp, stop_time=3.0)
+    for key in ("walker.x", "walker.y", "walker.theta", "walker.z", "controller.K_r"):
+        assert b.final[key] == a.final[key]
