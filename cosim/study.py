@@ -657,18 +657,19 @@ def expand_runs(study: Study, *, system_sha256: str | None = None) -> list[RunSp
 
 
 def _scenario_sha256(scenario: str, fmu_dir: str) -> str:
-    """Content hash of a named scenario: the shipped SSP sources and the FMU folder.
+    """Content hash of a named scenario as the master resolves it: its name and timed
+    events, the shipped SSP sources of its system (``.ssd`` and every ``.ssv``), and
+    each component's FMU in ``fmu_dir`` (``"missing"`` for an FMU not there: the runs
+    then fail, and are new runs once the FMU is built)."""
+    from .scenario import SYSTEMS_DIR, get_scenario, load_scenario
 
-    Every ``.fmu`` of ``fmu_dir`` counts (a scenario's FMUs are looked up there by file
-    name), so a rebuilt FMU makes new runs; the shipped system folder (``.ssd`` and
-    ``.ssv`` files) and the scenario's name count too.
-    """
-    digest = hashlib.sha256(f"scenario:{scenario}\0".encode())
-    systems = Path(__file__).resolve().parent / "systems"
-    if systems.is_dir():
-        digest.update(bytes.fromhex(file_sha256(systems)))
-    for fmu in sorted(Path(fmu_dir).glob("*.fmu")):
-        digest.update(fmu.name.encode() + b"\0" + bytes.fromhex(file_sha256(fmu)))
+    found = get_scenario(scenario)
+    digest = hashlib.sha256(f"scenario:{scenario}\0{found.events!r}\0".encode())
+    digest.update(bytes.fromhex(file_sha256(SYSTEMS_DIR / found.system)))
+    for component in load_scenario(scenario, fmu_dir=fmu_dir).components:
+        source = Path(component.source)
+        sha = file_sha256(source) if source.is_file() else "missing"
+        digest.update(f"{component.name}\0{sha}\0".encode())
     return digest.hexdigest()
 
 
@@ -722,7 +723,9 @@ def execute_run(spec: RunSpec, runs_dir: str) -> dict[str, Any]:
     dict
         The run's row: ``run``, ``status`` (:class:`RunStatus`), ``error`` (one line, ""
         when ok), the labels of its axes, the metrics, ``wall_time_s`` [s] and ``mcap``;
-        ``traceback`` only for errors that are not a :class:`WalkassistError` (bugs).
+        ``traceback`` only for errors that are not a :class:`WalkassistError` (bugs);
+        ``inputs`` (everything the run was made of) and ``worker`` (process id and BLAS
+        thread settings) are kept in the run's JSON file, not in the table.
     """
     name = spec.name
     mcap = Path(runs_dir) / f"{name}.mcap"
@@ -735,6 +738,7 @@ def execute_run(spec: RunSpec, runs_dir: str) -> dict[str, Any]:
         "parameters": {k: _canonical(v) for k, v in spec.parameters},
         "replace": {c: {"path": p, "sha256": h} for c, p, h in spec.replace},
     }
+    row["worker"] = {"pid": os.getpid(), **{k: os.environ.get(k) for k in BLAS_ENV}}
     start = time.perf_counter()
     try:
         mcap.parent.mkdir(parents=True, exist_ok=True)
@@ -782,6 +786,10 @@ class StudyResult:
     results_csv : str
     results_parquet : str or None
         None when pyarrow is not installed.
+    wall_time : float
+        Wall time of the call [s].
+    cluster_time : float
+        Of which starting the cluster and connecting to it [s] (0 when nothing ran).
     """
 
     study: Study
@@ -791,6 +799,8 @@ class StudyResult:
     skipped: list[str]
     results_csv: str
     results_parquet: str | None
+    wall_time: float = 0.0
+    cluster_time: float = 0.0
 
     @property
     def failed(self) -> list[dict[str, Any]]:
@@ -833,6 +843,8 @@ def run_study(study: Study, out_dir: str | os.PathLike, *, workers: int = 2,
     -------
     StudyResult
     """
+    started = time.perf_counter()
+    timing = {"cluster": 0.0}
     out = Path(out_dir).resolve()
     runs_dir = out / "runs"
     runs_dir.mkdir(parents=True, exist_ok=True)
@@ -863,7 +875,7 @@ def run_study(study: Study, out_dir: str | os.PathLike, *, workers: int = 2,
     executed: list[str] = []
     try:
         if todo:
-            finished = _dispatch(todo, str(runs_dir), workers, scheduler)
+            finished = _dispatch(todo, str(runs_dir), workers, scheduler, timing)
             try:
                 for spec, row, persist in finished:
                     rows[spec.name] = row
@@ -877,7 +889,9 @@ def run_study(study: Study, out_dir: str | os.PathLike, *, workers: int = 2,
         bar.close()
         ordered = [dict(rows[s.name], run=s.name) for s in _unique(specs) if rows[s.name]]
         csv_path, parquet_path = _write_table(out, ordered, label_order)
-    return StudyResult(study, str(out), ordered, executed, skipped, csv_path, parquet_path)
+    return StudyResult(study, str(out), ordered, executed, skipped, csv_path, parquet_path,
+                       wall_time=time.perf_counter() - started,
+                       cluster_time=timing["cluster"])
 
 
 def _unique(specs: Iterable[RunSpec]) -> list[RunSpec]:
@@ -889,14 +903,16 @@ def _unique(specs: Iterable[RunSpec]) -> list[RunSpec]:
     return out
 
 
-def _dispatch(todo: list[RunSpec], runs_dir: str, workers: int, scheduler: str | None):
-    """Yield (spec, row, persist) as runs finish on the cluster."""
+def _dispatch(todo: list[RunSpec], runs_dir: str, workers: int, scheduler: str | None,
+              timing: dict[str, float]):
+    """Yield (spec, row, persist) as runs finish on the cluster; time the cluster's
+    start into ``timing["cluster"]`` [s]."""
     import dask
     from distributed import Client, LocalCluster, as_completed
 
     token = uuid.uuid4().hex[:8]
-    with dask.config.set({"distributed.nanny.pre-spawn-environ": dict(BLAS_ENV),
-                          "distributed.worker.daemon": False}):
+    started = time.perf_counter()
+    with dask.config.set({"distributed.nanny.pre-spawn-environ": dict(BLAS_ENV)}):
         if scheduler is None:
             if workers < 1:
                 raise ConfigurationError(f"--workers must be at least 1, got {workers}")
@@ -922,6 +938,10 @@ def _dispatch(todo: list[RunSpec], runs_dir: str, workers: int, scheduler: str |
                 raise ConfigurationError(
                     f"cannot reach the Dask scheduler at {scheduler}: {err}") from err
             with client:
+                if cluster is not None:
+                    client.wait_for_workers(workers)
+                    client.run(_warm_up)
+                timing["cluster"] = time.perf_counter() - started
                 futures = {}
                 for spec in todo:
                     fut = client.submit(execute_run, spec, runs_dir, pure=False,
@@ -942,6 +962,14 @@ def _dispatch(todo: list[RunSpec], runs_dir: str, workers: int, scheduler: str |
                 cluster.close()
 
 
+def _warm_up() -> None:
+    """Import what a run needs, once per local worker, before the runs are timed."""
+    import fmpy  # noqa: F401
+
+    from ..analysis import metrics, recording  # noqa: F401
+    from . import api, mcap_log  # noqa: F401
+
+
 def _read_row(path: Path) -> dict[str, Any] | None:
     try:
         return json.loads(path.read_text(encoding="utf-8"))
@@ -956,7 +984,7 @@ def _write_json(path: Path, row: Mapping[str, Any]) -> None:
 
 
 #: Keys of a row that stay in its JSON file and out of the table.
-_JSON_ONLY = ("traceback", "inputs")
+_JSON_ONLY = ("traceback", "inputs", "worker")
 
 
 def _columns(rows: Sequence[Mapping[str, Any]], labels: Sequence[str]) -> list[str]:
