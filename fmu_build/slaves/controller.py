@@ -2,8 +2,10 @@
 
 Thin: the variables of ``docs/architecture.md`` and calls to
 :class:`~walkassist.models.controller.mpc.MPCController`. No direct feedthrough: each
-``doStep(t, h)`` reads the measurement at ``t``, re-plans when due, and sets the gains
-for time ``t + h``. Parameters are validated on leaving initialization mode (one
+``doStep(t, h)`` reads the measurement at ``t``, re-plans when due, and sets the plan's
+gains at ``t + h/2``, the middle of the step over which a Gauss-Seidel master (the paper
+system's algorithm: the controller is stepped before the walker) holds them. ``done``
+is raised after the step whose end is nearest to the predicted goal-line crossing. Parameters are validated on leaving initialization mode (one
 :class:`~walkassist.errors.ParameterError` naming every bad value). A non-finite
 measurement is *not* an FMI error here: the controller enters its fallback mode and
 logs the reason through FMI (status warning), and its outputs stay finite.
@@ -142,7 +144,9 @@ class ControllerSlave(SlaveBase):
 
     def step(self, current_time: float, step_size: float) -> None:
         meas = Measurement(*(float(getattr(self, n)) for n in _INPUTS))
-        out = self._ctrl.step(current_time, meas, output_time=current_time + step_size)
+        # a Gauss-Seidel master applies these outputs over [t, t + h]: its middle
+        out = self._ctrl.step(current_time, meas, output_time=current_time + 0.5 * step_size,
+                              stop_time=current_time + step_size)
         for event in self._ctrl.pop_events():
             status = Fmi2Status.warning if event.level == "warning" else Fmi2Status.ok
             self.log(f"t={event.time:.6g} s: {event.message}", status)

@@ -334,7 +334,8 @@ class MPCController:
         """The plan in use (None before the first plan or after a failure)."""
         return self._plan
 
-    def step(self, t: float, meas: Measurement, *, output_time: float | None = None) -> ControlOutput:
+    def step(self, t: float, meas: Measurement, *, output_time: float | None = None,
+             stop_time: float | None = None) -> ControlOutput:
         """Read a measurement at time ``t`` [s], re-plan if due, return the outputs.
 
         Parameters
@@ -343,8 +344,12 @@ class MPCController:
             Time of the measurement [s].
         meas : Measurement
         output_time : float, optional
-            Time [s] at which the returned gains apply (default ``t``); an FMU without
-            direct feedthrough passes the end of its step.
+            Time [s] at which the returned gains are evaluated (default ``t``); an FMU
+            passes the middle of the step over which the master holds them.
+        stop_time : float, optional
+            Time [s] at which a ``done`` returned now takes effect (default
+            ``output_time``); the goal-line crossing is predicted to then, and done is
+            raised at the stop time nearest to it. An FMU passes the end of its step.
 
         Returns
         -------
@@ -362,7 +367,8 @@ class MPCController:
             _, self._plan, self._plan_t0 = self._pending
             self._mode = ControllerMode(int(self._plan.mode))
             self._pending = None
-        if self._stop_reached(t, meas):
+        t_stop = t_out if stop_time is None else stop_time
+        if self._stop_reached(t, meas, max(t_stop - t, 0.0)):
             return self._output(t_out, meas)
         in_endgame = (self._plan is not None and self._fallback_reason is None
                       and self._plan.tf - (t - self._plan_t0) < self.settings.endgame_time)
@@ -376,11 +382,19 @@ class MPCController:
         return self._output(t_out, meas)
 
     # -- policies -------------------------------------------------------------------
-    def _stop_reached(self, t: float, meas: Measurement) -> bool:
+    def _stop_reached(self, t: float, meas: Measurement, lead: float) -> bool:
+        """Goal line crossed, as seen at the output time ``t + lead``.
+
+        With ``lead`` > 0 (an FMU's outputs take effect a step later) the crossing is
+        predicted, and done is raised at the output time nearest to it.
+        """
         g = self.settings.goal
         dx, dy = meas.x - g.x, meas.y - g.y
         along = dx * math.cos(g.theta) + dy * math.sin(g.theta)
-        crossed = (self._last_along is not None and self._last_along < 0.0 <= along
+        rate = meas.v * math.cos(meas.theta - g.theta)
+        ahead = along + rate * lead
+        crossed = (self._last_along is not None and self._last_along < 0.0
+                   and ahead >= -0.5 * max(rate, 0.0) * lead
                    and math.hypot(dx, dy) <= self.settings.capture_radius)
         self._last_along = along
         if crossed:

@@ -51,7 +51,7 @@ def test_fmu_gives_the_model_gains(fmu_paths, fmu_run):
         meas = _measure(state, F)
         run.set(**{n: getattr(meas, n) for n in INPUTS})
         run.step(h)
-        ref = model.step(t, meas, output_time=t + h)
+        ref = model.step(t, meas, output_time=t + 0.5 * h, stop_time=t + h)
         got = run.get("K_r", "K_l", "mode", "replan_count", "plan_tf")
         assert got[0] == pytest.approx(ref.K_r, abs=1e-12)
         assert got[1] == pytest.approx(ref.K_l, abs=1e-12)
@@ -119,3 +119,16 @@ def test_paper_case_through_the_master(fmu_paths, scenario):
     assert abs(res.goal_error_heading) < math.radians(2.0)
     assert res.mode_time["fallback"] == 0.0
     assert 8.0 < res.end_time < 12.0
+
+
+def test_coarse_communication_step_through_the_master(fmu_paths):
+    """h = 0.05 s: gains at the middle of the held step, stop at the nearest point."""
+    from pathlib import Path
+
+    from walkassist.cosim import run_scenario
+
+    res = run_scenario("paper-flat-10", fmu_dir=Path(fmu_paths["controller"]).parent,
+                       step_size=0.05)
+    assert res.stop_reason == "stop_signal"
+    assert res.goal_error_position < 0.025  # half a step at 1 m/s
+    assert abs(res.goal_error_heading) < math.radians(0.5)
