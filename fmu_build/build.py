@@ -260,7 +260,12 @@ def vendored_sources() -> dict[str, bytes]:
 
 
 def _content_hash(name: str, files: dict[str, bytes]) -> str:
-    h = hashlib.sha256(name.encode())
+    """Hash of what goes into an FMU: its name, the vendored sources, this build module
+    (it writes the modelDescription) and the pythonfmu version (its runtime files)."""
+    from pythonfmu import __version__ as pythonfmu_version
+
+    h = hashlib.sha256(name.encode() + b"\0" + pythonfmu_version.encode() + b"\0")
+    h.update(hashlib.sha256(Path(__file__).read_bytes()).digest())
     for rel in sorted(files):
         h.update(rel.encode() + b"\0" + hashlib.sha256(files[rel]).digest())
     return h.hexdigest()[:12]

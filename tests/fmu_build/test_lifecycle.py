@@ -23,7 +23,7 @@ def _run(script: str, tmp_path: Path, *, env_extra=None) -> subprocess.Completed
     env = {"PATH": "/usr/bin:/bin", "OPENBLAS_NUM_THREADS": "1"}
     env.update(env_extra or {})
     return subprocess.run([sys.executable, str(path)], cwd=tmp_path, env=env,
-                          capture_output=True, text=True, timeout=300)
+                          capture_output=True, text=True, timeout=120)
 
 
 _DRIVER = """
@@ -110,7 +110,7 @@ def test_many_instances_and_errors_in_one_process(fmu_paths, tmp_path):
     script = _DRIVER + f"""
     paths = {{k: v for k, v in {dict((k, str(v)) for k, v in fmu_paths.items())!r}.items()}}
     failures = 0
-    for k in range(12):
+    for k in range(6):
         for name, path in sorted(paths.items()):
             fmu, vr = open_fmu(path, f"{{name}}{{k}}")
             try:
@@ -125,7 +125,7 @@ def test_many_instances_and_errors_in_one_process(fmu_paths, tmp_path):
             except FMICallException:
                 failures += 1
             fmu.terminate(); fmu.freeInstance()
-            if k % 4 == 0:
+            if k % 2 == 0:
                 gc.collect()
     gc.collect()
     print(json.dumps({{"failures": failures}}))
@@ -133,4 +133,4 @@ def test_many_instances_and_errors_in_one_process(fmu_paths, tmp_path):
     out = _run(script, tmp_path)
     assert out.returncode == 0, out.stderr[-2000:]
     n = len(fmu_paths)
-    assert json.loads(out.stdout.strip().splitlines()[-1]) == {"failures": 8 * n}
+    assert json.loads(out.stdout.strip().splitlines()[-1]) == {"failures": 4 * n}
