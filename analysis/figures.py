@@ -59,13 +59,14 @@ def _slope_background(ax, runs: Sequence[Run], xlim, ylim) -> None:
     ys = np.linspace(ylim[0], ylim[1], 200)
     z = np.asarray(slope.derivatives(ys)[0], dtype=float) * np.ones_like(ys)
     if np.ptp(z) < 1e-9:
-        return
+        return False
     xs = np.linspace(xlim[0], xlim[1], 2)
     Z = np.tile(z[:, None], (1, xs.size))
     cf = ax.contourf(xs, ys, Z, levels=12, cmap="Greys", alpha=0.35)
     ax.contour(xs, ys, Z, levels=6, colors="0.4", linewidths=0.6)
     cbar = ax.figure.colorbar(cf, ax=ax, shrink=0.8, pad=0.02)
     cbar.set_label("slope height z [m]")
+    return True
 
 
 def _goal(run: Run):
@@ -106,7 +107,7 @@ def plot_path(runs: Run | Sequence[Run], out: str | os.PathLike, *,
     lo_y, hi_y = min(np.min(ys), *gy) if gy else np.min(ys), max(np.max(ys), *gy) if gy else np.max(ys)
     pad = 0.08 * max(hi_x - lo_x, hi_y - lo_y, 1.0)
     xlim, ylim = (lo_x - pad, hi_x + pad), (lo_y - pad, hi_y + pad)
-    _slope_background(ax, runs, xlim, ylim)
+    sloped = _slope_background(ax, runs, xlim, ylim)
     handles = []
     used_modes: set[int] = set()
     for n, (run, label) in enumerate(zip(runs, labels)):
@@ -159,10 +160,11 @@ def plot_path(runs: Run | Sequence[Run], out: str | os.PathLike, *,
     ax.grid(True, alpha=0.3)
     ax.legend(handles=handles, loc="upper center", bbox_to_anchor=(0.5, -0.09), ncol=3,
               fontsize=8, framealpha=0.9)
-    ax.set_title(title or ("Path of the walker" if len(runs) == 1 else
-                           "Paths of the walker, runs overlaid"))
+    ax.set_title((title or ("Path of the walker" if len(runs) == 1 else
+                            "Paths of the walker, runs overlaid"))
+                 + ("" if sloped else " (flat ground)"))
     fig.tight_layout()
-    fig.savefig(out, dpi=_DPI)
+    fig.savefig(out, dpi=_DPI, bbox_inches="tight")
     plt.close(fig)
     return os.fspath(out)
 
@@ -204,7 +206,7 @@ def _time_panels(run: Run, panels, out, title: str) -> str:
                    loc="upper right", fontsize=8, ncol=len(used))
     fig.suptitle(title, x=0.02, ha="left")
     fig.tight_layout(rect=(0, 0, 1, 0.97))
-    fig.savefig(out, dpi=_DPI)
+    fig.savefig(out, dpi=_DPI, bbox_inches="tight")
     plt.close(fig)
     return os.fspath(out)
 
@@ -245,25 +247,29 @@ def plot_states(run: Run, out: str | os.PathLike) -> str:
 def plot_inputs(run: Run, out: str | os.PathLike) -> str:
     """K_r, K_l, tau_r, tau_l, F and F_g against time (paper Fig. 6, 10)."""
     panels = []
-    gains = [s for s in (_series(run, "walker.K_r", "K_r", color="tab:blue", lw=1.3, drawstyle="steps-post"),
-                         _series(run, "walker.K_l", "K_l", color="tab:red", lw=1.3, drawstyle="steps-post")) if s]
+    gains = [s for s in (_series(run, "walker.K_r", "K_r", color="tab:blue", lw=1.3, drawstyle="steps-pre"),
+                         _series(run, "walker.K_l", "K_l", color="tab:red", lw=1.3, drawstyle="steps-pre")) if s]
     if gains:
         panels.append(("gain K [N m s/rad]", gains))
-    torques = [s for s in (_series(run, "walker.tau_r", "\u03c4_r", color="tab:blue", lw=1.3, drawstyle="steps-post"),
-                           _series(run, "walker.tau_l", "\u03c4_l", color="tab:red", lw=1.3, drawstyle="steps-post"))
+    torques = [s for s in (_series(run, "walker.tau_r", "\u03c4_r", color="tab:blue", lw=1.3),
+                           _series(run, "walker.tau_l", "\u03c4_l", color="tab:red", lw=1.3))
                if s]
     tau_max = run.first("walker.tau_max")
     if torques:
-        if math.isfinite(tau_max):
+        peak = max(float(np.nanmax(np.abs(s[1]))) for s in torques)
+        if math.isfinite(tau_max) and peak >= 0.4 * tau_max:
             t = run.time("walker")
             for sign in (1, -1):
                 torques.append((t[[0, -1]], [sign * tau_max] * 2,
                                 "\u00b1\u03c4_max" if sign > 0 else "_nolegend_",
                                 dict(color="k", ls=":", lw=1.0)))
+        elif math.isfinite(tau_max):
+            torques.append(([], [], f"limit \u00b1{tau_max:g} N m (off scale)",
+                            dict(color="k", ls=":", lw=1.0)))
         panels.append(("torque \u03c4 [N m]", torques))
-    forces = [s for s in (_series(run, "walker.F", "F (user)", color="tab:green", lw=1.3, drawstyle="steps-post"),
+    forces = [s for s in (_series(run, "walker.F", "F (user)", color="tab:green", lw=1.3, drawstyle="steps-pre"),
                           _series(run, "walker.F_g", "F_g (gravity)", color="tab:brown",
-                                  lw=1.3, drawstyle="steps-post")) if s]
+                                  lw=1.3)) if s]
     if forces:
         panels.append(("force [N]", forces))
     return _time_panels(run, panels, out, f"Gains, torques and forces: {_label(run)}")
@@ -301,6 +307,6 @@ def plot_poles(result, out: str | os.PathLike, *, title: str = "") -> str:
     ax.legend(fontsize=8, loc="best")
     ax.set_title(title or "Walker linearised along the run: speed poles")
     fig.tight_layout()
-    fig.savefig(out, dpi=_DPI)
+    fig.savefig(out, dpi=_DPI, bbox_inches="tight")
     plt.close(fig)
     return os.fspath(out)

@@ -225,9 +225,12 @@ def compute_metrics(run: Run) -> dict[str, Any]:
         m["speed_error_max"] = float(np.max(np.abs(err))) if err.size else _NAN
     else:
         m["speed_error_rms"] = m["speed_error_max"] = _NAN
-    force_key = "human.F" if "human.F" in run else "walker.F"
-    if force_key in run and n > 1:
-        values = run.at(force_key, t[:-1])[before]
+    if "human.F" in run and n > 1:
+        values = run.at("human.F", t[:-1])[before]
+        stats = _weighted_stats(values, dt[before])
+    elif "walker.F" in run and n > 1:
+        # an input: the value of the interval [t_k, t_k+1) is logged at t_k+1
+        values = run["walker.F"][1:][before]
         stats = _weighted_stats(values, dt[before])
     else:
         stats = _weighted_stats(np.zeros(0), np.zeros(0))

@@ -228,10 +228,17 @@ class PlantStability:
 
 
 def _logged_inputs(run: Run, t: np.ndarray):
+    """The walker's inputs over each interval [t_k, t_k+1), shape (n,) each.
+
+    A step message holds the inputs the component was stepped with to reach its time,
+    so the inputs of the interval starting at t_k are those logged at t_k+1 (the last
+    sample keeps its own). This also skips the initialisation message's start values.
+    """
     F = run.at("walker.F", t) if "walker.F" in run else run.at("human.F", t)
-    K_r = run["walker.K_r"] if "walker.K_r" in run else run.at("controller.K_r", t)
-    K_l = run["walker.K_l"] if "walker.K_l" in run else run.at("controller.K_l", t)
-    return F, K_r, K_l
+    K_r = run.at("walker.K_r", t) if "walker.K_r" in run else run.at("controller.K_r", t)
+    K_l = run.at("walker.K_l", t) if "walker.K_l" in run else run.at("controller.K_l", t)
+    shift = np.minimum(np.arange(t.size) + 1, t.size - 1)
+    return (np.asarray(F)[shift], np.asarray(K_r)[shift], np.asarray(K_l)[shift])
 
 
 def plant_stability(run: Run, *, stride: int = 1) -> PlantStability:

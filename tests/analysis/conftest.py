@@ -71,6 +71,16 @@ def write_recording(path, components: dict, *, metadata=None, chunk_size=4096,
     return path
 
 
+def logged_inputs(walker: list) -> list:
+    """Shift the walker's inputs to the logger's convention: a step message holds the
+    inputs the component was stepped with to reach its time, so the inputs of the
+    interval [t_k, t_k+1) appear at t_k+1; the first message holds the start values 0."""
+    held = [{n: row[n] for n in ("F", "K_r", "K_l")} for row in walker]
+    for k, row in enumerate(walker):
+        row.update(held[k - 1] if k else {"F": 0.0, "K_r": 0.0, "K_l": 0.0})
+    return walker
+
+
 def straight_run(*, t_end=6.0, dt=0.1, v=1.0, F=10.0, done_at_end=True):
     """A walk straight along +y at constant speed v, passive all the way.
 
@@ -100,12 +110,14 @@ def straight_run(*, t_end=6.0, dt=0.1, v=1.0, F=10.0, done_at_end=True):
                                replan_count=k // 5 + 1, fallback_count=0,
                                solve_time=0.01, feasibility_margin=0.1, plan_tf=t_end - t,
                                plan_cost=0.0, solve_iterations=3))
-    return {"walker": walker, "human": human, "controller": controller}
+    return {"walker": logged_inputs(walker), "human": human, "controller": controller}
 
 
 def active_segment_run():
     """A walk along +y with a known active segment.
 
+    Values per interval [t_k, t_k+1) are written at t_k, except the walker's inputs,
+    which follow the logger's convention (:func:`logged_inputs`).
     dt = 0.1 s, 51 samples (t = 0 .. 5 s). Controller mode: 0 on [0, 2), 2 on [2, 3)
     (speed 1.2 m/s, driving torque 4 N m on the right wheel, 1 N m on the left), 0 on
     [3, 5), 4 (done) at t = 5. Speed 1 m/s elsewhere, goal_v = 1 m/s. Positions are the
@@ -147,7 +159,7 @@ def active_segment_run():
         y += v * dt
         e_diss += max(-power, 0.0) * dt
         e_inj += max(power, 0.0) * dt
-    return {"walker": walker, "human": human, "controller": controller}
+    return {"walker": logged_inputs(walker), "human": human, "controller": controller}
 
 
 @pytest.fixture

@@ -155,3 +155,48 @@ def test_fmus_reproduce_the_log_and_the_linearisation(user_walker, tmp_path):
     c = 2 * _GAIN / p.r ** 2
     expected = (1.0 - math.exp(-c * walker.step / p.m)) / c
     assert_allclose(walker.fmu_sensitivity[walker.outputs.index("v"), 0], expected, rtol=1e-6)
+
+
+@pytest.fixture(scope="module")
+def paper_flat_10(fmu_dir, tmp_path_factory):
+    from walkassist.cosim import run_scenario
+    from walkassist.cosim.mcap_log import McapObserver
+
+    path = tmp_path_factory.mktemp("paper") / "paper-flat-10.mcap"
+    result = run_scenario("paper-flat-10", fmu_dir=fmu_dir, observers=(McapObserver(path),))
+    return path, result
+
+
+def test_paper_flat_10_metrics_agree_with_the_master(paper_flat_10):
+    path, result = paper_flat_10
+    run = load_run(path)
+    m = compute_metrics(run)
+    assert m["reached_goal"] is (result.stop_reason == "stop_signal")
+    assert_allclose(m["final_position_error"], result.goal_error_position, atol=1e-12)
+    assert_allclose(abs(m["final_heading_error"]), abs(result.goal_error_heading), atol=1e-12)
+    for mode, seconds in result.mode_time.items():
+        assert abs(m[f"time_in_{mode}"] - seconds) <= result.step_size + 1e-9, mode
+    assert m["n_steps"] == result.n_steps
+    # the paper's speed: about 1 m/s all the way
+    assert m["speed_error_max"] < 0.1
+    assert m["energy_dissipated"] > 0.0
+    assert m["n_replans"] > 10 and m["replan_latency_max"] >= m["replan_latency_median"] > 0
+
+
+def test_paper_flat_10_report(paper_flat_10, tmp_path):
+    import json
+
+    import matplotlib.image
+
+    from walkassist import cli
+
+    path, result = paper_flat_10
+    assert cli.main(["analyze", str(path), "--out", str(tmp_path)]) == 0
+    data = json.loads((tmp_path / "metrics.json").read_text())["metrics"]
+    text = (tmp_path / "report.md").read_text()
+    assert f"| `final_position_error` | m | {data['final_position_error']:.4g} |" in text
+    assert data["stability_plant_ok"] is True  # passive all the way: dissipative
+    assert data["stability_coupling_ok"] is True
+    assert "walker (`walker.fmu`" in text and ": agree" in text
+    for name in ("path", "states", "inputs", "poles"):
+        assert matplotlib.image.imread(tmp_path / f"{name}.png").shape[0] > 300

@@ -68,3 +68,12 @@ def test_metrics_are_flat_scalars(active_mcap):
     m = compute_metrics(load_run(active_mcap))
     assert all(isinstance(v, (bool, int, float, str)) for v in m.values())
     assert len(m) > 40
+
+
+def test_user_force_from_the_walker_input_without_a_human_channel(tmp_path):
+    from conftest import active_segment_run
+
+    rows = active_segment_run()
+    del rows["human"]
+    m = compute_metrics(load_run(write_recording(tmp_path / "r.mcap", rows)))
+    assert_allclose([m["F_mean"], m["F_std"], m["F_max"]], [11.0, 2.0, 15.0], atol=1e-9)

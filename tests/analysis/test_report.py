@@ -24,7 +24,7 @@ def test_analyze_writes_report_figures_and_metrics(active_mcap, straight_mcap, t
                      "--compare", str(straight_mcap)]) == 0
     for name in ("path", "states", "inputs", "poles", "compare_path"):
         image = matplotlib.image.imread(out / f"{name}.png")
-        assert image.shape[0] > 300 and image.shape[1] > 500, name
+        assert image.shape[0] > 300 and image.shape[1] > 400, name
         assert image.std() > 0.05, name  # not blank
     data = json.loads((out / "metrics.json").read_text())
     m = data["metrics"]
