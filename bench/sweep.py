@@ -19,7 +19,11 @@ import sys
 import tempfile
 from pathlib import Path
 
-from walkassist.cosim.study import read_study, run_study
+# bench/logging.py would shadow the standard library's logging for a script run from
+# bench/ (its folder is sys.path[0]): take the folder off the path before any import.
+sys.path[:] = [p for p in sys.path if Path(p or ".").resolve() != Path(__file__).resolve().parent]
+
+from walkassist.cosim.study import read_study, run_study  # noqa: E402
 
 STUDY = """
 [study]
@@ -61,9 +65,12 @@ def main(argv=None) -> int:
             run_phase = result.wall_time - result.cluster_time
             results[workers] = (result.wall_time, run_phase)
             per_run = sum(r.get("wall_time_s") or 0.0 for r in result.rows) / len(result.rows)
+            cpu = sum(r.get("cpu_time_s") or 0.0 for r in result.rows)
             print(f"workers={workers}: {len(result.rows)} runs ({failed} failed), "
                   f"wall {result.wall_time:.2f} s, cluster start {result.cluster_time:.2f} s, "
-                  f"run phase {run_phase:.2f} s, mean run {per_run:.2f} s")
+                  f"run phase {run_phase:.2f} s, mean run {per_run:.2f} s wall, "
+                  f"{cpu / len(result.rows):.2f} s CPU; runs' CPU / run phase "
+                  f"{cpu / run_phase:.2f} (cores kept busy)")
     (w1, r1), (w2, r2) = results[1], results[2]
     print(f"speed-up 2 vs 1 workers: overall {w1 / w2:.2f}, run phase {r1 / r2:.2f} "
           f"(goal >= 1.8; {os.cpu_count()} CPUs, load average "

@@ -722,7 +722,8 @@ def execute_run(spec: RunSpec, runs_dir: str) -> dict[str, Any]:
     -------
     dict
         The run's row: ``run``, ``status`` (:class:`RunStatus`), ``error`` (one line, ""
-        when ok), the labels of its axes, the metrics, ``wall_time_s`` [s] and ``mcap``;
+        when ok), the labels of its axes, the metrics, ``wall_time_s`` and
+        ``cpu_time_s`` [s] (the worker process's CPU time during the run) and ``mcap``;
         ``traceback`` only for errors that are not a :class:`WalkassistError` (bugs);
         ``inputs`` (everything the run was made of) and ``worker`` (process id and BLAS
         thread settings) are kept in the run's JSON file, not in the table.
@@ -739,7 +740,7 @@ def execute_run(spec: RunSpec, runs_dir: str) -> dict[str, Any]:
         "replace": {c: {"path": p, "sha256": h} for c, p, h in spec.replace},
     }
     row["worker"] = {"pid": os.getpid(), **{k: os.environ.get(k) for k in BLAS_ENV}}
-    start = time.perf_counter()
+    start, cpu_start = time.perf_counter(), time.process_time()
     try:
         mcap.parent.mkdir(parents=True, exist_ok=True)
         partial = mcap.with_suffix(".mcap.part")
@@ -755,6 +756,7 @@ def execute_run(spec: RunSpec, runs_dir: str) -> dict[str, Any]:
         row.update(status=RunStatus.FAILED, error=_one_line(err),
                    traceback=traceback.format_exc())
     row["wall_time_s"] = time.perf_counter() - start
+    row["cpu_time_s"] = time.process_time() - cpu_start
     row["mcap"] = str(mcap) if mcap.exists() else ""
     return row
 
@@ -990,7 +992,7 @@ _JSON_ONLY = ("traceback", "inputs", "worker")
 def _columns(rows: Sequence[Mapping[str, Any]], labels: Sequence[str]) -> list[str]:
     """run, status, error, the axis columns in axis order, metrics, wall time, mcap."""
     first = ["run", "status", "error", *labels]
-    last = ["wall_time_s", "mcap"]
+    last = ["wall_time_s", "cpu_time_s", "mcap"]
     seen: list[str] = []
     for row in rows:
         for key in row:

@@ -239,7 +239,7 @@ parameters = {{ "human.f_m" = nan }}
 """
 
 #: Columns that hold wall-clock measurements, not results of the model.
-_CLOCK_COLUMNS = ("wall_time_s", "mcap", "replan_latency_median", "replan_latency_p95",
+_CLOCK_COLUMNS = ("wall_time_s", "cpu_time_s", "mcap", "replan_latency_median", "replan_latency_p95",
                   "replan_latency_max")
 
 
