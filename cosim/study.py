@@ -54,6 +54,7 @@ __all__ = [
     "expand_runs",
     "run_study",
     "execute_run",
+    "check_runs",
     "file_sha256",
     "BLAS_ENV",
     "add_arguments",
@@ -653,6 +654,61 @@ def expand_runs(study: Study, *, system_sha256: str | None = None) -> list[RunSp
     return runs
 
 
+def check_runs(study: Study, runs: Sequence[RunSpec]) -> None:
+    """Check, before anything runs, that every parameter a run sets names a component of
+    its system and a variable of that component's FMU (the replacing one where a run
+    swaps it).
+
+    Raises
+    ------
+    ConfigurationError
+        Listing every unknown component and variable once, with the study file. A
+        missing or unreadable FMU is not reported here: the runs that need it fail, each
+        with its error.
+    """
+    from .slave import describe_fmu
+
+    if study.scenario is not None:
+        from .scenario import load_scenario
+
+        base = load_scenario(study.scenario, fmu_dir=study.fmu_dir)
+    else:
+        from .system import read_system
+
+        base = read_system(study.system)
+    sources = {c.name: c.source for c in base.components}
+    names: dict[str, set[str] | None] = {}
+
+    def variables_of(path: str) -> set[str] | None:
+        if path not in names:
+            try:
+                names[path] = {v.name for v in describe_fmu(path).variables}
+            except WalkassistError:
+                names[path] = None
+        return names[path]
+
+    problems: dict[str, None] = {}
+    for spec in runs:
+        fmus = dict(sources)
+        fmus.update((comp, path) for comp, path, _sha in spec.replace)
+        for comp, _path, _sha in spec.replace:
+            if comp not in sources:
+                problems[f"replace {comp}: no component {comp!r} in the system "
+                         f"(components: {', '.join(sources)})"] = None
+        for key, _value in spec.parameters:
+            comp, _, var = key.partition(".")
+            if comp not in fmus:
+                problems[f"{key}: no component {comp!r} in the system "
+                         f"(components: {', '.join(sources)})"] = None
+                continue
+            known = variables_of(fmus[comp])
+            if known is not None and var not in known:
+                problems[f"{key}: {Path(fmus[comp]).name} has no variable {var!r}"] = None
+    if problems:
+        raise ConfigurationError("the study sets variables its FMUs do not have",
+                                 path=study.path, problems=list(problems))
+
+
 # The three places where a study meets the master and the analysis.
 
 
@@ -844,6 +900,12 @@ def run_study(study: Study, out_dir: str | os.PathLike, *, workers: int = 2,
     Returns
     -------
     StudyResult
+
+    Raises
+    ------
+    ConfigurationError
+        A run sets a variable its FMUs do not have (:func:`check_runs`), or the cluster
+        cannot be reached.
     """
     started = time.perf_counter()
     timing = {"cluster": 0.0}
@@ -853,6 +915,7 @@ def run_study(study: Study, out_dir: str | os.PathLike, *, workers: int = 2,
     if Path(study.path).is_file():
         (out / "study.toml").write_bytes(Path(study.path).read_bytes())
     specs = list(expand_runs(study) if runs is None else runs)
+    check_runs(study, specs)
     label_order = list(dict.fromkeys(k for s in specs for k, _ in s.labels))
     _write_json(out / "study.json", {"name": study.name, "source": study.path,
                                      "axes": label_order,
@@ -1087,13 +1150,14 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--retry-failed", action="store_true",
                         help="execute again the runs that failed before")
     parser.add_argument("--list", action="store_true",
-                        help="print the runs of the study and exit")
+                        help="check the study, print its runs and exit")
 
 
 def main(args: argparse.Namespace) -> int:
     """``walkassist sweep``: 0 when every run of the study has a row (failed runs too)."""
     study = read_study(args.study)
     specs = expand_runs(study)
+    check_runs(study, specs)
     if args.list:
         for spec in specs:
             labels = ", ".join(f"{k}={v}" for k, v in spec.labels)

@@ -239,8 +239,8 @@ parameters = {{ "human.f_m" = nan }}
 """
 
 #: Columns that hold wall-clock measurements, not results of the model.
-_CLOCK_COLUMNS = ("wall_time_s", "cpu_time_s", "mcap", "replan_latency_median", "replan_latency_p95",
-                  "replan_latency_max")
+_CLOCK_COLUMNS = ("wall_time_s", "cpu_time_s", "mcap", "replan_latency_median",
+                  "replan_latency_p95", "replan_latency_max")
 
 
 @pytest.fixture(scope="module")
@@ -421,3 +421,46 @@ def test_sweep_command_bad_study_is_one_line(tmp_path, capsys):
     err = capsys.readouterr().err
     assert err.startswith("walkassist sweep: error: ") and "algorithm must be one of" in err
     assert "Traceback" not in err
+
+
+def test_unknown_components_and_variables_are_found_before_any_run(built_fmus, tmp_path,
+                                                                    capsys):
+    from walkassist import cli
+
+    text = SMALL.format(fmu_dir=built_fmus) + """
+[[cases]]
+parameters = { "human.fm" = 3.0, "wheel.m" = 1.0, "controller.goal_x" = 5.0 }
+replace = { human = "human_speed.fmu" }
+"""
+    study = _write(tmp_path / "typo.toml", text)
+    assert cli.main(["sweep", str(study), "--out", str(tmp_path / "out")]) == 2
+    err = capsys.readouterr().err
+    assert "the study sets variables its FMUs do not have" in err
+    assert "human.fm: human_speed.fmu has no variable 'fm'" in err
+    assert "wheel.m: no component 'wheel' in the system" in err
+    assert "goal_x" not in err and "F_max" not in err  # those exist
+    assert not (tmp_path / "out" / "results.csv").exists()  # nothing ran
+
+
+def test_the_example_study_is_valid(built_fmus, tmp_path):
+    from walkassist.cosim.study import check_runs
+
+    text = (REPO / "studies" / "slope-force.toml").read_text()
+    assert 'fmu_dir = "../build/fmus"' in text
+    study = read_study(_write(tmp_path / "slope-force.toml",
+                              text.replace('"../build/fmus"', f'"{built_fmus}"')))
+    runs = expand_runs(study)
+    check_runs(study, runs)  # every variable exists in the FMUs it is set on
+    assert len(runs) == 8 * 4 * 2 == len({r.name for r in runs})
+    labels = [dict(r.labels) for r in runs]
+    assert sorted({l["human.f_m"] for l in labels}) == pytest.approx(
+        [6.0, 8.0, 10.0, 12.0, 14.0, 16.0, 18.0, 20.0])
+    assert sorted({l["walker.slope_h"] for l in labels}) == [0.0, 0.1, 0.2, 0.3]
+    assert {l["replace.human"] for l in labels} == {"human_paper.fmu", "human_speed.fmu"}
+    # the controller's goal height follows the slope: z(6 m) = h / (1 + e^-6)
+    for r in runs:
+        p = dict(r.parameters)
+        h, e = p["walker.slope_h"], math.exp(-6.0)
+        assert p["controller.goal_z"] == pytest.approx(h / (1.0 + e), abs=1e-9)
+        assert p["controller.goal_alpha"] == pytest.approx(
+            math.atan(h * 2.0 * e / (1.0 + e) ** 2), abs=1e-9)
