@@ -985,8 +985,10 @@ def _dispatch(todo: list[RunSpec], runs_dir: str, workers: int, scheduler: str |
             os.environ.update(BLAS_ENV)  # inherited by the spawned worker processes
             try:
                 cluster = LocalCluster(n_workers=workers, threads_per_worker=1,
-                                       processes=True, dashboard_address=None,
-                                       host="127.0.0.1", env=dict(BLAS_ENV))
+                                       processes=True, host="127.0.0.1",
+                                       # its HTTP server (always started) on a free port
+                                       dashboard_address="127.0.0.1:0",
+                                       env=dict(BLAS_ENV))
             finally:
                 for k, v in saved.items():
                     if v is None:
