@@ -213,6 +213,9 @@ def describe_fmu(path: str | os.PathLike, *, component: str | None = None) -> Sl
             raise FMUError(f"not an FMU: unreadable ZIP archive ({err})", **ctx) from err
     if "modelDescription.xml" not in names:
         raise FMUError("not an FMU: no modelDescription.xml in the archive", **ctx)
+    version = _declared_fmi_version(path)
+    if version is not None and not (version.startswith("2") or version.startswith("3")):
+        raise FMUError(f"FMI version {version} is not supported (2.0 and 3.0 are)", **ctx)
     try:
         md = read_model_description(path, validate=False)
     except Exception as err:  # fmpy raises plain Exception/ValidationError/XML errors
@@ -263,6 +266,20 @@ def describe_fmu(path: str | os.PathLike, *, component: str | None = None) -> Sl
         can_get_and_set_state=bool(md.coSimulation.canGetAndSetFMUstate),
         variables=tuple(variables),
     )
+
+
+def _declared_fmi_version(path: str) -> str | None:
+    """The ``fmiVersion`` attribute of the modelDescription (``None`` if unreadable)."""
+    from xml.etree import ElementTree as ET
+    try:
+        if os.path.isdir(path):
+            root = ET.parse(os.path.join(path, "modelDescription.xml")).getroot()
+        else:
+            with zipfile.ZipFile(path) as zf:
+                root = ET.fromstring(zf.read("modelDescription.xml"))
+    except (ET.ParseError, OSError, KeyError, zipfile.BadZipFile):
+        return None
+    return root.get("fmiVersion")
 
 
 class ValueBlock:

@@ -163,3 +163,29 @@ def test_bad_options(capsys, linear_fmus):
     assert status == 2 and "unknown scenario 'no-such-scenario'" in err
     status, _, err = _run(capsys, "--no-log")
     assert status == 2 and "either --scenario" in err
+
+
+def test_unconnected_input_without_start_value(tmp_path, capsys, fmu_dir, linear_fmus):
+    needy = build_fmu(CModel("needy", (CVar("u", causality="input"),
+                                       CVar("y", causality="output", start=0.0)),
+                             dependencies={"y": []}), fmu_dir)
+    path = _ssd(tmp_path, _pair(linear_fmus[0], needy, []))
+    status, _, err = _run(capsys, path, "--no-log")
+    assert status == 2 and "B.u: unconnected input without a start value" in err
+    # a value for it (here from the command line) is enough
+    status, _, err = _run(capsys, path, "--no-log", "--param", "B.u=1.5")
+    assert status == 0, err
+
+
+def test_unsupported_fmi_version(tmp_path, capsys, linear_fmus):
+    import zipfile
+    old = tmp_path / "old.fmu"
+    with zipfile.ZipFile(linear_fmus[1]) as src, zipfile.ZipFile(old, "w") as dst:
+        for item in src.namelist():
+            data = src.read(item)
+            if item == "modelDescription.xml":
+                data = data.replace(b'fmiVersion="2.0"', b'fmiVersion="1.0"')
+            dst.writestr(item, data)
+    path = _ssd(tmp_path, _pair(linear_fmus[0], old, []))
+    status, _, err = _run(capsys, path, "--no-log")
+    assert status == 2 and "B: FMI version 1.0 is not supported (2.0 and 3.0 are)" in err
