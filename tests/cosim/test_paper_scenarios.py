@@ -98,3 +98,16 @@ def test_exported_archive_runs_like_the_scenario(paper_fmus, tmp_path):
     b = run_system(ssp, stop_time=3.0)
     for key in ("walker.x", "walker.y", "walker.theta", "walker.z", "controller.K_r"):
         assert b.final[key] == a.final[key]
+
+
+def test_paper_coupling_order_comes_from_the_declared_dependencies(paper_fmus):
+    from walkassist.cosim.algorithm import plan_coupling
+    from walkassist.cosim.scenario import load_scenario
+    from walkassist.cosim.slave import describe_fmu
+
+    system = load_scenario("paper-flat-16", fmu_dir=paper_fmus)
+    plan = plan_coupling(system, {c.name: describe_fmu(c.source) for c in system.components})
+    # the walker's wheel torques depend directly on K_r, K_l: it steps after the
+    # controller; nothing else feeds through, so there is no loop
+    assert plan.order == ("human", "controller", "walker")
+    assert plan.loops == () and plan.undeclared_loops == ()
