@@ -311,7 +311,7 @@ def model_description(cls: type, name: str, guid: str) -> bytes:
            f'  <CoSimulation modelIdentifier="{name}" needsExecutionTool="true"'
            ' canHandleVariableCommunicationStepSize="true" canInterpolateInputs="false"'
            ' canBeInstantiatedOnlyOncePerProcess="false" canNotUseMemoryManagementFunctions="true"'
-           f' canGetAndSetFMUstate="{can_state}" canSerializeFMUstate="false"/>']
+           f' canGetAndSetFMUstate="{can_state}" canSerializeFMUstate="{can_state}"/>']
     if units:
         out.append("  <UnitDefinitions>")
         for u in units:

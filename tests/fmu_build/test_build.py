@@ -141,3 +141,28 @@ def test_cli_builds_into_the_folder(tmp_path):
     assert cli.main(["build", "--out", str(tmp_path), "human_paper"]) == 0
     assert (tmp_path / "human_paper.fmu").is_file()
     assert cli.main(["build", "--out", str(tmp_path), "nope"]) == 2
+
+
+def test_a_slave_module_that_does_not_import_is_a_build_error_naming_it(tmp_path, monkeypatch):
+    import importlib
+    import sys
+
+    pkg_dir = tmp_path / "wa_test_slaves"
+    pkg_dir.mkdir()
+    (pkg_dir / "__init__.py").write_text("")
+    (pkg_dir / "base.py").write_text("")  # the helper is never built
+    (pkg_dir / "broken.py").write_text("def oops(:\n")
+    (pkg_dir / "empty.py").write_text('"""no slave class here"""\n')
+    monkeypatch.syspath_prepend(str(tmp_path))
+    importlib.invalidate_caches()
+    fake = importlib.import_module("wa_test_slaves")
+    monkeypatch.setattr(build, "_slaves_package", lambda: fake)
+    assert build.discover_slaves() == ["broken", "empty"]
+    with pytest.raises(ModelBuildError) as info:
+        build.build_all(tmp_path / "out")
+    text = str(info.value)
+    assert "2 of 2 FMUs failed" in text
+    assert "broken: slave module wa_test_slaves.broken cannot be imported: SyntaxError" in text
+    assert "empty: slave module wa_test_slaves.empty must define exactly one SlaveBase" in text
+    for name in ("wa_test_slaves", "wa_test_slaves.broken", "wa_test_slaves.empty"):
+        sys.modules.pop(name, None)

@@ -117,7 +117,17 @@ def test_walker_state_save_and_restore(fmu_paths, fmu_run):
     run.set(F=20.0, K_r=0.0)
     run.step(0.3)
     assert run.get(*WALKER_OUT, "tau_r") == after  # bit-identical
+    # serialised (JSON inside the bytes) and back: the same again
+    assert run.md.coSimulation.canSerializeFMUstate
+    restored = run.fmu.deSerializeFMUstate(run.fmu.serializeFMUstate(saved))
+    run.fmu.setFMUstate(restored)
+    run.time = t
+    run.step(0.3)
+    run.set(F=20.0, K_r=0.0)
+    run.step(0.3)
+    assert run.get(*WALKER_OUT, "tau_r") == after
     run.fmu.freeFMUstate(saved)
+    run.fmu.freeFMUstate(restored)
 
 
 def test_human_speed_fmu_responds_to_the_walker_speed_as_documented(fmu_paths, fmu_run):
