@@ -433,7 +433,11 @@ class McapObserver(Observer):
 
         self._pose_idx = index("walker", "x", "y", "z", "theta", "alpha")
         self._force_idx = index("human", "F") or index("walker", "F")
+        # mode and fallback_count (a constant 0 stands in for a missing fallback_count)
         self._mode_idx = index("controller", "mode", "fallback_count")
+        if self._mode_idx is None and index("controller", "mode") is not None:
+            comp, get_mode = index("controller", "mode")
+            self._mode_idx = (comp, lambda values: (get_mode(values), 0))
         ctrl = view.components.get("controller")
         if ctrl is not None:
             names = {v.name for v in ctrl.variables}
