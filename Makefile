@@ -19,6 +19,7 @@ $(STAMP): pyproject.toml
 	$(BIN)/python -m pip install --quiet -e ".[test]"
 	touch $(STAMP)
 
+# Every slave module of fmu_build/slaves/ becomes build/fmus/<name>.fmu (reproducible).
 fmus: $(STAMP)
 	$(BIN)/walkassist build --out build/fmus
 
@@ -26,7 +27,7 @@ demo: fmus
 	$(BIN)/walkassist run --scenario paper-flat-16 --out runs/demo.mcap
 	$(BIN)/walkassist analyze runs/demo.mcap --out runs/demo-report
 
-test: venv
+test: fmus
 	$(BIN)/python -m pytest
 
 bench: fmus
