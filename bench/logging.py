@@ -17,13 +17,19 @@ noisy; the in-run share is the one to trust.
 
 from __future__ import annotations
 
-import argparse
 import os
-import statistics
 import sys
-import tempfile
-import time
-from pathlib import Path
+
+# This file is named after its subject, which shadows the standard library's `logging`
+# for everything imported below: take the script's folder off the import path first.
+_HERE = os.path.dirname(os.path.abspath(__file__))
+sys.path[:] = [p for p in sys.path if os.path.abspath(p or os.curdir) != _HERE]
+
+import argparse  # noqa: E402
+import statistics  # noqa: E402
+import tempfile  # noqa: E402
+import time  # noqa: E402
+from pathlib import Path  # noqa: E402
 
 os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 
@@ -68,6 +74,10 @@ def main(argv=None) -> int:
     parser.add_argument("--repeat", type=int, default=2, help="pairs of runs (default 2)")
     parser.add_argument("--fmu-dir", default=None)
     parser.add_argument("--stop-time", type=float, default=None, help="[s]")
+    parser.add_argument("--zstd-level", type=int, default=None,
+                        help="chunk compression level (default: the observer's)")
+    parser.add_argument("--digits", type=int, default=None,
+                        help="significant digits (default: the observer's; 0 = exact)")
     args = parser.parse_args(argv)
 
     bare, logged, shares, sizes = [], [], [], []
@@ -78,7 +88,12 @@ def main(argv=None) -> int:
             bare.append(time.perf_counter() - t0)
 
             path = Path(tmp) / f"run{k}.mcap"
-            timed = _Timed(McapObserver(path, command_line=["bench/logging.py"]))
+            options = {}
+            if args.zstd_level is not None:
+                options["zstd_level"] = args.zstd_level
+            if args.digits is not None:
+                options["significant_digits"] = args.digits or None
+            timed = _Timed(McapObserver(path, command_line=["bench/logging.py"], **options))
             t0 = time.perf_counter()
             result = run_scenario(args.scenario, fmu_dir=args.fmu_dir,
                                   stop_time=args.stop_time, observers=(timed,))

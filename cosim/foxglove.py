@@ -89,6 +89,14 @@ def _vec(x: float, y: float, z: float) -> dict:
     return {"x": x, "y": y, "z": z}
 
 
+def _rounded(values: dict, digits: int | None) -> dict:
+    """``values`` with its floats to ``digits`` significant digits (None: unchanged)."""
+    if digits is None:
+        return values
+    fmt = f"%.{digits}g"
+    return {k: float(fmt % v) for k, v in values.items()}
+
+
 def _color(r: float, g: float, b: float, a: float = 1.0) -> dict:
     return {"r": r, "g": g, "b": b, "a": a}
 
@@ -98,7 +106,7 @@ _IDENTITY = {"x": 0.0, "y": 0.0, "z": 0.0, "w": 1.0}
 
 def frame_transform(time_ns: int, x: float, y: float, z: float, theta: float,
                     alpha: float, *, parent: str = WORLD_FRAME,
-                    child: str = WALKER_FRAME) -> dict:
+                    child: str = WALKER_FRAME, digits: int | None = None) -> dict:
     """``foxglove.FrameTransform`` from ``parent`` (world) to ``child`` (the walker).
 
     Parameters
@@ -109,27 +117,33 @@ def frame_transform(time_ns: int, x: float, y: float, z: float, theta: float,
         Position of the walker's centre of mass in the world [m].
     theta, alpha : float
         Heading and slope angle [rad]; the rotation is that of eq. 2.
+    digits : int, optional
+        Round the translation and rotation to this many significant digits.
     """
     return {"timestamp": timestamp(time_ns), "parent_frame_id": parent,
-            "child_frame_id": child, "translation": _vec(x, y, z),
-            "rotation": rotation_quaternion(theta, alpha)}
+            "child_frame_id": child, "translation": _rounded(_vec(x, y, z), digits),
+            "rotation": _rounded(rotation_quaternion(theta, alpha), digits)}
 
 
-def pose(x: float, y: float, z: float, theta: float, alpha: float) -> dict:
-    """``foxglove.Pose`` at (x, y, z) [m] with the orientation of eq. 2."""
-    return {"position": _vec(x, y, z), "orientation": rotation_quaternion(theta, alpha)}
+def pose(x: float, y: float, z: float, theta: float, alpha: float, *,
+         digits: int | None = None) -> dict:
+    """``foxglove.Pose`` at (x, y, z) [m] with the orientation of eq. 2, optionally
+    rounded to ``digits`` significant digits."""
+    return {"position": _rounded(_vec(x, y, z), digits),
+            "orientation": _rounded(rotation_quaternion(theta, alpha), digits)}
 
 
 def pose_in_frame(time_ns: int, x: float, y: float, z: float, theta: float,
-                  alpha: float, *, frame_id: str = WORLD_FRAME) -> dict:
+                  alpha: float, *, frame_id: str = WORLD_FRAME,
+                  digits: int | None = None) -> dict:
     """``foxglove.PoseInFrame`` of the walker in ``frame_id`` (arguments as :func:`pose`)."""
     return {"timestamp": timestamp(time_ns), "frame_id": frame_id,
-            "pose": pose(x, y, z, theta, alpha)}
+            "pose": pose(x, y, z, theta, alpha, digits=digits)}
 
 
 def poses_in_frame(time_ns: int, xs: Sequence[float], ys: Sequence[float],
                    thetas: Sequence[float], *, slope=None,
-                   frame_id: str = WORLD_FRAME) -> dict:
+                   frame_id: str = WORLD_FRAME, digits: int | None = None) -> dict:
     """``foxglove.PosesInFrame`` of a planned path.
 
     Parameters
@@ -140,6 +154,8 @@ def poses_in_frame(time_ns: int, xs: Sequence[float], ys: Sequence[float],
         Planned positions [m] and headings [rad].
     slope : walkassist.models.slope.Slope, optional
         The ground: gives each pose its height z(y) and slope angle; flat if omitted.
+    digits : int, optional
+        Round positions and orientations to this many significant digits.
     """
     poses = []
     for x, y, th in zip(xs, ys, thetas):
@@ -148,7 +164,8 @@ def poses_in_frame(time_ns: int, xs: Sequence[float], ys: Sequence[float],
         else:
             z, dz = slope.derivatives(float(y))[:2]
             alpha = math.atan(dz)
-        poses.append(pose(float(x), float(y), float(z), float(th), float(alpha)))
+        poses.append(pose(float(x), float(y), float(z), float(th), float(alpha),
+                          digits=digits))
     return {"timestamp": timestamp(time_ns), "frame_id": frame_id, "poses": poses}
 
 
@@ -267,3 +284,4 @@ def log(time_ns: int, level: int, name: str, message: str) -> dict:
     """``foxglove.Log`` of ``message`` from ``name`` at ``level`` (1 debug .. 5 fatal)."""
     return {"timestamp": timestamp(time_ns), "level": int(level), "message": str(message),
             "name": str(name), "file": "", "line": 0}
+

@@ -7,7 +7,8 @@
   initialisation and one per communication step with every input, output and local
   variable plus ``"t"`` [s];
 - Foxglove's well-known messages: ``/tf`` and ``/walker/pose`` (the walker's pose, with
-  the rotation of eq. 2), ``/controller/plan`` (whenever the plan preview changes),
+  the rotation of eq. 2), ``/controller/plan`` (at every re-plan: when ``replan_count``
+  changes, or the preview when there is no ``replan_count``),
   ``/scene`` (terrain, goal and walker body, written once), ``/walker/user_force`` (the
   push as an arrow) and ``/log`` (controller mode changes, fallbacks, the master's
   events);
@@ -24,6 +25,7 @@ measure the host's wall clock (:data:`WALL_CLOCK_VARIABLES`; see :class:`WallClo
 
 from __future__ import annotations
 
+import fnmatch
 import hashlib
 import json
 import math
@@ -37,9 +39,9 @@ from operator import itemgetter
 from pathlib import Path
 from typing import Any, Mapping, Sequence
 
-from mcap.writer import CompressionType, IndexType, Writer
 
 from . import foxglove
+from .mcap_writer import ChunkedWriter
 from .observer import ComponentInfo, EventLevel, ExecutionView, Observer, VariableInfo
 from .. import __version__ as _WALKASSIST_VERSION
 from ..errors import RecordingError
@@ -48,7 +50,9 @@ __all__ = [
     "McapObserver",
     "WallClock",
     "WALL_CLOCK_VARIABLES",
-    "CompressionType",
+    "SIGNIFICANT_DIGITS",
+    "VIZ_DIGITS",
+    "DIGITS_OVERRIDES",
     "component_schema",
     "logged_variables",
     "provenance",
@@ -65,6 +69,14 @@ LOGGED_CAUSALITIES = ("input", "output", "local")
 #: Variables that measure the host's wall clock, not the simulation: their values differ
 #: between two runs of the same input (see :class:`WallClock`).
 WALL_CLOCK_VARIABLES = ("controller.solve_time",)
+#: Default significant digits of the Real values of the component channels.
+SIGNIFICANT_DIGITS = 10
+#: Significant digits of the floats of the Foxglove messages (pose, plan, arrows): 1 um
+#: over 10 m, far below what a 3D view shows.
+VIZ_DIGITS = 7
+#: Significant digits by variable (``fnmatch`` pattern on ``"component.variable"``)
+#: that override ``significant_digits``: the controller's plan preview points.
+DIGITS_OVERRIDES = {"controller.plan_[xyt]*_[0-9]*": 6}
 #: ``controller.mode`` codes (docs/architecture.md).
 MODE_NAMES = {0: "passive", 1: "passive, free final heading", 2: "active",
               3: "fallback", 4: "done"}
@@ -203,27 +215,73 @@ class WallClock(Enum):
 
 
 class _Channel:
-    """One component channel: precomputed keys and the getter of its logged values."""
+    """One component channel: precomputed keys, the getter of its logged values and,
+    with rounding, a ``%``-format template of the whole message."""
 
-    __slots__ = ("component", "channel_id", "keys", "getter", "single", "zeroed")
+    __slots__ = ("component", "channel_id", "keys", "getter", "single", "zeroed",
+                 "template", "bools", "check_finite", "fmt", "fmts")
 
-    def __init__(self, component: ComponentInfo, channel_id: int,
-                 zeroed: frozenset = frozenset()) -> None:
+    def __init__(self, component: ComponentInfo, channel_id: int, *,
+                 zeroed: frozenset = frozenset(), digits: int | None = None,
+                 overrides: Mapping[str, int] | None = None) -> None:
         idx = logged_variables(component)
         self.component = component.name
         self.channel_id = channel_id
-        self.keys = ["t"] + [component.variables[i].name for i in idx]
+        variables = [component.variables[i] for i in idx]
+        self.keys = ["t"] + [v.name for v in variables]
         self.single = len(idx) == 1
         self.getter = itemgetter(*idx) if idx else (lambda values: ())
         #: positions in the row (after "t") written as 0.0
         self.zeroed = tuple(k for k, name in enumerate(self.keys)
                             if f"{component.name}.{name}" in zeroed)
+        # digits per variable: the override of the first matching pattern, else digits
+        var_digits = []
+        for v in variables:
+            d = digits
+            for pattern, n in (overrides or {}).items() if digits is not None else ():
+                if fnmatch.fnmatchcase(f"{component.name}.{v.name}", pattern):
+                    d = min(d, n)
+                    break
+            var_digits.append(d)
+        #: per row position: "%.Ng" for rounded Reals, None for values written as they are
+        self.fmts = (None,) + tuple(f"%.{d}g" if d is not None and v.type == "Real" else None
+                                    for v, d in zip(variables, var_digits))
+        self.fmt = None if not any(self.fmts) else True
+        self.template = None
+        self.bools = ()
+        if digits is not None and all(v.type in ("Real", "Integer", "Boolean",
+                                                 "Enumeration") for v in variables):
+            slots = ["%r"]  # t: exact (a float the observer computes)
+            for v, f in zip(variables, self.fmts[1:]):
+                slots.append(f if v.type == "Real" else
+                             "%s" if v.type == "Boolean" else "%d")
+            self.template = "{" + ",".join(f"{json.dumps(k)}:{slot}" for k, slot
+                                           in zip(self.keys, slots)) + "}"
+            self.bools = tuple(k + 1 for k, v in enumerate(variables)
+                               if v.type == "Boolean")
+            # "nan"/"inf" in the text means a non-finite value unless a key has them
+            self.check_finite = any("nan" in k or "inf" in k for k in self.keys)
 
     def encode(self, t: float, values: Sequence[Any]) -> bytes:
         picked = self.getter(values)
         row = [t, picked] if self.single else [t, *picked]
         for k in self.zeroed:
             row[k] = 0.0
+        if self.template is not None:
+            for k in self.bools:
+                row[k] = "true" if row[k] else "false"
+            try:
+                text = self.template % tuple(row)
+            except TypeError:  # a value of an unexpected type: the general path
+                text = None
+            if text is not None and not (self.check_finite or "nan" in text
+                                         or "inf" in text):
+                return text.encode()
+            for k in self.bools:
+                row[k] = row[k] == "true"
+        if self.fmt is not None:
+            row = [float(f % v) if f is not None and type(v) is float and math.isfinite(v)
+                   else v for f, v in zip(self.fmts, row)]
         try:
             return _DUMPS(dict(zip(self.keys, row))).encode()
         except (TypeError, ValueError):  # NaN/inf or numpy scalars: the slow path
@@ -243,7 +301,7 @@ class McapObserver(Observer):
     chunk_period_ns : int, default 1_000_000_000
         A chunk is closed and the file flushed whenever this much simulation time [ns]
         has passed since the last one, so a killed run loses at most this much.
-    viz_period_ns : int, default 50_000_000
+    viz_period_ns : int, default 100_000_000
         Period [ns] of the derived visualisation messages (``/tf``, ``/walker/pose``,
         ``/walker/user_force``); they are written at the first step at or after each
         multiple, i.e. every step when the step is longer. Component channels get
@@ -252,7 +310,19 @@ class McapObserver(Observer):
         Whether variables that measure the host's wall clock
         (:data:`WALL_CLOCK_VARIABLES`) are written as measured or as zero. All other
         message data depend only on the run's inputs.
-    compression : CompressionType, default ``CompressionType.ZSTD``
+    significant_digits : int or None, default 10
+        Real values are written rounded to this many significant digits (relative
+        error <= 5e-11 at 10), which keeps a recording near 2 MB per simulated minute;
+        ``None`` writes the shortest text that reads back as the exact double (and
+        ignores ``digits_overrides``).
+    digits_overrides : mapping of str to int, optional
+        Fewer digits for some variables, by ``fnmatch`` pattern on
+        ``"component.variable"``; default :data:`DIGITS_OVERRIDES` (the controller's plan
+        preview with 6). ``{}`` for none.
+    zstd_level : int, default 1
+        Compression level of the chunks. On the paper's runs level 1 compresses better
+        than 3 and as well as 9 within 8 %, at a sixth of the time; 15 saves another 20 %
+        for about 100 ms of CPU per simulated second (``bench/logging.py``).
     chunk_size : int, default 4 MiB
         Uncompressed chunk size [bytes] that also closes a chunk.
 
@@ -263,9 +333,10 @@ class McapObserver(Observer):
     """
 
     def __init__(self, path: str | os.PathLike, *, command_line: Sequence[str] | None = None,
-                 chunk_period_ns: int = 1_000_000_000, viz_period_ns: int = 50_000_000,
+                 chunk_period_ns: int = 1_000_000_000, viz_period_ns: int = 100_000_000,
                  wall_clock: WallClock = WallClock.RECORD,
-                 compression: CompressionType = CompressionType.ZSTD,
+                 significant_digits: int | None = SIGNIFICANT_DIGITS,
+                 digits_overrides: Mapping[str, int] | None = None, zstd_level: int = 1,
                  chunk_size: int = 4 * 1024 * 1024) -> None:
         if chunk_period_ns <= 0 or viz_period_ns <= 0:
             raise RecordingError("chunk_period_ns and viz_period_ns must be > 0",
@@ -281,9 +352,15 @@ class McapObserver(Observer):
         except OSError as err:
             raise RecordingError(f"cannot create the recording: {err.strerror}",
                                  path=str(path)) from err
-        self._writer = Writer(self._file, chunk_size=chunk_size, compression=compression,
-                              index_types=IndexType.ALL, enable_crcs=True,
-                              enable_data_crcs=True)
+        if significant_digits is not None and not 1 <= int(significant_digits) <= 17:
+            raise RecordingError("significant_digits must be in 1..17 or None",
+                                 path=str(path))
+        self.significant_digits = (None if significant_digits is None
+                                   else int(significant_digits))
+        self.digits_overrides = dict(DIGITS_OVERRIDES if digits_overrides is None
+                                     else digits_overrides)
+        self._writer = ChunkedWriter(self._file, zstd_level=zstd_level,
+                                     chunk_size=chunk_size)
         self._writer.start(profile=PROFILE, library=f"walkassist/{_WALKASSIST_VERSION}")
         # /log first, so that events and errors before initialisation have a channel
         self._fox_schema_ids = {"foxglove.Log": self._writer.register_schema(
@@ -304,6 +381,7 @@ class McapObserver(Observer):
         self._force_idx: tuple | None = None
         self._mode_idx: tuple | None = None
         self._plan_idx: tuple | None = None
+        self._replan_idx: tuple | None = None
         self._slope = None
         #: Messages written so far (all channels).
         self.messages_written = 0
@@ -324,17 +402,18 @@ class McapObserver(Observer):
         w.add_metadata("walkassist.parameters",
                        {str(k): _json_value(v) for k, v in view.parameters.items()})
         w.add_metadata("walkassist.components",
-                       {name: json.dumps(_component_record(c))
+                       {name: json.dumps(_component_record(c), separators=(",", ":"))
                         for name, c in view.components.items()})
         for name, comp in view.components.items():
             schema_id = w.register_schema(
                 f"walkassist.{name}", "jsonschema",
-                json.dumps(component_schema(comp)).encode())
+                json.dumps(component_schema(comp), separators=(",", ":")).encode())
             cid = w.register_channel(f"/{name}", "json", schema_id,
                                      {"component": name, "fmu": str(comp.fmu_path)})
             self._channels.append(_Channel(
-                comp, cid, frozenset(WALL_CLOCK_VARIABLES)
-                if self.wall_clock is WallClock.OMIT else frozenset()))
+                comp, cid, zeroed=frozenset(WALL_CLOCK_VARIABLES)
+                if self.wall_clock is WallClock.OMIT else frozenset(),
+                digits=self.significant_digits, overrides=self.digits_overrides))
         fox_ids = self._fox_schema_ids
         for name, text in foxglove.SCHEMAS.items():
             if name not in fox_ids:
@@ -448,6 +527,7 @@ class McapObserver(Observer):
                 cols = [f"plan_{q}_{i}" for q in ("x", "y", "theta") for i in range(n)]
                 if all(c in names for c in cols):
                     self._plan_idx = index("controller", *cols)
+                    self._replan_idx = index("controller", "replan_count")
         self._slope = _slope_from_parameters(view.parameters)
 
     def _write_viz(self, view: ExecutionView, time_ns: int) -> None:
@@ -456,14 +536,15 @@ class McapObserver(Observer):
             comp, get = self._pose_idx
             x, y, z, theta, alpha = (float(v) for v in get(view.values(comp)))
             if all(map(math.isfinite, (x, y, z, theta, alpha))):
-                self._add(self._topics["/tf"], time_ns, _DUMPS(
-                    foxglove.frame_transform(ts, x, y, z, theta, alpha)).encode())
-                self._add(self._topics["/walker/pose"], time_ns, _DUMPS(
-                    foxglove.pose_in_frame(ts, x, y, z, theta, alpha)).encode())
+                self._add(self._topics["/tf"], time_ns, _DUMPS(foxglove.frame_transform(
+                    ts, x, y, z, theta, alpha, digits=VIZ_DIGITS)).encode())
+                self._add(self._topics["/walker/pose"], time_ns, _DUMPS(foxglove.pose_in_frame(
+                    ts, x, y, z, theta, alpha, digits=VIZ_DIGITS)).encode())
         if self._force_idx is not None:
             comp, get = self._force_idx
             force = float(get(view.values(comp)))
             if math.isfinite(force):
+                force = float(f"{force:.{VIZ_DIGITS}g}")
                 self._add(self._topics["/walker/user_force"], time_ns, _DUMPS(
                     foxglove.scene_update([foxglove.force_arrow_entity(ts, force)])).encode())
 
@@ -485,15 +566,20 @@ class McapObserver(Observer):
 
     def _check_plan(self, view: ExecutionView, time_ns: int) -> None:
         comp, get = self._plan_idx
-        plan = tuple(get(view.values(comp)))
-        if plan == self._plan:
+        values = view.values(comp)
+        if self._replan_idx is not None:  # a new plan when replan_count moves
+            marker = self._replan_idx[1](values)
+        else:  # else whenever the preview changes
+            marker = tuple(get(values))
+        if marker == self._plan:
             return
-        self._plan = plan
+        self._plan = marker
+        plan = tuple(get(values))
         n = len(plan) // 3
         if not all(map(math.isfinite, plan)):
             return
         msg = foxglove.poses_in_frame(max(time_ns, 0), plan[:n], plan[n:2 * n],
-                                      plan[2 * n:], slope=self._slope)
+                                      plan[2 * n:], slope=self._slope, digits=VIZ_DIGITS)
         self._add(self._topics["/controller/plan"], time_ns, _DUMPS(msg).encode())
 
     def _write_scene(self, view: ExecutionView, time_ns: int) -> None:
@@ -534,9 +620,13 @@ def _component_record(comp: ComponentInfo) -> dict:
 
 
 def _variable_record(v: VariableInfo) -> dict:
-    return {"name": v.name, "type": v.type, "causality": v.causality,
-            "variability": v.variability, "unit": v.unit, "description": v.description,
-            "start": _plain(v.start)}
+    """name, type, causality, variability, unit and start; the description only where
+    the channel schema does not carry it (parameters); None fields left out."""
+    record = {"name": v.name, "type": v.type, "causality": v.causality,
+              "variability": v.variability, "unit": v.unit,
+              "description": None if v.causality in LOGGED_CAUSALITIES else v.description,
+              "start": _plain(v.start)}
+    return {k: val for k, val in record.items() if val is not None}
 
 
 def _slope_from_parameters(parameters: Mapping[str, Any]):

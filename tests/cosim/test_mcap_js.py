@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import hashlib
 import json
+import struct
 from collections import defaultdict
 
 import pytest
@@ -61,8 +62,10 @@ def test_streaming_reader_reads_a_truncated_file(npm, tmp_path):
     path = tmp_path / "run.mcap"
     drive(McapObserver(path), FakeView(tmp_path / "fmus"), 300)
     data = path.read_bytes()
+    # the footer (29 bytes before the closing magic) says where the summary starts
+    summary_start = struct.unpack_from("<Q", data, len(data) - 8 - 29 + 9)[0]
     cut = tmp_path / "cut.mcap"
-    cut.write_bytes(data[: len(data) // 3])
+    cut.write_bytes(data[: summary_start * 2 // 3])  # two thirds into the data section
     result = json.loads(mcap_npm.node("read_mcap.js", str(cut), "--stream-only"))
     stream = result["streaming"]
     assert stream["done"] is False and stream["bytesRemaining"] > 0

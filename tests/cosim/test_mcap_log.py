@@ -16,8 +16,9 @@ from mcap.reader import make_reader
 from mcap.stream_reader import StreamReader
 from mcap.records import Chunk
 
-from walkassist.cosim.mcap_log import (WALL_CLOCK_VARIABLES, McapObserver, WallClock,
-                                       component_schema, logged_variables)
+from walkassist.cosim.mcap_log import (SIGNIFICANT_DIGITS, WALL_CLOCK_VARIABLES,
+                                       McapObserver, WallClock, component_schema,
+                                       logged_variables)
 from walkassist.cosim.observer import EventLevel
 from walkassist.errors import RecordingError
 
@@ -76,8 +77,38 @@ def test_every_variable_is_logged_and_validates(run):
     view.set_time(1_230_000_000)
     expected = dict(zip([v.name for v in info.variables], view.values("walker")))
     row = next(m for m in walker if m["t"] == pytest.approx(1.23, abs=1e-12))
-    for name in names:
-        assert row[name] == expected[name]
+    for name in names:  # Reals rounded to SIGNIFICANT_DIGITS, the rest exact
+        value = expected[name]
+        assert row[name] == (float(f"{value:.{SIGNIFICANT_DIGITS}g}") if type(value) is float
+                             else value)
+
+
+def test_exact_values_without_rounding(tmp_path):
+    view = FakeView(tmp_path / "fmus")
+    drive(McapObserver(tmp_path / "exact.mcap", significant_digits=None), view, 20)
+    _, _, msgs = _read(tmp_path / "exact.mcap")
+    last = json.loads(next(d for t, _, _, d, _ in reversed(msgs) if t == "/walker"))
+    info = view.components["walker"]
+    for v, value in zip(info.variables, view.values("walker")):
+        if v.causality != "parameter":
+            assert last[v.name] == value  # bit for bit
+    digits = max(len(str(x).replace("-", "").replace(".", "").lstrip("0"))
+                 for x in last.values() if type(x) is float)
+    assert digits > 10
+
+
+def test_rounded_values_have_at_most_the_digits_asked(tmp_path):
+    view = FakeView(tmp_path / "fmus")
+    drive(McapObserver(tmp_path / "r.mcap", significant_digits=6), view, 20)
+    _, _, msgs = _read(tmp_path / "r.mcap")
+    for t, _, _, d, _ in msgs:
+        if t in ("/walker", "/controller"):
+            text = d.decode()
+            row = json.loads(text)
+            for key, x in row.items():
+                if type(x) is float and key != "t":
+                    assert float(f"{x:.6g}") == x, (key, x)
+            assert "NaN" not in text
 
 
 def test_schema_has_units_and_causality(run):
@@ -151,12 +182,13 @@ def test_log_has_mode_changes_fallbacks_and_master_events(run):
 
 
 def test_plan_only_when_it_changes_and_static_scene_once(run):
-    path, _, _ = run
+    path, view, obs = run
     _, _, msgs = _read(path)
     counts = Counter(t for t, *_ in msgs)
     assert counts["/scene"] == 1
     assert counts["/controller/plan"] == 11  # t = 0, 0.5, ..., 5.0 s
-    assert counts["/tf"] == counts["/walker/pose"] == counts["/walker/user_force"] == 101
+    n_viz = STEPS * view.step_size_ns // obs.viz_period_ns + 1  # from t = 0 on
+    assert counts["/tf"] == counts["/walker/pose"] == counts["/walker/user_force"] == n_viz
     scene = json.loads(next(d for t, _, _, d, _ in msgs if t == "/scene"))
     assert {e["id"] for e in scene["entities"]} == {"walker/body", "goal", "terrain"}
 
@@ -233,3 +265,29 @@ def test_events_before_initialisation_are_kept(tmp_path):
         by_topic[t].append(json.loads(d))
     assert by_topic["/log"][0]["message"] == "loading"
     assert len(by_topic["/walker"]) == 1
+
+
+def test_plan_preview_has_fewer_digits(tmp_path):
+    view = FakeView(tmp_path / "fmus")
+    path = tmp_path / "p.mcap"
+    drive(McapObserver(path, digits_overrides={"controller.plan_[xyt]*_[0-9]*": 3}), view, 60)
+    rows = [json.loads(d) for t, _, _, d, _ in _read(path)[2] if t == "/controller"]
+    preview = [r[k] for r in rows for k in r if k.startswith("plan_")]
+    assert preview and all(float(f"{v:.3g}") == v for v in preview)
+    # other Reals keep SIGNIFICANT_DIGITS: x has more than 3
+    assert any(float(f"{r['x']:.3g}") != r["x"] for r in rows)
+
+
+def test_foxglove_messages_are_rounded(tmp_path):
+    from walkassist.cosim.mcap_log import VIZ_DIGITS
+
+    view = FakeView(tmp_path / "fmus")
+    path = tmp_path / "v.mcap"
+    drive(McapObserver(path), view, 60)
+    tfs = [json.loads(d) for t, _, _, d, _ in _read(path)[2] if t == "/tf"]
+    values = [v for m in tfs for part in ("translation", "rotation")
+              for v in m[part].values()]
+    assert len(values) == 7 * len(tfs) > 7
+    assert all(float(f"{v:.{VIZ_DIGITS}g}") == v for v in values)
+    q = tfs[-1]["rotation"]
+    assert abs(sum(v * v for v in q.values()) - 1.0) < 1e-6
