@@ -69,8 +69,9 @@ LOGGED_CAUSALITIES = ("input", "output", "local")
 #: Variables that measure the host's wall clock, not the simulation: their values differ
 #: between two runs of the same input (see :class:`WallClock`).
 WALL_CLOCK_VARIABLES = ("controller.solve_time",)
-#: Default significant digits of the Real values of the component channels.
-SIGNIFICANT_DIGITS = 10
+#: Default significant digits of the Real values of the component channels: None, every
+#: double exactly (the analysis compares logged and final values to 1e-12).
+SIGNIFICANT_DIGITS = None
 #: Significant digits of the floats of the Foxglove messages (pose, plan, arrows): 1 um
 #: over 10 m, far below what a 3D view shows.
 VIZ_DIGITS = 7
@@ -238,9 +239,9 @@ class _Channel:
         var_digits = []
         for v in variables:
             d = digits
-            for pattern, n in (overrides or {}).items() if digits is not None else ():
+            for pattern, n in (overrides or {}).items():
                 if fnmatch.fnmatchcase(f"{component.name}.{v.name}", pattern):
-                    d = min(d, n)
+                    d = n if d is None else min(d, n)
                     break
             var_digits.append(d)
         #: per row position: "%.Ng" for rounded Reals, None for values written as they are
@@ -310,15 +311,14 @@ class McapObserver(Observer):
         Whether variables that measure the host's wall clock
         (:data:`WALL_CLOCK_VARIABLES`) are written as measured or as zero. All other
         message data depend only on the run's inputs.
-    significant_digits : int or None, default 10
-        Real values are written rounded to this many significant digits (relative
-        error <= 5e-11 at 10), which keeps a recording near 2 MB per simulated minute;
-        ``None`` writes the shortest text that reads back as the exact double (and
-        ignores ``digits_overrides``).
+    significant_digits : int or None, default None
+        ``None`` writes every Real as the shortest text that reads back as the exact
+        double; an int rounds Reals to that many significant digits (at 10: relative
+        error <= 5e-11 and a file about 25 % smaller, see ``bench/logging.py``).
     digits_overrides : mapping of str to int, optional
         Fewer digits for some variables, by ``fnmatch`` pattern on
         ``"component.variable"``; default :data:`DIGITS_OVERRIDES` (the controller's plan
-        preview with 6). ``{}`` for none.
+        preview, a picture of the plan, with 6). ``{}`` for none: every value exact.
     zstd_level : int, default 1
         Compression level of the chunks. On the paper's runs level 1 compresses better
         than 3 and as well as 9 within 8 %, at a sixth of the time; 15 saves another 20 %

@@ -16,8 +16,7 @@ from mcap.reader import make_reader
 from mcap.stream_reader import StreamReader
 from mcap.records import Chunk
 
-from walkassist.cosim.mcap_log import (SIGNIFICANT_DIGITS, WALL_CLOCK_VARIABLES,
-                                       McapObserver, WallClock, component_schema,
+from walkassist.cosim.mcap_log import (WALL_CLOCK_VARIABLES, McapObserver, WallClock, component_schema,
                                        logged_variables)
 from walkassist.cosim.observer import EventLevel
 from walkassist.errors import RecordingError
@@ -77,15 +76,13 @@ def test_every_variable_is_logged_and_validates(run):
     view.set_time(1_230_000_000)
     expected = dict(zip([v.name for v in info.variables], view.values("walker")))
     row = next(m for m in walker if m["t"] == pytest.approx(1.23, abs=1e-12))
-    for name in names:  # Reals rounded to SIGNIFICANT_DIGITS, the rest exact
-        value = expected[name]
-        assert row[name] == (float(f"{value:.{SIGNIFICANT_DIGITS}g}") if type(value) is float
-                             else value)
+    for name in names:  # by default every value exactly
+        assert row[name] == expected[name]
 
 
 def test_exact_values_without_rounding(tmp_path):
     view = FakeView(tmp_path / "fmus")
-    drive(McapObserver(tmp_path / "exact.mcap", significant_digits=None), view, 20)
+    drive(McapObserver(tmp_path / "exact.mcap", digits_overrides={}), view, 20)
     _, _, msgs = _read(tmp_path / "exact.mcap")
     last = json.loads(next(d for t, _, _, d, _ in reversed(msgs) if t == "/walker"))
     info = view.components["walker"]
@@ -95,6 +92,16 @@ def test_exact_values_without_rounding(tmp_path):
     digits = max(len(str(x).replace("-", "").replace(".", "").lstrip("0"))
                  for x in last.values() if type(x) is float)
     assert digits > 10
+
+
+def test_preview_rounded_by_default(tmp_path):
+    view = FakeView(tmp_path / "fmus")
+    drive(McapObserver(tmp_path / "d.mcap"), view, 20)
+    rows = [json.loads(d) for t, _, _, d, _ in _read(tmp_path / "d.mcap")[2]
+            if t == "/controller"]
+    assert all(float(f"{r['plan_y_1']:.6g}") == r["plan_y_1"] for r in rows)
+    view.set_time(20 * view.step_size_ns)
+    assert rows[-1]["x"] == view.values("controller")[2]  # an input: exact
 
 
 def test_rounded_values_have_at_most_the_digits_asked(tmp_path):
@@ -274,7 +281,7 @@ def test_plan_preview_has_fewer_digits(tmp_path):
     rows = [json.loads(d) for t, _, _, d, _ in _read(path)[2] if t == "/controller"]
     preview = [r[k] for r in rows for k in r if k.startswith("plan_")]
     assert preview and all(float(f"{v:.3g}") == v for v in preview)
-    # other Reals keep SIGNIFICANT_DIGITS: x has more than 3
+    # other Reals stay exact: x has more than 3 digits
     assert any(float(f"{r['x']:.3g}") != r["x"] for r in rows)
 
 

@@ -19,7 +19,7 @@ from mcap.reader import make_reader
 
 from walkassist import cli
 from walkassist.cosim import run_system
-from walkassist.cosim.mcap_log import SIGNIFICANT_DIGITS, McapObserver, WallClock
+from walkassist.cosim.mcap_log import McapObserver, WallClock
 from walkassist.errors import SimulationError
 
 import mcap_cfmus
@@ -73,8 +73,8 @@ def test_every_message_validates(recorded):
 def test_values_are_those_of_the_run(recorded):
     path, result = recorded
     last = [json.loads(d) for t, _, d in _messages(path) if t == "/walker"][-1]
-    for name in ("x", "y", "v", "theta", "E_dissipated"):  # rounded as documented
-        assert last[name] == float(f"{result.final[f'walker.{name}']:.{SIGNIFICANT_DIGITS}g}")
+    for name in ("x", "y", "v", "theta", "E_dissipated"):  # bit for bit
+        assert last[name] == result.final[f"walker.{name}"]
     assert last["t"] == pytest.approx(result.end_time, abs=1e-12)
 
 
