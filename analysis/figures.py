@@ -160,9 +160,9 @@ def plot_path(runs: Run | Sequence[Run], out: str | os.PathLike, *,
     ax.grid(True, alpha=0.3)
     ax.legend(handles=handles, loc="upper center", bbox_to_anchor=(0.5, -0.09), ncol=3,
               fontsize=8, framealpha=0.9)
-    ax.set_title((title or ("Path of the walker" if len(runs) == 1 else
-                            "Paths of the walker, runs overlaid"))
-                 + ("" if sloped else " (flat ground)"))
+    ax.set_title(title or (("Path of the walker" if len(runs) == 1 else
+                            "Paths of the walker, runs overlaid")
+                           + ("" if sloped else " (flat ground)")))
     fig.tight_layout()
     fig.savefig(out, dpi=_DPI, bbox_inches="tight")
     plt.close(fig)

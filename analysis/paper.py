@@ -95,8 +95,22 @@ def _active_mask(run: Run) -> tuple[np.ndarray, np.ndarray]:
 
 
 def _f(value: float, digits: str = ".3g") -> str:
-    return "-" if value is None or (isinstance(value, float) and math.isnan(value)) \
-        else format(value, digits)
+    if value is None or (isinstance(value, float) and math.isnan(value)):
+        return "-"
+    return format(value + 0.0, digits)  # + 0.0: no "-0"
+
+
+def _why_passive_suffices(run: Run, m: dict) -> str:
+    """Why a run never needs the active mode, with its numbers."""
+    push = float(np.nanmin(run["human.F"][1:])) if "human.F" in run else math.nan
+    fg = float(np.nanmax(run["walker.F_g"])) if "walker.F_g" in run else 0.0
+    return (f"every re-plan found a passive plan ({m['n_replans']} re-plans, "
+            f"{m['n_infeasible_replans']} infeasible, {m['n_fallback_replans']} fallbacks): "
+            f"the push never drops below {_f(push)} N while the gravity force along the "
+            f"path peaks at {_f(max(fg, 0.0))} N, so braking alone (K >= 0) can hold "
+            f"1 m/s and steer; the torque stays at {_f(100 * m['tau_peak_ratio'], '.0f')} % "
+            f"of the limit. The paper's active phases must come from its unstated J "
+            f"(e.g. a time or effort term) or a smaller tau_m")
 
 
 def _claim_mostly_passive(runs, metrics):
@@ -115,8 +129,7 @@ def _claim_mostly_passive(runs, metrics):
     if ok:
         why = "the cascade passive -> free heading -> active runs as section V describes"
     elif active_time == 0:
-        why = ("this controller finds a passive plan all the way at 10 N, so the active "
-               "mode is never needed; " + _CAVEAT)
+        why = _why_passive_suffices(run, m)
     elif passive < 0.5:
         why = "passive plans are infeasible for most of the run here; " + _CAVEAT
     else:
@@ -149,7 +162,8 @@ def _claim_heading_with_torque(runs, metrics):
     if ok:
         why = "the active end-game plans turn the walker onto the goal heading with large torques"
     elif not np.any(active):
-        why = "no active segment in this run: the heading is reached (or not) passively"
+        why = ("the goal heading is reached passively (final error "
+               f"{_f(heading)} rad), without an active segment: " + _why_passive_suffices(run, m))
     else:
         why = "the heading error or the torque comparison misses the claim; " + _CAVEAT
     return bool(ok), observed, why
@@ -179,9 +193,12 @@ def _claim_small_force_needs_active(runs, metrics):
                      f"{'yes' if m['reached_goal'] else 'no'} "
                      f"({_f(m['final_position_error'])} m)")
         ok &= active_time > 0 and m["reached_goal"]
-    why = ("both small-force runs switch to the active mode and reach the goal" if ok else
-           "a small-force run does not use the active mode or does not reach the goal; "
-           + _CAVEAT)
+    if ok:
+        why = "both small-force runs switch to the active mode and reach the goal"
+    else:
+        name = min(("paper-flat-6", "paper-flat-10"), key=lambda n: metrics[n]["F_min"])
+        why = (f"the small-force runs reach the goal passively; {name}: "
+               + _why_passive_suffices(runs[name], metrics[name]))
     return bool(ok), "; ".join(parts), why
 
 
@@ -196,10 +213,15 @@ def _claim_slope_active_near_y3(runs, metrics):
     ok = active_time > 0 and share >= 0.5
     observed = (f"active/fallback {active_time:.2f} s, {_f(100 * share, '.0f')} % of it at "
                 f"2 m <= y <= 4 m; peak F_g {_f(float(np.nanmax(fg)))} N")
-    why = ("the hill's gravity force F_g (up to m g sin(alpha) ~ 24 N at y = 3 m) exceeds "
-           "what braking alone can balance with a 16 N push" if ok else
-           ("no active segment on the slope" if active_time == 0 else
-            "the active mode is used away from the hill's steepest part") + "; " + _CAVEAT)
+    if ok:
+        why = ("the hill's gravity force F_g exceeds what braking alone can balance with "
+               "a 16 N push")
+    elif active_time == 0:
+        why = ("the path crosses the hill at a shallow heading (F_g = m g sin(theta) "
+               "sin(alpha), about 24 N only when walking straight up the steepest part): " +
+               _why_passive_suffices(run, m))
+    else:
+        why = "the active mode is used away from the hill's steepest part; " + _CAVEAT
     return bool(ok), observed, why
 
 
@@ -210,7 +232,7 @@ def _claim_slope_positive_torque(runs, metrics):
     observed = (f"max tau {_f(float(np.max(tau)))} N m; energy injected "
                 f"{_f(m['energy_injected'])} J, dissipated {_f(m['energy_dissipated'])} J")
     why = ("the motors drive (tau w > 0) on the hill" if ok else
-           "the motors never drive on this slope run")
+           "no active segment on the slope (claim 6), so the motors only brake")
     return bool(ok), observed, why
 
 
@@ -340,7 +362,7 @@ def write_paper(runs_dir: str | os.PathLike, out_dir: str | os.PathLike) -> str:
     if flat:
         figures.plot_path([runs[n] for n in flat], os.path.join(out_dir, "fig7_paths.png"),
                           labels=[f"f_m = {n.rsplit('-', 1)[1]} N" for n in flat],
-                          title="Paths with f_m = 6, 10 and 16 N (paper Fig. 7)")
+                          title="Paths with f_m = 6, 10 and 16 N, flat ground (paper Fig. 7)")
     rows = check_claims(runs, metrics)
     claims_md = os.path.join(out_dir, "claims.md")
     with open(claims_md, "w") as f:
