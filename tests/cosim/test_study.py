@@ -324,6 +324,22 @@ def test_local_sweep_table_and_failure_row(local_sweep, small_study):
     assert len({row["final_x"] for row in ok}) > 1
 
 
+def test_parquet_table_matches_the_csv(local_sweep):
+    pq = pytest.importorskip("pyarrow.parquet", reason="Parquet is written only with pyarrow")
+    assert local_sweep.results_parquet is not None
+    rows = pq.read_table(local_sweep.results_parquet).to_pylist()
+    table = _table(Path(local_sweep.results_csv))
+    assert [r["run"] for r in rows] == [r["run"] for r in table]
+    assert [r["status"] for r in rows] == [r["status"] for r in table]
+    for row, csv_row in zip(rows, table):
+        assert row["error"] == csv_row["error"]
+        assert row["human.f_m"] == pytest.approx(float(csv_row["human.f_m"]), nan_ok=True)
+        if row["status"] == "ok":
+            assert row["final_x"] == float(csv_row["final_x"])
+        else:
+            assert row["final_x"] is None
+
+
 def test_second_invocation_runs_nothing_new(local_sweep, small_study):
     from walkassist.cosim.study import run_study
 
