@@ -200,6 +200,7 @@ def _plot_paths(table: StudyTable, study_dir: Path, out: Path):
     fig, ax = plt.subplots(figsize=(6.0, 6.0))
     drawn = 0
     labelled = set()
+    starts: set[tuple[float, float]] = set()
     for r in rows:
         mcap = Path(str(r["mcap"]))
         if not mcap.is_file():  # the folder was moved: look next to results.csv
@@ -216,12 +217,15 @@ def _plot_paths(table: StudyTable, study_dir: Path, out: Path):
             label = f"{axis} = {v:g}" if _is_number(v) else f"{axis} = {v}"
         ax.plot(xs, ys, color=plt.cm.viridis(i / max(len(values) - 1, 1)), lw=1.0,
                 alpha=0.7, label=label)
+        starts.add((xs[0], ys[0]))
         drawn += 1
     if not drawn:
         plt.close(fig)
         return None
     goals = {(r["goal_x"], r["goal_y"]) for r in rows
              if _is_number(r.get("goal_x")) and _is_number(r.get("goal_y"))}
+    for i, (sx, sy) in enumerate(sorted(starts)):
+        ax.plot(sx, sy, "ko", ms=6, label="start" if i == 0 else None)
     for i, (gx, gy) in enumerate(sorted(goals)):
         ax.plot(gx, gy, "r*", ms=12, label="goal" if i == 0 else None)
         labelled.add("goal")
