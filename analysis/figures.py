@@ -29,7 +29,8 @@ from matplotlib.lines import Line2D  # noqa: E402
 from .metrics import MODE_NAMES  # noqa: E402
 from .recording import Run  # noqa: E402
 
-__all__ = ["MODE_COLORS", "plot_path", "plot_states", "plot_inputs", "plot_poles"]
+__all__ = ["MODE_COLORS", "run_label", "plot_path", "plot_states", "plot_inputs",
+           "plot_poles"]
 
 #: Colour of each controller mode.
 MODE_COLORS = {0: "tab:green", 1: "tab:cyan", 2: "tab:red", 3: "tab:orange", 4: "0.45",
@@ -48,7 +49,8 @@ def _walker_modes(run: Run) -> np.ndarray:
     return np.where(np.isfinite(mode), np.round(mode), -1).astype(int)
 
 
-def _label(run: Run) -> str:
+def run_label(run: Run) -> str:
+    """The run's scenario name, else its file name without extension."""
     return run.scenario or os.path.splitext(os.path.basename(run.path))[0]
 
 
@@ -96,7 +98,7 @@ def plot_path(runs: Run | Sequence[Run], out: str | os.PathLike, *,
         ``out``.
     """
     runs = [runs] if isinstance(runs, Run) else list(runs)
-    labels = list(labels) if labels is not None else [_label(r) for r in runs]
+    labels = list(labels) if labels is not None else [run_label(r) for r in runs]
     fig, ax = plt.subplots(figsize=(7.0, 7.4))
     xs = np.concatenate([r["walker.x"] for r in runs])
     ys = np.concatenate([r["walker.y"] for r in runs])
@@ -241,7 +243,7 @@ def plot_states(run: Run, out: str | os.PathLike) -> str:
                            dict(color="k", ls="--", lw=1.0)))
         symbol = {"theta": "\u03b8", "omega": "\u03c9"}.get(name, name)
         panels.append((f"{symbol} [{_unit(run, 'walker.' + name, unit)}]", series))
-    return _time_panels(run, panels, out, f"State of the walker: {_label(run)}")
+    return _time_panels(run, panels, out, f"State of the walker: {run_label(run)}")
 
 
 def plot_inputs(run: Run, out: str | os.PathLike) -> str:
@@ -272,7 +274,7 @@ def plot_inputs(run: Run, out: str | os.PathLike) -> str:
                                   lw=1.3)) if s]
     if forces:
         panels.append(("force [N]", forces))
-    return _time_panels(run, panels, out, f"Gains, torques and forces: {_label(run)}")
+    return _time_panels(run, panels, out, f"Gains, torques and forces: {run_label(run)}")
 
 
 def plot_poles(result, out: str | os.PathLike, *, title: str = "") -> str:

@@ -27,7 +27,7 @@ from ..errors import WalkassistError
 from . import figures
 from .metrics import compute_metrics
 from .recording import Run, load_run
-from .report import _json_ready, analyze
+from .report import json_ready, analyze
 
 __all__ = ["SCENARIOS", "Claim", "ClaimResult", "CLAIMS", "check_claims", "write_paper",
            "main"]
@@ -368,7 +368,7 @@ def write_paper(runs_dir: str | os.PathLike, out_dir: str | os.PathLike) -> str:
     with open(claims_md, "w") as f:
         f.write("\n".join(_claims_markdown(rows, metrics)) + "\n")
     with open(os.path.join(out_dir, "claims.json"), "w") as f:
-        json.dump(_json_ready({"claims": [asdict(r) for r in rows], "metrics": metrics}), f,
+        json.dump(json_ready({"claims": [asdict(r) for r in rows], "metrics": metrics}), f,
                   indent=2, sort_keys=True)
     return claims_md
 

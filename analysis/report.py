@@ -20,7 +20,8 @@ from . import figures, stability
 from .metrics import MODE_NAMES, compute_metrics
 from .recording import Run, load_run
 
-__all__ = ["Report", "analyze", "METRIC_UNITS", "format_value"]
+__all__ = ["Report", "analyze", "stability_summary", "METRIC_UNITS", "format_value",
+           "json_ready"]
 
 #: Unit of each metric key (keys absent here are dimensionless or counts).
 METRIC_UNITS = {
@@ -53,15 +54,17 @@ def format_value(value: Any) -> str:
     return str(value)
 
 
-def _json_ready(value):
+def json_ready(value):
+    """A copy of ``value`` that ``json.dump`` writes as strict JSON: NaN as null,
+    infinities as ``"inf"``/``"-inf"``, numpy scalars as Python numbers."""
     if isinstance(value, float) and not math.isfinite(value):
         return None if math.isnan(value) else ("inf" if value > 0 else "-inf")
     if isinstance(value, dict):
-        return {k: _json_ready(v) for k, v in value.items()}
+        return {k: json_ready(v) for k, v in value.items()}
     if isinstance(value, (list, tuple)):
-        return [_json_ready(v) for v in value]
+        return [json_ready(v) for v in value]
     if isinstance(value, np.generic):
-        return _json_ready(value.item())
+        return json_ready(value.item())
     return value
 
 
@@ -267,11 +270,11 @@ def analyze(run_path: str | os.PathLike | Run, out_dir: str | os.PathLike, *,
         "inputs": figures.plot_inputs(run, os.path.join(out_dir, "inputs.png")),
         "poles": figures.plot_poles(details["plant"], os.path.join(out_dir, "poles.png")),
     }
-    names = [figures._label(o) for o in others]
+    names = [figures.run_label(o) for o in others]
     if others:
         figs["compare"] = figures.plot_path([run, *others],
                                             os.path.join(out_dir, "compare_path.png"))
-    title = figures._label(run)
+    title = figures.run_label(run)
     lines = [f"# Analysis of `{title}`", "",
              f"Recording: `{os.path.abspath(run.path)}`"
              + (" (**truncated**: the file ends inside a record)" if run.truncated else ""),
@@ -303,6 +306,6 @@ def analyze(run_path: str | os.PathLike | Run, out_dir: str | os.PathLike, *,
                "compare": {os.path.abspath(o.path): m for o, m in zip(others, other_metrics)}}
     metrics_json = os.path.join(out_dir, "metrics.json")
     with open(metrics_json, "w") as f:
-        json.dump(_json_ready(payload), f, indent=2, sort_keys=True)
+        json.dump(json_ready(payload), f, indent=2, sort_keys=True)
     return Report(out_dir=out_dir, report=report, metrics_json=metrics_json, figures=figs,
                   metrics=metrics)

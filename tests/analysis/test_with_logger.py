@@ -97,3 +97,21 @@ def test_logger_file_cut_short_still_loads(tmp_path):
     m = compute_metrics(run)
     assert m["reached_goal"] is False and m["truncated"] is True
     assert_allclose(m["path_length"], t[-1] - t[0], atol=1e-9)
+
+
+def test_recovered_file_gives_the_metrics_of_the_part_kept(tmp_path):
+    from walkassist.cosim.recover import recover
+
+    path = _record(straight_run(t_end=30.0), tmp_path / "long.mcap", tmp_path)
+    data = path.read_bytes()
+    cut = tmp_path / "cut.mcap"
+    cut.write_bytes(data[: int(len(data) * 0.6)])
+    fixed = tmp_path / "fixed.mcap"
+    recover(cut, fixed)
+    run, raw = load_run(fixed), load_run(cut)
+    assert not run.truncated  # rewritten complete, with indexes
+    assert_allclose(run.time("walker"), raw.time("walker"))
+    m, m_raw = compute_metrics(run), compute_metrics(raw)
+    for key in ("path_length", "energy_dissipated", "time_in_passive", "F_mean"):
+        assert_allclose(m[key], m_raw[key], atol=1e-12, err_msg=key)
+    assert_allclose(m["path_length"], run.time("walker")[-1], atol=1e-9)  # 1 m/s
