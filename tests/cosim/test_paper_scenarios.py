@@ -111,3 +111,24 @@ def test_paper_coupling_order_comes_from_the_declared_dependencies(paper_fmus):
     # controller; nothing else feeds through, so there is no loop
     assert plan.order == ("human", "controller", "walker")
     assert plan.loops == () and plan.undeclared_loops == ()
+
+
+def test_jacobi_and_a_slower_controller_through_the_real_fmus(paper_fmus):
+    from dataclasses import replace
+
+    import numpy as np
+
+    from walkassist.cosim.scenario import load_scenario
+
+    _assert_reached(run_scenario("paper-flat-16", fmu_dir=paper_fmus, algorithm="jacobi"))
+    # multirate: the controller steps every 10th communication step (0.1 s, its period)
+    system = load_scenario("paper-flat-16", fmu_dir=paper_fmus)
+    system = replace(system, components=tuple(
+        replace(c, step_multiple=10) if c.name == "controller" else c
+        for c in system.components))
+    r = run_system(system, record=True)
+    assert r.stop_reason == "stop_signal" and r.goal_error_position < 0.1
+    k = r.recording.signal("controller.K_r")[1:]
+    blocks = k[: len(k) // 10 * 10].reshape(-1, 10)
+    assert np.all(blocks == blocks[:, :1])           # held between its steps
+    assert len(np.unique(blocks[:, 0])) > 10          # and it does re-plan
