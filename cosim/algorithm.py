@@ -35,6 +35,7 @@ class Algorithm(str, Enum):
 
     @classmethod
     def parse(cls, value: "Algorithm | str") -> "Algorithm":
+        """``"jacobi"`` -> ``Algorithm.JACOBI``; :class:`ConfigurationError` otherwise."""
         try:
             return cls(value)
         except ValueError:

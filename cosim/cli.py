@@ -77,6 +77,7 @@ class _Progress:
         self.stream.flush()
 
     def done(self) -> None:
+        """End the bar's line."""
         self.stream.write("\n")
         self.stream.flush()
 

@@ -160,6 +160,7 @@ class Component:
     step_multiple: int = 1
 
     def connector(self, name: str) -> Connector | None:
+        """The connector called ``name``, or ``None``."""
         for c in self.connectors:
             if c.name == name:
                 return c
@@ -206,6 +207,7 @@ class System:
     units: Mapping[str, dict] = field(default_factory=dict)
 
     def component(self, name: str) -> Component | None:
+        """The component called ``name``, or ``None``."""
         for c in self.components:
             if c.name == name:
                 return c
@@ -383,8 +385,28 @@ def _read_units(root: ET.Element) -> dict[str, dict]:
     return units
 
 
+#: (archive path, size, mtime) -> unpacked folder: a process reading one archive many
+#: times (a sweep worker) unpacks it once.
+_UNPACKED: dict[tuple[str, int, int], Path] = {}
+
+
 def _open_ssp(path: Path, problems: list[str]) -> Path | None:
-    """Unpack an .ssp archive into a temporary folder; returns the folder."""
+    """Unpack an .ssp archive into a temporary folder (once per process and file
+    version); returns the folder."""
+    try:
+        st = path.stat()
+        key = (str(path.resolve()), st.st_size, st.st_mtime_ns)
+    except OSError:
+        key = None
+    if key in _UNPACKED and _UNPACKED[key].is_dir():
+        return _UNPACKED[key]
+    folder = _unpack_ssp(path, problems)
+    if folder is not None and key is not None:
+        _UNPACKED[key] = folder
+    return folder
+
+
+def _unpack_ssp(path: Path, problems: list[str]) -> Path | None:
     if not zipfile.is_zipfile(path):
         problems.append(f"{path.name}: not an SSP archive (not a ZIP file)")
         return None

@@ -160,3 +160,11 @@ def test_build_packs_the_paper_system_next_to_the_fmus(tmp_path, linear_fmus):
     system = read_system(archive)
     assert all(os.path.isfile(c.source) and "walkassist-ssp-" in c.source
                for c in system.components)
+
+
+def test_an_archive_is_unpacked_once_per_version(tmp_path, linear_fmus):
+    out = write_ssp(coupled_linear_system(*linear_fmus), tmp_path / "c.ssp")
+    a, b = read_system(out), read_system(out)
+    assert a.components[0].source == b.components[0].source
+    os.utime(out, ns=(1, 1))  # a new version of the file: unpacked afresh
+    assert read_system(out).components[0].source != a.components[0].source
