@@ -977,7 +977,10 @@ def _dispatch(todo: list[RunSpec], runs_dir: str, workers: int, scheduler: str |
 
     token = uuid.uuid4().hex[:8]
     started = time.perf_counter()
-    with dask.config.set({"distributed.nanny.pre-spawn-environ": dict(BLAS_ENV)}):
+    # A run that kills its worker (a crashing FMU) is tried on one other worker, then
+    # reported: KilledWorker after the second loss instead of dask's default fourth.
+    with dask.config.set({"distributed.nanny.pre-spawn-environ": dict(BLAS_ENV),
+                          "distributed.scheduler.allowed-failures": 1}):
         if scheduler is None:
             if workers < 1:
                 raise ConfigurationError(f"--workers must be at least 1, got {workers}")

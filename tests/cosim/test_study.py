@@ -480,3 +480,35 @@ def test_the_example_study_is_valid(built_fmus, tmp_path):
         assert p["controller.goal_z"] == pytest.approx(h / (1.0 + e), abs=1e-9)
         assert p["controller.goal_alpha"] == pytest.approx(
             math.atan(h * 2.0 * e / (1.0 + e) ** 2), abs=1e-9)
+
+
+def test_a_run_that_kills_its_worker_is_a_row_and_is_tried_again(built_fmus, tmp_path):
+    from cfmu import CModel, CVar, build_fmu  # tests/cosim/conftest.py puts it on the path
+
+    from walkassist.cosim.study import run_study
+
+    crash = build_fmu(CModel("crash_human", (
+        CVar("f_m", causality="parameter", start=10.0, unit="N"),
+        CVar("F", causality="output", start=10.0, unit="N"),
+    ), init="V(F) = V(f_m);", step="V(F) = V(f_m); if (t >= 0.1) abort();",
+        dependencies={"F": []}), tmp_path)
+    study = read_study(_write(tmp_path / "crash.toml", f"""
+[study]
+scenario = "paper-flat-16"
+fmu_dir = "{built_fmus}"
+stop_time = 0.3
+step_size = 0.05
+[[axes]]
+replace = "human"
+fmus = ["human_paper.fmu", "{crash}"]
+"""))
+    good, bad = (r.name for r in expand_runs(study))
+    first = run_study(study, tmp_path / "out", workers=2, progress=False)
+    rows = {r["run"]: r for r in first.rows}
+    assert rows[good]["status"] == "ok"
+    assert rows[bad]["status"] == "failed" and "KilledWorker" in rows[bad]["error"]
+    assert rows[bad]["replace.human"] == Path(crash).name
+    runs_dir = tmp_path / "out" / "runs"
+    assert (runs_dir / f"{good}.json").exists() and not (runs_dir / f"{bad}.json").exists()
+    again = run_study(study, tmp_path / "out", workers=1, progress=False)
+    assert again.executed == [bad] and again.skipped == [good]
