@@ -100,6 +100,8 @@ class Axis:
         replace axis.
     replace : str or None
         The component whose FMU this axis swaps (``--replace comp=PATH``).
+    joint : bool
+        Linked variables drawn as joint random samples: each variable is a column.
     values : tuple of tuple
         One tuple per point of the axis: parameter values aligned with ``variables``;
         for a replace axis ``(fmu_path, parameters, rename)``: the absolute FMU path,
@@ -113,6 +115,13 @@ class Axis:
     variables: tuple[str, ...]
     replace: str | None
     values: tuple[tuple[Any, ...], ...]
+    joint: bool = False
+
+    @property
+    def columns(self) -> tuple[str, ...]:
+        """The table columns of this axis: every variable of joint random samples (each
+        is a dimension of its own), else the axis's name."""
+        return self.variables if self.joint else (self.name,)
 
     def assignments(self) -> list[_Point]:
         """The points of the axis as (parameters, replacements, renames, label)."""
@@ -124,7 +133,8 @@ class Axis:
                                   [(self.name, Path(path).name)]))
             else:
                 params = dict(zip(self.variables, point))
-                out.append(_Point(params, {}, {}, [(self.name, point[0])]))
+                labels = (list(params.items()) if self.joint else [(self.name, point[0])])
+                out.append(_Point(params, {}, {}, labels))
         return out
 
 
@@ -500,13 +510,20 @@ def _read_axis(raw, where, problems, fmu_path) -> Axis | None:
                 _check_value(v, where, problems)
             points.append(point)
         return Axis(name, tuple(variables), None, tuple(points))
+    if linked and "random" in raw:  # joint samples: every point draws every variable
+        draws = _random_values(raw["random"], where, problems, width=len(variables))
+        if draws is None:
+            return None
+        return Axis(name, tuple(variables), None, tuple(draws), joint=True)
     if linked:
-        problems.append(f"{where}: linked 'variables' take explicit 'values' lists")
+        problems.append(f"{where}: linked 'variables' take explicit 'values' lists or "
+                        "'random' samples")
         return None
     if "range" in raw:
         numbers = _range_values(raw["range"], where, problems)
     else:
-        numbers = _random_values(raw["random"], where, problems)
+        numbers = _random_values(raw["random"], where, problems, width=1)
+        numbers = None if numbers is None else [point[0] for point in numbers]
     if numbers is None:
         return None
     return Axis(name, tuple(variables), None, tuple((v,) for v in numbers))
@@ -539,8 +556,13 @@ def _range_values(spec, where, problems) -> list[float] | None:
     return [float(start + i * step) for i in range(count)]
 
 
-def _random_values(spec, where, problems) -> list[float] | None:
-    """``{samples, seed, low, high}`` (uniform) or ``{samples, seed, mean, std}`` (normal)."""
+def _random_values(spec, where, problems, *, width: int) -> list[tuple[float, ...]] | None:
+    """``{samples, seed, low, high}`` (uniform) or ``{samples, seed, mean, std}`` (normal);
+    for ``width`` > 1 linked variables the bounds are lists, one entry per variable.
+
+    Returns ``samples`` points of ``width`` values each, drawn from
+    ``numpy.random.default_rng(seed)``.
+    """
     keys = set(spec) if isinstance(spec, dict) else set()
     uniform, normal = {"low", "high"} <= keys, {"mean", "std"} <= keys
     if not {"samples", "seed"} <= keys or uniform == normal or \
@@ -552,20 +574,32 @@ def _random_values(spec, where, problems) -> list[float] | None:
     if not isinstance(samples, int) or samples < 1 or not isinstance(seed, int):
         problems.append(f"{where}: random samples must be a positive integer, seed an integer")
         return None
+    names = ("low", "high") if uniform else ("mean", "std")
+    bounds = []
+    for key in names:
+        value = spec[key]
+        value = value if isinstance(value, list) else [value]
+        if len(value) != width or not all(isinstance(v, (int, float)) and
+                                          not isinstance(v, bool) for v in value):
+            what = "a number" if width == 1 else f"a list of {width} numbers"
+            problems.append(f"{where}: random {key} must be {what}")
+            return None
+        bounds.append([float(v) for v in value])
     import numpy as np
 
+    first, second = (np.array(b) for b in bounds)
     rng = np.random.default_rng(seed)
     if uniform:
-        if not spec["high"] >= spec["low"]:
+        if not np.all(second >= first):
             problems.append(f"{where}: random high must be >= low")
             return None
-        draws = rng.uniform(spec["low"], spec["high"], samples)
+        draws = rng.uniform(first, second, (samples, width))
     else:
-        if not spec["std"] >= 0:
+        if not np.all(second >= 0):
             problems.append(f"{where}: random std must be >= 0")
             return None
-        draws = rng.normal(spec["mean"], spec["std"], samples)
-    return [float(x) for x in draws]
+        draws = rng.normal(first, second, (samples, width))
+    return [tuple(float(x) for x in row) for row in draws]
 
 
 # --------------------------------------------------------------------------------------

@@ -157,6 +157,35 @@ random = { samples = 3, seed = 1, mean = 10.0, std = 2.0 }
     assert len(expand_runs(study)) == 4 * 4 * 3
 
 
+def test_joint_random_samples_of_linked_variables(folder):
+    text = """
+[study]
+system = "system"
+[[axes]]
+variables = ["human.f_m", "walker.slope_h"]
+random = { samples = 5, seed = 3, low = [6.0, 0.0], high = [20.0, 0.3] }
+[[axes]]
+variable = "controller.period"
+values = [0.1, 0.2]
+"""
+    study = read_study(_write(folder / "mc.toml", text))
+    axis = study.axes[0]
+    assert axis.joint and axis.columns == ("human.f_m", "walker.slope_h")
+    assert len(axis.values) == 5
+    assert all(6.0 <= f < 20.0 and 0.0 <= h < 0.3 for f, h in axis.values)
+    assert len({f for f, _ in axis.values}) == 5 and len({h for _, h in axis.values}) == 5
+    runs = expand_runs(study)
+    assert len(runs) == 5 * 2  # the samples are points, not crossed with each other
+    assert [k for k, _ in runs[0].labels] == ["human.f_m", "walker.slope_h",
+                                             "controller.period"]
+    assert dict(runs[0].labels)["human.f_m"] == axis.values[0][0]
+    again = read_study(_write(folder / "mc2.toml", text))
+    assert again.axes[0].values == axis.values
+    bad = text.replace("low = [6.0, 0.0]", "low = [6.0]")
+    with pytest.raises(ConfigurationError, match="random low must be a list of 2 numbers"):
+        read_study(_write(folder / "mc3.toml", bad))
+
+
 def test_a_bad_study_lists_every_problem(folder):
     text = """
 [study]
