@@ -3,8 +3,9 @@ against its channels' schemas, and against Foxglove's published schemas."""
 
 from __future__ import annotations
 
+import hashlib
 import json
-from collections import Counter
+from collections import Counter, defaultdict
 from pathlib import Path
 
 import jsonschema
@@ -86,3 +87,18 @@ def check_layout_resolves(path: Path):
     kinds = {pid.split("!")[0] for pid in layout["configById"]}
     assert {"3D", "Plot", "StateTransitions"} <= kinds
     return checked
+
+
+def python_view(path):
+    """Per topic: count, first and last log time, SHA-256 of the data in file order."""
+    out = defaultdict(lambda: {"count": 0, "first": None, "last": None,
+                               "sha256": hashlib.sha256()})
+    with open(path, "rb") as f:
+        for _, channel, message in make_reader(f).iter_messages(log_time_order=False):
+            t = out[channel.topic]
+            t["count"] += 1
+            if t["first"] is None:
+                t["first"] = str(message.log_time)
+            t["last"] = str(message.log_time)
+            t["sha256"].update(message.data)
+    return {k: {**v, "sha256": v["sha256"].hexdigest()} for k, v in out.items()}

@@ -3,38 +3,21 @@ uses (installed from npm by the test), indexed and streaming, with CRCs checked.
 
 from __future__ import annotations
 
-import hashlib
 import json
 import struct
-from collections import defaultdict
 
 import pytest
-from mcap.reader import make_reader
 
 from walkassist.cosim.mcap_log import McapObserver
 
 import mcap_npm
+from mcap_checks import python_view
 from mcap_fake_view import FakeView, drive
 
 
 @pytest.fixture(scope="module")
 def npm():
     return mcap_npm.install()
-
-
-def python_view(path):
-    """Per topic: count, first and last log time, SHA-256 of the data in file order."""
-    out = defaultdict(lambda: {"count": 0, "first": None, "last": None,
-                               "sha256": hashlib.sha256()})
-    with open(path, "rb") as f:
-        for _, channel, message in make_reader(f).iter_messages(log_time_order=False):
-            t = out[channel.topic]
-            t["count"] += 1
-            if t["first"] is None:
-                t["first"] = str(message.log_time)
-            t["last"] = str(message.log_time)
-            t["sha256"].update(message.data)
-    return {k: {**v, "sha256": v["sha256"].hexdigest()} for k, v in out.items()}
 
 
 def test_indexed_and_streaming_reads_agree_with_python(npm, tmp_path):

@@ -1,0 +1,165 @@
+"""The MCAP recording of a real paper run: ``walkassist run`` (in a subprocess) with
+the project's own FMUs on the paper's hill, read back with the ``mcap`` reader and with
+@mcap/core, checked against the schemas and the shipped layout, and a run killed with
+SIGKILL half way, recovered with ``walkassist recover``.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from collections import Counter
+
+import pytest
+from mcap.reader import make_reader
+
+from walkassist.cosim.mcap_log import WALL_CLOCK_VARIABLES
+from walkassist.cosim.recover import scan
+
+import mcap_npm
+from mcap_checks import check_layout_resolves, python_view, validate_recording
+
+SCENARIO = "paper-slope-16"
+STOP_TIME = 4.0  # [s] of the recorded run; the killed one runs to the goal
+COMPONENTS = ("/walker", "/human", "/controller")
+
+
+def _walkassist(*args, **kwargs):
+    return subprocess.run([sys.executable, "-m", "walkassist.cli", *args],
+                          capture_output=True, text=True, **kwargs)
+
+
+@pytest.fixture(scope="module")
+def fmu_dir(tmp_path_factory):
+    out = tmp_path_factory.mktemp("paper-fmus")
+    done = _walkassist("build", "--out", str(out))
+    assert done.returncode == 0, done.stderr
+    return out
+
+
+@pytest.fixture(scope="module")
+def paper_run(fmu_dir, tmp_path_factory):
+    path = tmp_path_factory.mktemp("paper-run") / f"{SCENARIO}.mcap"
+    done = _walkassist("run", "--scenario", SCENARIO, "--fmu-dir", str(fmu_dir),
+                       "--stop-time", str(STOP_TIME), "--out", str(path), "--json",
+                       "--no-progress")
+    assert done.returncode == 0, done.stderr
+    return path, json.loads(done.stdout)
+
+
+def _messages(path):
+    with open(path, "rb") as f:
+        return [(c.topic, m.log_time, m.data)
+                for _, c, m in make_reader(f).iter_messages(log_time_order=False)]
+
+
+def _without_wall_clock(messages):
+    """Messages with the wall-clock variables taken out (they differ between runs)."""
+    drop = {}
+    for name in WALL_CLOCK_VARIABLES:
+        comp, var = name.split(".", 1)
+        drop.setdefault(f"/{comp}", set()).add(var)
+    out = []
+    for topic, t, data in messages:
+        if topic in drop:
+            row = json.loads(data)
+            data = json.dumps({k: v for k, v in row.items() if k not in drop[topic]})
+        out.append((topic, t, data))
+    return out
+
+
+def test_counts_schemas_and_foxglove_schemas(paper_run):
+    mcap_npm.install()
+    path, summary = paper_run
+    counts = validate_recording(path)
+    steps = round(STOP_TIME / 0.01)
+    for topic in COMPONENTS:
+        assert counts[topic] == steps + 1
+    assert {"/tf", "/walker/pose", "/walker/user_force", "/controller/plan", "/scene",
+            "/log"} <= set(counts)
+    assert summary["recording"] == str(path)
+
+
+def test_walker_climbs_the_hill_in_the_recording(paper_run):
+    path, _ = paper_run
+    walker = [json.loads(d) for t, _, d in _messages(path) if t == "/walker"]
+    tfs = [json.loads(d) for t, _, d in _messages(path) if t == "/tf"]
+    assert max(r["alpha"] for r in walker) > 0.01  # on the slope
+    last = walker[-1]
+    tf = tfs[-1]
+    assert tf["translation"]["z"] == pytest.approx(last["z"], rel=1e-6, abs=1e-9)
+
+
+def test_layout_resolves_in_a_paper_run(paper_run):
+    path, _ = paper_run
+    assert check_layout_resolves(path) >= 20
+
+
+def test_mcap_core_reads_a_paper_run(paper_run):
+    mcap_npm.install()
+    path, _ = paper_run
+    result = json.loads(mcap_npm.node("read_mcap.js", str(path)))
+    expected = python_view(path)
+    for mode in ("indexed", "streaming"):
+        assert result[mode]["topics"] == expected, mode
+    assert result["streaming"]["done"] is True
+
+
+def test_provenance_of_a_paper_run(paper_run, fmu_dir):
+    path, _ = paper_run
+    with open(path, "rb") as f:
+        meta = {m.name: m.metadata for m in make_reader(f).iter_metadata()}
+    prov = meta["walkassist.provenance"]
+    for name in ("walker", "controller"):
+        fmu = fmu_dir / f"{name}.fmu"
+        assert prov[f"fmu.{name}.sha256"] == hashlib.sha256(fmu.read_bytes()).hexdigest()
+    assert prov["scenario"] == SCENARIO
+    argv = json.loads(prov["command_line"])
+    assert argv[:4] == ["walkassist", "run", "--scenario", SCENARIO]
+    params = {k: json.loads(v) for k, v in meta["walkassist.parameters"].items()}
+    assert params["walker.slope_type"] != 0
+
+
+def test_sigkill_of_walkassist_run_then_recover(paper_run, fmu_dir, tmp_path):
+    broken = tmp_path / "killed.mcap"
+    proc = subprocess.Popen([sys.executable, "-m", "walkassist.cli", "run", "--scenario",
+                             SCENARIO, "--fmu-dir", str(fmu_dir), "--out", str(broken),
+                             "--no-progress"], stdout=subprocess.DEVNULL,
+                            stderr=subprocess.DEVNULL)
+    seen_ns = -1
+    try:
+        deadline = time.monotonic() + 120
+        while time.monotonic() < deadline and proc.poll() is None:
+            if broken.exists() and broken.stat().st_size > 8:  # header on disk
+                found = scan(broken)
+                times = [r.log_time for r in found.records if hasattr(r, "log_time")]
+                if found.chunks >= 4:  # init plus three simulated seconds on disk
+                    seen_ns = max(times)
+                    break
+            time.sleep(0.05)
+        assert proc.poll() is None, "the run ended before it was killed"
+        os.kill(proc.pid, signal.SIGKILL)
+        proc.wait(timeout=30)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.wait()
+    assert proc.returncode == -signal.SIGKILL and seen_ns >= 2_000_000_000
+    fixed = tmp_path / "fixed.mcap"
+    done = _walkassist("recover", str(broken), str(fixed))
+    assert done.returncode == 0, done.stderr
+    got = _messages(fixed)
+    # every step up to what was on disk at the kill, for every component
+    for topic in COMPONENTS:
+        times = [t for tp, t, _ in got if tp == topic]
+        assert times[:seen_ns // 10_000_000 + 1] == list(range(0, seen_ns + 1, 10_000_000))
+    # and the same data as the undisturbed run, up to its stop time
+    limit = min(seen_ns, round(STOP_TIME * 1e9))
+    ref = [m for m in _messages(paper_run[0]) if m[1] <= limit and m[0] != "/log"]
+    kept = [m for m in got if m[1] <= limit and m[0] != "/log"]
+    assert Counter(_without_wall_clock(kept)) == Counter(_without_wall_clock(ref))
