@@ -51,7 +51,11 @@ class _View:
                 variables=tuple(VariableInfo(n, "Integer" if n == "mode" else
                                              "Boolean" if n == "done" else "Real", c,
                                              unit=u or None) for n, c, u in variables))
-        self.parameters = {"walker.slope_type": 1 if case.hill else 0, "walker.slope_h": 0.2,
+        from walkassist.models.slope import LogisticSlope
+
+        hill = isinstance(self.slope, LogisticSlope)
+        self.parameters = {"walker.slope_type": 1 if hill else 0,
+                           "walker.slope_h": self.slope.h if hill else 0.2,
                            "walker.slope_k": 2.0, "walker.slope_y0": 3.0,
                            "walker.tau_max": self.p.tau_max, "controller.goal_x": 6.0,
                            "controller.goal_y": 6.0, "controller.goal_theta": math.pi / 2,
