@@ -76,8 +76,10 @@ class _Progress:
                           f"t = {time_ns * 1e-9:7.2f} s")
         self.stream.flush()
 
-    def done(self) -> None:
-        """End the bar's line."""
+    def done(self, stop_reason: str | None = None) -> None:
+        """End the bar's line (full, with the reason, when the run ended early)."""
+        if stop_reason is not None and stop_reason != "stop_time":
+            self.stream.write(f"\r[{'#' * 30}] {stop_reason.replace('_', ' '):<24}")
         self.stream.write("\n")
         self.stream.flush()
 
@@ -134,6 +136,7 @@ def main(args: argparse.Namespace) -> int:
     common = dict(parameters=args.param, replacements=replacements,
                   stop_time=args.stop_time, step_size=args.step, algorithm=args.algorithm,
                   progress=progress, observers=observers)
+    result = None
     try:
         if args.scenario is not None:
             result = run_scenario(args.scenario, fmu_dir=args.fmu_dir, **common)
@@ -141,7 +144,7 @@ def main(args: argparse.Namespace) -> int:
             result = run_system(args.system, **common)
     finally:
         if progress is not None:
-            progress.done()
+            progress.done(None if result is None else result.stop_reason)
     summary = result.summary()
     summary["recording"] = None if out is None else str(out)
     if args.json:

@@ -75,3 +75,11 @@ def test_bad_replace_and_param(capsys, ssd):
     assert "A.nope: unknown variable" in capsys.readouterr().err
     assert cli.main(["run", str(ssd), "--no-log", "--param", "A.x0=abc"]) == 2
     assert "A.x0: 'abc' is not a Real value" in capsys.readouterr().err
+
+
+def test_export_without_fmus_is_bad_input(capsys, tmp_path):
+    status = cli.main(["export-ssp", "--scenario", "paper-flat-6", "--fmu-dir", str(tmp_path),
+                       str(tmp_path / "out.ssp")])
+    err = capsys.readouterr().err
+    assert status == 2 and "walker: FMU not found" in err and "Traceback" not in err
+    assert not (tmp_path / "out.ssp").exists()
