@@ -29,6 +29,8 @@ _P = WalkerParameters()
 _S = ControllerSettings()
 _PL = PlannerSettings()
 _INPUTS = ("x", "y", "theta", "v", "omega", "alpha", "z", "F")
+_PREVIEW_NAMES = tuple((f"plan_x_{i}", f"plan_y_{i}", f"plan_theta_{i}")
+                       for i in range(N_PREVIEW))
 
 
 def _preview_outputs():
@@ -157,10 +159,11 @@ class ControllerSlave(SlaveBase):
         self.solve_time, self.solve_iterations = out.solve_time, int(out.solve_iterations)
         self.feasibility_margin = out.feasibility_margin
         self.replan_count, self.fallback_count = int(out.replan_count), int(out.fallback_count)
-        for i in range(N_PREVIEW):
-            setattr(self, f"plan_x_{i}", out.preview_x[i])
-            setattr(self, f"plan_y_{i}", out.preview_y[i])
-            setattr(self, f"plan_theta_{i}", out.preview_theta[i])
+        for (nx, ny, nth), px, py, pth in zip(_PREVIEW_NAMES, out.preview_x, out.preview_y,
+                                              out.preview_theta):
+            setattr(self, nx, px)
+            setattr(self, ny, py)
+            setattr(self, nth, pth)
 
 
 def _finite(value: float) -> float:

@@ -31,6 +31,7 @@ leading batch axes so a finite-difference Jacobian is one numpy evaluation.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -109,6 +110,17 @@ class FlatBasis:
             self._coef.append(nxt)
         self._powers = np.arange(degree + 1)
 
+    @property
+    def powers(self) -> np.ndarray:
+        """Powers 0..degree of u of the monomial coefficients (do not modify)."""
+        return self._powers
+
+    def coefficients(self, d: int) -> np.ndarray:
+        """Monomial coefficients of the d-th u-derivative (d = 0..3) of every basis
+        function, lowest power first: shape (degree + 1, 6 + n_modes), columns ordered
+        as ``H`` then ``M`` of :meth:`matrices`. Do not modify (shared)."""
+        return self._coef[d]
+
     def matrices(self, u) -> tuple:
         """Basis values and u-derivatives 0..3 at the normalised times ``u``.
 
@@ -175,6 +187,10 @@ class FlatTrajectory:
         """
         out = []
         for tau, w in ((self.tau_r, self.w_r), (self.tau_l, self.w_l)):
+            if type(w) is float and type(tau) is float:  # scalar fast path, same values
+                K = -tau / w if abs(w) > 1e-9 else 0.0
+                out.append(min(max(K, -K_max), K_max))
+                continue
             safe = np.abs(w) > 1e-9
             K = np.where(safe, -tau / np.where(safe, w, 1.0), 0.0)
             out.append(np.clip(K, -K_max, K_max))
@@ -228,13 +244,17 @@ def flat_to_state(Y1, Y2, slope, params, F) -> FlatTrajectory:
     Returns
     -------
     FlatTrajectory
+        Of Python floats when ``Y1``, ``Y2`` and the slope's derivatives are floats
+        (the per-step path of the controller: no numpy scalars); a zero speed then
+        raises ZeroDivisionError where arrays give NaN.
     """
     p = params
+    sqrt = math.sqrt if type(Y2[0]) is float else np.sqrt
     y1, y1d, y1dd, y1ddd = Y1
     y2, y2d, y2dd, y2ddd = Y2
     _, dz, d2z, d3z = slope.derivatives(y2)
     sec2 = 1.0 + dz * dz
-    sigma = np.sqrt(sec2)
+    sigma = sqrt(sec2)
     inv_sigma = 1.0 / sigma
     zz = dz * d2z
     y2d2 = y2d * y2d
@@ -244,7 +264,7 @@ def flat_to_state(Y1, Y2, slope, params, F) -> FlatTrajectory:
           + (d2z * d2z + dz * d3z) * y2d2 * y2d * inv_sigma
           - zz * zz * y2d2 * y2d * inv_sigma ** 3)
     v2 = y1d * y1d + s1 * s1
-    v = np.sqrt(v2)
+    v = sqrt(v2)
     inv_v = 1.0 / v
     c = y1d * inv_v
     s = s1 * inv_v

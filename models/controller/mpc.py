@@ -517,8 +517,7 @@ class MPCController:
         tp = t_out - self._plan_t0
         if tp > self._plan.tf:
             return 0.0, 0.0
-        K_r, K_l = self._plan.gains(tp)
-        K_r, K_l = float(K_r[0]), float(K_l[0])
+        K_r, K_l = self._plan.gains_at(tp)
         if self._fallback_reason is not None:
             K_r, K_l = max(K_r, 0.0), max(K_l, 0.0)
         if not (math.isfinite(K_r) and math.isfinite(K_l)):
@@ -533,12 +532,9 @@ class MPCController:
         K_r, K_l = self._gains(t_out, meas)
         plan = self._plan
         if plan is not None:
-            tp = max(t_out - self._plan_t0, 0.0)
-            ts = np.linspace(min(tp, plan.tf), plan.tf, N_PREVIEW)
-            tr = plan.sample(ts)
-            th = np.unwrap(tr.theta)
-            th += 2.0 * math.pi * round((plan.start.theta - th[0]) / (2.0 * math.pi))
-            px, py, pth = tuple(map(float, tr.x)), tuple(map(float, tr.y)), tuple(map(float, th))
+            x, y, th = plan.preview(max(t_out - self._plan_t0, 0.0), N_PREVIEW)
+            px, py = tuple(x.tolist()), tuple(y.tolist())
+            pth = _unwrap(th.tolist(), plan.start.theta)
             tf, cost, margin = plan.tf, plan.cost, plan.margin
         else:
             m = self._last_meas or meas
@@ -553,3 +549,23 @@ class MPCController:
             replan_count=self._replan_count, fallback_count=self._fallback_count,
             preview_x=px, preview_y=py, preview_theta=pth,
         )
+
+
+def _unwrap(theta: list, near: float) -> tuple:
+    """``np.unwrap(theta)`` shifted by the multiple of 2 pi that brings its first value
+    nearest to ``near`` [rad], in plain Python (a handful of values per step)."""
+    two_pi = 2.0 * math.pi
+    prev = theta[0]
+    out = [prev]
+    correction = 0.0
+    for cur in theta[1:]:
+        dd = cur - prev
+        if abs(dd) >= math.pi:  # as numpy: jumps of at least pi are unwrapped
+            dd_mod = (dd + math.pi) % two_pi - math.pi
+            if dd_mod == -math.pi and dd > 0.0:
+                dd_mod = math.pi
+            correction += dd_mod - dd
+        out.append(cur + correction)
+        prev = cur
+    shift = two_pi * round((near - out[0]) / two_pi)
+    return tuple(v + shift for v in out)

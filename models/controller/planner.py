@@ -31,7 +31,7 @@ from __future__ import annotations
 
 import math
 import time as _time
-from dataclasses import dataclass, replace
+from dataclasses import dataclass, field, replace
 from enum import IntEnum
 
 import numpy as np
@@ -223,6 +223,17 @@ def _grid(n_modes: int, n: int) -> tuple:
     return hit
 
 
+def _unit_grid(n: int) -> np.ndarray:
+    """n equally spaced points on [0, 1] (cached; do not modify)."""
+    hit = _UNIT_GRIDS.get(n)
+    if hit is None:
+        hit = _UNIT_GRIDS[n] = np.linspace(0.0, 1.0, n)
+    return hit
+
+
+_UNIT_GRIDS: dict = {}
+
+
 class _Problem:
     """One nonlinear program: boundary data, grids, batched evaluation."""
 
@@ -392,6 +403,8 @@ class Plan:
     theta_final: float
     decision: np.ndarray
     _problem: _Problem
+    #: (Horner coefficients, preview matrix), made on first use by :meth:`_polynomials`.
+    _poly: tuple | None = field(default=None, init=False, repr=False, compare=False)
 
     @property
     def start(self) -> BoundaryState:
@@ -431,6 +444,75 @@ class Plan:
     def gains(self, t) -> tuple:
         """Planned gains (K_r, K_l) [N m s/rad] at the plan's times ``t`` [s]."""
         return self.sample(t).gains(self._problem.settings.K_max)
+
+    def gains_at(self, t: float) -> tuple:
+        """Planned gains (K_r, K_l) [N m s/rad] at one plan time ``t`` [s], as floats.
+
+        The controller's per-step path: the values of :meth:`gains` (the same flat map
+        and clipping; the flat outputs from their monomial coefficients by Horner's
+        rule instead of the basis matrices, which differs by rounding only, below 1e-12
+        N m s/rad) at a few microseconds instead of many numpy calls. NaN where the
+        planned speed is zero (as :meth:`gains` gives).
+        """
+        horner, _ = self._polynomials()
+        u = float(t) / self.tf
+        u = 0.0 if u < 0.0 else (1.0 if u > 1.0 else u)  # as np.clip, NaN kept
+        Y = []
+        for c in horner:
+            acc = 0.0
+            for cj in c:
+                acc = acc * u + cj
+            Y.append(acc)
+        pr = self._problem
+        try:
+            tr = flat_to_state(Y[:4], Y[4:], pr.slope, pr.params, pr.F)
+        except ZeroDivisionError:
+            return math.nan, math.nan
+        return tr.gains(pr.settings.K_max)
+
+    def preview(self, t: float, n: int) -> tuple:
+        """Positions and headings at ``n`` plan times equally spaced from ``t`` to ``tf``.
+
+        Parameters
+        ----------
+        t : float
+            Plan time [s] of the first point (clipped to [0, tf]).
+        n : int
+            Number of points, >= 2.
+
+        Returns
+        -------
+        x, y, theta : ndarray, shape (n,)
+            Position [m] and heading in (-pi, pi] [rad] (``sample(...).x, .y, .theta``
+            up to rounding, from the flat outputs and their first derivatives only).
+        """
+        _, P = self._polynomials()
+        u0 = min(max(t / self.tf, 0.0), 1.0)
+        u = u0 + (1.0 - u0) * _unit_grid(n)
+        Y = (u[:, None] ** _basis(self._problem.k).powers) @ P
+        y2, y2d = Y[:, 1], Y[:, 3]
+        _, dz, _, _ = self._problem.slope.derivatives(y2)
+        s1 = y2d * np.sqrt(1.0 + dz * dz)
+        return Y[:, 0], y2, np.arctan2(s1, Y[:, 2])
+
+    def _polynomials(self) -> tuple:
+        """Per plan, once: monomial coefficients in u of the flat outputs' time
+        derivatives 0..3 (y1 then y2; each a tuple of floats, highest power first) and
+        the matrix (degree + 1, 4) giving (y1, y2, y1', y2') from powers of u."""
+        if self._poly is None:
+            pr = self._problem
+            basis = _basis(pr.k)
+            bc1, bc2, a, b, _ = pr.boundary_vectors(self.decision[None, :])
+            inv = 1.0 / self.tf
+            cols = {}
+            for j, w in enumerate((np.concatenate([bc1[0], a[0]]),
+                                   np.concatenate([bc2[0], b[0]]))):
+                for d in range(4):
+                    cols[j, d] = (basis.coefficients(d) @ w) * inv ** d
+            horner = tuple(tuple(cols[j, d][::-1].tolist()) for j in (0, 1) for d in range(4))
+            P = np.stack([cols[0, 0], cols[1, 0], cols[0, 1], cols[1, 1]], axis=1)
+            self._poly = (horner, P)
+        return self._poly
 
     def check(self, n: int | None = None) -> float:
         """Smallest scaled constraint on an ``n``-point grid (default ``n_check``)."""

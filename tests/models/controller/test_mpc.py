@@ -4,11 +4,12 @@ import math
 
 import numpy as np
 import pytest
+from numpy.testing import assert_allclose
 
 from walkassist.errors import ParameterError
 from walkassist.models.controller.closed_loop import PAPER_CASES, PaperCase, run_closed_loop
-from walkassist.models.controller.mpc import (ControllerMode, ControllerSettings, Goal,
-                                              Measurement, MPCController)
+from walkassist.models.controller.mpc import (N_PREVIEW, ControllerMode, ControllerSettings,
+                                              Goal, Measurement, MPCController, _unwrap)
 
 GOAL = Goal(6.0, 6.0, math.pi / 2, 1.0)
 START = Measurement(0.0, 0.0, math.pi / 2, 1.0, 0.0, 0.0, 0.0, 10.0)
@@ -152,3 +153,17 @@ def test_active_steering_reaches_a_hard_goal_heading():
     assert res.mode_time["passive"] > 5.0
     assert res.mode_time["active"] > 0.5
     assert res.mode[-2] == int(ControllerMode.ACTIVE)  # the approach is steered actively
+
+
+def test_preview_unwrap_is_numpys():
+    """The per-step unwrap of the preview headings equals np.unwrap plus the 2 pi shift."""
+    rng = np.random.default_rng(3)
+    for _ in range(500):
+        c = np.cumsum(rng.normal(0.0, 1.5, N_PREVIEW))
+        theta = np.arctan2(np.sin(c), np.cos(c))
+        if rng.random() < 0.2:
+            theta[3], theta[4] = math.pi, -math.pi
+        near = rng.uniform(-10.0, 10.0)
+        expected = np.unwrap(theta)
+        expected += 2.0 * math.pi * round((near - expected[0]) / (2.0 * math.pi))
+        assert_allclose(_unwrap(theta.tolist(), near), expected, rtol=0.0, atol=0.0)

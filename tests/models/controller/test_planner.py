@@ -9,7 +9,7 @@ from numpy.testing import assert_allclose
 from walkassist.errors import ParameterError, PlanningError
 from walkassist.models.controller.planner import (BoundaryState, Objective, PlanMode,
                                                   PlannerSettings, plan_trajectory)
-from walkassist.models.slope import FlatSlope, LogisticSlope
+from walkassist.models.slope import FlatSlope, LogisticSlope, fit_cubic_slope
 from walkassist.models.walker.dynamics import WalkerParameters, derivatives
 
 PARAMS = WalkerParameters()
@@ -83,6 +83,38 @@ def test_open_loop_replay_reproduces_plan(seed, mode):
     tr = plan.sample(plan.tf)
     assert math.hypot(end[0] - tr.x[0], end[1] - tr.y[0]) < 1e-6
     assert abs(np.angle(np.exp(1j * (end[2] - tr.theta[0])))) < 1e-6
+
+
+@pytest.mark.parametrize("seed, mode", [(1, PlanMode.PASSIVE), (2, PlanMode.ACTIVE),
+                                        (3, PlanMode.PASSIVE_FREE_HEADING),
+                                        (4, PlanMode.PASSIVE)])
+def test_gains_at_one_time_are_the_plans_gains(seed, mode):
+    """The controller's per-step path (Horner, floats) gives gains() to 1e-12 N m s/rad."""
+    plan, _, _ = _random_plan(seed, mode)
+    ts = np.linspace(-0.2, plan.tf + 0.2, 1001)
+    K_r, K_l = plan.gains(ts)
+    fast = np.array([plan.gains_at(float(t)) for t in ts])
+    assert all(type(k) is float for k in plan.gains_at(0.5 * plan.tf))
+    assert np.max(np.abs(K_r)) > 0.01  # the comparison is not of zeros
+    assert_allclose(fast[:, 0], K_r, rtol=0.0, atol=1e-12)
+    assert_allclose(fast[:, 1], K_l, rtol=0.0, atol=1e-12)
+
+
+def test_gains_at_and_preview_on_the_controllers_cubic_slope():
+    slope = fit_cubic_slope(0.0, 0.0, 0.0, 6.0, 0.2, 0.08)
+    plan = plan_trajectory(START, GOAL, F=16.0, slope=slope, params=PARAMS,
+                           mode=PlanMode.ACTIVE)
+    ts = np.linspace(0.0, plan.tf, 301)
+    K_r, K_l = plan.gains(ts)
+    fast = np.array([plan.gains_at(float(t)) for t in ts])
+    assert_allclose(fast, np.stack([K_r, K_l], axis=1), rtol=0.0, atol=1e-12)
+    for t in (0.0, 0.37 * plan.tf, plan.tf, plan.tf + 1.0):
+        tr = plan.sample(np.linspace(min(t, plan.tf), plan.tf, 10))
+        x, y, theta = plan.preview(t, 10)
+        assert_allclose(x, tr.x, rtol=0.0, atol=1e-12)
+        assert_allclose(y, tr.y, rtol=0.0, atol=1e-12)
+        assert_allclose(theta, tr.theta, rtol=0.0, atol=1e-12)
+    assert_allclose(plan.preview(plan.tf, 10)[1], GOAL.y, atol=1e-9)
 
 
 def test_passive_plan_has_nonnegative_gains():
