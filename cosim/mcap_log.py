@@ -250,18 +250,22 @@ class _Channel:
         self.fmt = None if not any(self.fmts) else True
         self.template = None
         self.bools = ()
-        if digits is not None and all(v.type in ("Real", "Integer", "Boolean",
-                                                 "Enumeration") for v in variables):
-            slots = ["%r"]  # t: exact (a float the observer computes)
+        if all(v.type in ("Real", "Integer", "Boolean", "Enumeration") for v in variables):
+            # the fast path: one %-format of the whole message; "%r" of a Python float
+            # is its shortest round-trip text, as json writes it
+            slots = ["%r"]  # t: a float the observer computes
             for v, f in zip(variables, self.fmts[1:]):
-                slots.append(f if v.type == "Real" else
+                slots.append((f or "%r") if v.type == "Real" else
                              "%s" if v.type == "Boolean" else "%d")
             self.template = "{" + ",".join(f"{json.dumps(k)}:{slot}" for k, slot
                                            in zip(self.keys, slots)) + "}"
             self.bools = tuple(k + 1 for k, v in enumerate(variables)
                                if v.type == "Boolean")
-            # "nan"/"inf" in the text means a non-finite value unless a key has them
-            self.check_finite = any("nan" in k or "inf" in k for k in self.keys)
+            # "nan"/"inf" in the text is a non-finite value, "(" a value that is not a
+            # Python number (numpy's repr): both take the general path, unless a key
+            # has these letters, then the general path always
+            self.check_finite = any("nan" in k or "inf" in k or "(" in k
+                                    for k in self.keys)
 
     def encode(self, t: float, values: Sequence[Any]) -> bytes:
         picked = self.getter(values)
@@ -276,7 +280,7 @@ class _Channel:
             except TypeError:  # a value of an unexpected type: the general path
                 text = None
             if text is not None and not (self.check_finite or "nan" in text
-                                         or "inf" in text):
+                                         or "inf" in text or "(" in text):
                 return text.encode()
             for k in self.bools:
                 row[k] = row[k] == "true"

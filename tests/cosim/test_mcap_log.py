@@ -298,3 +298,23 @@ def test_foxglove_messages_are_rounded(tmp_path):
     assert all(float(f"{v:.{VIZ_DIGITS}g}") == v for v in values)
     q = tfs[-1]["rotation"]
     assert abs(sum(v * v for v in q.values()) - 1.0) < 1e-6
+
+
+@pytest.mark.parametrize("row, expected", [
+    ([1.5, 2, True], {"a": 1.5, "n": 2, "b": True}),
+    ([math.nan, 3, False], {"a": None, "n": 3, "b": False}),
+    ([math.inf, -1, True], {"a": None, "n": -1, "b": True}),
+])
+def test_step_message_encoding_edge_cases(row, expected):
+    import numpy as np
+
+    from walkassist.cosim.mcap_log import _Channel
+    from walkassist.cosim.observer import ComponentInfo, VariableInfo
+
+    variables = (VariableInfo("a", "Real", "output"), VariableInfo("n", "Integer", "output"),
+                 VariableInfo("b", "Boolean", "output"))
+    channel = _Channel(ComponentInfo("c", "c.fmu", "c", "2.0", variables=variables), 1)
+    assert json.loads(channel.encode(0.07, row)) == {"t": 0.07, **expected}
+    # numpy scalars (not what fmpy returns, but possible from other masters)
+    as_numpy = [np.float64(row[0]), np.int32(row[1]), np.bool_(row[2])]
+    assert json.loads(channel.encode(0.07, as_numpy)) == {"t": 0.07, **expected}
