@@ -541,3 +541,27 @@ fmus = ["human_paper.fmu", "{crash}"]
     assert (runs_dir / f"{good}.json").exists() and not (runs_dir / f"{bad}.json").exists()
     again = run_study(study, tmp_path / "out", workers=1, progress=False)
     assert again.executed == [bad] and again.skipped == [good]
+
+
+def test_a_study_of_an_ssp_archive(built_fmus, tmp_path):
+    from walkassist.cosim.scenario import load_scenario
+    from walkassist.cosim.study import run_study
+    from walkassist.cosim.system import write_ssp
+
+    ssp = write_ssp(load_scenario("paper-flat-10", fmu_dir=built_fmus), tmp_path / "p.ssp",
+                    name="paper-flat-10")
+    study = read_study(_write(tmp_path / "ssp.toml", """
+[study]
+system = "p.ssp"
+stop_time = 0.3
+step_size = 0.05
+[[axes]]
+variable = "human.f_m"
+values = [7.0, 11.0]
+"""))
+    assert study.system == str(Path(ssp).resolve()) and study.scenario is None
+    result = run_study(study, tmp_path / "out", workers=1, progress=False)
+    assert [r["status"] for r in result.rows] == ["ok", "ok"]
+    # F = f_m (1 + 0.2 sin(pi t / 2)) is f_m at t = 0: the values reached the archive's FMU
+    assert [r["F_min"] for r in result.rows] == pytest.approx([7.0, 11.0], abs=1e-9)
+    assert result.rows[0]["n_steps"] == 6
