@@ -307,8 +307,17 @@ class SlaveBase(Fmi2Slave):
         if not (step_size > 0.0 and math.isfinite(step_size)):
             raise ParameterError(f"communication step size {step_size!r} must be > 0",
                                  component=self.modelName, time=current_time)
-        self.step(current_time, step_size)
-        self._check_outputs(current_time + step_size)
+        if not self.can_get_and_set_fmu_state:
+            self.step(current_time, step_size)
+            self._check_outputs(current_time + step_size)
+            return True
+        before = self.get_state()
+        try:
+            self.step(current_time, step_size)
+            self._check_outputs(current_time + step_size)
+        except Exception:
+            self.set_state(before)  # the outputs stay those of the last good step
+            raise
         return True
 
     def _get(self, getters, vrs, kind):

@@ -165,3 +165,15 @@ def test_human_state_save_and_restore(fmu_paths, fmu_run, fmu, inputs):
     run.step(0.4)
     assert run.get("F") == after
     run.fmu.freeFMUstate(saved)
+
+
+def test_a_step_that_would_overflow_fails_and_keeps_the_last_good_outputs(fmu_paths, fmu_run):
+    run = fmu_run(fmu_paths["walker"]).init(tau_max=1e308)
+    run.step(0.01)
+    good = run.get(*WALKER_OUT)
+    run.set(K_r=-1e300, K_l=-1e300)  # finite and accepted, but the motors run away
+    with pytest.raises(FMICallException):
+        run.step(0.1)
+    assert any("NonFiniteValueError('walker." in msg and "became" in msg
+               for _, msg in run.log), run.log
+    assert run.get(*WALKER_OUT) == good
