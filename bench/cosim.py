@@ -14,17 +14,12 @@ Timings on a shared machine are noisy: the best of ``--repeat`` runs is reported
 
 from __future__ import annotations
 
+import argparse
 import os
 import sys
-
-# bench/ holds a script called logging.py: keep it from shadowing the standard library
-sys.path[:] = [p for p in sys.path
-               if os.path.abspath(p or ".") != os.path.dirname(os.path.abspath(__file__))]
-
-import argparse  # noqa: E402
-import tempfile  # noqa: E402
-import time  # noqa: E402
-from pathlib import Path  # noqa: E402
+import tempfile
+import time
+from pathlib import Path
 
 os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 

@@ -19,11 +19,6 @@ from __future__ import annotations
 import os
 import sys
 
-# a script's folder comes first on sys.path: keep bench/*.py from shadowing the
-# standard library (bench/logging.py would replace `logging`)
-_HERE = os.path.dirname(os.path.abspath(__file__))
-sys.path[:] = [p for p in sys.path if os.path.abspath(p or ".") != _HERE]
-
 for _var in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
     os.environ[_var] = "1"
 

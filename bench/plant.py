@@ -20,9 +20,6 @@ import tempfile
 import time
 from pathlib import Path
 
-# bench/logging.py would shadow the standard library's logging (imported by pythonfmu
-# when an FMU loads): run without this script's folder on the path.
-sys.path[:] = [p for p in sys.path if Path(p or ".").resolve() != Path(__file__).resolve().parent]
 os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 
 from fmpy import extract, read_model_description  # noqa: E402

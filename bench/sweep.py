@@ -19,11 +19,7 @@ import sys
 import tempfile
 from pathlib import Path
 
-# bench/logging.py would shadow the standard library's logging for a script run from
-# bench/ (its folder is sys.path[0]): take the folder off the path before any import.
-sys.path[:] = [p for p in sys.path if Path(p or ".").resolve() != Path(__file__).resolve().parent]
-
-from walkassist.cosim.study import read_study, run_study  # noqa: E402
+from walkassist.cosim.study import read_study, run_study
 
 STUDY = """
 [study]

@@ -318,7 +318,7 @@ class McapObserver(Observer):
     significant_digits : int or None, default None
         ``None`` writes every Real as the shortest text that reads back as the exact
         double; an int rounds Reals to that many significant digits (at 10: relative
-        error <= 5e-11 and a file about 25 % smaller, see ``bench/logging.py``).
+        error <= 5e-11 and a file about 25 % smaller, see ``bench/recording.py``).
     digits_overrides : mapping of str to int, optional
         Fewer digits for some variables, by ``fnmatch`` pattern on
         ``"component.variable"``; default :data:`DIGITS_OVERRIDES` (the controller's plan
@@ -326,7 +326,7 @@ class McapObserver(Observer):
     zstd_level : int, default 1
         Compression level of the chunks. On the paper's runs level 1 compresses better
         than 3 and as well as 9 within 8 %, at a sixth of the time; 15 saves another 20 %
-        for about 100 ms of CPU per simulated second (``bench/logging.py``).
+        for about 100 ms of CPU per simulated second (``bench/recording.py``).
     chunk_size : int, default 4 MiB
         Uncompressed chunk size [bytes] that also closes a chunk.
 

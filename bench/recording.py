@@ -10,7 +10,7 @@ Runs the scenario without any observer, then with :class:`McapObserver`, alterna
 
 Goals: overhead <= 10 % of the run's wall time; < 2 MB per simulated minute.
 
-Usage: ``python bench/logging.py [--scenario paper-flat-16] [--repeat 2] [--fmu-dir DIR]``
+Usage: ``python bench/recording.py [--scenario paper-flat-16] [--repeat 2] [--fmu-dir DIR]``
 (``make bench`` builds the FMUs first). On a shared machine the between-run figure is
 noisy; the in-run share is the one to trust.
 """
@@ -93,7 +93,7 @@ def main(argv=None) -> int:
                 options["zstd_level"] = args.zstd_level
             if args.digits is not None:
                 options["significant_digits"] = args.digits or None
-            timed = _Timed(McapObserver(path, command_line=["bench/logging.py"], **options))
+            timed = _Timed(McapObserver(path, command_line=["bench/recording.py"], **options))
             t0 = time.perf_counter()
             result = run_scenario(args.scenario, fmu_dir=args.fmu_dir,
                                   stop_time=args.stop_time, observers=(timed,))
