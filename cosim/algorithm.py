@@ -287,6 +287,13 @@ class FixedStepAlgorithm:
             port.slave.exit_initialization()
         for port in self._order:
             self._read(port)
+        # Many FMUs (pythonfmu's among them) calculate their outputs only on leaving
+        # initialisation: hand those to the connected inputs now, so that the values at
+        # t0 are consistent and Jacobi's first step uses the initial outputs.
+        for port in self._order:
+            self._transfer(port, t0)
+        for port in self._order:
+            self._read(port)
             port.value_time = t0
         self._index = 0
 

@@ -132,3 +132,17 @@ def test_jacobi_and_a_slower_controller_through_the_real_fmus(paper_fmus):
     blocks = k[: len(k) // 10 * 10].reshape(-1, 10)
     assert np.all(blocks == blocks[:, :1])           # held between its steps
     assert len(np.unique(blocks[:, 0])) > 10          # and it does re-plan
+
+
+@pytest.mark.parametrize("algorithm", ["gauss-seidel", "jacobi"])
+def test_initial_outputs_reach_the_connected_inputs(algorithm, paper_fmus):
+    # pythonfmu FMUs calculate their outputs on leaving initialisation: the master must
+    # still hand them on, so the values at t = 0 agree across every connection.
+    r = run_scenario("paper-flat-10", fmu_dir=paper_fmus, algorithm=algorithm,
+                     stop_time=0.05, record=True)
+    rec = r.recording
+    assert rec["human.F"][0] == pytest.approx(10.0)
+    for consumer in ("walker.F", "controller.F"):
+        assert rec[consumer][0] == rec["human.F"][0]
+    for name in ("x", "y", "theta", "v"):
+        assert rec[f"controller.{name}"][0] == rec[f"walker.{name}"][0]
