@@ -187,7 +187,7 @@ class FlatTrajectory:
         """
         out = []
         for tau, w in ((self.tau_r, self.w_r), (self.tau_l, self.w_l)):
-            if type(w) is float and type(tau) is float:  # scalar fast path, same values
+            if isinstance(w, float) and isinstance(tau, float):  # scalars (numpy's too)
                 K = -tau / w if abs(w) > 1e-9 else 0.0
                 out.append(min(max(K, -K_max), K_max))
                 continue

@@ -468,7 +468,8 @@ class Plan:
             tr = flat_to_state(Y[:4], Y[4:], pr.slope, pr.params, pr.F)
         except ZeroDivisionError:
             return math.nan, math.nan
-        return tr.gains(pr.settings.K_max)
+        K_r, K_l = tr.gains(pr.settings.K_max)
+        return float(K_r), float(K_l)  # numpy scalars where the slope has them
 
     def preview(self, t: float, n: int) -> tuple:
         """Positions and headings at ``n`` plan times equally spaced from ``t`` to ``tf``.

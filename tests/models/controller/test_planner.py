@@ -117,6 +117,19 @@ def test_gains_at_and_preview_on_the_controllers_cubic_slope():
     assert_allclose(plan.preview(plan.tf, 10)[1], GOAL.y, atol=1e-9)
 
 
+def test_gains_at_with_numpy_scalars_in_the_slope():
+    """The straight-line fit (goal within 1 mm in y) keeps np.tan's numpy scalar."""
+    slope = fit_cubic_slope(0.0, 0.0, 0.05, 0.0005, 0.0, 0.05)
+    assert type(slope.d1) is not float
+    plan = plan_trajectory(START, GOAL, F=16.0, slope=slope, params=PARAMS,
+                           mode=PlanMode.ACTIVE)
+    ts = np.linspace(0.0, plan.tf, 101)
+    K_r, K_l = plan.gains(ts)
+    fast = [plan.gains_at(float(t)) for t in ts]
+    assert all(type(k) is float for pair in fast for k in pair)
+    assert_allclose(np.array(fast), np.stack([K_r, K_l], axis=1), rtol=0.0, atol=1e-12)
+
+
 def test_passive_plan_has_nonnegative_gains():
     plan = plan_trajectory(START, GOAL, F=6.0, slope=FlatSlope(), params=PARAMS,
                            mode=PlanMode.PASSIVE)
