@@ -55,7 +55,8 @@ __all__ = [
     "N_PREVIEW",
 ]
 
-#: Number of future plan points in the controller's preview outputs.
+#: Number of plan points in the controller's preview outputs (equally spaced in plan
+#: time from the plan's start, the re-plan instant, to its end).
 N_PREVIEW = 10
 
 
@@ -237,8 +238,9 @@ class ControlOutput:
         Verification margin of the plan in use [-] (>= 0).
     replan_count, fallback_count : int
     preview_x, preview_y, preview_theta : tuple of float, length N_PREVIEW
-        Future points of the plan in use [m, m, rad] (the measured pose repeated when
-        there is none).
+        Points of the plan in use [m, m, rad], equally spaced in plan time from its
+        start (the re-plan instant, where the walker was predicted to be) to its end, so
+        they change only at re-plans; the measured pose repeated when there is no plan.
     """
 
     K_r: float
@@ -305,6 +307,8 @@ class MPCController:
         self.mode_time = {m: 0.0 for m in ControllerMode}
         self._plan: Plan | None = None
         self._plan_t0 = 0.0
+        #: (plan, preview_x, preview_y, preview_theta) of the last plan previewed
+        self._preview: tuple | None = None
         self._pending: tuple | None = None  # (apply_time, plan, t0)
         self._next_replan = -math.inf
         self._mode = ControllerMode.FALLBACK
@@ -532,9 +536,12 @@ class MPCController:
         K_r, K_l = self._gains(t_out, meas)
         plan = self._plan
         if plan is not None:
-            x, y, th = plan.preview(max(t_out - self._plan_t0, 0.0), N_PREVIEW)
-            px, py = tuple(x.tolist()), tuple(y.tolist())
-            pth = _unwrap(th.tolist(), plan.start.theta)
+            cached = self._preview
+            if cached is None or cached[0] is not plan:  # once per plan
+                x, y, th = plan.preview(0.0, N_PREVIEW)
+                cached = self._preview = (plan, tuple(x.tolist()), tuple(y.tolist()),
+                                          _unwrap(th.tolist(), plan.start.theta))
+            _, px, py, pth = cached
             tf, cost, margin = plan.tf, plan.cost, plan.margin
         else:
             m = self._last_meas or meas

@@ -95,6 +95,26 @@ def test_walker_climbs_the_hill_in_the_recording(paper_run):
     assert tf["translation"]["z"] == pytest.approx(last["z"], rel=1e-6, abs=1e-9)
 
 
+def test_plan_preview_changes_only_at_replans_and_matches_the_plan_topic(paper_run):
+    """The controller's preview is the whole current plan: it changes when
+    ``replan_count`` does and is then the poses of that step's ``/controller/plan``."""
+    path, _ = paper_run
+    messages = _messages(path)
+    rows = [json.loads(d) for t, _, d in messages if t == "/controller"]
+    plans = {lt: json.loads(d) for t, lt, d in messages if t == "/controller/plan"}
+    keys = [f"plan_{q}_{i}" for q in ("x", "y", "theta") for i in range(10)]
+    changes = 0
+    for before, after in zip(rows, rows[1:]):
+        moved = [after[k] for k in keys] != [before[k] for k in keys]
+        assert moved <= (after["replan_count"] != before["replan_count"]), after["t"]
+        changes += moved
+    assert changes >= 3
+    for lt, plan in plans.items():
+        row = next(r for r in rows if round(r["t"] * 1e9) == lt)
+        xs = [p["position"]["x"] for p in plan["poses"]]
+        assert xs == pytest.approx([row[f"plan_x_{i}"] for i in range(10)], abs=1e-5)
+
+
 def test_layout_resolves_in_a_paper_run(paper_run):
     path, _ = paper_run
     assert check_layout_resolves(path) >= 20

@@ -9,6 +9,7 @@ import math
 import pytest
 from fmpy import read_model_description
 from fmpy.fmi1 import FMICallException
+from numpy.testing import assert_allclose
 
 from walkassist.models.controller.mpc import (N_PREVIEW, ControllerMode, ControllerSettings,
                                               Goal, Measurement, MPCController)
@@ -46,6 +47,7 @@ def test_fmu_gives_the_model_gains(fmu_paths, fmu_run):
     params, slope = WalkerParameters(), FlatSlope()
     state = (0.0, 0.0, math.pi / 2, 1.0, 0.0, 0.0, 0.0)
     K_r = K_l = 0.0
+    previews = set()
     for k in range(150):
         t = k * h
         meas = _measure(state, F)
@@ -57,9 +59,14 @@ def test_fmu_gives_the_model_gains(fmu_paths, fmu_run):
         assert got[1] == pytest.approx(ref.K_l, abs=1e-12)
         assert got[2] == int(ref.mode) and got[3] == ref.replan_count
         assert got[4] == pytest.approx(ref.plan_tf, abs=1e-12)
+        # the preview: the whole plan from its start, changing only at re-plans
+        preview = run.get(*(f"plan_y_{i}" for i in range(N_PREVIEW)))
+        assert_allclose(preview, ref.preview_y, rtol=0.0, atol=1e-12)
+        previews.add(tuple(preview))
         state = integrate(state, h, F, K_r, K_l, params, slope)
         K_r, K_l = got[0], got[1]
     assert run.get("replan_count") == 15
+    assert len(previews) == 15  # one preview per plan
     assert run.get("mode") == int(ControllerMode.PASSIVE)
     assert run.get("feasibility_margin") >= 0.0
     assert run.get("plan_y_9") == pytest.approx(6.0, abs=1e-9)

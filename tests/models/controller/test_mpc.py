@@ -132,6 +132,29 @@ def test_outputs_between_replans_follow_plan():
     assert out.preview_theta[-1] == pytest.approx(GOAL.theta, abs=1e-9)
 
 
+def test_preview_is_the_whole_plan_and_changes_only_at_replans():
+    """The preview: N_PREVIEW points equally spaced in plan time from the plan's start
+    (the re-plan instant) to its end, the same at every step until the next re-plan."""
+    ctrl = MPCController(ControllerSettings(goal=GOAL, period=0.2))
+    first = ctrl.step(0.0, START, output_time=0.005)
+    plan = ctrl.plan
+    tr = plan.sample(np.linspace(0.0, plan.tf, N_PREVIEW))
+    assert_allclose(first.preview_x, tr.x, rtol=0.0, atol=1e-12)
+    assert_allclose(first.preview_y, tr.y, rtol=0.0, atol=1e-12)
+    assert_allclose(first.preview_theta, tr.theta, rtol=0.0, atol=1e-12)
+    assert first.preview_x[0] == pytest.approx(START.x, abs=1e-9)
+    assert first.preview_y[0] == pytest.approx(START.y, abs=1e-9)
+    later = ctrl.step(0.1, START, output_time=0.105)
+    assert later.replan_count == first.replan_count == 1
+    assert (later.preview_x, later.preview_y, later.preview_theta) == (
+        first.preview_x, first.preview_y, first.preview_theta)
+    moved = Measurement(0.0, 0.2, math.pi / 2, 1.0, 0.0, 0.0, 0.0, 10.0)
+    replanned = ctrl.step(0.2, moved, output_time=0.205)
+    assert replanned.replan_count == 2
+    assert replanned.preview_y != first.preview_y
+    assert replanned.preview_y[0] == pytest.approx(0.2, abs=1e-9)
+
+
 def test_latency_is_compensated_in_closed_loop():
     """With a 0.3 s compute latency (three periods) the goal is still reached."""
     res = run_closed_loop(PAPER_CASES[1], settings=ControllerSettings(goal=GOAL,
