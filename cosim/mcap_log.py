@@ -144,24 +144,65 @@ def _sha256_tree(path: str | os.PathLike) -> str:
     return digest.hexdigest()
 
 
-def _git_commit() -> str:
+def _start_git_describe():
+    """Start ``git describe`` of the source tree; None when git cannot be started."""
     here = Path(__file__).resolve().parent
     try:
-        out = subprocess.run(["git", "describe", "--always", "--dirty", "--abbrev=40"],
-                             cwd=here, capture_output=True, text=True, timeout=10)
+        return subprocess.Popen(["git", "describe", "--always", "--dirty", "--abbrev=40"],
+                                cwd=here, stdout=subprocess.PIPE,
+                                stderr=subprocess.DEVNULL, text=True)
     except (OSError, subprocess.SubprocessError):
+        return None
+
+
+def _git_commit(process=None) -> str:
+    """The source tree's ``git describe --dirty``, or ``"unknown"``; from ``process``
+    (see :func:`_start_git_describe`) when given, else from a new one."""
+    if process is None:
+        process = _start_git_describe()
+    if process is None:
         return "unknown"
-    return out.stdout.strip() if out.returncode == 0 and out.stdout.strip() else "unknown"
+    try:
+        out, _ = process.communicate(timeout=10)
+    except subprocess.SubprocessError:
+        process.kill()
+        process.communicate()
+        return "unknown"
+    return out.strip() if process.returncode == 0 and out.strip() else "unknown"
 
 
-def provenance(view: ExecutionView, command_line: Sequence[str] | None = None) -> dict:
+#: The process's own part of the provenance (package versions, Python, platform),
+#: the same for every run of a process: found once, on first use.
+_HOST_RECORD: dict | None = None
+
+
+def _host_record() -> dict:
+    global _HOST_RECORD  # noqa: PLW0603
+    if _HOST_RECORD is None:
+        record = {}
+        for package in _PACKAGES:
+            try:
+                record[f"version.{package}"] = importlib_metadata.version(package)
+            except importlib_metadata.PackageNotFoundError:
+                record[f"version.{package}"] = "not installed"
+        record["python"] = sys.version.split()[0]
+        record["platform"] = platform.platform()
+        _HOST_RECORD = record
+    return _HOST_RECORD
+
+
+def provenance(view: ExecutionView, command_line: Sequence[str] | None = None, *,
+               git_process=None) -> dict:
     """The ``walkassist.provenance`` record: what made this run.
 
     Keys: ``system`` and ``system.sha256`` (the system file), ``scenario``,
     ``fmu.<component>`` and ``fmu.<component>.sha256``, ``version.<package>``,
     ``git_commit`` (``git describe --dirty`` of the source tree, or ``"unknown"``),
     ``command_line`` (JSON list), ``python``, ``platform``, ``step_size_ns``,
-    ``start_time_ns``, ``stop_time_ns``.
+    ``start_time_ns``, ``stop_time_ns``. The package versions, Python and platform are
+    found once per process; ``git_process`` is a ``git describe`` already started (by
+    the observer when it is made, so that it runs while the FMUs load), else one is
+    started here.
     """
     record = {"system": str(view.system_path),
               "system.sha256": _sha256_tree(view.system_path) if view.system_path else "",
@@ -169,16 +210,14 @@ def provenance(view: ExecutionView, command_line: Sequence[str] | None = None) -
     for name, comp in view.components.items():
         record[f"fmu.{name}"] = str(comp.fmu_path)
         record[f"fmu.{name}.sha256"] = _sha256(comp.fmu_path)
+    host = _host_record()
     for package in _PACKAGES:
-        try:
-            record[f"version.{package}"] = importlib_metadata.version(package)
-        except importlib_metadata.PackageNotFoundError:
-            record[f"version.{package}"] = "not installed"
-    record["git_commit"] = _git_commit()
+        record[f"version.{package}"] = host[f"version.{package}"]
+    record["git_commit"] = _git_commit(git_process)
     record["command_line"] = json.dumps(list(sys.argv if command_line is None
                                              else command_line))
-    record["python"] = sys.version.split()[0]
-    record["platform"] = platform.platform()
+    record["python"] = host["python"]
+    record["platform"] = host["platform"]
     record["step_size_ns"] = str(view.step_size_ns)
     record["start_time_ns"] = str(view.start_time_ns)
     record["stop_time_ns"] = "" if view.stop_time_ns is None else str(view.stop_time_ns)
@@ -374,6 +413,9 @@ class McapObserver(Observer):
                                                   self._fox_schema_ids["foxglove.Log"])}
         self._closed = False
         self._initialized = False
+        #: ``git describe`` of the provenance, started now so that it runs while the
+        #: execution loads the FMUs; read in simulation_initialized
+        self._git = _start_git_describe()
         self._channels: list[_Channel] = []
         self._last_time_ns = 0
         self._next_flush_ns = 0
@@ -399,7 +441,8 @@ class McapObserver(Observer):
         if self._closed or self._initialized:
             return
         w = self._writer
-        record = provenance(view, self.command_line)
+        record = provenance(view, self.command_line, git_process=self._git)
+        self._git = None
         record["wall_clock"] = self.wall_clock.value
         record["wall_clock_variables"] = json.dumps(list(WALL_CLOCK_VARIABLES))
         w.add_metadata("walkassist.provenance", record)
@@ -469,6 +512,9 @@ class McapObserver(Observer):
         if self._closed:
             return
         self._closed = True
+        if self._git is not None:  # closed before initialisation: reap git
+            _git_commit(self._git)
+            self._git = None
         try:
             self._writer.finish()
         finally:
