@@ -10,8 +10,8 @@ Prints one line per stage with its wall time [s]. Usage::
 
 from __future__ import annotations
 
+import argparse
 import math
-import sys
 import tempfile
 import time
 from pathlib import Path
@@ -120,4 +120,7 @@ def main(out_dir: str | None = None) -> None:
 
 
 if __name__ == "__main__":
-    main(sys.argv[1] if len(sys.argv) > 1 else None)
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("out_dir", nargs="?", default=None,
+                        help="folder for the run and its report (default: a temporary one)")
+    main(parser.parse_args().out_dir)
