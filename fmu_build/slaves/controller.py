@@ -21,6 +21,7 @@ from ...models.controller.mpc import (N_PREVIEW, ControllerMode, ControllerSetti
                                       Measurement, MPCController)
 from ...models.controller.planner import Objective, PlannerSettings
 from ...models.walker.dynamics import WalkerParameters
+from ._walker_parameters import walker_parameter_variables
 from .base import Causality, Check, SlaveBase, VarType, input_, output, parameter
 
 __all__ = ["ControllerSlave"]
@@ -72,16 +73,7 @@ class ControllerSlave(SlaveBase):
                   type=VarType.INTEGER),
         parameter("compute_latency", _S.compute_latency, "s",
                   "Delay before a new plan is applied [s], >= 0", check=Check.NONNEGATIVE),
-        parameter("m", _P.m, "kg", "Walker mass, controller's copy [kg]", check=Check.POSITIVE),
-        parameter("I11", _P.I11, "kg.m2", "Body inertia I11, controller's copy [kg m2]"),
-        parameter("I22", _P.I22, "kg.m2", "Body inertia I22, controller's copy [kg m2]"),
-        parameter("I33", _P.I33, "kg.m2", "Body inertia I33, controller's copy [kg m2]",
-                  check=Check.POSITIVE),
-        parameter("I13", _P.I13, "kg.m2", "Body inertia I13, controller's copy [kg m2]"),
-        parameter("r", _P.r, "m", "Wheel radius, controller's copy [m]", check=Check.POSITIVE),
-        parameter("b", _P.b, "m", "Half wheel distance, controller's copy [m]",
-                  check=Check.POSITIVE),
-        parameter("g", _P.g, "m/s2", "Gravity, controller's copy [m/s2]"),
+        *walker_parameter_variables("controller's copy"),
         input_("x", 0.0, "m", "Measured x [m]"),
         input_("y", 0.0, "m", "Measured y [m]"),
         input_("theta", math.pi / 2, "rad", "Measured heading [rad]"),

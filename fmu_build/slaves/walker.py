@@ -15,6 +15,7 @@ from ...models.walker import dynamics
 from ...models.walker.dynamics import WalkerParameters
 from ...models.slope import FlatSlope, LogisticSlope, PiecewiseCubicSlope
 from ...errors import ParameterError
+from ._walker_parameters import walker_parameter_variables
 from .base import Check, SlaveBase, VarType, input_, output, parameter
 
 __all__ = ["WalkerSlave", "make_slope"]
@@ -44,16 +45,7 @@ class WalkerSlave(SlaveBase):
     can_get_and_set_fmu_state = True
 
     variables = (
-        parameter("m", _P.m, "kg", "Mass [kg]", check=Check.POSITIVE),
-        parameter("I11", _P.I11, "kg.m2", "Body inertia I11 [kg m2]"),
-        parameter("I22", _P.I22, "kg.m2", "Body inertia I22 [kg m2]"),
-        parameter("I33", _P.I33, "kg.m2", "Body inertia I33 about the vertical [kg m2]",
-                  check=Check.POSITIVE),
-        parameter("I13", _P.I13, "kg.m2", "Body inertia I13 [kg m2]"),
-        parameter("r", _P.r, "m", "Wheel radius [m]", check=Check.POSITIVE),
-        parameter("b", _P.b, "m", "Half the distance between the wheels [m]",
-                  check=Check.POSITIVE),
-        parameter("g", _P.g, "m/s2", "Gravity [m/s2]"),
+        *walker_parameter_variables(),
         parameter("tau_max", _P.tau_max, "N.m", "Motor torque limit per wheel [N m]",
                   check=Check.NONNEGATIVE),
         parameter("slope_type", 0, None, "Slope profile: 0 flat, 1 logistic, 2 table",
