@@ -6,7 +6,9 @@ Runs the scenario without any observer, then with :class:`McapObserver`, alterna
 - the wall time of each run and the overhead of logging (logged / bare - 1),
 - the time spent inside the observer's callbacks as a share of the logged run's wall
   time (measured within one run, so it does not suffer from the noise between runs),
-- the file size per simulated minute.
+- the file size per simulated minute, and that of the step data alone (chunks and their
+  message indexes: what grows with the run; the schemas, channels and metadata, about
+  55 kB, are written once, so a longer run comes nearer to this figure).
 
 Goals: overhead <= 10 % of the run's wall time; < 2 MB per simulated minute.
 
@@ -32,6 +34,8 @@ import time  # noqa: E402
 from pathlib import Path  # noqa: E402
 
 os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
+
+from mcap.reader import make_reader  # noqa: E402
 
 from walkassist.cosim import run_scenario  # noqa: E402
 from walkassist.cosim.mcap_log import McapObserver  # noqa: E402
@@ -68,6 +72,13 @@ class _Timed(Observer):
         self._call("close")
 
 
+def _step_data_bytes(path: Path) -> int:
+    """Bytes of the chunks and their message indexes of a recording."""
+    with open(path, "rb") as f:
+        summary = make_reader(f).get_summary()
+    return sum(c.chunk_length + c.message_index_length for c in summary.chunk_indexes)
+
+
 def main(argv=None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--scenario", default="paper-flat-16")
@@ -80,7 +91,7 @@ def main(argv=None) -> int:
                         help="significant digits (default: the observer's; 0 = exact)")
     args = parser.parse_args(argv)
 
-    bare, logged, shares, sizes = [], [], [], []
+    bare, logged, shares, sizes, data_sizes = [], [], [], [], []
     with tempfile.TemporaryDirectory() as tmp:
         for k in range(args.repeat):
             t0 = time.perf_counter()
@@ -101,6 +112,7 @@ def main(argv=None) -> int:
             logged.append(wall)
             shares.append(timed.seconds / wall)
             sizes.append(path.stat().st_size / (result.end_time / 60.0))
+            data_sizes.append(_step_data_bytes(path) / (result.end_time / 60.0))
             print(f"pair {k + 1}: bare {bare[-1]:.2f} s, logged {wall:.2f} s, "
                   f"in observer {timed.seconds:.3f} s ({100 * shares[-1]:.1f} %), "
                   f"{path.stat().st_size / 1e6:.3f} MB for {result.end_time:.2f} s simulated, "
@@ -111,7 +123,8 @@ def main(argv=None) -> int:
     size = statistics.median(sizes) / 1e6
     print(f"{args.scenario}: logging overhead {100 * overhead:+.1f} % between runs "
           f"(median of {args.repeat}), {100 * share:.1f} % of the logged run's wall time "
-          f"inside the observer; {size:.3f} MB per simulated minute")
+          f"inside the observer; {size:.3f} MB per simulated minute "
+          f"({statistics.median(data_sizes) / 1e6:.3f} of step data)")
     ok = share <= 0.10 and size < 2.0
     print("goals (<= 10 % in the observer, < 2 MB/min):", "met" if ok else "NOT met")
     return 0

@@ -398,7 +398,7 @@ class FixedStepAlgorithm:
             if blk.type in ("String", "Boolean"):
                 out.extend(blk.python_values())
             else:
-                out.extend(blk.values)
+                out += blk.values[:]  # a ctypes slice is a list at once, not per item
         return out
 
     def observed_names(self, component: str) -> list[str]:

@@ -259,7 +259,8 @@ class _Channel:
     with rounding, a ``%``-format template of the whole message."""
 
     __slots__ = ("component", "channel_id", "keys", "getter", "single", "zeroed",
-                 "template", "bools", "check_finite", "fmt", "fmts")
+                 "template", "bools", "check_finite", "fmt", "fmts", "rounded",
+                 "rounded_fmts", "arrange", "last_rounded")
 
     def __init__(self, component: ComponentInfo, channel_id: int, *,
                  zeroed: frozenset = frozenset(), digits: int | None = None,
@@ -289,12 +290,26 @@ class _Channel:
         self.fmt = None if not any(self.fmts) else True
         self.template = None
         self.bools = ()
+        self.rounded = None
+        self.rounded_fmts = ()
+        self.arrange = None
+        self.last_rounded = (None, None)
         if all(v.type in ("Real", "Integer", "Boolean", "Enumeration") for v in variables):
             # the fast path: one %-format of the whole message; "%r" of a Python float
-            # is its shortest round-trip text, as json writes it
+            # is its shortest round-trip text, as json writes it. The rounded Reals
+            # (e.g. the plan preview, which changes only at re-plans) are formatted as
+            # a group, again only when one of them changes, and enter as texts.
+            n_row = len(self.keys)
+            rounded = [k for k in range(1, n_row) if self.fmts[k] is not None]
+            if rounded:
+                self.rounded = (itemgetter(*rounded) if len(rounded) > 1
+                                else (lambda row, k=rounded[0]: (row[k],)))
+                self.rounded_fmts = tuple(self.fmts[k] for k in rounded)
+                source = {k: n_row + j for j, k in enumerate(rounded)}
+                self.arrange = itemgetter(*(source.get(k, k) for k in range(n_row)))
             slots = ["%r"]  # t: a float the observer computes
             for v, f in zip(variables, self.fmts[1:]):
-                slots.append((f or "%r") if v.type == "Real" else
+                slots.append(("%s" if f else "%r") if v.type == "Real" else
                              "%s" if v.type == "Boolean" else "%d")
             self.template = "{" + ",".join(f"{json.dumps(k)}:{slot}" for k, slot
                                            in zip(self.keys, slots)) + "}"
@@ -315,7 +330,17 @@ class _Channel:
             for k in self.bools:
                 row[k] = "true" if row[k] else "false"
             try:
-                text = self.template % tuple(row)
+                if self.rounded is None:
+                    text = self.template % tuple(row)
+                else:
+                    values_r = self.rounded(row)
+                    last_values, texts = self.last_rounded
+                    # NaN != NaN: formatted every time; 0.0 == -0.0 may keep "0" for
+                    # "-0" (the same number)
+                    if values_r != last_values:
+                        texts = [f % v for f, v in zip(self.rounded_fmts, values_r)]
+                        self.last_rounded = (values_r, texts)
+                    text = self.template % self.arrange(row + texts)
             except TypeError:  # a value of an unexpected type: the general path
                 text = None
             if text is not None and not (self.check_finite or "nan" in text
