@@ -234,6 +234,24 @@ def _unit_grid(n: int) -> np.ndarray:
 _UNIT_GRIDS: dict = {}
 
 
+def _flat_boundary(x, y, v, v_dot, cos_t, sin_t, omega, dz, d2z, tf, tf2) -> tuple:
+    """Flat outputs and their first two derivatives at one end of a plan (eq. 21).
+
+    Derivatives are with respect to normalised time u = t / tf (so scaled by tf and
+    tf^2). Any argument may be an array of the batch shape.
+
+    Returns
+    -------
+    (y1, y1', y1''), (y2, y2', y2'') : tuple of two tuples
+    """
+    sigma = math.sqrt(1.0 + dz * dz)
+    y_dot = v * sin_t / sigma
+    return ((x, v * cos_t * tf, (v_dot * cos_t - v * sin_t * omega) * tf2),
+            (y, y_dot * tf,
+             ((v_dot * sin_t + v * cos_t * omega - dz * d2z * y_dot * y_dot / sigma) / sigma)
+             * tf2))
+
+
 class _Problem:
     """One nonlinear program: boundary data, grids, batched evaluation."""
 
@@ -290,28 +308,15 @@ class _Problem:
         B = P.shape[0]
         tf2 = tf * tf
         bc = np.empty((2, B, 6))
-        # start (eq. 21): only v-dot(0) varies
-        sig0 = math.sqrt(1.0 + dz0 * dz0)
-        y0d = v0 * s0 / sig0
-        bc[0, :, 0] = x0
-        bc[0, :, 1] = v0 * c0 * tf
-        bc[0, :, 2] = (vd0 * c0 - v0 * s0 * w0) * tf2
-        bc[1, :, 0] = y0
-        bc[1, :, 1] = y0d * tf
-        bc[1, :, 2] = ((vd0 * s0 + v0 * c0 * w0 - dz0 * d2z0 * y0d * y0d / sig0) / sig0) * tf2
-        # goal: v-dot(tf) and, with a free heading, theta(tf) vary
+        # goal: v-dot(tf) and, with a free heading, theta(tf) vary; start: only v-dot(0)
         if self.mode == PlanMode.PASSIVE_FREE_HEADING:
             cf, sf = np.cos(thf), np.sin(thf)
         else:
             cf, sf = self.cg, self.sg
-        sigf = math.sqrt(1.0 + dzf * dzf)
-        yfd = vf * sf / sigf
-        bc[0, :, 3] = xf
-        bc[0, :, 4] = vf * cf * tf
-        bc[0, :, 5] = (vdf * cf - vf * sf * wf) * tf2
-        bc[1, :, 3] = yf
-        bc[1, :, 4] = yfd * tf
-        bc[1, :, 5] = ((vdf * sf + vf * cf * wf - dzf * d2zf * yfd * yfd / sigf) / sigf) * tf2
+        for col, end in ((0, (x0, y0, v0, vd0, c0, s0, w0, dz0, d2z0)),
+                         (3, (xf, yf, vf, vdf, cf, sf, wf, dzf, d2zf))):
+            for flat, values in enumerate(_flat_boundary(*end, tf, tf2)):
+                bc[flat, :, col:col + 3] = np.stack(np.broadcast_arrays(*values), axis=-1)
         return bc[0], bc[1], a, b, tf
 
     def trajectory(self, P, n: int) -> FlatTrajectory:
