@@ -40,6 +40,7 @@ from enum import IntEnum
 import numpy as np
 
 from ...errors import ParameterError, PlanningError
+from .._checks import value_problems
 from ..slope import fit_cubic_slope
 from ..walker.dynamics import WalkerParameters, derivatives
 from .planner import BoundaryState, Plan, PlanMode, PlannerSettings, plan_trajectory
@@ -143,34 +144,25 @@ class ControllerSettings:
 
     def validate(self) -> "ControllerSettings":
         """Raise :class:`~walkassist.errors.ParameterError` naming every bad value."""
-        problems = []
         g = self.goal
-        for name in ("x", "y", "theta", "z", "alpha"):
-            value = getattr(g, name)
-            if not math.isfinite(value):
-                problems.append(f"goal_{name} = {value!r} must be finite")
+        problems = value_problems([(f"goal_{n}", getattr(g, n), "finite")
+                                   for n in ("x", "y", "theta", "z", "alpha")])
         if not (math.isfinite(g.v) and g.v > 0.0):
             problems.append(f"goal_v = {g.v!r} must be finite and > 0 "
                             "(the plans pass the goal walking)")
         if not (abs(g.alpha) < math.pi / 2):
             problems.append(f"goal_alpha = {g.alpha!r} must be within (-pi/2, pi/2)")
-        if not (math.isfinite(self.period) and self.period > 0.0):
-            problems.append(f"period = {self.period!r} must be finite and > 0")
-        if not (math.isfinite(self.compute_latency) and self.compute_latency >= 0.0):
-            problems.append(f"compute_latency = {self.compute_latency!r} must be finite and >= 0")
-        if not (math.isfinite(self.endgame_time) and self.endgame_time >= 0.0):
-            problems.append(f"endgame_time = {self.endgame_time!r} must be finite and >= 0")
-        if not (math.isfinite(self.capture_radius) and self.capture_radius > 0.0):
-            problems.append(f"capture_radius = {self.capture_radius!r} must be finite and > 0")
+        problems += value_problems([
+            ("period", self.period, "positive"),
+            ("compute_latency", self.compute_latency, "nonnegative"),
+            ("endgame_time", self.endgame_time, "nonnegative"),
+            ("capture_radius", self.capture_radius, "positive")])
         if not (isinstance(self.retry_iterations, int) and self.retry_iterations >= 1):
             problems.append(f"retry_iterations = {self.retry_iterations!r} must be an integer >= 1")
-        if not (math.isfinite(self.retry_period) and self.retry_period >= 0.0):
-            problems.append(f"retry_period = {self.retry_period!r} must be finite and >= 0")
-        if not (math.isfinite(self.free_heading_min_time) and self.free_heading_min_time >= 0.0):
-            problems.append(f"free_heading_min_time = {self.free_heading_min_time!r} must be "
-                            "finite and >= 0")
-        if not (math.isfinite(self.params.tau_max) and self.params.tau_max > 0.0):
-            problems.append(f"tau_max = {self.params.tau_max!r} must be finite and > 0")
+        problems += value_problems([
+            ("retry_period", self.retry_period, "nonnegative"),
+            ("free_heading_min_time", self.free_heading_min_time, "nonnegative"),
+            ("tau_max", self.params.tau_max, "positive")])
         for check in (self.params.validate, self.planner.validate):
             try:
                 check()

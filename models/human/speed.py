@@ -28,6 +28,7 @@ import math
 from dataclasses import dataclass
 
 from ...errors import ParameterError
+from .._checks import value_problems
 
 __all__ = [
     "SpeedUserParameters",
@@ -69,15 +70,10 @@ class SpeedUserParameters:
 
     def validate(self) -> "SpeedUserParameters":
         """Raise :class:`~walkassist.errors.ParameterError` naming every bad value."""
-        problems = []
-        if not math.isfinite(self.v_ref):
-            problems.append(f"v_ref = {self.v_ref!r} must be finite")
-        for name in ("K_p", "K_i", "F_max"):
-            value = getattr(self, name)
-            if not (math.isfinite(value) and value >= 0.0):
-                problems.append(f"{name} = {value!r} must be finite and >= 0")
-        if not (math.isfinite(self.T_m) and self.T_m > 0.0):
-            problems.append(f"T_m = {self.T_m!r} must be finite and > 0")
+        problems = value_problems(
+            [("v_ref", self.v_ref, "finite")]
+            + [(n, getattr(self, n), "nonnegative") for n in ("K_p", "K_i", "F_max")]
+            + [("T_m", self.T_m, "positive")])
         if not (0.0 <= self.F_start <= self.F_max):
             problems.append(f"F_start = {self.F_start!r} must be in [0, F_max]")
         if problems:

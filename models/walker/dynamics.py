@@ -17,6 +17,7 @@ import math
 from dataclasses import dataclass, field
 from typing import NamedTuple
 
+from .._checks import value_problems
 from ..slope import FlatSlope, Slope
 from ...errors import ParameterError
 
@@ -67,15 +68,9 @@ class WalkerParameters:
 
     def validate(self) -> "WalkerParameters":
         """Raise :class:`~walkassist.errors.ParameterError` naming every bad value."""
-        problems = []
-        for name in ("m", "I33", "r", "b"):
-            value = getattr(self, name)
-            if not (math.isfinite(value) and value > 0.0):
-                problems.append(f"{name} = {value!r} must be finite and > 0")
-        for name in ("I11", "I22", "I13", "g"):
-            value = getattr(self, name)
-            if not math.isfinite(value):
-                problems.append(f"{name} = {value!r} must be finite")
+        problems = value_problems(
+            [(n, getattr(self, n), "positive") for n in ("m", "I33", "r", "b")]
+            + [(n, getattr(self, n), "finite") for n in ("I11", "I22", "I13", "g")])
         if not (self.tau_max >= 0.0):  # also catches NaN
             problems.append(f"tau_max = {self.tau_max!r} must be >= 0")
         if problems:
