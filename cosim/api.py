@@ -189,15 +189,11 @@ def apply_replacements(system: System, replacements: Mapping[str, str | os.PathL
         path = str(Path(path).resolve())
         d = describe_fmu(path, component=name)
         comps[idx] = Component(name, path, (), comps[idx].step_multiple)
+        fmu_name = Path(path).name
         inputs = {v.name for v in d.by_causality("input")}
-        kept = []
-        for c in connections:
-            if c.end.component == name and c.end.variable not in inputs:
-                warnings.append(f"{c.end}: {Path(path).name} has no such input; "
-                                f"connection {c} dropped")
-                continue
-            kept.append(c)
-        connections = kept
+        connections = _drop_unknown(connections, lambda c: c.end, name, inputs, warnings,
+                                    lambda c: f"{fmu_name} has no such input; "
+                                              f"connection {c} dropped")
         driven = {c.end for c in connections}
         for inp in sorted(inputs):
             vid = VariableId(name, inp)
@@ -214,17 +210,27 @@ def apply_replacements(system: System, replacements: Mapping[str, str | os.PathL
             if len(sources) == 1:
                 connections.append(Connection(sources[0], vid))
                 warnings.append(f"{vid}: connected by name from {sources[0]}")
-        have = {v.name for v in d.variables}
-        keep_p = []
-        for p in parameters:
-            if p.target.component == name and p.target.variable not in have:
-                warnings.append(f"{p.target}: {Path(path).name} has no such variable; "
-                                f"parameter dropped")
-                continue
-            keep_p.append(p)
-        parameters = keep_p
+        parameters = _drop_unknown(parameters, lambda p: p.target, name,
+                                   {v.name for v in d.variables}, warnings,
+                                   lambda p: f"{fmu_name} has no such variable; "
+                                             "parameter dropped")
     return replace(system, components=tuple(comps), connections=tuple(connections),
                    parameters=tuple(parameters)), warnings
+
+
+def _drop_unknown(items: list, variable_of, component: str, known: set, warnings: list,
+                  why) -> list:
+    """``items`` without those whose variable (``variable_of(item)``) belongs to
+    ``component`` but is not among ``known``; each dropped one adds a warning
+    ``"comp.var: <why(item)>"``."""
+    kept = []
+    for item in items:
+        vid = variable_of(item)
+        if vid.component == component and vid.variable not in known:
+            warnings.append(f"{vid}: {why(item)}")
+            continue
+        kept.append(item)
+    return kept
 
 
 def run_system(system: System | str | os.PathLike, *,
