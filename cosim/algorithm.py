@@ -13,10 +13,11 @@ input type and one read per observed type.
 
 from __future__ import annotations
 
-import math
+import functools
 from dataclasses import dataclass
 from enum import Enum
-from typing import Mapping, Sequence
+from operator import itemgetter
+from typing import Callable, Mapping, Sequence
 
 from ..errors import ConfigurationError, NonFiniteValueError
 from .slave import Slave, SlaveDescription
@@ -169,6 +170,10 @@ def plan_coupling(system: System, descriptions: Mapping[str, SlaveDescription]) 
     in_loops = {n for lp in loops for n in lp}
     iterate = bool(loops) and all(descriptions[n].can_get_and_set_state for n in in_loops)
     return CouplingPlan(tuple(order), tuple(loops), tuple(undeclared_loops), iterate)
+
+
+def _single(buffer, position: int) -> tuple:
+    return (buffer[position],)
 
 
 class _Port:
@@ -400,6 +405,22 @@ class FixedStepAlgorithm:
             else:
                 out += blk.values[:]  # a ctypes slice is a list at once, not per item
         return out
+
+    def reader(self, component: str, names: Sequence[str]) -> Callable[[], tuple] | None:
+        """A function of no arguments that returns the current values of ``names``
+        (observed variables of ``component``) as a tuple, as :meth:`values` has them,
+        straight from their buffer (by one C-level call for Reals and Integers); None
+        unless the names are all in one block, or for Strings."""
+        slots = [self._slot[VariableId(component, n)] for n in names]
+        if len({id(blk) for blk, _ in slots}) != 1 or slots[0][0].type == "String":
+            return None
+        buffer = slots[0][0].values
+        positions = [j for _, j in slots]
+        pick = (functools.partial(_single, buffer, positions[0]) if len(positions) == 1
+                else functools.partial(itemgetter(*positions), buffer))
+        if slots[0][0].type == "Boolean":  # fmi2Boolean is an int
+            return lambda: tuple(map(bool, pick()))
+        return pick
 
     def observed_names(self, component: str) -> list[str]:
         """Names of ``component``'s observed variables, in :meth:`values` order."""

@@ -48,8 +48,26 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--out", metavar="RUN.mcap",
                         help="MCAP recording (default runs/<scenario>-<timestamp>.mcap)")
     parser.add_argument("--no-log", action="store_true", help="do not record the run")
+    parser.add_argument("--log-digits", type=_log_digits, default=None, metavar="N|exact",
+                        help="significant digits of the recorded Reals (default 12; "
+                             "'exact': every double as it is)")
+    parser.add_argument("--log-zstd-level", type=int, default=None, metavar="LEVEL",
+                        help="zstd level of the recording's chunks (default 1)")
     parser.add_argument("--json", action="store_true", help="print the summary as JSON")
     parser.add_argument("--no-progress", action="store_true", help="no progress bar")
+
+
+def _log_digits(text: str):
+    """``--log-digits``: an int in 1..17, or ``"exact"`` (the string, kept as such)."""
+    if text == "exact":
+        return text
+    try:
+        digits = int(text)
+    except ValueError:
+        digits = 0
+    if not 1 <= digits <= 17:
+        raise argparse.ArgumentTypeError(f"{text!r}: give 1..17 or 'exact'")
+    return digits
 
 
 def parse_replacements(items: list[str]) -> dict[str, str]:
@@ -129,7 +147,14 @@ def main(args: argparse.Namespace) -> int:
     if not args.no_log:
         from .mcap_log import McapObserver
         out = args.out or default_recording_path(args.scenario or args.system)
-        observers.append(McapObserver(out, command_line=["walkassist", *sys.argv[1:]]))
+        options = {}
+        if args.log_digits is not None:
+            options["significant_digits"] = (None if args.log_digits == "exact"
+                                             else args.log_digits)
+        if args.log_zstd_level is not None:
+            options["zstd_level"] = args.log_zstd_level
+        observers.append(McapObserver(out, command_line=["walkassist", *sys.argv[1:]],
+                                      **options))
     progress = None
     if not args.no_progress and not args.json and sys.stderr.isatty():
         progress = _Progress(sys.stderr)

@@ -20,15 +20,15 @@ from __future__ import annotations
 import logging
 import shutil
 import tempfile
-from dataclasses import dataclass
 from pathlib import Path
-from typing import Any, Callable, Mapping, Sequence
+from typing import Any, Callable, Sequence
 
-from ..errors import (ConfigurationError, FMUError, SimulationError, SystemStructureError,
+from ..errors import (ConfigurationError, FMUError, SimulationError,
                       WalkassistError)
 from .algorithm import Algorithm, CouplingPlan, FixedStepAlgorithm, plan_coupling
 from .manipulator import Manipulator
-from .observer import ComponentInfo, EventLevel, Observer, ns_to_s, s_to_ns
+from .observer import (ComponentInfo, EventLevel, Observer, ns_to_s, s_to_ns,
+                       values_reader)
 from .slave import Slave, SlaveDescription, describe_fmu, load_slave
 from .system import System, VariableId, check_system, parse_value
 
@@ -166,6 +166,12 @@ class Execution:
         if vals is None:
             vals = self._value_cache[component] = self.algorithm.values(component)
         return vals
+
+    def reader(self, component: str, names: Sequence[str]) -> Callable[[], tuple]:
+        """A function returning the current values of ``names`` of ``component``
+        (see :class:`ExecutionView`)."""
+        return (self.algorithm.reader(component, names)
+                or values_reader(self, component, names))
 
     def value(self, variable: VariableId | str) -> Any:
         """Current value of one observed variable."""

@@ -74,9 +74,14 @@ def rotation_quaternion(theta: float, alpha: float) -> dict:
     It is qx(alpha) * qz(theta), the product of the half-angle quaternions of the tilt
     about x and the turn about z, with ``w >= 0`` for |theta|, |alpha| < pi.
     """
+    qx, qy, qz, qw = _quaternion(theta, alpha)
+    return {"x": qx, "y": qy, "z": qz, "w": qw}
+
+
+def _quaternion(theta: float, alpha: float) -> tuple[float, float, float, float]:
     ch, sh = math.cos(0.5 * theta), math.sin(0.5 * theta)
     ca, sa = math.cos(0.5 * alpha), math.sin(0.5 * alpha)
-    return {"x": sa * ch, "y": -sa * sh, "z": ca * sh, "w": ca * ch}
+    return sa * ch, -sa * sh, ca * sh, ca * ch
 
 
 def timestamp(time_ns: int) -> dict:
@@ -89,12 +94,22 @@ def _vec(x: float, y: float, z: float) -> dict:
     return {"x": x, "y": y, "z": z}
 
 
-def _rounded(values: dict, digits: int | None) -> dict:
-    """``values`` with its floats to ``digits`` significant digits (None: unchanged)."""
+def _rounded(values: Sequence[float], digits: int | None) -> Sequence[float]:
+    """``values`` to ``digits`` significant digits (None: unchanged); zeros stay."""
     if digits is None:
         return values
-    fmt = f"%.{digits}g"
-    return {k: float(fmt % v) for k, v in values.items()}
+    fmt = _FORMATS.get(digits) or _FORMATS.setdefault(digits, f"%.{digits}g")
+    return [float(fmt % v) if v else v for v in values]
+
+
+_FORMATS: dict[int, str] = {}
+
+
+def _pose_fields(x: float, y: float, z: float, theta: float, alpha: float,
+                 digits: int | None) -> tuple[dict, dict]:
+    """The position and orientation dicts of a pose (see :func:`pose`)."""
+    x, y, z, qx, qy, qz, qw = _rounded((x, y, z, *_quaternion(theta, alpha)), digits)
+    return {"x": x, "y": y, "z": z}, {"x": qx, "y": qy, "z": qz, "w": qw}
 
 
 def _color(r: float, g: float, b: float, a: float = 1.0) -> dict:
@@ -120,17 +135,17 @@ def frame_transform(time_ns: int, x: float, y: float, z: float, theta: float,
     digits : int, optional
         Round the translation and rotation to this many significant digits.
     """
+    translation, rotation = _pose_fields(x, y, z, theta, alpha, digits)
     return {"timestamp": timestamp(time_ns), "parent_frame_id": parent,
-            "child_frame_id": child, "translation": _rounded(_vec(x, y, z), digits),
-            "rotation": _rounded(rotation_quaternion(theta, alpha), digits)}
+            "child_frame_id": child, "translation": translation, "rotation": rotation}
 
 
 def pose(x: float, y: float, z: float, theta: float, alpha: float, *,
          digits: int | None = None) -> dict:
     """``foxglove.Pose`` at (x, y, z) [m] with the orientation of eq. 2, optionally
     rounded to ``digits`` significant digits."""
-    return {"position": _rounded(_vec(x, y, z), digits),
-            "orientation": _rounded(rotation_quaternion(theta, alpha), digits)}
+    position, orientation = _pose_fields(x, y, z, theta, alpha, digits)
+    return {"position": position, "orientation": orientation}
 
 
 def pose_in_frame(time_ns: int, x: float, y: float, z: float, theta: float,

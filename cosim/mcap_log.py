@@ -26,6 +26,7 @@ measure the host's wall clock (:data:`WALL_CLOCK_VARIABLES`; see :class:`WallClo
 from __future__ import annotations
 
 import fnmatch
+import functools
 import hashlib
 import json
 import math
@@ -35,14 +36,15 @@ import subprocess
 import sys
 from enum import Enum
 from importlib import metadata as importlib_metadata
-from operator import itemgetter
 from pathlib import Path
-from typing import Any, Mapping, Sequence
+from typing import Any, Callable, Mapping, Sequence
 
+import orjson
 
 from . import foxglove
 from .mcap_writer import ChunkedWriter
-from .observer import ComponentInfo, EventLevel, ExecutionView, Observer, VariableInfo
+from .observer import (ComponentInfo, EventLevel, ExecutionView, Observer, VariableInfo,
+                       reader)
 from .. import __version__ as _WALKASSIST_VERSION
 from ..errors import RecordingError
 
@@ -69,9 +71,10 @@ LOGGED_CAUSALITIES = ("input", "output", "local")
 #: Variables that measure the host's wall clock, not the simulation: their values differ
 #: between two runs of the same input (see :class:`WallClock`).
 WALL_CLOCK_VARIABLES = ("controller.solve_time",)
-#: Default significant digits of the Real values of the component channels: None, every
-#: double exactly (the analysis compares logged and final values to 1e-12).
-SIGNIFICANT_DIGITS = None
+#: Default significant digits of the Real values of the component channels: a relative
+#: error <= 5e-12, and a file an eighth smaller than with every double exact (None;
+#: ``bench/recording.py``).
+SIGNIFICANT_DIGITS = 12
 #: Significant digits of the floats of the Foxglove messages (pose, plan, arrows): 1 um
 #: over 10 m, far below what a 3D view shows.
 VIZ_DIGITS = 7
@@ -86,7 +89,12 @@ _JSON_TYPES = {"Real": "number", "Integer": "integer", "Boolean": "boolean",
                "String": "string", "Enumeration": "integer"}
 _PACKAGES = ("walkassist", "fmpy", "pythonfmu", "mcap", "zstandard", "numpy", "scipy",
              "control", "jsonschema")
-_DUMPS = json.JSONEncoder(separators=(",", ":"), allow_nan=False).encode
+
+
+#: Compact JSON of a message (bytes): floats as their shortest round-trip text, NaN and
+#: infinities as ``null`` (JSON has neither), numpy scalars and arrays as numbers.
+_dumps = functools.partial(orjson.dumps, default=lambda value: _plain(value),
+                           option=orjson.OPT_SERIALIZE_NUMPY)
 
 
 def logged_variables(component: ComponentInfo) -> list[int]:
@@ -254,107 +262,102 @@ class WallClock(Enum):
     OMIT = "omit"
 
 
+def _rounded_value(fmt: str, value: Any) -> Any:
+    """``value`` to the digits of ``fmt`` (``"%.Ng"``) when it is a finite float."""
+    if type(value) is float and value - value == 0.0:
+        return float(fmt % value)
+    return value
+
+
+class _Segment:
+    """A run of consecutive variables of a step message of one type and one rounding.
+
+    :meth:`pairs` writes their ``"name":value`` pairs: rounded Reals through one
+    ``%``-format of them all, anything else (and a NaN or infinity, as ``null``)
+    through the JSON encoder.
+    """
+
+    __slots__ = ("names", "read", "fmt", "template", "raw", "text")
+
+    def __init__(self, names: Sequence[str], read: Callable[[], tuple], type_: str,
+                 fmt: str | None) -> None:
+        self.names = tuple(names)
+        #: the segment's current values, as a tuple (see :func:`.observer.reader`)
+        self.read = read
+        self.fmt = fmt
+        self.template = (",".join(f"{_dumps(n).decode()}:{fmt}" for n in names)
+                         if fmt is not None and type_ == "Real" else None)
+        #: the values of :attr:`text` (see :meth:`_Channel.encode`)
+        self.raw: tuple | None = None
+        self.text = b""
+
+    def pairs(self, raw: tuple) -> bytes:
+        """The ``"name":value`` pairs of ``raw`` (from :attr:`read`), comma-separated."""
+        if self.template is not None:
+            try:
+                total = sum(raw)
+                if total - total == 0.0:  # all finite: "%g" would write nan, inf
+                    return (self.template % raw).encode()
+            except TypeError:
+                pass
+        if self.fmt is not None:
+            fmt = self.fmt
+            raw = [_rounded_value(fmt, value) for value in raw]
+        return _dumps(dict(zip(self.names, raw)))[1:-1]
+
+
 class _Channel:
-    """One component channel: precomputed keys, the getter of its logged values and,
-    with rounding, a ``%``-format template of the whole message."""
+    """One component channel: its logged variables as :class:`_Segment` s, runs of
+    consecutive variables of one type and one rounding. The first is written anew at
+    every step; the others only when one of their values changed (e.g. the controller's
+    plan preview, which changes at re-plans only; NaN != NaN: every time)."""
 
-    __slots__ = ("component", "channel_id", "keys", "getter", "single", "zeroed",
-                 "template", "bools", "check_finite", "fmt", "fmts", "rounded",
-                 "rounded_fmts", "arrange", "last_rounded")
+    __slots__ = ("component", "channel_id", "head", "tail")
 
-    def __init__(self, component: ComponentInfo, channel_id: int, *,
+    def __init__(self, view: ExecutionView, component: ComponentInfo, channel_id: int, *,
                  zeroed: frozenset = frozenset(), digits: int | None = None,
                  overrides: Mapping[str, int] | None = None) -> None:
-        idx = logged_variables(component)
         self.component = component.name
         self.channel_id = channel_id
-        variables = [component.variables[i] for i in idx]
-        self.keys = ["t"] + [v.name for v in variables]
-        self.single = len(idx) == 1
-        self.getter = itemgetter(*idx) if idx else (lambda values: ())
-        #: positions in the row (after "t") written as 0.0
-        self.zeroed = tuple(k for k, name in enumerate(self.keys)
-                            if f"{component.name}.{name}" in zeroed)
-        # digits per variable: the override of the first matching pattern, else digits
-        var_digits = []
-        for v in variables:
+        # (position, name, type, format, zeroed) of every logged variable; the format
+        # of a Real is the override of the first matching pattern, else digits
+        fields = []
+        for i in logged_variables(component):
+            v = component.variables[i]
+            key = f"{component.name}.{v.name}"
             d = digits
             for pattern, n in (overrides or {}).items():
-                if fnmatch.fnmatchcase(f"{component.name}.{v.name}", pattern):
+                if fnmatch.fnmatchcase(key, pattern):
                     d = n if d is None else min(d, n)
                     break
-            var_digits.append(d)
-        #: per row position: "%.Ng" for rounded Reals, None for values written as they are
-        self.fmts = (None,) + tuple(f"%.{d}g" if d is not None and v.type == "Real" else None
-                                    for v, d in zip(variables, var_digits))
-        self.fmt = None if not any(self.fmts) else True
-        self.template = None
-        self.bools = ()
-        self.rounded = None
-        self.rounded_fmts = ()
-        self.arrange = None
-        self.last_rounded = (None, None)
-        if all(v.type in ("Real", "Integer", "Boolean", "Enumeration") for v in variables):
-            # the fast path: one %-format of the whole message; "%r" of a Python float
-            # is its shortest round-trip text, as json writes it. The rounded Reals
-            # (e.g. the plan preview, which changes only at re-plans) are formatted as
-            # a group, again only when one of them changes, and enter as texts.
-            n_row = len(self.keys)
-            rounded = [k for k in range(1, n_row) if self.fmts[k] is not None]
-            if rounded:
-                self.rounded = (itemgetter(*rounded) if len(rounded) > 1
-                                else (lambda row, k=rounded[0]: (row[k],)))
-                self.rounded_fmts = tuple(self.fmts[k] for k in rounded)
-                source = {k: n_row + j for j, k in enumerate(rounded)}
-                self.arrange = itemgetter(*(source.get(k, k) for k in range(n_row)))
-            slots = ["%r"]  # t: a float the observer computes
-            for v, f in zip(variables, self.fmts[1:]):
-                slots.append(("%s" if f else "%r") if v.type == "Real" else
-                             "%s" if v.type == "Boolean" else "%d")
-            self.template = "{" + ",".join(f"{json.dumps(k)}:{slot}" for k, slot
-                                           in zip(self.keys, slots)) + "}"
-            self.bools = tuple(k + 1 for k, v in enumerate(variables)
-                               if v.type == "Boolean")
-            # "nan"/"inf" in the text is a non-finite value, "(" a value that is not a
-            # Python number (numpy's repr): both take the general path, unless a key
-            # has these letters, then the general path always
-            self.check_finite = any("nan" in k or "inf" in k or "(" in k
-                                    for k in self.keys)
+            fmt = f"%.{d}g" if d is not None and v.type == "Real" else None
+            fields.append((i, v.name, v.type, fmt, key in zeroed))
+        segments: list[_Segment] = []
+        run: list = []
+        for field in fields + [None]:
+            if run and (field is None or field[2:] != run[-1][2:]):
+                _, _, type_, fmt, zero = run[0]
+                names = [f[1] for f in run]
+                read = ((lambda zeros=(0.0,) * len(names): zeros) if zero else
+                        reader(view, component.name, names))
+                segments.append(_Segment(names, read, type_, fmt))
+                run = []
+            run.append(field)
+        self.head = segments[0] if segments else None
+        self.tail = segments[1:]
 
-    def encode(self, t: float, values: Sequence[Any]) -> bytes:
-        picked = self.getter(values)
-        row = [t, picked] if self.single else [t, *picked]
-        for k in self.zeroed:
-            row[k] = 0.0
-        if self.template is not None:
-            for k in self.bools:
-                row[k] = "true" if row[k] else "false"
-            try:
-                if self.rounded is None:
-                    text = self.template % tuple(row)
-                else:
-                    values_r = self.rounded(row)
-                    last_values, texts = self.last_rounded
-                    # NaN != NaN: formatted every time; 0.0 == -0.0 may keep "0" for
-                    # "-0" (the same number)
-                    if values_r != last_values:
-                        texts = [f % v for f, v in zip(self.rounded_fmts, values_r)]
-                        self.last_rounded = (values_r, texts)
-                    text = self.template % self.arrange(row + texts)
-            except TypeError:  # a value of an unexpected type: the general path
-                text = None
-            if text is not None and not (self.check_finite or "nan" in text
-                                         or "inf" in text or "(" in text):
-                return text.encode()
-            for k in self.bools:
-                row[k] = row[k] == "true"
-        if self.fmt is not None:
-            row = [float(f % v) if f is not None and type(v) is float and math.isfinite(v)
-                   else v for f, v in zip(self.fmts, row)]
-        try:
-            return _DUMPS(dict(zip(self.keys, row))).encode()
-        except (TypeError, ValueError):  # NaN/inf or numpy scalars: the slow path
-            return _DUMPS(dict(zip(self.keys, _plain(row)))).encode()
+    def encode(self, t: float) -> bytes:
+        """The step message: JSON text of ``{"t": t, name: value, ...}``."""
+        texts = [b'{"t":' + _dumps(t)]
+        if self.head is not None:
+            texts.append(self.head.pairs(self.head.read()))
+        for segment in self.tail:
+            raw = segment.read()
+            if raw != segment.raw:
+                segment.raw = raw
+                segment.text = segment.pairs(raw)
+            texts.append(segment.text)
+        return b",".join(texts) + b"}"
 
 
 class McapObserver(Observer):
@@ -379,10 +382,10 @@ class McapObserver(Observer):
         Whether variables that measure the host's wall clock
         (:data:`WALL_CLOCK_VARIABLES`) are written as measured or as zero. All other
         message data depend only on the run's inputs.
-    significant_digits : int or None, default None
-        ``None`` writes every Real as the shortest text that reads back as the exact
-        double; an int rounds Reals to that many significant digits (at 10: relative
-        error <= 5e-11 and a file about 25 % smaller, see ``bench/recording.py``).
+    significant_digits : int or None, default :data:`SIGNIFICANT_DIGITS` (12)
+        Reals are written rounded to this many significant digits (relative error
+        <= 0.5 * 10**(1 - digits), 5e-12 at 12); ``None`` writes every Real as the
+        shortest text that reads back as the exact double.
     digits_overrides : mapping of str to int, optional
         Fewer digits for some variables, by ``fnmatch`` pattern on
         ``"component.variable"``; default :data:`DIGITS_OVERRIDES` (the controller's plan
@@ -414,20 +417,22 @@ class McapObserver(Observer):
         self.chunk_period_ns = int(chunk_period_ns)
         self.viz_period_ns = int(viz_period_ns)
         self.wall_clock = WallClock(wall_clock)
+        if significant_digits is not None and not 1 <= int(significant_digits) <= 17:
+            raise RecordingError("significant_digits must be in 1..17 or None",
+                                 path=str(path))
+        if not 1 <= int(zstd_level) <= 22:
+            raise RecordingError(f"zstd level {zstd_level} is not in 1..22", path=str(path))
+        self.significant_digits = (None if significant_digits is None
+                                   else int(significant_digits))
+        self.digits_overrides = dict(DIGITS_OVERRIDES if digits_overrides is None
+                                     else digits_overrides)
         try:
             self.path.parent.mkdir(parents=True, exist_ok=True)
             self._file = open(self.path, "wb")
         except OSError as err:
             raise RecordingError(f"cannot create the recording: {err.strerror}",
                                  path=str(path)) from err
-        if significant_digits is not None and not 1 <= int(significant_digits) <= 17:
-            raise RecordingError("significant_digits must be in 1..17 or None",
-                                 path=str(path))
-        self.significant_digits = (None if significant_digits is None
-                                   else int(significant_digits))
-        self.digits_overrides = dict(DIGITS_OVERRIDES if digits_overrides is None
-                                     else digits_overrides)
-        self._writer = ChunkedWriter(self._file, zstd_level=zstd_level,
+        self._writer = ChunkedWriter(self._file, zstd_level=int(zstd_level),
                                      chunk_size=chunk_size)
         self._writer.start(profile=PROFILE, library=f"walkassist/{_WALKASSIST_VERSION}")
         # /log first, so that events and errors before initialisation have a channel
@@ -446,13 +451,12 @@ class McapObserver(Observer):
         self._next_flush_ns = 0
         self._next_viz_ns = 0
         self._mode = None
+        self._mode_raw = None
         self._fallbacks = None
         self._plan = None
-        self._pose_idx: tuple | None = None
-        self._force_idx: tuple | None = None
-        self._mode_idx: tuple | None = None
-        self._plan_idx: tuple | None = None
-        self._replan_idx: tuple | None = None
+        #: readers (see :func:`.observer.reader`) of the derived messages' variables
+        self._read_pose = self._read_force = self._read_mode = None
+        self._read_plan = self._read_replan = None
         self._slope = None
         #: Messages written so far (all channels).
         self.messages_written = 0
@@ -479,11 +483,11 @@ class McapObserver(Observer):
         for name, comp in view.components.items():
             schema_id = w.register_schema(
                 f"walkassist.{name}", "jsonschema",
-                json.dumps(component_schema(comp), separators=(",", ":")).encode())
+                _dumps(component_schema(comp)))
             cid = w.register_channel(f"/{name}", "json", schema_id,
                                      {"component": name, "fmu": str(comp.fmu_path)})
             self._channels.append(_Channel(
-                comp, cid, zeroed=frozenset(WALL_CLOCK_VARIABLES)
+                view, comp, cid, zeroed=frozenset(WALL_CLOCK_VARIABLES)
                 if self.wall_clock is WallClock.OMIT else frozenset(),
                 digits=self.significant_digits, overrides=self.digits_overrides))
         fox_ids = self._fox_schema_ids
@@ -560,38 +564,39 @@ class McapObserver(Observer):
 
     def _write_step(self, view: ExecutionView, time_ns: int) -> None:
         t = time_ns * 1e-9
+        # one log time for the step's messages, monotonic in the file
+        log_time = self._last_time_ns = max(time_ns, self._last_time_ns)
+        add = self._writer.add_message
         for ch in self._channels:
-            self._add(ch.channel_id, time_ns, ch.encode(t, view.values(ch.component)))
-        if self._mode_idx is not None:
-            self._check_mode(view, time_ns)
-        if self._plan_idx is not None:
-            self._check_plan(view, time_ns)
+            add(ch.channel_id, log_time, ch.encode(t), log_time)
+        self.messages_written += len(self._channels)
+        if self._read_mode is not None:
+            self._check_mode(time_ns)
+        if self._read_plan is not None:
+            self._check_plan(time_ns)
         if time_ns >= self._next_viz_ns:
             self._next_viz_ns = time_ns + self.viz_period_ns
-            self._write_viz(view, time_ns)
+            self._write_viz(time_ns)
 
     def _write_log(self, time_ns: int, level: int, source: str, message: str) -> None:
         self._add(self._topics["/log"], time_ns,
-                  _DUMPS(foxglove.log(max(time_ns, 0), level, source, message)).encode())
+                  _dumps(foxglove.log(max(time_ns, 0), level, source, message)))
 
     def _find_signals(self, view: ExecutionView) -> None:
-        """Locate the variables the derived messages need; missing ones disable them."""
-        def index(component, *names):
+        """Readers of the variables the derived messages need; missing ones disable them."""
+        def find(component, *names):
             comp = view.components.get(component)
-            if comp is None:
+            if comp is None or not set(names) <= {v.name for v in comp.variables}:
                 return None
-            pos = {v.name: i for i, v in enumerate(comp.variables)}
-            if not all(n in pos for n in names):
-                return None
-            return (component, itemgetter(*(pos[n] for n in names)))
+            return reader(view, component, names)
 
-        self._pose_idx = index("walker", "x", "y", "z", "theta", "alpha")
-        self._force_idx = index("human", "F") or index("walker", "F")
+        self._read_pose = find("walker", "x", "y", "z", "theta", "alpha")
+        self._read_force = find("human", "F") or find("walker", "F")
         # mode and fallback_count (a constant 0 stands in for a missing fallback_count)
-        self._mode_idx = index("controller", "mode", "fallback_count")
-        if self._mode_idx is None and index("controller", "mode") is not None:
-            comp, get_mode = index("controller", "mode")
-            self._mode_idx = (comp, lambda values: (get_mode(values), 0))
+        self._read_mode = find("controller", "mode", "fallback_count")
+        read_mode = find("controller", "mode")
+        if self._read_mode is None and read_mode is not None:
+            self._read_mode = lambda: (*read_mode(), 0)
         ctrl = view.components.get("controller")
         if ctrl is not None:
             names = {v.name for v in ctrl.variables}
@@ -601,31 +606,32 @@ class McapObserver(Observer):
             if n:
                 cols = [f"plan_{q}_{i}" for q in ("x", "y", "theta") for i in range(n)]
                 if all(c in names for c in cols):
-                    self._plan_idx = index("controller", *cols)
-                    self._replan_idx = index("controller", "replan_count")
+                    self._read_plan = find("controller", *cols)
+                    self._read_replan = find("controller", "replan_count")
         self._slope = _slope_from_parameters(view.parameters)
 
-    def _write_viz(self, view: ExecutionView, time_ns: int) -> None:
+    def _write_viz(self, time_ns: int) -> None:
         ts = max(time_ns, 0)
-        if self._pose_idx is not None:
-            comp, get = self._pose_idx
-            x, y, z, theta, alpha = (float(v) for v in get(view.values(comp)))
+        if self._read_pose is not None:
+            x, y, z, theta, alpha = (float(v) for v in self._read_pose())
             if all(map(math.isfinite, (x, y, z, theta, alpha))):
-                self._add(self._topics["/tf"], time_ns, _DUMPS(foxglove.frame_transform(
-                    ts, x, y, z, theta, alpha, digits=VIZ_DIGITS)).encode())
-                self._add(self._topics["/walker/pose"], time_ns, _DUMPS(foxglove.pose_in_frame(
-                    ts, x, y, z, theta, alpha, digits=VIZ_DIGITS)).encode())
-        if self._force_idx is not None:
-            comp, get = self._force_idx
-            force = float(get(view.values(comp)))
+                self._add(self._topics["/tf"], time_ns, _dumps(foxglove.frame_transform(
+                    ts, x, y, z, theta, alpha, digits=VIZ_DIGITS)))
+                self._add(self._topics["/walker/pose"], time_ns, _dumps(foxglove.pose_in_frame(
+                    ts, x, y, z, theta, alpha, digits=VIZ_DIGITS)))
+        if self._read_force is not None:
+            force = float(self._read_force()[0])
             if math.isfinite(force):
                 force = float(f"{force:.{VIZ_DIGITS}g}")
-                self._add(self._topics["/walker/user_force"], time_ns, _DUMPS(
-                    foxglove.scene_update([foxglove.force_arrow_entity(ts, force)])).encode())
+                self._add(self._topics["/walker/user_force"], time_ns, _dumps(
+                    foxglove.scene_update([foxglove.force_arrow_entity(ts, force)])))
 
-    def _check_mode(self, view: ExecutionView, time_ns: int) -> None:
-        comp, get = self._mode_idx
-        mode, fallbacks = (int(v) for v in get(view.values(comp)))
+    def _check_mode(self, time_ns: int) -> None:
+        raw = self._read_mode()
+        if raw == self._mode_raw:
+            return
+        self._mode_raw = raw
+        mode, fallbacks = (int(v) for v in raw)
         if mode != self._mode:
             if self._mode is not None or mode != 0:
                 before = "start" if self._mode is None else MODE_NAMES.get(self._mode,
@@ -639,23 +645,19 @@ class McapObserver(Observer):
                             f"fallback: planner failed, fallback_count = {fallbacks}")
         self._fallbacks = fallbacks
 
-    def _check_plan(self, view: ExecutionView, time_ns: int) -> None:
-        comp, get = self._plan_idx
-        values = view.values(comp)
-        if self._replan_idx is not None:  # a new plan when replan_count moves
-            marker = self._replan_idx[1](values)
-        else:  # else whenever the preview changes
-            marker = tuple(get(values))
+    def _check_plan(self, time_ns: int) -> None:
+        # a new plan when replan_count moves, else whenever the preview changes
+        marker = (self._read_replan or self._read_plan)()
         if marker == self._plan:
             return
         self._plan = marker
-        plan = tuple(get(values))
+        plan = self._read_plan()
         n = len(plan) // 3
         if not all(map(math.isfinite, plan)):
             return
         msg = foxglove.poses_in_frame(max(time_ns, 0), plan[:n], plan[n:2 * n],
                                       plan[2 * n:], slope=self._slope, digits=VIZ_DIGITS)
-        self._add(self._topics["/controller/plan"], time_ns, _DUMPS(msg).encode())
+        self._add(self._topics["/controller/plan"], time_ns, _dumps(msg))
 
     def _write_scene(self, view: ExecutionView, time_ns: int) -> None:
         p = view.parameters
@@ -684,7 +686,7 @@ class McapObserver(Observer):
             ts, self._slope, x_range=(min(xs) - margin, max(xs) + margin),
             y_range=(min(ys) - margin, max(ys) + margin)))
         self._add(self._topics["/scene"], time_ns,
-                  _DUMPS(foxglove.scene_update(entities)).encode())
+                  _dumps(foxglove.scene_update(entities)))
 
 
 def _component_record(comp: ComponentInfo) -> dict:

@@ -26,7 +26,7 @@ from typing import BinaryIO, Mapping
 import zstandard
 from mcap.data_stream import RecordBuilder
 from mcap.opcode import Opcode
-from mcap.records import (Channel, Chunk, ChunkIndex, DataEnd, Footer, Header, MessageIndex,
+from mcap.records import (Channel, Chunk, ChunkIndex, DataEnd, Footer, Header,
                           Metadata, MetadataIndex, Schema, Statistics, SummaryOffset)
 
 __all__ = ["ChunkedWriter", "MAGIC"]
@@ -34,6 +34,7 @@ __all__ = ["ChunkedWriter", "MAGIC"]
 MAGIC = b"\x89MCAP0\r\n"
 _MESSAGE_HEAD = struct.Struct("<BQHIQQ")  # opcode, length, channel, sequence, times
 _MESSAGE_FIXED = 2 + 4 + 8 + 8
+_NO_TIME = 2 ** 64 - 1  # the start time of a chunk without messages, until one comes
 
 
 class ChunkedWriter:
@@ -119,18 +120,17 @@ class ChunkedWriter:
                     publish_time: int, sequence: int = 0) -> None:
         """Append a message to the open chunk (times in nanoseconds)."""
         buf = self._chunk
-        self._index[channel_id].append((log_time, len(buf)))
+        index = self._index.get(channel_id)
+        if index is None:
+            index = self._index[channel_id] = []
+        index += (log_time, len(buf))  # flat (log_time, offset) pairs
         buf += _MESSAGE_HEAD.pack(Opcode.MESSAGE, _MESSAGE_FIXED + len(data), channel_id,
                                   sequence, log_time, publish_time)
         buf += data
-        if self._chunk_messages == 0:
-            self._chunk_start = log_time
-        elif log_time < self._chunk_start:
+        if log_time < self._chunk_start:
             self._chunk_start = log_time
         if log_time > self._chunk_end:
             self._chunk_end = log_time
-        self._chunk_messages += 1
-        self._counts[channel_id] += 1
         if len(buf) > self._chunk_size:
             self._close_chunk()
 
@@ -143,9 +143,9 @@ class ChunkedWriter:
 
     def _reset_chunk(self) -> None:
         self._chunk = bytearray()
-        self._index: dict[int, list] = defaultdict(list)
-        self._chunk_messages = 0
-        self._chunk_start = 0
+        #: channel id -> flat list of the (log_time, offset) pairs of its messages
+        self._index: dict[int, list] = {}
+        self._chunk_start = _NO_TIME
         self._chunk_end = 0
 
     def _close_chunk(self) -> None:
@@ -153,24 +153,33 @@ class ChunkedWriter:
             return
         raw = bytes(self._chunk)
         compressed = self._compressor.compress(raw)
-        if self._chunk_messages:
+        n_messages = sum(len(pairs) for pairs in self._index.values()) // 2
+        if not n_messages:
+            self._chunk_start = 0
+        else:
             if self._n_messages == 0:
                 self._start_time = self._chunk_start
             self._start_time = min(self._start_time, self._chunk_start)
             self._end_time = max(self._end_time, self._chunk_end)
-            self._n_messages += self._chunk_messages
+            self._n_messages += n_messages
         chunk = Chunk(compression="zstd", data=compressed,
                       message_start_time=self._chunk_start,
                       message_end_time=self._chunk_end,
                       uncompressed_crc=zlib.crc32(raw), uncompressed_size=len(raw))
         chunk_offset, chunk_length = self._write_record(chunk)
-        index_start = self._offset
         offsets = {}
-        builder = RecordBuilder()
-        for channel_id, records in self._index.items():
-            offsets[channel_id] = index_start + builder.count
-            MessageIndex(channel_id=channel_id, records=records).write(builder)
-        index_data = builder.end()
+        parts = []
+        position = self._offset
+        for channel_id, pairs in self._index.items():
+            self._counts[channel_id] += len(pairs) // 2
+            offsets[channel_id] = position
+            # the Message Index record: opcode, length, channel id, then the
+            # (log_time, offset) array with its byte length
+            n_bytes = 8 * len(pairs)
+            parts.append(struct.pack(f"<BQHI{len(pairs)}Q", Opcode.MESSAGE_INDEX,
+                                     2 + 4 + n_bytes, channel_id, n_bytes, *pairs))
+            position += len(parts[-1])
+        index_data = b"".join(parts)
         self._write(index_data)
         self._chunk_indexes.append(ChunkIndex(
             message_start_time=self._chunk_start, message_end_time=self._chunk_end,

@@ -13,7 +13,8 @@ no-op methods so an observer overrides only the events it needs.
 from __future__ import annotations
 
 from dataclasses import dataclass, field
-from typing import Any, Mapping, Protocol, Sequence
+from operator import itemgetter
+from typing import Any, Callable, Mapping, Protocol, Sequence
 
 __all__ = [
     "VariableInfo",
@@ -22,6 +23,8 @@ __all__ = [
     "Observer",
     "EventLevel",
     "ns_to_s",
+    "reader",
+    "values_reader",
     "s_to_ns",
 ]
 
@@ -133,6 +136,30 @@ class ExecutionView(Protocol):
         """Current values of ``component``'s observed variables, aligned with
         ``components[component].variables``. The sequence must not be modified."""
         ...
+
+    # Optional: ``reader(component, names) -> Callable[[], tuple]``, a function of no
+    # arguments returning the current values of ``names`` as :meth:`values` has them;
+    # a cheaper path for observers that read the same variables at every step. See
+    # :func:`reader`, which falls back on :meth:`values` for views without it.
+
+
+def reader(view: ExecutionView, component: str, names: Sequence[str]) -> Callable[[], tuple]:
+    """The view's own ``reader`` of ``names`` of ``component``, else
+    :func:`values_reader`."""
+    own = getattr(view, "reader", None)
+    return own(component, names) if own is not None else values_reader(view, component,
+                                                                        names)
+
+
+def values_reader(view: ExecutionView, component: str,
+                  names: Sequence[str]) -> Callable[[], tuple]:
+    """A reader of ``names`` of ``component`` built on :meth:`ExecutionView.values`."""
+    order = [v.name for v in view.components[component].variables]
+    where = [order.index(n) for n in names]
+    if len(where) == 1:
+        return lambda: (view.values(component)[where[0]],)
+    pick = itemgetter(*where)
+    return lambda: pick(view.values(component))
 
 
 class Observer:

@@ -76,13 +76,15 @@ def test_every_variable_is_logged_and_validates(run):
     view.set_time(1_230_000_000)
     expected = dict(zip([v.name for v in info.variables], view.values("walker")))
     row = next(m for m in walker if m["t"] == pytest.approx(1.23, abs=1e-12))
-    for name in names:  # by default every value exactly
-        assert row[name] == expected[name]
+    for name in names:  # by default to 12 significant digits
+        assert row[name] == pytest.approx(expected[name], rel=5e-12, abs=0.0)
+        assert row[name] == float(f"{expected[name]:.12g}")
 
 
 def test_exact_values_without_rounding(tmp_path):
     view = FakeView(tmp_path / "fmus")
-    drive(McapObserver(tmp_path / "exact.mcap", digits_overrides={}), view, 20)
+    drive(McapObserver(tmp_path / "exact.mcap", significant_digits=None,
+                       digits_overrides={}), view, 20)
     _, _, msgs = _read(tmp_path / "exact.mcap")
     last = json.loads(next(d for t, _, _, d, _ in reversed(msgs) if t == "/walker"))
     info = view.components["walker"]
@@ -101,7 +103,8 @@ def test_preview_rounded_by_default(tmp_path):
             if t == "/controller"]
     assert all(float(f"{r['plan_y_1']:.6g}") == r["plan_y_1"] for r in rows)
     view.set_time(20 * view.step_size_ns)
-    assert rows[-1]["x"] == view.values("controller")[2]  # an input: exact
+    x = view.values("controller")[2]  # an input: the default 12 digits
+    assert rows[-1]["x"] == float(f"{x:.12g}") and float(f"{x:.6g}") != x
 
 
 def test_rounded_values_have_at_most_the_digits_asked(tmp_path):
@@ -311,10 +314,21 @@ def test_step_message_encoding_edge_cases(row, expected):
     from walkassist.cosim.mcap_log import _Channel
     from walkassist.cosim.observer import ComponentInfo, VariableInfo
 
+    class View:  # a view without a reader of its own: values() only
+        def __init__(self, info):
+            self.components = {"c": info}
+            self.row = []
+
+        def values(self, component):
+            return self.row
+
     variables = (VariableInfo("a", "Real", "output"), VariableInfo("n", "Integer", "output"),
                  VariableInfo("b", "Boolean", "output"))
-    channel = _Channel(ComponentInfo("c", "c.fmu", "c", "2.0", variables=variables), 1)
-    assert json.loads(channel.encode(0.07, row)) == {"t": 0.07, **expected}
-    # numpy scalars (not what fmpy returns, but possible from other masters)
-    as_numpy = [np.float64(row[0]), np.int32(row[1]), np.bool_(row[2])]
-    assert json.loads(channel.encode(0.07, as_numpy)) == {"t": 0.07, **expected}
+    view = View(ComponentInfo("c", "c.fmu", "c", "2.0", variables=variables))
+    for digits in (None, 12):
+        channel = _Channel(view, view.components["c"], 1, digits=digits)
+        view.row = row
+        assert json.loads(channel.encode(0.07)) == {"t": 0.07, **expected}
+        # numpy scalars (not what fmpy returns, but possible from other masters)
+        view.row = [np.float64(row[0]), np.int32(row[1]), np.bool_(row[2])]
+        assert json.loads(channel.encode(0.07)) == {"t": 0.07, **expected}

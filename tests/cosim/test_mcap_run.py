@@ -73,8 +73,8 @@ def test_every_message_validates(recorded):
 def test_values_are_those_of_the_run(recorded):
     path, result = recorded
     last = [json.loads(d) for t, _, d in _messages(path) if t == "/walker"][-1]
-    for name in ("x", "y", "v", "theta", "E_dissipated"):  # bit for bit
-        assert last[name] == result.final[f"walker.{name}"]
+    for name in ("x", "y", "v", "theta", "E_dissipated"):  # to 12 significant digits
+        assert last[name] == float(f"{result.final[f'walker.{name}']:.12g}")
     assert last["t"] == pytest.approx(result.end_time, abs=1e-12)
 
 
