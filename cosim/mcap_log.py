@@ -296,7 +296,7 @@ class _Segment:
         if self.template is not None:
             try:
                 total = sum(raw)
-                if total - total == 0.0:  # all finite: "%g" would write nan, inf
+                if math.isfinite(total):  # "%g" would write nan, inf
                     return (self.template % raw).encode()
             except TypeError:
                 pass
