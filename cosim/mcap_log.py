@@ -346,11 +346,15 @@ class _Channel:
         self.head = segments[0] if segments else None
         self.tail = segments[1:]
 
-    def encode(self, t: float) -> bytes:
-        """The step message: JSON text of ``{"t": t, name: value, ...}``."""
-        texts = [b'{"t":' + _dumps(t)]
-        if self.head is not None:
-            texts.append(self.head.pairs(self.head.read()))
+    def encode(self, time_text: bytes) -> bytes:
+        """The step message: JSON text of ``{"t": t, name: value, ...}``, where
+        ``time_text`` is ``{"t":`` and the time [s] (the same for every channel)."""
+        head = self.head
+        if head is None:
+            return time_text + b"}"
+        if not self.tail:
+            return b"%b,%b}" % (time_text, head.pairs(head.read()))
+        texts = [time_text, head.pairs(head.read())]
         for segment in self.tail:
             raw = segment.read()
             if raw != segment.raw:
@@ -563,12 +567,12 @@ class McapObserver(Observer):
         self.messages_written += 1
 
     def _write_step(self, view: ExecutionView, time_ns: int) -> None:
-        t = time_ns * 1e-9
+        time_text = b'{"t":' + _dumps(time_ns * 1e-9)
         # one log time for the step's messages, monotonic in the file
         log_time = self._last_time_ns = max(time_ns, self._last_time_ns)
         add = self._writer.add_message
         for ch in self._channels:
-            add(ch.channel_id, log_time, ch.encode(t), log_time)
+            add(ch.channel_id, log_time, ch.encode(time_text), log_time)
         self.messages_written += len(self._channels)
         if self._read_mode is not None:
             self._check_mode(time_ns)

@@ -328,7 +328,7 @@ def test_step_message_encoding_edge_cases(row, expected):
     for digits in (None, 12):
         channel = _Channel(view, view.components["c"], 1, digits=digits)
         view.row = row
-        assert json.loads(channel.encode(0.07)) == {"t": 0.07, **expected}
+        assert json.loads(channel.encode(b'{"t":0.07')) == {"t": 0.07, **expected}
         # numpy scalars (not what fmpy returns, but possible from other masters)
         view.row = [np.float64(row[0]), np.int32(row[1]), np.bool_(row[2])]
-        assert json.loads(channel.encode(0.07)) == {"t": 0.07, **expected}
+        assert json.loads(channel.encode(b'{"t":0.07')) == {"t": 0.07, **expected}
