@@ -422,6 +422,22 @@ class FixedStepAlgorithm:
             return lambda: tuple(map(bool, pick()))
         return pick
 
+    def fingerprint(self, component: str, names: Sequence[str]) -> Callable[[], bytes] | None:
+        """A function of no arguments returning the bytes of the buffer that holds
+        ``names``: equal between two calls exactly when no value changed (a NaN
+        included). None unless the names are one consecutive run of one buffer (in
+        order), or for Strings (a buffer of pointers)."""
+        slots = [self._slot[VariableId(component, n)] for n in names]
+        blk = slots[0][0]
+        start = slots[0][1]
+        if (blk.type == "String" or any(b is not blk for b, _ in slots)
+                or [j for _, j in slots] != list(range(start, start + len(slots)))):
+            return None
+        raw = memoryview(blk.values).cast("B")
+        size = raw.nbytes // len(blk.values)
+        region = slice(start * size, (start + len(slots)) * size)
+        return lambda: raw[region].tobytes()
+
     def observed_names(self, component: str) -> list[str]:
         """Names of ``component``'s observed variables, in :meth:`values` order."""
         return [n for blk in self.ports[component].observed for n in blk.names]

@@ -173,6 +173,11 @@ class Execution:
         return (self.algorithm.reader(component, names)
                 or values_reader(self, component, names))
 
+    def fingerprint(self, component: str, names: Sequence[str]) -> Callable[[], bytes] | None:
+        """Bytes that change exactly when a value of ``names`` changes, or None (see
+        :class:`ExecutionView`)."""
+        return self.algorithm.fingerprint(component, names)
+
     def value(self, variable: VariableId | str) -> Any:
         """Current value of one observed variable."""
         vid = VariableId.parse(variable) if isinstance(variable, str) else variable

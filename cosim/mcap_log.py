@@ -277,18 +277,20 @@ class _Segment:
     through the JSON encoder.
     """
 
-    __slots__ = ("names", "read", "fmt", "template", "raw", "text")
+    __slots__ = ("names", "read", "fingerprint", "fmt", "template", "raw", "text")
 
     def __init__(self, names: Sequence[str], read: Callable[[], tuple], type_: str,
-                 fmt: str | None) -> None:
+                 fmt: str | None, fingerprint: Callable[[], bytes] | None = None) -> None:
         self.names = tuple(names)
         #: the segment's current values, as a tuple (see :func:`.observer.reader`)
         self.read = read
+        #: bytes that change with the values, when the view can tell (else None)
+        self.fingerprint = fingerprint
         self.fmt = fmt
         self.template = (",".join(f"{_dumps(n).decode()}:{fmt}" for n in names)
                          if fmt is not None and type_ == "Real" else None)
-        #: the values of :attr:`text` (see :meth:`_Channel.encode`)
-        self.raw: tuple | None = None
+        #: the values (or the fingerprint) of :attr:`text` (see :meth:`_Channel.encode`)
+        self.raw: Any = None
         self.text = b""
 
     def pairs(self, raw: tuple) -> bytes:
@@ -338,9 +340,14 @@ class _Channel:
             if run and (field is None or field[2:] != run[-1][2:]):
                 _, _, type_, fmt, zero = run[0]
                 names = [f[1] for f in run]
-                read = ((lambda zeros=(0.0,) * len(names): zeros) if zero else
-                        reader(view, component.name, names))
-                segments.append(_Segment(names, read, type_, fmt))
+                if zero:
+                    zeros = (0.0,) * len(names)
+                    segments.append(_Segment(names, lambda zeros=zeros: zeros, type_, fmt))
+                else:
+                    fingerprint = getattr(view, "fingerprint", None)
+                    segments.append(_Segment(
+                        names, reader(view, component.name, names), type_, fmt,
+                        fingerprint and fingerprint(component.name, names)))
                 run = []
             run.append(field)
         self.head = segments[0] if segments else None
@@ -356,10 +363,16 @@ class _Channel:
             return b"%b,%b}" % (time_text, head.pairs(head.read()))
         texts = [time_text, head.pairs(head.read())]
         for segment in self.tail:
-            raw = segment.read()
-            if raw != segment.raw:
-                segment.raw = raw
-                segment.text = segment.pairs(raw)
+            if segment.fingerprint is not None:  # no values read unless they changed
+                token = segment.fingerprint()
+                if token != segment.raw:
+                    segment.raw = token
+                    segment.text = segment.pairs(segment.read())
+            else:
+                raw = segment.read()
+                if raw != segment.raw:  # NaN != NaN: written anew every time
+                    segment.raw = raw
+                    segment.text = segment.pairs(raw)
             texts.append(segment.text)
         return b",".join(texts) + b"}"
 
@@ -570,9 +583,8 @@ class McapObserver(Observer):
         time_text = b'{"t":' + _dumps(time_ns * 1e-9)
         # one log time for the step's messages, monotonic in the file
         log_time = self._last_time_ns = max(time_ns, self._last_time_ns)
-        add = self._writer.add_message
-        for ch in self._channels:
-            add(ch.channel_id, log_time, ch.encode(time_text), log_time)
+        self._writer.add_messages(log_time, [(ch.channel_id, ch.encode(time_text))
+                                             for ch in self._channels])
         self.messages_written += len(self._channels)
         if self._read_mode is not None:
             self._check_mode(time_ns)

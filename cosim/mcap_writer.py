@@ -34,6 +34,7 @@ __all__ = ["ChunkedWriter", "MAGIC"]
 MAGIC = b"\x89MCAP0\r\n"
 _MESSAGE_HEAD = struct.Struct("<BQHIQQ")  # opcode, length, channel, sequence, times
 _MESSAGE_FIXED = 2 + 4 + 8 + 8
+_OP_MESSAGE = int(Opcode.MESSAGE)
 _NO_TIME = 2 ** 64 - 1  # the start time of a chunk without messages, until one comes
 
 
@@ -119,14 +120,27 @@ class ChunkedWriter:
     def add_message(self, channel_id: int, log_time: int, data: bytes,
                     publish_time: int, sequence: int = 0) -> None:
         """Append a message to the open chunk (times in nanoseconds)."""
+        self.add_messages(log_time, ((channel_id, data),), publish_time, sequence)
+
+    def add_messages(self, log_time: int, messages, publish_time: int | None = None,
+                     sequence: int = 0) -> None:
+        """Append messages of one time [ns] to the open chunk.
+
+        ``messages`` is an iterable of ``(channel_id, data)``; ``publish_time``
+        defaults to ``log_time``.
+        """
+        if publish_time is None:
+            publish_time = log_time
         buf = self._chunk
-        index = self._index.get(channel_id)
-        if index is None:
-            index = self._index[channel_id] = []
-        index += (log_time, len(buf))  # flat (log_time, offset) pairs
-        buf += _MESSAGE_HEAD.pack(Opcode.MESSAGE, _MESSAGE_FIXED + len(data), channel_id,
-                                  sequence, log_time, publish_time)
-        buf += data
+        indexes = self._index
+        for channel_id, data in messages:
+            index = indexes.get(channel_id)
+            if index is None:
+                index = indexes[channel_id] = []
+            index += (log_time, len(buf))  # flat (log_time, offset) pairs
+            buf += _MESSAGE_HEAD.pack(_OP_MESSAGE, _MESSAGE_FIXED + len(data), channel_id,
+                                      sequence, log_time, publish_time)
+            buf += data
         if log_time < self._chunk_start:
             self._chunk_start = log_time
         if log_time > self._chunk_end:

@@ -137,10 +137,13 @@ class ExecutionView(Protocol):
         ``components[component].variables``. The sequence must not be modified."""
         ...
 
-    # Optional: ``reader(component, names) -> Callable[[], tuple]``, a function of no
-    # arguments returning the current values of ``names`` as :meth:`values` has them;
-    # a cheaper path for observers that read the same variables at every step. See
-    # :func:`reader`, which falls back on :meth:`values` for views without it.
+    # Optional, cheaper paths for observers that read the same variables at every step:
+    # ``reader(component, names) -> Callable[[], tuple]``, a function of no arguments
+    # returning the current values of ``names`` as :meth:`values` has them (see
+    # :func:`reader`, which falls back on :meth:`values` for views without it), and
+    # ``fingerprint(component, names) -> Callable[[], bytes] | None``, bytes that are
+    # equal between two calls exactly when none of the values changed (None when the
+    # view cannot tell).
 
 
 def reader(view: ExecutionView, component: str, names: Sequence[str]) -> Callable[[], tuple]:
