@@ -7,11 +7,11 @@
   initialisation and one per communication step with every input, output and local
   variable plus ``"t"`` [s];
 - Foxglove's well-known messages: ``/tf`` and ``/walker/pose`` (the walker's pose, with
-  the rotation of eq. 2), ``/controller/plan`` (at every re-plan: when ``replan_count``
-  changes, or the preview when there is no ``replan_count``),
-  ``/scene`` (terrain, goal and walker body, written once), ``/walker/user_force`` (the
-  push as an arrow) and ``/log`` (controller mode changes, fallbacks, the master's
-  events);
+  the rotation of eq. 2) and ``/walker/user_force`` (the push as an arrow) every
+  ``viz_period_ns``, ``/controller/plan`` at the first of these ticks after a re-plan
+  (``replan_count`` changed, or the preview when there is no ``replan_count``),
+  ``/scene`` (terrain, goal and walker body, written once) and ``/log`` (controller
+  mode changes, fallbacks, the master's events);
 - metadata records ``walkassist.provenance``, ``walkassist.parameters`` and
   ``walkassist.components``.
 
@@ -390,11 +390,13 @@ class McapObserver(Observer):
     chunk_period_ns : int, default 1_000_000_000
         A chunk is closed and the file flushed whenever this much simulation time [ns]
         has passed since the last one, so a killed run loses at most this much.
-    viz_period_ns : int, default 100_000_000
+    viz_period_ns : int, default 200_000_000
         Period [ns] of the derived visualisation messages (``/tf``, ``/walker/pose``,
-        ``/walker/user_force``); they are written at the first step at or after each
-        multiple, i.e. every step when the step is longer. Component channels get
-        every step regardless.
+        ``/walker/user_force``, and ``/controller/plan`` when the plan changed since
+        the last one); they are written at the first step at or after each multiple,
+        i.e. every step when the step is longer. Foxglove's 3D panel interpolates
+        between transforms, so the walker moves smoothly at 5 Hz; the component
+        channels get every step regardless.
     wall_clock : WallClock, default ``WallClock.RECORD``
         Whether variables that measure the host's wall clock
         (:data:`WALL_CLOCK_VARIABLES`) are written as measured or as zero. All other
@@ -421,7 +423,7 @@ class McapObserver(Observer):
     """
 
     def __init__(self, path: str | os.PathLike, *, command_line: Sequence[str] | None = None,
-                 chunk_period_ns: int = 1_000_000_000, viz_period_ns: int = 100_000_000,
+                 chunk_period_ns: int = 1_000_000_000, viz_period_ns: int = 200_000_000,
                  wall_clock: WallClock = WallClock.RECORD,
                  significant_digits: int | None = SIGNIFICANT_DIGITS,
                  digits_overrides: Mapping[str, int] | None = None, zstd_level: int = 1,
@@ -588,11 +590,11 @@ class McapObserver(Observer):
         self.messages_written += len(self._channels)
         if self._read_mode is not None:
             self._check_mode(time_ns)
-        if self._read_plan is not None:
-            self._check_plan(time_ns)
         if time_ns >= self._next_viz_ns:
             self._next_viz_ns = time_ns + self.viz_period_ns
             self._write_viz(time_ns)
+            if self._read_plan is not None:
+                self._check_plan(time_ns)
 
     def _write_log(self, time_ns: int, level: int, source: str, message: str) -> None:
         self._add(self._topics["/log"], time_ns,
