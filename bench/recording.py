@@ -3,35 +3,31 @@
 Runs the scenario without any observer, then with :class:`McapObserver`, alternately
 (``--repeat`` pairs), and prints
 
-- the wall time of each run and the overhead of logging (logged / bare - 1),
-- the time spent inside the observer's callbacks as a share of the logged run's wall
-  time (measured within one run, so it does not suffer from the noise between runs),
+- the wall time of each run and the overhead of logging (logged / bare - 1, of the
+  fastest run of each kind and of the medians),
+- the time spent in the observer (its construction and its callbacks) as a share of the
+  logged run's wall time (measured within one run, so it does not suffer from the noise
+  between runs),
 - the file size per simulated minute, and that of the step data alone (chunks and their
-  message indexes: what grows with the run; the schemas, channels and metadata, about
-  55 kB, are written once, so a longer run comes nearer to this figure).
+  message indexes: what grows with the run; the schemas, channels and metadata, written
+  once per file, are the rest, so a longer run comes nearer to this figure).
 
-Goals: overhead <= 10 % of the run's wall time; < 2 MB per simulated minute.
+Goals: logging costs <= 10 % of the run's wall time; < 2 MB per simulated minute.
 
-Usage: ``python bench/recording.py [--scenario paper-flat-16] [--repeat 2] [--fmu-dir DIR]``
-(``make bench`` builds the FMUs first). On a shared machine the between-run figure is
-noisy; the in-run share is the one to trust.
+Usage: ``python bench/recording.py [--scenario paper-flat-16] [--repeat 5] [--fmu-dir DIR]
+[--digits N] [--zstd-level L]`` (``make bench`` builds the FMUs first). On a shared
+machine the between-run figures are noisy; the in-run share is the one to trust.
 """
 
 from __future__ import annotations
 
+import argparse
 import os
+import statistics
 import sys
-
-# This file is named after its subject, which shadows the standard library's `logging`
-# for everything imported below: take the script's folder off the import path first.
-_HERE = os.path.dirname(os.path.abspath(__file__))
-sys.path[:] = [p for p in sys.path if os.path.abspath(p or os.curdir) != _HERE]
-
-import argparse  # noqa: E402
-import statistics  # noqa: E402
-import tempfile  # noqa: E402
-import time  # noqa: E402
-from pathlib import Path  # noqa: E402
+import tempfile
+import time
+from pathlib import Path
 
 os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 
@@ -82,7 +78,7 @@ def _step_data_bytes(path: Path) -> int:
 def main(argv=None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--scenario", default="paper-flat-16")
-    parser.add_argument("--repeat", type=int, default=2, help="pairs of runs (default 2)")
+    parser.add_argument("--repeat", type=int, default=5, help="pairs of runs (default 5)")
     parser.add_argument("--fmu-dir", default=None)
     parser.add_argument("--stop-time", type=float, default=None, help="[s]")
     parser.add_argument("--zstd-level", type=int, default=None,
@@ -104,8 +100,9 @@ def main(argv=None) -> int:
                 options["zstd_level"] = args.zstd_level
             if args.digits is not None:
                 options["significant_digits"] = args.digits or None
+            t0 = time.perf_counter()  # the observer's construction counts, in it and in all
             timed = _Timed(McapObserver(path, command_line=["bench/recording.py"], **options))
-            t0 = time.perf_counter()
+            timed.seconds = time.perf_counter() - t0
             result = run_scenario(args.scenario, fmu_dir=args.fmu_dir,
                                   stop_time=args.stop_time, observers=(timed,))
             wall = time.perf_counter() - t0
@@ -119,11 +116,13 @@ def main(argv=None) -> int:
                   f"{result.n_steps} steps", flush=True)
 
     overhead = statistics.median(logged) / statistics.median(bare) - 1.0
+    overhead_best = min(logged) / min(bare) - 1.0
     share = statistics.median(shares)
     size = statistics.median(sizes) / 1e6
-    print(f"{args.scenario}: logging overhead {100 * overhead:+.1f} % between runs "
-          f"(median of {args.repeat}), {100 * share:.1f} % of the logged run's wall time "
-          f"inside the observer; {size:.3f} MB per simulated minute "
+    print(f"{args.scenario}: logged runs {100 * overhead_best:+.1f} % (fastest of each) "
+          f"and {100 * overhead:+.1f} % (medians) slower than bare ones over {args.repeat} "
+          f"pairs; {100 * share:.1f} % of the logged run's wall time inside the observer "
+          f"(median); {size:.3f} MB per simulated minute "
           f"({statistics.median(data_sizes) / 1e6:.3f} of step data)")
     ok = share <= 0.10 and size < 2.0
     print("goals (<= 10 % in the observer, < 2 MB/min):", "met" if ok else "NOT met")

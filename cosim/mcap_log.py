@@ -152,8 +152,17 @@ def _sha256_tree(path: str | os.PathLike) -> str:
     return digest.hexdigest()
 
 
+#: The answer of ``git describe`` for this process, once known: the code a process runs
+#: is the code it imported, so one answer serves all its runs (a sweep's worker makes
+#: many), and the fork of a process that holds FMUs is not cheap.
+_GIT_COMMIT: str | None = None
+
+
 def _start_git_describe():
-    """Start ``git describe`` of the source tree; None when git cannot be started."""
+    """Start ``git describe`` of the source tree; None when its answer is known or git
+    cannot be started."""
+    if _GIT_COMMIT is not None:
+        return None
     here = Path(__file__).resolve().parent
     try:
         return subprocess.Popen(["git", "describe", "--always", "--dirty", "--abbrev=40"],
@@ -164,19 +173,23 @@ def _start_git_describe():
 
 
 def _git_commit(process=None) -> str:
-    """The source tree's ``git describe --dirty``, or ``"unknown"``; from ``process``
-    (see :func:`_start_git_describe`) when given, else from a new one."""
-    if process is None:
+    """The source tree's ``git describe --dirty``, or ``"unknown"``: known once per
+    process; from ``process`` (see :func:`_start_git_describe`) when given, else from a
+    new one."""
+    global _GIT_COMMIT  # noqa: PLW0603
+    if process is None and _GIT_COMMIT is None:
         process = _start_git_describe()
-    if process is None:
-        return "unknown"
-    try:
-        out, _ = process.communicate(timeout=10)
-    except subprocess.SubprocessError:
-        process.kill()
-        process.communicate()
-        return "unknown"
-    return out.strip() if process.returncode == 0 and out.strip() else "unknown"
+    if process is not None:
+        try:
+            out, _ = process.communicate(timeout=10)
+        except subprocess.SubprocessError:
+            process.kill()
+            process.communicate()
+            out = ""
+        if _GIT_COMMIT is None:
+            _GIT_COMMIT = (out.strip() if process.returncode == 0 and out.strip()
+                           else "unknown")
+    return _GIT_COMMIT or "unknown"
 
 
 #: The process's own part of the provenance (package versions, Python, platform),
