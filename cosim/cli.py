@@ -53,6 +53,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                              "'exact': every double as it is)")
     parser.add_argument("--log-zstd-level", type=int, default=None, metavar="LEVEL",
                         help="zstd level of the recording's chunks (default 1)")
+    parser.add_argument("--log-wall-clock", choices=("record", "omit"), default=None,
+                        help="record the variables that measure the host's wall clock "
+                             "(default), or write 0: two runs give identical messages")
     parser.add_argument("--json", action="store_true", help="print the summary as JSON")
     parser.add_argument("--no-progress", action="store_true", help="no progress bar")
 
@@ -145,7 +148,7 @@ def main(args: argparse.Namespace) -> int:
     observers = []
     out = None
     if not args.no_log:
-        from .mcap_log import McapObserver
+        from .mcap_log import McapObserver, WallClock
         out = args.out or default_recording_path(args.scenario or args.system)
         options = {}
         if args.log_digits is not None:
@@ -153,6 +156,8 @@ def main(args: argparse.Namespace) -> int:
                                              else args.log_digits)
         if args.log_zstd_level is not None:
             options["zstd_level"] = args.log_zstd_level
+        if args.log_wall_clock is not None:
+            options["wall_clock"] = WallClock(args.log_wall_clock)
         observers.append(McapObserver(out, command_line=["walkassist", *sys.argv[1:]],
                                       **options))
     progress = None

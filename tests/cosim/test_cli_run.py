@@ -83,3 +83,31 @@ def test_export_without_fmus_is_bad_input(capsys, tmp_path):
     err = capsys.readouterr().err
     assert status == 2 and "walker: FMU not found" in err and "Traceback" not in err
     assert not (tmp_path / "out.ssp").exists()
+
+
+def test_log_options_reach_the_recording(capsys, ssd, tmp_path):
+    """--log-digits: 3 digits, or every double exactly; bad values are bad input (2)."""
+    def last_a(*options):
+        out = tmp_path / "r.mcap"
+        assert cli.main(["run", str(ssd), "--stop-time", "0.3", "--out", str(out),
+                         "--no-progress", *options]) == 0
+        with open(out, "rb") as f:
+            rows = [json.loads(m.data) for _, c, m in make_reader(f).iter_messages()
+                    if c.topic == "/A"]
+        return [v for k, v in rows[-1].items() if k != "t" and type(v) is float]
+
+    rounded = last_a("--log-digits", "3", "--log-zstd-level", "9",
+                     "--log-wall-clock", "omit")
+    exact = last_a("--log-digits", "exact")
+    assert rounded and all(float(f"{v:.3g}") == v for v in rounded)
+    assert any(float(f"{v:.3g}") != v for v in exact)
+    assert rounded == [float(f"{v:.3g}") for v in exact]
+    capsys.readouterr()
+    for bad in (["--log-digits", "0"], ["--log-digits", "x"]):  # argparse: exit 2
+        with pytest.raises(SystemExit) as exit_info:
+            cli.main(["run", str(ssd), "--out", str(tmp_path / "bad.mcap"), *bad])
+        assert exit_info.value.code == 2
+        assert "--log-digits" in capsys.readouterr().err
+    assert cli.main(["run", str(ssd), "--out", str(tmp_path / "bad.mcap"),
+                     "--log-zstd-level", "23"]) == 2
+    assert "zstd level 23" in capsys.readouterr().err
