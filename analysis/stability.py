@@ -715,9 +715,10 @@ class CouplingStability:
 
 
 def _run_algorithm(run: Run) -> Algorithm:
-    """The run's coupling algorithm: an ``algorithm`` metadata entry, else the
-    ``--algorithm`` of the recorded command line, else Gauss-Seidel (the default of the
-    shipped systems, docs/architecture.md)."""
+    """The run's coupling algorithm: ``algorithm`` of the provenance (as the master ran
+    it), else, for older recordings without it, the ``--algorithm`` of the recorded
+    command line, else Gauss-Seidel (the default of the shipped systems,
+    docs/architecture.md)."""
     provenance = run.metadata.get("walkassist.provenance", {})
     candidates = [provenance.get("algorithm", ""),
                   run.metadata.get("walkassist.parameters", {}).get("algorithm", "")]
@@ -753,8 +754,9 @@ def coupling_stability(run: Run, *, n_points: int = 5,
     n_points : int, default 5
         Operating points evenly spaced over the run's samples.
     algorithm : Algorithm, optional
-        Default: the run's (``algorithm`` in the provenance metadata), else
-        Gauss-Seidel, the master's default.
+        Default: the run's (``algorithm`` in the provenance metadata, else the
+        ``--algorithm`` of the recorded command line), else Gauss-Seidel, the
+        master's default.
     """
     algo = Algorithm(algorithm) if algorithm is not None else _run_algorithm(run)
     other = Algorithm.JACOBI if algo is Algorithm.GAUSS_SEIDEL else Algorithm.GAUSS_SEIDEL

@@ -274,6 +274,12 @@ class FixedStepAlgorithm:
             port.reads = [blk.read for blk in port.observed]
         self._gauss_seidel = self.algorithm is Algorithm.GAUSS_SEIDEL
 
+    @property
+    def order(self) -> tuple[str, ...]:
+        """The component names in stepping order: the plan's for Gauss-Seidel, the
+        system's for Jacobi (whose components all read the outputs of the step before)."""
+        return tuple(port.name for port in self._order)
+
     # -- initialisation -------------------------------------------------------------
     def initialize(self, start_time_ns: int, stop_time_ns: int | None) -> None:
         """Enter and leave initialisation mode, propagating connected values.

@@ -30,7 +30,7 @@ from .manipulator import Manipulator
 from .observer import (ComponentInfo, EventLevel, Observer, ns_to_s, s_to_ns,
                        values_reader)
 from .slave import Slave, SlaveDescription, describe_fmu, load_slave
-from .system import System, VariableId, check_system, parse_value
+from .system import Connection, System, VariableId, check_system, parse_value
 
 __all__ = ["StopReason", "Execution"]
 
@@ -157,6 +157,17 @@ class Execution:
             self._stop_slot = self.algorithm.value_slot(system.stop_signal)
 
     # -- the view -------------------------------------------------------------------
+    @property
+    def coupling_order(self) -> tuple[str, ...]:
+        """The component names in the order the algorithm steps them (see
+        :class:`.observer.ExecutionView`)."""
+        return self.algorithm.order
+
+    @property
+    def connections(self) -> tuple[Connection, ...]:
+        """The system's connections (see :class:`.observer.ExecutionView`)."""
+        return tuple(self.system.connections)
+
     def values(self, component: str) -> Sequence[Any]:
         """Current observed values of ``component`` (see :class:`ExecutionView`)."""
         if self._cache_time != self.time_ns:

@@ -207,7 +207,12 @@ def provenance(view: ExecutionView, command_line: Sequence[str] | None = None, *
     ``fmu.<component>`` and ``fmu.<component>.sha256``, ``version.<package>``,
     ``git_commit`` (``git describe --dirty`` of the source tree, or ``"unknown"``),
     ``command_line`` (JSON list), ``python``, ``platform``, ``step_size_ns``,
-    ``start_time_ns``, ``stop_time_ns``. The package versions, Python and platform are
+    ``start_time_ns``, ``stop_time_ns``, and the coupling as the master ran it:
+    ``algorithm`` (``"gauss-seidel"`` or ``"jacobi"``), ``coupling_order`` (JSON list of
+    the component names in stepping order) and ``connections`` (JSON list of
+    ``"a.x -> b.u"``), each left out when the view lacks the attribute it comes from
+    (``algorithm_kind``, ``coupling_order``, ``connections``; see
+    :class:`.observer.ExecutionView`). The package versions, Python and platform are
     found once per process; ``git_process`` is a ``git describe`` already started (by
     the observer when it is made, so that it runs while the FMUs load), else one is
     started here.
@@ -229,6 +234,15 @@ def provenance(view: ExecutionView, command_line: Sequence[str] | None = None, *
     record["step_size_ns"] = str(view.step_size_ns)
     record["start_time_ns"] = str(view.start_time_ns)
     record["stop_time_ns"] = "" if view.stop_time_ns is None else str(view.stop_time_ns)
+    algorithm = getattr(view, "algorithm_kind", None)
+    if algorithm is not None:
+        record["algorithm"] = str(getattr(algorithm, "value", algorithm))
+    order = getattr(view, "coupling_order", None)
+    if order is not None:
+        record["coupling_order"] = json.dumps([str(name) for name in order])
+    connections = getattr(view, "connections", None)
+    if connections is not None:
+        record["connections"] = json.dumps([str(c) for c in connections])
     return record
 
 

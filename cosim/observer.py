@@ -122,6 +122,17 @@ class ExecutionView(Protocol):
         Communication step [ns].
     start_time_ns : int
     stop_time_ns : int or None
+
+    Optional attributes (a view may lack them; observers read them with ``getattr``):
+
+    algorithm_kind : Algorithm or str
+        The coupling algorithm as the master runs it (``"gauss-seidel"`` or
+        ``"jacobi"``).
+    coupling_order : sequence of str
+        The component names in the order the algorithm steps them.
+    connections : sequence of Connection
+        The system's connections, output to input; ``str()`` of each is
+        ``"a.x -> b.u"``.
     """
 
     components: Mapping[str, ComponentInfo]

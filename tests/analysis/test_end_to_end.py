@@ -128,9 +128,10 @@ def test_predicted_largest_stable_step_separates_real_runs(user_walker, tmp_path
         step = round(factor * h_max, 4)
         run = load_run(_run(user_walker, tmp_path / f"{factor}.mcap", stop_time=60.0,
                             step_size=step, algorithm=algorithm))
-        # the recording does not name the algorithm of an API run (only the command
-        # line of `walkassist run`), so it is given here
-        check = st.coupling_stability(run, n_points=2, algorithm=st.Algorithm(algorithm))
+        # the algorithm of this API run (no --algorithm on a command line) comes from
+        # the recording's provenance
+        check = st.coupling_stability(run, n_points=2)
+        assert check.algorithm is st.Algorithm(algorithm)
         assert check.ok is (factor < 1.0), check.verdict
         error = np.abs(run["walker.v"] - 1.0)
         n = error.size

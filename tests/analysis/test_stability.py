@@ -115,3 +115,16 @@ def test_the_runs_algorithm_comes_from_the_recorded_command_line(tmp_path):
         "walkassist.provenance": {"command_line": json.dumps(argv)}})
     res = st.coupling_stability(load_run(path), n_points=1)
     assert res.algorithm is st.Algorithm.JACOBI
+
+
+def test_the_recorded_algorithm_comes_before_the_command_line(tmp_path):
+    import json
+
+    # a system whose own algorithm is Jacobi, run without --algorithm, and the reverse
+    for recorded, argv in (("jacobi", ["walkassist", "run", "jacobi-system.ssp"]),
+                           ("gauss-seidel", ["walkassist", "run", "--algorithm", "jacobi"])):
+        path = write_recording(tmp_path / f"{recorded}.mcap", straight_run(t_end=1.0),
+                               metadata={"walkassist.provenance": {
+                                   "algorithm": recorded, "command_line": json.dumps(argv)}})
+        res = st.coupling_stability(load_run(path), n_points=1)
+        assert res.algorithm is st.Algorithm(recorded)

@@ -145,6 +145,56 @@ def test_provenance_of_a_paper_run(paper_run, fmu_dir):
     assert params["walker.slope_type"] != 0
 
 
+def _connections(fmu_dir):
+    from walkassist.cosim.scenario import load_scenario
+
+    return [str(c) for c in load_scenario(SCENARIO, fmu_dir=fmu_dir).connections]
+
+
+def test_provenance_has_the_coupling_of_a_gauss_seidel_run(paper_run, fmu_dir):
+    path, _ = paper_run
+    with open(path, "rb") as f:
+        meta = {m.name: m.metadata for m in make_reader(f).iter_metadata()}
+    prov = meta["walkassist.provenance"]
+    assert "--algorithm" not in json.loads(prov["command_line"])  # the system's default
+    assert prov["algorithm"] == "gauss-seidel"
+    # the walker's torques feed through from K_r, K_l: it steps after the controller
+    assert json.loads(prov["coupling_order"]) == ["human", "controller", "walker"]
+    connections = json.loads(prov["connections"])
+    assert connections == _connections(fmu_dir)
+    assert "controller.K_r -> walker.K_r" in connections and len(connections) == 11
+
+
+@pytest.fixture(scope="module")
+def jacobi_run(fmu_dir, tmp_path_factory):
+    """A short Jacobi run through the API (no command line to tell the algorithm),
+    with the components as the observers saw them."""
+    from walkassist.cosim import run_scenario
+    from walkassist.cosim.mcap_log import McapObserver
+    from walkassist.cosim.observer import Observer
+
+    class Components(Observer):
+        def simulation_initialized(self, view, time_ns):
+            self.components = dict(view.components)
+
+    seen = Components()
+    path = tmp_path_factory.mktemp("jacobi-run") / f"{SCENARIO}-jacobi.mcap"
+    run_scenario(SCENARIO, fmu_dir=fmu_dir, stop_time=0.2, algorithm="jacobi",
+                 observers=(McapObserver(path, command_line=["pytest"]), seen))
+    return path, seen.components
+
+
+def test_provenance_has_the_coupling_of_a_jacobi_run(jacobi_run, fmu_dir):
+    path, _ = jacobi_run
+    with open(path, "rb") as f:
+        meta = {m.name: m.metadata for m in make_reader(f).iter_metadata()}
+    prov = meta["walkassist.provenance"]
+    assert prov["algorithm"] == "jacobi"
+    # Jacobi steps the components in the system's order, all on the step before's outputs
+    assert json.loads(prov["coupling_order"]) == ["walker", "human", "controller"]
+    assert json.loads(prov["connections"]) == _connections(fmu_dir)
+
+
 def test_sigkill_of_walkassist_run_then_recover(paper_run, fmu_dir, tmp_path):
     broken = tmp_path / "killed.mcap"
     proc = subprocess.Popen([sys.executable, "-m", "walkassist.cli", "run", "--scenario",
