@@ -104,6 +104,10 @@ class Run:
         The file ended inside a record (an unfinished or cut recording).
     ignored_topics : tuple of str
         Topics present in the file and not used.
+    schemas : Mapping[str, dict]
+        The JSON Schema of each component channel found, parsed, by component: of the
+        channels loaded (also without messages) and of any other ``/<name>`` with
+        schema ``walkassist.<name>``; empty where the schema is not JSON.
     """
 
     path: str
@@ -111,6 +115,7 @@ class Run:
     metadata: Mapping[str, Mapping[str, str]]
     truncated: bool = False
     ignored_topics: tuple[str, ...] = ()
+    schemas: Mapping[str, dict] = field(default_factory=dict)
 
     # -- access ---------------------------------------------------------------
     def _split(self, key: str) -> tuple[str, str]:
@@ -182,12 +187,23 @@ class Run:
             except (TypeError, ValueError):
                 return params[key]
         component, _, variable = key.partition(".")
-        for var in self._declared(component):
+        for var in self.declared(component):
             if var.get("name") == variable:
                 return var.get("start")
         return None
 
-    def _declared(self, component: str) -> list:
+    def declared(self, component: str) -> list[dict]:
+        """The component's variables as its FMU declares them, from the
+        ``walkassist.components`` metadata; empty when the recording lacks it.
+
+        Each is a dict with ``name`` and, where declared, ``type``, ``causality``,
+        ``variability``, ``unit``, ``description`` and ``start`` (fields with no value
+        left out), the same for a lean record as for a full one of an older recording:
+        a field missing from a lean record takes the value of the channel schema's
+        property of the variable's name for the fields of the record's ``from_schema``
+        (field -> schema keyword), else the record's ``defaults`` entry
+        ``"<field>.<causality>"``, else ``"<field>"``; ``null`` is no value.
+        """
         text = self.metadata.get("walkassist.components", {}).get(component)
         if not text:
             return []
@@ -195,15 +211,22 @@ class Run:
             record = json.loads(text)
         except (TypeError, ValueError):
             return []
-        variables = record.get("variables", []) if isinstance(record, dict) else []
-        return [v for v in variables if isinstance(v, dict)]
+        if not isinstance(record, dict):
+            return []
+        defaults = record.get("defaults") or {}
+        from_schema = record.get("from_schema") or {}
+        properties = self.schemas.get(component, {}).get("properties")
+        if not isinstance(properties, dict):
+            properties = {}
+        return [_full_variable(v, defaults, from_schema, properties.get(str(v.get("name"))))
+                for v in record.get("variables", []) if isinstance(v, dict)]
 
     def inputs(self, component: str) -> tuple[str, ...]:
         """Names of the component's inputs, from its channel schema or its declaration."""
         series = self.components.get(component)
         names = [n for n, m in (series.meta.items() if series else ()) if m.causality == "input"]
         if not names:
-            names = [v["name"] for v in self._declared(component)
+            names = [v["name"] for v in self.declared(component)
                      if v.get("causality") == "input" and "name" in v]
         return tuple(names)
 
@@ -267,14 +290,43 @@ class Run:
         return pd.DataFrame(dict(series.signals), index=pd.Index(series.time, name="t"))
 
 
+def _full_variable(variable: Mapping[str, Any], defaults: Mapping[str, Any],
+                   from_schema: Mapping[str, str], schema_property: Any) -> dict:
+    """A variable of ``walkassist.components`` with its left-out fields filled in (see
+    :meth:`Run.declared`); an old, full record's variable as it is (no ``defaults``,
+    no ``from_schema``)."""
+    prop = schema_property if isinstance(schema_property, dict) else None
+
+    def implied(key: str, causality: Any) -> Any:
+        if prop is not None and key in from_schema:
+            return prop.get(from_schema[key])
+        return defaults.get(f"{key}.{causality}", defaults.get(key))
+
+    full = dict(variable)
+    # the causality first: the defaults of the other fields may depend on it
+    if "causality" not in full:
+        full["causality"] = implied("causality", None)
+    for key in [*from_schema, *(k.partition(".")[0] for k in defaults)]:
+        if key not in full:
+            full[key] = implied(key, full["causality"])
+    return {k: v for k, v in full.items() if v is not None}
+
+
 # -- reading ---------------------------------------------------------------------
 
-def _schema_meta(data: bytes) -> dict[str, VariableMeta]:
+def _schema(data: bytes) -> dict:
+    """A channel's JSON Schema, parsed; empty when it is not JSON."""
     try:
         schema = json.loads(data.decode("utf-8")) if data else {}
     except (UnicodeDecodeError, ValueError):
         return {}
-    props = schema.get("properties", {}) if isinstance(schema, dict) else {}
+    return schema if isinstance(schema, dict) else {}
+
+
+def _schema_meta(schema: Mapping[str, Any]) -> dict[str, VariableMeta]:
+    props = schema.get("properties", {})
+    if not isinstance(props, dict):
+        return {}
     meta = {}
     for name, prop in props.items():
         if isinstance(prop, dict):
@@ -367,7 +419,7 @@ def load_run(path: str | os.PathLike, *, components: Iterable[str] = COMPONENTS)
     channels: dict[int, Channel] = {}
     rows: dict[str, list[dict]] = {}
     log_times: dict[str, list[int]] = {}
-    metas: dict[str, dict[str, VariableMeta]] = {}
+    parsed: dict[str, dict] = {}
     metadata: dict[str, dict[str, str]] = {}
     topics: dict[str, None] = {}
     truncated = False
@@ -380,6 +432,13 @@ def load_run(path: str | os.PathLike, *, components: Iterable[str] = COMPONENTS)
                 elif isinstance(record, Channel):
                     channels[record.id] = record
                     topics.setdefault(record.topic, None)
+                    # the schemas of the components not loaded too: their
+                    # walkassist.components records refer to them (Run.declared)
+                    schema = schemas.get(record.schema_id)
+                    name = record.topic[1:]
+                    if name not in parsed and (record.topic in wanted or (
+                            schema is not None and schema.name == f"walkassist.{name}")):
+                        parsed[name] = _schema(schema.data) if schema else {}
                 elif isinstance(record, Metadata):
                     metadata[record.name] = dict(record.metadata)
                 elif isinstance(record, Message):
@@ -401,9 +460,6 @@ def load_run(path: str | os.PathLike, *, components: Iterable[str] = COMPONENTS)
                         raise RecordingError(f"message on {channel.topic} is not a JSON object",
                                              path=path, component=name,
                                              time=record.log_time * 1e-9)
-                    if name not in metas:
-                        schema = schemas.get(channel.schema_id)
-                        metas[name] = _schema_meta(schema.data) if schema else {}
                     rows.setdefault(name, []).append(row)
                     log_times.setdefault(name, []).append(record.log_time)
         except _truncation_errors() as err:
@@ -423,7 +479,7 @@ def load_run(path: str | os.PathLike, *, components: Iterable[str] = COMPONENTS)
         if name in rows:
             time, signals = _columns(rows[name], log_times[name])
             series[name] = ComponentSeries(name=name, time=time, signals=signals,
-                                           meta=metas.get(name, {}))
+                                           meta=_schema_meta(parsed.get(name, {})))
     ignored = tuple(t for t in topics if t not in wanted)
     return Run(path=path, components=series, metadata=metadata, truncated=truncated,
-               ignored_topics=ignored)
+               ignored_topics=ignored, schemas=parsed)

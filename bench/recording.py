@@ -8,7 +8,7 @@ Runs the scenario without any observer, then with :class:`McapObserver`, alterna
   time (measured within one run, so it does not suffer from the noise between runs),
 - the file size per simulated minute, and that of the step data alone (chunks and their
   message indexes: what grows with the run; the schemas, channels and metadata, about
-  55 kB, are written once, so a longer run comes nearer to this figure).
+  50 kB, are written once, so a longer run comes nearer to this figure).
 
 Goals: overhead <= 10 % of the run's wall time; < 2 MB per simulated minute.
 

@@ -12,8 +12,11 @@
   ``/scene`` (terrain, goal and walker body, written once), ``/walker/user_force`` (the
   push as an arrow) and ``/log`` (controller mode changes, fallbacks, the master's
   events);
-- metadata records ``walkassist.provenance``, ``walkassist.parameters`` and
-  ``walkassist.components``.
+- metadata records ``walkassist.provenance`` (:func:`provenance`: what made the run,
+  the coupling included), ``walkassist.parameters`` and ``walkassist.components`` (each
+  component's modelDescription summary and variables; lean: a field whose value the
+  record's ``defaults`` or the channel schema gives is left out, see
+  :func:`_variable_record`).
 
 Chunks are zstd-compressed and closed at least once per ``chunk_period_ns`` of
 simulation time, and the file is flushed then, so that a killed process leaves every
@@ -61,6 +64,8 @@ __all__ = [
     "MODE_NAMES",
     "PROFILE",
     "LOGGED_CAUSALITIES",
+    "COMPONENT_DEFAULTS",
+    "SCHEMA_FIELDS",
 ]
 
 #: MCAP header profile of walkassist recordings.
@@ -81,6 +86,18 @@ VIZ_DIGITS = 7
 #: Significant digits by variable (``fnmatch`` pattern on ``"component.variable"``)
 #: that override ``significant_digits``: the controller's plan preview points.
 DIGITS_OVERRIDES = {"controller.plan_[xyt]*_[0-9]*": 6}
+#: Field values of the variables of ``walkassist.components`` that are left out of the
+#: record (which carries this mapping as ``"defaults"``): FMI's default causality and
+#: variability, the commonest type, and the variability of a parameter.
+#: ``"<field>.<causality>"`` is the default of ``<field>`` for that causality, over
+#: ``"<field>"``.
+COMPONENT_DEFAULTS = {"type": "Real", "causality": "local", "variability": "continuous",
+                      "variability.parameter": "fixed"}
+#: Fields of a variable of ``walkassist.components`` that are left out when the
+#: property of the same name in the component's channel schema (:func:`component_schema`)
+#: has the same value, by the schema keyword that carries them (the record carries this
+#: mapping as ``"from_schema"``): the logged variables' causality, unit and description.
+SCHEMA_FIELDS = {"causality": "x-causality", "unit": "x-unit", "description": "description"}
 #: ``controller.mode`` codes (docs/architecture.md).
 MODE_NAMES = {0: "passive", 1: "passive, free final heading", 2: "active",
               3: "fallback", 4: "done"}
@@ -704,20 +721,45 @@ class McapObserver(Observer):
 
 
 def _component_record(comp: ComponentInfo) -> dict:
-    return {"fmu_path": str(comp.fmu_path), "model_name": comp.model_name,
-            "fmi_version": comp.fmi_version, "guid": comp.guid,
-            "generation_tool": comp.generation_tool,
-            "variables": [_variable_record(v) for v in comp.variables]}
+    """The ``walkassist.components`` entry of ``comp``, lean (MCAP metadata is not
+    compressed): ``model_name``, ``fmi_version``, ``guid``, ``generation_tool``,
+    ``defaults`` (:data:`COMPONENT_DEFAULTS`), ``from_schema`` (:data:`SCHEMA_FIELDS`)
+    and ``variables``, one object per variable in the order of the view (see
+    :func:`_variable_record`). The FMU's path is not repeated here: it is
+    ``fmu.<component>`` of ``walkassist.provenance`` (and the channel's ``fmu``).
+    """
+    properties = component_schema(comp)["properties"]
+    return {"model_name": comp.model_name, "fmi_version": comp.fmi_version,
+            "guid": comp.guid, "generation_tool": comp.generation_tool,
+            "defaults": COMPONENT_DEFAULTS, "from_schema": SCHEMA_FIELDS,
+            "variables": [_variable_record(v, properties.get(v.name))
+                          for v in comp.variables]}
 
 
-def _variable_record(v: VariableInfo) -> dict:
-    """name, type, causality, variability, unit and start; the description only where
-    the channel schema does not carry it (parameters); None fields left out."""
-    record = {"name": v.name, "type": v.type, "causality": v.causality,
-              "variability": v.variability, "unit": v.unit,
-              "description": None if v.causality in LOGGED_CAUSALITIES else v.description,
-              "start": _plain(v.start)}
-    return {k: val for k, val in record.items() if val is not None}
+def _variable_record(v: VariableInfo, schema_property: Mapping[str, Any] | None) -> dict:
+    """One variable of ``walkassist.components``: its ``name``, and each of ``type``,
+    ``causality``, ``variability``, ``unit``, ``description`` and ``start`` that differs
+    from the value a reader implies when the field is missing (``null`` for none).
+
+    ``schema_property`` is the channel schema's property of the variable's name (None
+    when the schema has none). The implied value of a field of :data:`SCHEMA_FIELDS`
+    is then that property's keyword; of any other field, or of any field without a
+    property, it is the :data:`COMPONENT_DEFAULTS` entry ``"<field>.<causality>"``,
+    else ``"<field>"``, else none. A reader that applies the same rules (e.g.
+    ``analysis.recording.Run.declared``) gets every field back.
+    """
+    record: dict[str, Any] = {"name": v.name}
+    for key, value in (("type", v.type), ("causality", v.causality),
+                       ("variability", v.variability), ("unit", v.unit),
+                       ("description", v.description), ("start", _plain(v.start))):
+        if schema_property is not None and key in SCHEMA_FIELDS:
+            implied = schema_property.get(SCHEMA_FIELDS[key])
+        else:
+            implied = COMPONENT_DEFAULTS.get(f"{key}.{v.causality}",
+                                             COMPONENT_DEFAULTS.get(key))
+        if value != implied:
+            record[key] = value
+    return record
 
 
 def _slope_from_parameters(parameters: Mapping[str, Any]):

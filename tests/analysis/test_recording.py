@@ -1,5 +1,6 @@
 """The MCAP loader: layout, units, robustness to truncation, bad input."""
 
+import json
 import math
 
 import numpy as np
@@ -99,3 +100,68 @@ def test_parameters_from_the_metadata_records(active_mcap):
     assert math.isnan(run.first("walker.nothing"))
     assert run.inputs("walker") == ("F",)
     assert_allclose(run.step_size, 0.1, atol=1e-15)  # provenance step_size_ns
+
+
+def _walker_recording(path, components_record):
+    """Two steps of a walker channel (schema: every field an output, with the units of
+    conftest.UNITS and the description "walker.<name>") and its components record."""
+    rows = [dict(t=0.0, x=0.0, v=1.0, F=10.0), dict(t=0.1, x=0.0, v=1.0, F=10.0)]
+    return write_recording(path, {"walker": rows}, metadata={
+        "walkassist.components": {"walker": json.dumps(components_record)}})
+
+
+#: The walker's record as the logger wrote it before it was lean: every field of every
+#: variable but the logged variables' descriptions; a missing field is no value.
+FULL_WALKER = {
+    "fmu_path": "walker.fmu", "model_name": "walker", "fmi_version": "2.0",
+    "variables": [
+        {"name": "m", "type": "Real", "causality": "parameter", "variability": "fixed",
+         "unit": "kg", "description": "Mass [kg]", "start": "25.0"},
+        {"name": "slope_type", "type": "Integer", "causality": "parameter",
+         "variability": "fixed", "description": "Slope profile", "start": "0"},
+        {"name": "F", "type": "Real", "causality": "input", "variability": "continuous",
+         "unit": "N", "start": "0.0"},
+        {"name": "x", "type": "Real", "causality": "output", "variability": "continuous",
+         "unit": "m"}]}
+
+
+def test_an_old_full_components_record_still_reads(tmp_path):
+    run = load_run(_walker_recording(tmp_path / "old.mcap", FULL_WALKER))
+    assert run.declared("walker") == FULL_WALKER["variables"]
+    assert run.parameter("walker.m") == "25.0" and run.first("walker.m") == 25.0
+    assert run.parameter("walker.slope_type") == "0"
+    assert run.parameter("walker.x") is None  # no start
+    # the synthetic schema calls every field an output: the inputs come from the record
+    assert run.inputs("walker") == ("F",)
+
+
+def test_a_lean_components_record_reads_as_documented(tmp_path):
+    """docs/architecture.md: a missing field is the schema's (fields of from_schema, for
+    a variable the schema has), else the defaults' by causality, else none; null is none."""
+    lean = {"model_name": "walker", "fmi_version": "2.0",
+            "defaults": {"type": "Real", "causality": "local", "variability": "continuous",
+                         "variability.parameter": "fixed"},
+            "from_schema": {"causality": "x-causality", "unit": "x-unit",
+                            "description": "description"},
+            "variables": [
+                {"name": "m", "causality": "parameter", "unit": "kg",
+                 "description": "Mass [kg]", "start": "25.0"},
+                {"name": "slope_type", "type": "Integer", "causality": "parameter",
+                 "description": "Slope profile", "start": "0"},
+                {"name": "F", "causality": "input", "description": None, "start": "0.0"},
+                {"name": "x"},
+                {"name": "v", "unit": None, "variability": "discrete"},
+                {"name": "E", "unit": "J"}]}  # not in the schema: a local
+    run = load_run(_walker_recording(tmp_path / "lean.mcap", lean))
+    real = {"type": "Real", "variability": "continuous"}
+    assert run.declared("walker") == [
+        FULL_WALKER["variables"][0], FULL_WALKER["variables"][1],
+        {"name": "F", **real, "causality": "input", "unit": "N", "start": "0.0"},
+        {"name": "x", **real, "causality": "output", "unit": "m",
+         "description": "walker.x"},
+        {"name": "v", "type": "Real", "variability": "discrete", "causality": "output",
+         "description": "walker.v"},
+        {"name": "E", **real, "causality": "local", "unit": "J"}]
+    assert run.parameter("walker.m") == "25.0" and run.first("walker.m") == 25.0
+    assert run.parameter("walker.slope_type") == "0"
+    assert run.inputs("walker") == ("F",)

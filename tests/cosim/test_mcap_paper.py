@@ -195,6 +195,58 @@ def test_provenance_has_the_coupling_of_a_jacobi_run(jacobi_run, fmu_dir):
     assert json.loads(prov["connections"]) == _connections(fmu_dir)
 
 
+_FIELDS = ("type", "causality", "variability", "unit", "description", "start")
+
+
+def _full_record(comp) -> str:
+    """``walkassist.components`` of ``comp`` as the logger wrote it before the record
+    was lean: every field of every variable (None left out) but the logged variables'
+    descriptions."""
+    variables = []
+    for v in comp.variables:
+        record = {"name": v.name, **{k: getattr(v, k) for k in _FIELDS}}
+        if v.causality in ("input", "output", "local"):
+            record["description"] = None
+        variables.append({k: x for k, x in record.items() if x is not None})
+    return json.dumps({"fmu_path": comp.fmu_path, "model_name": comp.model_name,
+                       "fmi_version": comp.fmi_version, "guid": comp.guid,
+                       "generation_tool": comp.generation_tool, "variables": variables})
+
+
+def test_lean_components_record_reads_back_whole(jacobi_run):
+    """The lean record with the channel schemas gives every field the FMUs declare, and
+    the same inputs and parameter start values as the full record of before."""
+    from dataclasses import replace
+
+    from walkassist.analysis.recording import load_run
+
+    path, components = jacobi_run
+    run = load_run(path)
+    lean = run.metadata["walkassist.components"]
+    full = {name: _full_record(comp) for name, comp in components.items()}
+    assert sum(map(len, lean.values())) < 0.7 * sum(map(len, full.values()))
+    assert '"unit":null' in lean["controller"]  # plan_cost has no unit: the schema says "1"
+    for name, comp in components.items():
+        assert run.declared(name) == [
+            {"name": v.name, **{k: getattr(v, k) for k in _FIELDS
+                                if getattr(v, k) is not None}}
+            for v in comp.variables]
+        # a component not loaded: its channel schema is read all the same
+        assert load_run(path, components=("walker",)).declared(name) == run.declared(name)
+    # without the step messages' schemas and the applied values, the inputs and the
+    # parameters come from the components record alone
+    assert {len(run.inputs(name)) for name in components} == {0, 3, 8}
+    for record in (lean, full):
+        bare = replace(run, components={}, metadata={"walkassist.components": record})
+        for name, comp in components.items():
+            assert bare.inputs(name) == run.inputs(name) == tuple(
+                v.name for v in comp.variables if v.causality == "input")
+            for v in comp.variables:
+                if v.causality == "parameter":
+                    assert v.start is not None
+                    assert bare.parameter(f"{name}.{v.name}") == v.start
+
+
 def test_sigkill_of_walkassist_run_then_recover(paper_run, fmu_dir, tmp_path):
     broken = tmp_path / "killed.mcap"
     proc = subprocess.Popen([sys.executable, "-m", "walkassist.cli", "run", "--scenario",
