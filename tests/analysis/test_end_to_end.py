@@ -23,6 +23,7 @@ from numpy.testing import assert_allclose
 from walkassist.analysis import stability as st
 from walkassist.analysis.metrics import compute_metrics
 from walkassist.analysis.recording import load_run
+from walkassist.cosim.mcap_log import SIGNIFICANT_DIGITS
 
 _SSD = """<?xml version="1.0" encoding="UTF-8"?>
 <ssd:SystemStructureDescription xmlns:ssd="http://ssp-standard.org/SSP1/SystemStructureDescription"
@@ -173,8 +174,11 @@ def test_paper_flat_10_metrics_agree_with_the_master(paper_flat_10):
     run = load_run(path)
     m = compute_metrics(run)
     assert m["reached_goal"] is (result.stop_reason == "stop_signal")
-    assert_allclose(m["final_position_error"], result.goal_error_position, atol=1e-12)
-    assert_allclose(abs(m["final_heading_error"]), abs(result.goal_error_heading), atol=1e-12)
+    # the recording keeps SIGNIFICANT_DIGITS of each Real: x, y (< 10 m) and theta
+    # (~1.6 rad) to within 5e-12 relative, a few 1e-11 absolute
+    atol = 10.0 ** (2 - SIGNIFICANT_DIGITS)
+    assert_allclose(m["final_position_error"], result.goal_error_position, atol=atol)
+    assert_allclose(abs(m["final_heading_error"]), abs(result.goal_error_heading), atol=atol)
     for mode, seconds in result.mode_time.items():
         assert abs(m[f"time_in_{mode}"] - seconds) <= result.step_size + 1e-9, mode
     assert m["n_steps"] == result.n_steps
