@@ -145,6 +145,108 @@ def test_provenance_of_a_paper_run(paper_run, fmu_dir):
     assert params["walker.slope_type"] != 0
 
 
+def _connections(fmu_dir):
+    from walkassist.cosim.scenario import load_scenario
+
+    return [str(c) for c in load_scenario(SCENARIO, fmu_dir=fmu_dir).connections]
+
+
+def test_provenance_has_the_coupling_of_a_gauss_seidel_run(paper_run, fmu_dir):
+    path, _ = paper_run
+    with open(path, "rb") as f:
+        meta = {m.name: m.metadata for m in make_reader(f).iter_metadata()}
+    prov = meta["walkassist.provenance"]
+    assert "--algorithm" not in json.loads(prov["command_line"])  # the system's default
+    assert prov["algorithm"] == "gauss-seidel"
+    # the walker's torques feed through from K_r, K_l: it steps after the controller
+    assert json.loads(prov["coupling_order"]) == ["human", "controller", "walker"]
+    connections = json.loads(prov["connections"])
+    assert connections == _connections(fmu_dir)
+    assert "controller.K_r -> walker.K_r" in connections and len(connections) == 11
+
+
+@pytest.fixture(scope="module")
+def jacobi_run(fmu_dir, tmp_path_factory):
+    """A short Jacobi run through the API (no command line to tell the algorithm),
+    with the components as the observers saw them."""
+    from walkassist.cosim import run_scenario
+    from walkassist.cosim.mcap_log import McapObserver
+    from walkassist.cosim.observer import Observer
+
+    class Components(Observer):
+        def simulation_initialized(self, view, time_ns):
+            self.components = dict(view.components)
+
+    seen = Components()
+    path = tmp_path_factory.mktemp("jacobi-run") / f"{SCENARIO}-jacobi.mcap"
+    run_scenario(SCENARIO, fmu_dir=fmu_dir, stop_time=0.2, algorithm="jacobi",
+                 observers=(McapObserver(path, command_line=["pytest"]), seen))
+    return path, seen.components
+
+
+def test_provenance_has_the_coupling_of_a_jacobi_run(jacobi_run, fmu_dir):
+    path, _ = jacobi_run
+    with open(path, "rb") as f:
+        meta = {m.name: m.metadata for m in make_reader(f).iter_metadata()}
+    prov = meta["walkassist.provenance"]
+    assert prov["algorithm"] == "jacobi"
+    # Jacobi steps the components in the system's order, all on the step before's outputs
+    assert json.loads(prov["coupling_order"]) == ["walker", "human", "controller"]
+    assert json.loads(prov["connections"]) == _connections(fmu_dir)
+
+
+_FIELDS = ("type", "causality", "variability", "unit", "description", "start")
+
+
+def _full_record(comp) -> str:
+    """``walkassist.components`` of ``comp`` as the logger wrote it before the record
+    was lean: every field of every variable (None left out) but the logged variables'
+    descriptions."""
+    variables = []
+    for v in comp.variables:
+        record = {"name": v.name, **{k: getattr(v, k) for k in _FIELDS}}
+        if v.causality in ("input", "output", "local"):
+            record["description"] = None
+        variables.append({k: x for k, x in record.items() if x is not None})
+    return json.dumps({"fmu_path": comp.fmu_path, "model_name": comp.model_name,
+                       "fmi_version": comp.fmi_version, "guid": comp.guid,
+                       "generation_tool": comp.generation_tool, "variables": variables})
+
+
+def test_lean_components_record_reads_back_whole(jacobi_run):
+    """The lean record with the channel schemas gives every field the FMUs declare, and
+    the same inputs and parameter start values as the full record of before."""
+    from dataclasses import replace
+
+    from walkassist.analysis.recording import load_run
+
+    path, components = jacobi_run
+    run = load_run(path)
+    lean = run.metadata["walkassist.components"]
+    full = {name: _full_record(comp) for name, comp in components.items()}
+    assert sum(map(len, lean.values())) < 0.7 * sum(map(len, full.values()))
+    assert '"unit":null' in lean["controller"]  # plan_cost has no unit: the schema says "1"
+    for name, comp in components.items():
+        assert run.declared(name) == [
+            {"name": v.name, **{k: getattr(v, k) for k in _FIELDS
+                                if getattr(v, k) is not None}}
+            for v in comp.variables]
+        # a component not loaded: its channel schema is read all the same
+        assert load_run(path, components=("walker",)).declared(name) == run.declared(name)
+    # without the step messages' schemas and the applied values, the inputs and the
+    # parameters come from the components record alone
+    assert {len(run.inputs(name)) for name in components} == {0, 3, 8}
+    for record in (lean, full):
+        bare = replace(run, components={}, metadata={"walkassist.components": record})
+        for name, comp in components.items():
+            assert bare.inputs(name) == run.inputs(name) == tuple(
+                v.name for v in comp.variables if v.causality == "input")
+            for v in comp.variables:
+                if v.causality == "parameter":
+                    assert v.start is not None
+                    assert bare.parameter(f"{name}.{v.name}") == v.start
+
+
 def test_sigkill_of_walkassist_run_then_recover(paper_run, fmu_dir, tmp_path):
     broken = tmp_path / "killed.mcap"
     proc = subprocess.Popen([sys.executable, "-m", "walkassist.cli", "run", "--scenario",
