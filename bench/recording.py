@@ -88,40 +88,56 @@ def main(argv=None) -> int:
     args = parser.parse_args(argv)
 
     bare, logged, shares, sizes, data_sizes = [], [], [], [], []
+    bare_cpu, logged_cpu = [], []
+    options = {}
+    if args.zstd_level is not None:
+        options["zstd_level"] = args.zstd_level
+    if args.digits is not None:
+        options["significant_digits"] = args.digits or None
+
+    def run_bare():
+        t0, c0 = time.perf_counter(), time.process_time()
+        run_scenario(args.scenario, fmu_dir=args.fmu_dir, stop_time=args.stop_time)
+        bare.append(time.perf_counter() - t0)
+        bare_cpu.append(time.process_time() - c0)
+
+    def run_logged(path):
+        # the observer's construction counts, in it and in all
+        t0, c0 = time.perf_counter(), time.process_time()
+        timed = _Timed(McapObserver(path, command_line=["bench/recording.py"], **options))
+        timed.seconds = time.perf_counter() - t0
+        result = run_scenario(args.scenario, fmu_dir=args.fmu_dir,
+                              stop_time=args.stop_time, observers=(timed,))
+        logged.append(time.perf_counter() - t0)
+        logged_cpu.append(time.process_time() - c0)
+        shares.append(timed.seconds / logged[-1])
+        sizes.append(path.stat().st_size / (result.end_time / 60.0))
+        data_sizes.append(_step_data_bytes(path) / (result.end_time / 60.0))
+        return result, timed.seconds
+
     with tempfile.TemporaryDirectory() as tmp:
         for k in range(args.repeat):
-            t0 = time.perf_counter()
-            run_scenario(args.scenario, fmu_dir=args.fmu_dir, stop_time=args.stop_time)
-            bare.append(time.perf_counter() - t0)
-
             path = Path(tmp) / f"run{k}.mcap"
-            options = {}
-            if args.zstd_level is not None:
-                options["zstd_level"] = args.zstd_level
-            if args.digits is not None:
-                options["significant_digits"] = args.digits or None
-            t0 = time.perf_counter()  # the observer's construction counts, in it and in all
-            timed = _Timed(McapObserver(path, command_line=["bench/recording.py"], **options))
-            timed.seconds = time.perf_counter() - t0
-            result = run_scenario(args.scenario, fmu_dir=args.fmu_dir,
-                                  stop_time=args.stop_time, observers=(timed,))
-            wall = time.perf_counter() - t0
-            logged.append(wall)
-            shares.append(timed.seconds / wall)
-            sizes.append(path.stat().st_size / (result.end_time / 60.0))
-            data_sizes.append(_step_data_bytes(path) / (result.end_time / 60.0))
-            print(f"pair {k + 1}: bare {bare[-1]:.2f} s, logged {wall:.2f} s, "
-                  f"in observer {timed.seconds:.3f} s ({100 * shares[-1]:.1f} %), "
+            if k % 2:  # alternate which goes first, against drifts of the machine
+                result, inside = run_logged(path)
+                run_bare()
+            else:
+                run_bare()
+                result, inside = run_logged(path)
+            print(f"pair {k + 1}: bare {bare[-1]:.2f} s, logged {logged[-1]:.2f} s, "
+                  f"in observer {inside:.3f} s ({100 * shares[-1]:.1f} %), "
                   f"{path.stat().st_size / 1e6:.3f} MB for {result.end_time:.2f} s simulated, "
                   f"{result.n_steps} steps", flush=True)
 
     overhead = statistics.median(logged) / statistics.median(bare) - 1.0
     overhead_best = min(logged) / min(bare) - 1.0
+    overhead_cpu = min(logged_cpu) / min(bare_cpu) - 1.0
     share = statistics.median(shares)
     size = statistics.median(sizes) / 1e6
     print(f"{args.scenario}: logged runs {100 * overhead_best:+.1f} % (fastest of each) "
           f"and {100 * overhead:+.1f} % (medians) slower than bare ones over {args.repeat} "
-          f"pairs; {100 * share:.1f} % of the logged run's wall time inside the observer "
+          f"pairs ({100 * overhead_cpu:+.1f} % in CPU time, fastest of each); "
+          f"{100 * share:.1f} % of the logged run's wall time inside the observer "
           f"(median); {size:.3f} MB per simulated minute "
           f"({statistics.median(data_sizes) / 1e6:.3f} of step data)")
     ok = share <= 0.10 and size < 2.0
