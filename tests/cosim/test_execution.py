@@ -103,3 +103,38 @@ def test_execution_closes_twice_and_frees(linear_fmus):
         assert ex.time_ns == 10_000_000
     ex.close()
     assert all(s._closed for s in ex.slaves.values())
+
+
+def test_readers_and_fingerprints_follow_the_values(linear_fmus):
+    """view.reader gives what view.values has; view.fingerprint changes exactly when a
+    value of its names does, and is None where the names are not one run of a buffer."""
+    class Watch(Observer):
+        def __init__(self):
+            self.rows = []
+
+        def simulation_initialized(self, view, time_ns):
+            names = [v.name for v in view.components["A"].variables]
+            self.names = names
+            self.read = view.reader("A", ["y", "u"])
+            self.read_param = view.reader("A", ["a"])
+            self.print_y = view.fingerprint("A", ["y"])
+            self.print_a = view.fingerprint("A", ["a"])
+            self.print_gap = (view.fingerprint("A", [names[0], names[2]])
+                              if len(names) > 2 else None)
+            self.step_complete(view, 0, time_ns)
+
+        def step_complete(self, view, step_size_ns, time_ns):
+            row = dict(zip(self.names, view.values("A")))
+            self.rows.append((row, self.read(), self.read_param(), self.print_y(),
+                              self.print_a()))
+
+    watch = Watch()
+    run_system(coupled_linear_system(*linear_fmus, stop_time=0.3, step_size=0.1),
+               observers=[watch])
+    assert watch.print_gap is None  # not one consecutive run
+    for row, (y, u), (a,), _, _ in watch.rows:
+        assert (y, u, a) == (row["y"], row["u"], row["a"])
+    ys = [r[0]["y"] for r in watch.rows]
+    assert len(set(ys)) == len(ys) > 2  # y moves at every step
+    assert len({r[3] for r in watch.rows}) == len(ys)  # and so does its fingerprint
+    assert len({r[4] for r in watch.rows}) == 1  # a parameter: one fingerprint
