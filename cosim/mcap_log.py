@@ -105,13 +105,7 @@ MODE_NAMES = {0: "passive", 1: "passive, free final heading", 2: "active",
 _JSON_TYPES = {"Real": "number", "Integer": "integer", "Boolean": "boolean",
                "String": "string", "Enumeration": "integer"}
 _PACKAGES = ("walkassist", "fmpy", "pythonfmu", "mcap", "zstandard", "numpy", "scipy",
-             "control", "jsonschema")
-
-
-#: Compact JSON of a message (bytes): floats as their shortest round-trip text, NaN and
-#: infinities as ``null`` (JSON has neither), numpy scalars and arrays as numbers.
-_dumps = functools.partial(orjson.dumps, default=lambda value: _plain(value),
-                           option=orjson.OPT_SERIALIZE_NUMPY)
+             "control", "jsonschema", "orjson")
 
 
 def logged_variables(component: ComponentInfo) -> list[int]:
@@ -294,6 +288,12 @@ def _plain(value: Any) -> Any:
     if isinstance(value, (bool, int, float, str)) or value is None:
         return value
     return str(value)
+
+
+#: Compact JSON of a message (bytes): floats as their shortest round-trip text, NaN and
+#: infinities as ``null`` (JSON has neither), numpy scalars and arrays as numbers, any
+#: other object as :func:`_plain` has it.
+_dumps = functools.partial(orjson.dumps, default=_plain, option=orjson.OPT_SERIALIZE_NUMPY)
 
 
 class WallClock(Enum):
