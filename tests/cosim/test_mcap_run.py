@@ -23,6 +23,7 @@ from walkassist.cosim.mcap_log import McapObserver, WallClock
 from walkassist.errors import SimulationError
 
 import mcap_cfmus
+from cfmu import build_fmu
 import mcap_npm
 from mcap_checks import check_layout_resolves, validate_recording
 
@@ -164,3 +165,42 @@ def test_sigkill_mid_run_then_recover(fmus, recorded, tmp_path):
     # (that run stops at 4 s; the killed one had 600 s to go, so skip /log's end lines)
     ref = [m for m in _messages(recorded[0]) if m[1] <= last and m[0] != "/log"]
     assert Counter(m for m in got if m[1] <= last and m[0] != "/log") == Counter(ref)
+
+
+def test_fmi3_components_are_recorded_like_fmi2_ones(tmp_path):
+    """The same system of FMI 3.0 FMUs: the recording has the run's values (read from
+    the master's FMI 3 buffers: Float64, Int32, Boolean), and the messages validate."""
+    import dataclasses
+    import fnmatch
+
+    import jsonschema
+
+    from walkassist.cosim.mcap_log import DIGITS_OVERRIDES, SIGNIFICANT_DIGITS
+
+    models = (mcap_cfmus.walker_model(), mcap_cfmus.human_model(),
+              mcap_cfmus.controller_model())
+    fmus3 = {m.name: build_fmu(dataclasses.replace(m, fmi_version=3), tmp_path / "fmi3")
+             for m in models}
+    path = tmp_path / "fmi3.mcap"
+    result = run_system(mcap_cfmus.system(fmus3, stop_time=1.0),
+                        observers=(McapObserver(path, wall_clock=WallClock.OMIT),))
+    with open(path, "rb") as f:
+        messages = [(s, c.topic, json.loads(m.data))
+                    for s, c, m in make_reader(f).iter_messages()]
+    for topic in COMPONENT_TOPICS:
+        rows = [d for _, t, d in messages if t == topic]
+        assert len(rows) == result.n_steps + 1 == 101
+        schema = next(s for s, t, _ in messages if t == topic)
+        validator = jsonschema.Draft202012Validator(json.loads(schema.data))
+        for row in rows:
+            validator.validate(row)
+        component = topic[1:]
+        for name, value in rows[-1].items():
+            final = result.final.get(f"{component}.{name}")
+            if isinstance(final, float):
+                digits = next((n for pattern, n in DIGITS_OVERRIDES.items()
+                               if fnmatch.fnmatchcase(f"{component}.{name}", pattern)),
+                              SIGNIFICANT_DIGITS)
+                assert value == float(f"{final:.{digits}g}"), (component, name)
+            elif final is not None:
+                assert value == final, (component, name)
