@@ -491,7 +491,28 @@ class Slave:
                 self._fmu._functions[fname](self._fmu.component)
         except Exception as err:  # pragma: no cover - freeing a broken FMU
             _log.warning("%s: freeing the instance failed: %s", self.name, err)
+        self._release_pythonfmu_state()
         self._free_library()
+
+    def _release_pythonfmu_state(self) -> None:
+        """Drop the interpreter state that a PythonFMU binary holds, now.
+
+        PythonFMU 0.7's binary keeps it in a static ``shared_ptr`` and resets that again in
+        a library destructor. glibc never unloads the binary (it has unique symbols), so
+        both run at process exit, in that order: a double free, which aborts the process
+        ("free(): corrupted unsorted chunks") after any run made in a thread other than
+        the main one (Dask workers). The binary exports the reset as
+        ``finalizePythonInterpreter``: called once its instance is freed, it leaves
+        nothing for the exit to free twice.
+        """
+        reset = getattr(getattr(self._fmu, "dll", None), "finalizePythonInterpreter", None)
+        if reset is None:
+            return
+        reset.restype = None
+        try:
+            reset()
+        except Exception as err:  # pragma: no cover
+            _log.warning("%s: releasing the PythonFMU state failed: %s", self.name, err)
 
     def _free_library(self) -> None:
         try:

@@ -146,3 +146,32 @@ def test_initial_outputs_reach_the_connected_inputs(algorithm, paper_fmus):
         assert rec[consumer][0] == rec["human.F"][0]
     for name in ("x", "y", "theta", "v"):
         assert rec[f"controller.{name}"][0] == rec[f"walker.{name}"][0]
+
+
+def test_a_run_in_a_thread_leaves_a_clean_exit(paper_fmus, tmp_path):
+    """PythonFMU 0.7's binaries freed their interpreter state twice at process exit
+    after a run in a thread other than the main one (as in a Dask worker): the process
+    aborted with "free(): corrupted unsorted chunks". The slave releases it on close."""
+    import os
+    import subprocess
+    import sys
+
+    script = (
+        "import threading\n"
+        "from walkassist.cosim import run_scenario\n"
+        "def run():\n"
+        f"    run_scenario('paper-flat-16', fmu_dir={str(paper_fmus)!r}, stop_time=0.2)\n"
+        "thread = threading.Thread(target=run)\n"
+        "thread.start()\n"
+        "thread.join()\n"
+        "print('ran')\n")
+    env = dict(os.environ, OPENBLAS_NUM_THREADS="1")
+    out, err = tmp_path / "out.txt", tmp_path / "err.txt"
+    for _ in range(2):  # the abort came at every exit; twice leaves no doubt
+        # to files: with pipes the heap is laid out so that the double free goes unseen
+        with open(out, "w") as stdout, open(err, "w") as stderr:
+            done = subprocess.run([sys.executable, "-c", script], stdout=stdout,
+                                  stderr=stderr, timeout=120, env=env)
+        errors = err.read_text()
+        assert out.read_text().strip() == "ran", errors
+        assert done.returncode == 0 and "corrupted" not in errors, errors[-500:]
