@@ -25,6 +25,7 @@ call per type.
 from __future__ import annotations
 
 import ctypes
+import itertools
 import logging
 import os
 import sys
@@ -378,6 +379,9 @@ class Slave:
         self._step_args = None
         self._vr_type = ctypes.c_uint if self.fmi_version == FMIVersion.FMI2 else ctypes.c_uint32
         self._last_log: list[str] = []
+        #: FMI 2.0: the number that routes this instance's log messages, and its callbacks
+        self._fmi2_env: int | None = None
+        self._fmi2_cb = None
 
     # -- lifecycle ----------------------------------------------------------------
     def instantiate(self, *, logging_on: bool = True) -> None:
@@ -491,6 +495,7 @@ class Slave:
                 self._fmu._functions[fname](self._fmu.component)
         except Exception as err:  # pragma: no cover - freeing a broken FMU
             _log.warning("%s: freeing the instance failed: %s", self.name, err)
+        _FMI2_LOG_TARGETS.pop(self._fmi2_env, None)
         self._release_pythonfmu_state()
         self._free_library()
 
@@ -637,8 +642,13 @@ class Slave:
         del self.messages[:-1000]
 
     def _fmi2_callbacks(self):
-        _FMI2_LOG_TARGETS[self.name] = weakref.ref(self)
-        return _shared_fmi2_callbacks()
+        """This instance's FMI 2.0 callbacks: the process's shared functions, and an
+        environment of its own by which their logger finds it (see :func:`_fmi2_logger`)."""
+        env = next(_FMI2_ENVIRONMENTS)
+        _FMI2_LOG_TARGETS[env] = weakref.ref(self)
+        self._fmi2_env = env
+        self._fmi2_cb = _fmi2_callbacks(env)  # the FMU may keep the pointer: kept alive
+        return self._fmi2_cb
 
     def _make_fmi3_logger(self):
         def logger(env, status, category, message):
@@ -646,40 +656,45 @@ class Slave:
         return logger
 
 
-#: FMI 2.0 log messages are routed by instance name: fmpy's printf-formatting proxy is
-#: one per process (it keeps the last callbacks it was given), so every FMI 2.0 instance
-#: shares one callbacks structure that lives as long as the process.
-_FMI2_LOG_TARGETS: dict[str, "weakref.ref[Slave]"] = {}
-_FMI2_CALLBACKS = None
+#: FMI 2.0 log messages are routed by the instance's ``componentEnvironment``, a number of
+#: its own: fmpy's printf-formatting proxy keeps one logger per process, so every instance
+#: has the same logger function, and instance names need not be unique in a process (two
+#: runs of one system in two threads).
+_FMI2_LOG_TARGETS: dict[int, "weakref.ref[Slave]"] = {}
+_FMI2_ENVIRONMENTS = itertools.count(1)
+_FMI2_FUNCTIONS = None
 
 
-def _fmi2_logger(component, instance_name, status, category, message):
-    name = instance_name.decode("utf-8", "replace") if instance_name else ""
-    ref = _FMI2_LOG_TARGETS.get(name)
+def _fmi2_logger(component_environment, instance_name, status, category, message):
+    ref = _FMI2_LOG_TARGETS.get(component_environment or 0)
     slave = ref() if ref is not None else None
     if slave is not None:
         slave._record(int(status), category, message)
     else:
+        name = instance_name.decode("utf-8", "replace") if instance_name else ""
         _log.info("[%s] %s", name, message.decode("utf-8", "replace") if message else "")
 
 
-def _shared_fmi2_callbacks():
-    global _FMI2_CALLBACKS
-    if _FMI2_CALLBACKS is None:
-        from fmpy import calloc, free
-        from fmpy.fmi2 import (fmi2CallbackAllocateMemoryTYPE, fmi2CallbackFreeMemoryTYPE,
-                               fmi2CallbackFunctions, fmi2CallbackLoggerTYPE)
-        cb = fmi2CallbackFunctions()
-        cb.logger = fmi2CallbackLoggerTYPE(_fmi2_logger)
-        cb.allocateMemory = fmi2CallbackAllocateMemoryTYPE(calloc)
-        cb.freeMemory = fmi2CallbackFreeMemoryTYPE(free)
-        try:
-            from fmpy.logging import addLoggerProxy
-            addLoggerProxy(ctypes.byref(cb))
-        except Exception:  # pragma: no cover - the proxy only formats printf arguments
-            pass
-        _FMI2_CALLBACKS = cb
-    return _FMI2_CALLBACKS
+def _fmi2_callbacks(environment: int):
+    """A callbacks structure with the process's shared logger and memory functions and
+    ``environment`` as its ``componentEnvironment``."""
+    global _FMI2_FUNCTIONS
+    from fmpy import calloc, free
+    from fmpy.fmi2 import (fmi2CallbackAllocateMemoryTYPE, fmi2CallbackFreeMemoryTYPE,
+                           fmi2CallbackFunctions, fmi2CallbackLoggerTYPE)
+    if _FMI2_FUNCTIONS is None:  # ctypes callbacks made once, alive as long as the process
+        _FMI2_FUNCTIONS = (fmi2CallbackLoggerTYPE(_fmi2_logger),
+                           fmi2CallbackAllocateMemoryTYPE(calloc),
+                           fmi2CallbackFreeMemoryTYPE(free))
+    cb = fmi2CallbackFunctions()
+    cb.logger, cb.allocateMemory, cb.freeMemory = _FMI2_FUNCTIONS
+    cb.componentEnvironment = environment
+    try:
+        from fmpy.logging import addLoggerProxy
+        addLoggerProxy(ctypes.byref(cb))
+    except Exception:  # pragma: no cover - the proxy only formats printf arguments
+        pass
+    return cb
 
 
 def _to_c(type_: str, value: Any):

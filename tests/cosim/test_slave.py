@@ -65,3 +65,28 @@ def test_fmi3_fmu_swapped_in_runs_like_the_fmi2_one(linear_fmus, fmi3_linear):
     swapped = run_system(system, replacements={"B": fmi3_linear}, record=True)
     assert_allclose(swapped.recording.signal("A.y"), ref.recording.signal("A.y"), rtol=1e-14)
     assert_allclose(swapped.recording.signal("B.y"), ref.recording.signal("B.y"), rtol=1e-14)
+
+
+def test_fmi2_log_messages_reach_their_own_instance(fmu_dir, tmp_path):
+    """Two FMI 2.0 instances of one name (two runs in one process, e.g. in the threads of
+    one Dask worker) each get their own messages, formatted printf-style."""
+    from cfmu import CModel, CVar
+
+    talker = build_fmu(CModel("talker", (
+        CVar("k", causality="parameter", start=0.0),
+        CVar("y", causality="output", start=0.0)),
+        step='c->cb.logger(c->cb.componentEnvironment, c->name, fmi2Warning, "warning",'
+             ' "k is %g", V(k)); V(y) = V(k);',
+        dependencies={"y": []}), fmu_dir)
+    first = load_slave("X", talker, unpack_dir=str(tmp_path / "first"))
+    second = load_slave("X", talker, unpack_dir=str(tmp_path / "second"))
+    with first, second:
+        for slave, k in ((first, 1.0), (second, 2.0)):
+            slave.set_values({"k": k})
+            slave.enter_initialization(0.0)
+            slave.exit_initialization()
+        first.do_step(0.0, 0.1)
+        second.do_step(0.0, 0.1)
+        first.do_step(0.1, 0.1)
+        assert [text for _, text in first.messages] == ["k is 1", "k is 1"]
+        assert [text for _, text in second.messages] == ["k is 2"]
