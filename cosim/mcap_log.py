@@ -452,11 +452,13 @@ class McapObserver(Observer):
     digits_overrides : mapping of str to int, optional
         Fewer digits for some variables, by ``fnmatch`` pattern on
         ``"component.variable"``; default :data:`DIGITS_OVERRIDES` (the controller's plan
-        preview, a picture of the plan, with 6). ``{}`` for none: every value exact.
+        preview, a picture of the plan, with 6). ``{}`` for none: every Real then has
+        ``significant_digits``.
     zstd_level : int, default 1
-        Compression level of the chunks. On the paper's runs level 1 compresses better
-        than 3 and as well as 9 within 8 %, at a sixth of the time; 15 saves another 20 %
-        for about 100 ms of CPU per simulated second (``bench/recording.py``).
+        Compression level of the chunks. On ``paper-flat-16`` (``bench/recording.py
+        --zstd-level L``) level 1 gave 1.78 MB per simulated minute at 9 % of the run's
+        time in the observer, 3 gave 1.92 MB at 10 %, 9 gave 1.79 MB at 13 %, 15 gave
+        1.57 MB at 33 %.
     chunk_size : int, default 4 MiB
         Uncompressed chunk size [bytes] that also closes a chunk.
 
