@@ -98,11 +98,8 @@ def _rounded(values: Sequence[float], digits: int | None) -> Sequence[float]:
     """``values`` to ``digits`` significant digits (None: unchanged); zeros stay."""
     if digits is None:
         return values
-    fmt = _FORMATS.get(digits) or _FORMATS.setdefault(digits, f"%.{digits}g")
+    fmt = f"%.{digits}g"
     return [float(fmt % v) if v else v for v in values]
-
-
-_FORMATS: dict[int, str] = {}
 
 
 def _pose_fields(x: float, y: float, z: float, theta: float, alpha: float,
