@@ -31,6 +31,7 @@ from __future__ import annotations
 import fnmatch
 import functools
 import hashlib
+import itertools
 import json
 import math
 import os
@@ -39,6 +40,7 @@ import subprocess
 import sys
 from enum import Enum
 from importlib import metadata as importlib_metadata
+from operator import itemgetter
 from pathlib import Path
 from typing import Any, Callable, Mapping, Sequence
 
@@ -365,8 +367,8 @@ class _Channel:
                  overrides: Mapping[str, int] | None = None) -> None:
         self.component = component.name
         self.channel_id = channel_id
-        # (position, name, type, format, zeroed) of every logged variable; the format
-        # of a Real is the override of the first matching pattern, else digits
+        # (name, (type, format, zeroed)) of every logged variable; the format of a Real
+        # is the override of the first matching pattern, else digits
         fields = []
         for i in logged_variables(component):
             v = component.variables[i]
@@ -377,23 +379,18 @@ class _Channel:
                     d = n if d is None else min(d, n)
                     break
             fmt = f"%.{d}g" if d is not None and v.type == "Real" else None
-            fields.append((i, v.name, v.type, fmt, key in zeroed))
+            fields.append((v.name, (v.type, fmt, key in zeroed)))
+        fingerprint = getattr(view, "fingerprint", None)
         segments: list[_Segment] = []
-        run: list = []
-        for field in fields + [None]:
-            if run and (field is None or field[2:] != run[-1][2:]):
-                _, _, type_, fmt, zero = run[0]
-                names = [f[1] for f in run]
-                if zero:
-                    zeros = (0.0,) * len(names)
-                    segments.append(_Segment(names, lambda zeros=zeros: zeros, type_, fmt))
-                else:
-                    fingerprint = getattr(view, "fingerprint", None)
-                    segments.append(_Segment(
-                        names, reader(view, component.name, names), type_, fmt,
-                        fingerprint and fingerprint(component.name, names)))
-                run = []
-            run.append(field)
+        for (type_, fmt, zero), run in itertools.groupby(fields, key=itemgetter(1)):
+            names = [name for name, _ in run]
+            if zero:
+                zeros = (0.0,) * len(names)
+                segments.append(_Segment(names, lambda zeros=zeros: zeros, type_, fmt))
+            else:
+                segments.append(_Segment(names, reader(view, component.name, names), type_,
+                                         fmt, fingerprint and fingerprint(component.name,
+                                                                          names)))
         self.head = segments[0] if segments else None
         self.tail = segments[1:]
 
