@@ -164,6 +164,12 @@ class Execution:
         return self.algorithm.order
 
     @property
+    def step_multiples(self) -> dict[str, int]:
+        """Communication steps per step of each component (see
+        :class:`.observer.ExecutionView`)."""
+        return {c.name: c.step_multiple for c in self.system.components}
+
+    @property
     def connections(self) -> tuple[Connection, ...]:
         """The system's connections (see :class:`.observer.ExecutionView`)."""
         return tuple(self.system.connections)

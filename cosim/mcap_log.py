@@ -236,8 +236,11 @@ def provenance(view: ExecutionView, command_line: Sequence[str] | None = None, *
     ``start_time_ns``, ``stop_time_ns``, and the coupling as the master ran it:
     ``algorithm`` (``"gauss-seidel"`` or ``"jacobi"``), ``coupling_order`` (JSON list of
     the component names in stepping order) and ``connections`` (JSON list of
-    ``"a.x -> b.u"``), each left out when the view lacks the attribute it comes from
-    (``algorithm_kind``, ``coupling_order``, ``connections``; see
+    ``"a.x -> b.u"``), ``step_multiples`` (JSON object: component -> communication steps
+    per step of it) and ``algebraic_loops`` (JSON object: ``loops``, lists of component
+    names, and ``iterated``, whether they are iterated to a fixed point), each left out
+    when the view lacks the attribute it comes from (``algorithm_kind``,
+    ``coupling_order``, ``connections``, ``step_multiples``, ``plan``; see
     :class:`.observer.ExecutionView`). The package versions, Python and platform are
     found once per process; ``git_process`` is a ``git describe`` already started (by
     the observer when it is made, so that it runs while the FMUs load), else one is
@@ -269,6 +272,13 @@ def provenance(view: ExecutionView, command_line: Sequence[str] | None = None, *
     connections = getattr(view, "connections", None)
     if connections is not None:
         record["connections"] = json.dumps([str(c) for c in connections])
+    multiples = getattr(view, "step_multiples", None)
+    if multiples is not None:
+        record["step_multiples"] = json.dumps({str(k): int(v) for k, v in multiples.items()})
+    plan = getattr(view, "plan", None)
+    if plan is not None:
+        record["algebraic_loops"] = json.dumps(
+            {"loops": [list(loop) for loop in plan.loops], "iterated": bool(plan.iterate)})
     return record
 
 

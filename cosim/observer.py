@@ -133,6 +133,11 @@ class ExecutionView(Protocol):
     connections : sequence of Connection
         The system's connections, output to input; ``str()`` of each is
         ``"a.x -> b.u"``.
+    step_multiples : Mapping[str, int]
+        Communication steps per step of each component (multirate; 1 for most).
+    plan : CouplingPlan
+        The stepping order and the algebraic loops found in the ModelStructure, and
+        whether the loops are iterated (:class:`.algorithm.CouplingPlan`).
     """
 
     components: Mapping[str, ComponentInfo]

@@ -142,3 +142,27 @@ def test_possible_loop_is_logged_not_warned(fmu_dir):
     assert r.warnings == ()
     assert (2, "master", "possible algebraic loop A -> B -> A: FMUs declare no output "
             "dependencies; broken by the Gauss-Seidel order") in ev.events
+
+
+@pytest.mark.parametrize("can_state", [True, False])
+def test_the_recording_says_how_the_loop_was_run(fmu_dir, tmp_path, can_state):
+    """The provenance records the loop and whether it was iterated, and a multirate
+    component's step multiple."""
+    import dataclasses
+    import json
+
+    from mcap.reader import make_reader
+
+    from walkassist.cosim.mcap_log import McapObserver
+
+    system = _loop_system(fmu_dir, can_state=can_state)
+    system = dataclasses.replace(system, components=(
+        system.components[0], dataclasses.replace(system.components[1], step_multiple=2)))
+    path = tmp_path / "loop.mcap"
+    run_system(system, observers=(McapObserver(path),))
+    with open(path, "rb") as f:
+        prov = {m.name: m.metadata for m in make_reader(f).iter_metadata()}[
+            "walkassist.provenance"]
+    assert json.loads(prov["algebraic_loops"]) == {"loops": [["S", "H"]],
+                                                   "iterated": can_state}
+    assert json.loads(prov["step_multiples"]) == {"S": 1, "H": 2}

@@ -167,7 +167,8 @@ def test_provenance_and_parameters(run):
         assert prov["system.sha256"] == hashlib.sha256(f.read()).hexdigest()
     assert json.loads(prov["command_line"]) == ["walkassist", "run", "fake"]
     # the fake view has no coupling (optional attributes): the keys are left out
-    assert not {"algorithm", "coupling_order", "connections"} & set(prov)
+    assert not {"algorithm", "coupling_order", "connections", "step_multiples",
+                "algebraic_loops"} & set(prov)
     assert prov["version.mcap"] and prov["version.walkassist"] == "0.1.0"
     assert prov["git_commit"]
     params = {k: json.loads(v) for k, v in meta["walkassist.parameters"].items()}

@@ -285,3 +285,13 @@ def test_sigkill_of_walkassist_run_then_recover(paper_run, fmu_dir, tmp_path):
     ref = [m for m in _messages(paper_run[0]) if m[1] <= limit and m[0] != "/log"]
     kept = [m for m in got if m[1] <= limit and m[0] != "/log"]
     assert Counter(_without_wall_clock(kept)) == Counter(_without_wall_clock(ref))
+
+
+def test_provenance_has_the_step_multiples_and_the_loops(paper_run):
+    path, _ = paper_run
+    with open(path, "rb") as f:
+        prov = {m.name: m.metadata for m in make_reader(f).iter_metadata()}[
+            "walkassist.provenance"]
+    assert json.loads(prov["step_multiples"]) == {"walker": 1, "human": 1, "controller": 1}
+    # no feedthrough cycle in the paper's system: nothing to iterate
+    assert json.loads(prov["algebraic_loops"]) == {"loops": [], "iterated": False}
