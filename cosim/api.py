@@ -16,7 +16,7 @@ from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any, Callable, Mapping, Sequence
 
-from ..errors import ConfigurationError, SystemStructureError
+from ..errors import ConfigurationError
 from .algorithm import Algorithm
 from .execution import Execution
 from .manipulator import Manipulator
