@@ -461,7 +461,8 @@ def coupled_map(components: Sequence[LinearComponent], step: float,
         GAUSS_SEIDEL: the components step one after the other, each reading the newest
         outputs (of t_n+1 for those already stepped).
     order : sequence of str, optional
-        Gauss-Seidel order by component name; default: components without direct
+        Gauss-Seidel order by component name (names of no component are skipped, the
+        components it leaves out step last); default: components without direct
         feedthrough first, otherwise in the given order.
 
     Returns
@@ -493,8 +494,8 @@ def coupled_map(components: Sequence[LinearComponent], step: float,
         seq = _feedthrough_order(comps)
     else:
         by_name = {c.name: i for i, c in enumerate(comps)}
-        seq = [by_name[n] for n in order] + [i for i in range(len(comps))
-                                             if comps[i].name not in order]
+        seq = [by_name[n] for n in order if n in by_name] + [
+            i for i in range(len(comps)) if comps[i].name not in order]
 
     def output(j, x, u):
         return comps[j].C @ x[j] + comps[j].D @ u[j]
@@ -553,12 +554,13 @@ def largest_stable_step(components: Sequence[LinearComponent],
                         algorithm: Algorithm = Algorithm.JACOBI, *,
                         h_min: float = 1e-4, h_max: float = 10.0, n_grid: int = 120,
                         bound: Callable[[float], float] | None = None,
-                        rtol: float = 1e-9) -> float:
+                        rtol: float = 1e-9, order: Sequence[str] | None = None) -> float:
     """The largest communication step H such that every step in (0, H] is stable.
 
     Stable at H means ``spectral_radius(coupled_map(H)) <= bound(H) (1 + 1e-9)``, with
-    ``bound`` 1 by default. The step is bracketed on a geometric grid of ``n_grid``
-    points from ``h_min`` to ``h_max`` [s], then bisected to relative ``rtol``.
+    ``bound`` 1 by default and ``order`` the Gauss-Seidel order of :func:`coupled_map`.
+    The step is bracketed on a geometric grid of ``n_grid`` points from ``h_min`` to
+    ``h_max`` [s], then bisected to relative ``rtol``.
 
     Returns
     -------
@@ -568,7 +570,8 @@ def largest_stable_step(components: Sequence[LinearComponent],
     bound = bound or (lambda h: 1.0)
 
     def stable(h):
-        return spectral_radius(coupled_map(components, h, algorithm)) <= bound(h) * (1 + 1e-9)
+        return spectral_radius(coupled_map(components, h, algorithm, order=order)) \
+            <= bound(h) * (1 + 1e-9)
 
     grid = np.geomspace(h_min, h_max, n_grid)
     if not stable(grid[0]):
@@ -739,6 +742,19 @@ def _run_algorithm(run: Run) -> Algorithm:
     return Algorithm.GAUSS_SEIDEL
 
 
+def _run_order(run: Run) -> list[str] | None:
+    """The stepping order the master recorded for a Gauss-Seidel run (``coupling_order``
+    of the provenance), else None."""
+    provenance = run.metadata.get("walkassist.provenance", {})
+    if provenance.get("algorithm") != Algorithm.GAUSS_SEIDEL.value:
+        return None
+    try:
+        order = json.loads(provenance.get("coupling_order", "null"))
+    except ValueError:
+        return None
+    return [str(n) for n in order] if isinstance(order, list) else None
+
+
 def coupling_stability(run: Run, *, n_points: int = 5,
                        algorithm: Algorithm | None = None) -> CouplingStability:
     """Judge the co-simulation coupling at ``n_points`` operating points of the run.
@@ -756,10 +772,14 @@ def coupling_stability(run: Run, *, n_points: int = 5,
     algorithm : Algorithm, optional
         Default: the run's (``algorithm`` in the provenance metadata, else the
         ``--algorithm`` of the recorded command line), else Gauss-Seidel, the
-        master's default.
+        master's default. For a Gauss-Seidel run, the recorded ``coupling_order`` is
+        the order of the map (see :func:`coupled_map`).
     """
     algo = Algorithm(algorithm) if algorithm is not None else _run_algorithm(run)
     other = Algorithm.JACOBI if algo is Algorithm.GAUSS_SEIDEL else Algorithm.GAUSS_SEIDEL
+    # Gauss-Seidel in the order the master stepped the run, when it says (its order
+    # comes from the FMUs' declared dependencies, the default one from the linearised)
+    order = _run_order(run) if algo is Algorithm.GAUSS_SEIDEL else None
     step = run.step_size
     t = run.time("walker")
     idx = np.unique(np.linspace(0, t.size - 1, max(1, n_points)).round().astype(int))
@@ -775,10 +795,12 @@ def coupling_stability(run: Run, *, n_points: int = 5,
         def bound(h, A_cl=A_cl):
             return max(1.0, spectral_radius(scipy.linalg.expm(A_cl * h)))
 
-        rho.append(spectral_radius(coupled_map(comps, step, algo)))
+        rho.append(spectral_radius(coupled_map(comps, step, algo, order=order)))
         rho_o.append(spectral_radius(coupled_map(comps, step, other)))
         rho_x.append(spectral_radius(scipy.linalg.expm(A_cl * step)))
-        h_max.append(largest_stable_step(comps, algo, bound=bound, n_grid=60))
+        h_max.append(largest_stable_step(comps, algo, bound=bound, n_grid=60, order=order))
+    if order is not None:
+        notes = notes + ["Gauss-Seidel in the recorded stepping order: " + ", ".join(order)]
     if max(n_states, default=0) == 0:
         notes = notes + ["no feedback path joins two components at the communication "
                          "step: the coupled map is empty and the coupling cannot "

@@ -205,3 +205,26 @@ def test_paper_flat_10_report(paper_flat_10, tmp_path):
     assert "walker (`walker.fmu`" in text and ": agree" in text
     for name in ("path", "states", "inputs", "poles"):
         assert matplotlib.image.imread(tmp_path / f"{name}.png").shape[0] > 300
+
+
+def test_the_coupling_check_steps_in_the_recorded_order(user_walker, tmp_path):
+    """A Gauss-Seidel run's coupling check steps the components in the order the master
+    recorded (with it changed in the metadata, the check follows); a Jacobi run's
+    recorded order (the system's) is not a stepping order and is not used."""
+    import dataclasses
+    import json
+
+    run = load_run(_run(user_walker, tmp_path / "gs.mcap", stop_time=1.0,
+                        algorithm="gauss-seidel"))
+    order = json.loads(run.metadata["walkassist.provenance"]["coupling_order"])
+    assert sorted(order) == ["human", "walker"]
+    note = "Gauss-Seidel in the recorded stepping order: "
+    assert note + ", ".join(order) in st.coupling_stability(run, n_points=1).notes
+    provenance = dict(run.metadata["walkassist.provenance"],
+                      coupling_order=json.dumps(order[::-1]))
+    changed = dataclasses.replace(run, metadata={**run.metadata,
+                                                 "walkassist.provenance": provenance})
+    assert note + ", ".join(order[::-1]) in st.coupling_stability(changed, n_points=1).notes
+    jacobi = load_run(_run(user_walker, tmp_path / "j.mcap", stop_time=1.0,
+                           algorithm="jacobi"))
+    assert not any(n.startswith(note) for n in st.coupling_stability(jacobi).notes)
