@@ -370,12 +370,11 @@ class _Channel:
     every step; the others only when one of their values changed (e.g. the controller's
     plan preview, which changes at re-plans only; NaN != NaN: every time)."""
 
-    __slots__ = ("component", "channel_id", "head", "tail")
+    __slots__ = ("channel_id", "head", "tail")
 
     def __init__(self, view: ExecutionView, component: ComponentInfo, channel_id: int, *,
                  zeroed: frozenset = frozenset(), digits: int | None = None,
                  overrides: Mapping[str, int] | None = None) -> None:
-        self.component = component.name
         self.channel_id = channel_id
         # (name, (type, format, zeroed)) of every logged variable; the format of a Real
         # is the override of the first matching pattern, else digits
