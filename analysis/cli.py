@@ -11,6 +11,8 @@ from __future__ import annotations
 import argparse
 import os
 
+from ..recording.reader import load_run
+
 __all__ = ["add_arguments", "main", "default_out_dir"]
 
 
@@ -29,8 +31,6 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def main(args: argparse.Namespace) -> int:
-    from .recording import load_run
-
     # Read the inputs first: bad input fails fast, before the plotting stack is imported.
     run = load_run(args.run)
     others = [load_run(p) for p in args.compare]

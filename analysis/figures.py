@@ -27,7 +27,8 @@ from matplotlib.patches import Patch  # noqa: E402
 from matplotlib.lines import Line2D  # noqa: E402
 
 from .metrics import MODE_NAMES  # noqa: E402
-from .recording import Run  # noqa: E402
+from ..recording.reader import Run  # noqa: E402
+from .stability import walker_slope  # noqa: E402
 
 __all__ = ["MODE_COLORS", "run_label", "plot_path", "plot_states", "plot_inputs",
            "plot_poles"]
@@ -55,8 +56,6 @@ def run_label(run: Run) -> str:
 
 
 def _slope_background(ax, runs: Sequence[Run], xlim, ylim) -> None:
-    from .stability import walker_slope
-
     slope = walker_slope(runs[0])
     ys = np.linspace(ylim[0], ylim[1], 200)
     z = np.asarray(slope.derivatives(ys)[0], dtype=float) * np.ones_like(ys)

@@ -23,10 +23,12 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from ..cosim.slave import describe_fmu, load_slave
 from ..errors import FMUError
-from .recording import Run
-from .stability import (LinearComponent, _zoh, speed_user_component, walker_component,
-                        _is_speed_user)
+from ..recording.reader import Run
+from .stability import (_STATE, LinearComponent, _central_difference, _is_speed_user,
+                        _walker_outputs, _zoh, speed_user_component, walker_component,
+                        walker_jacobian, walker_parameters, walker_slope)
 
 __all__ = ["FmuCheck", "fmu_cross_check", "fmu_path"]
 
@@ -124,8 +126,6 @@ def fmu_cross_check(run: Run, component: str, *, index: int | None = None,
         None when there is no plain model for the component, the FMU file is not
         found, or it cannot save and restore its state.
     """
-    from ..cosim.slave import describe_fmu, load_slave
-
     plain_probe = _plain_component(run, component, 0)
     path = fmu_path(run, component, fmu_dir)
     if plain_probe is None or path is None or component not in run.components:
@@ -205,9 +205,6 @@ def fmu_cross_check(run: Run, component: str, *, index: int | None = None,
 def _with_inputs(run: Run, component: str, plain: LinearComponent, index: int,
                  u0: dict) -> LinearComponent:
     """The plain linearisation at the FMU's nominal inputs (not the logged ones at t_k)."""
-    from .stability import (_STATE, _central_difference, _walker_outputs, walker_jacobian,
-                            walker_parameters, walker_slope)
-
     if component != "walker":
         return plain
     params, slope = walker_parameters(run), walker_slope(run)

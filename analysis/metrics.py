@@ -19,7 +19,7 @@ from typing import Any
 
 import numpy as np
 
-from .recording import Run
+from ..recording.reader import Run
 
 __all__ = ["MODE_NAMES", "compute_metrics", "mode_intervals", "wrap_angle"]
 
@@ -118,7 +118,7 @@ def compute_metrics(run: Run) -> dict[str, Any]:
     Parameters
     ----------
     run : Run
-        A loaded recording (:func:`~walkassist.analysis.recording.load_run`).
+        A loaded recording (:func:`~walkassist.recording.reader.load_run`).
 
     Returns
     -------

@@ -26,8 +26,8 @@ import numpy as np
 from ..errors import WalkassistError
 from . import figures
 from .metrics import compute_metrics
-from .recording import Run, load_run
-from .report import json_ready, analyze
+from ..recording.reader import Run, load_run
+from .report import METRIC_UNITS, analyze, format_value, json_ready
 
 __all__ = ["SCENARIOS", "Claim", "ClaimResult", "CLAIMS", "check_claims", "write_paper",
            "main"]
@@ -323,7 +323,6 @@ def _claims_markdown(rows: list[ClaimResult], metrics: Mapping[str, dict]) -> li
             "tau_peak_ratio", "speed_error_rms", "replan_latency_median", "replan_latency_p95",
             "n_fallback_replans")
     names = [n for n in SCENARIOS if n in metrics]
-    from .report import METRIC_UNITS, format_value
 
     lines += ["", "## The four runs", "",
               "| metric | unit | " + " | ".join(names) + " |",

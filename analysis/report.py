@@ -17,8 +17,9 @@ import numpy as np
 
 from ..errors import RecordingError, WalkassistError
 from . import figures, stability
+from .fmu_check import fmu_cross_check
 from .metrics import MODE_NAMES, compute_metrics
-from .recording import Run, load_run
+from ..recording.reader import Run, load_run
 
 __all__ = ["Report", "analyze", "stability_summary", "METRIC_UNITS", "format_value",
            "json_ready"]
@@ -101,7 +102,6 @@ def stability_summary(run: Run) -> tuple[dict[str, Any], dict[str, Any]]:
     details : dict
         ``plant`` (PlantStability), ``loop`` (LoopMargins or None), ``coupling``.
     """
-    from .fmu_check import fmu_cross_check
 
     plant = stability.plant_stability(run)
     loop = stability.run_loop_margins(run)

@@ -33,13 +33,16 @@ import math
 from dataclasses import dataclass, field
 from enum import Enum
 from typing import Callable, Mapping, Sequence
-
+import control
 import numpy as np
 import scipy.linalg
 
 from ..errors import RecordingError
+from ..models import slope as slopes
+from ..models.human import speed as speed_user
+from ..models.walker.dynamics import WalkerParameters, derivatives
+from ..recording.reader import Run
 from .metrics import MODE_NAMES
-from .recording import Run
 
 __all__ = [
     "Algorithm",
@@ -80,8 +83,6 @@ class Algorithm(Enum):
 
 def walker_parameters(run: Run):
     """The walker's physical parameters as recorded (paper defaults where absent)."""
-    from ..models.walker.dynamics import WalkerParameters
-
     defaults = WalkerParameters()
     values = {}
     for name in ("m", "I11", "I22", "I33", "I13", "r", "b", "g", "tau_max"):
@@ -92,8 +93,6 @@ def walker_parameters(run: Run):
 
 def walker_slope(run: Run):
     """The slope profile the walker was run on, from its recorded parameters."""
-    from ..models import slope as slopes
-
     kind = run.first("walker.slope_type", 0.0)
     if kind == 1:
         return slopes.LogisticSlope(h=run.first("walker.slope_h", 0.2),
@@ -142,8 +141,6 @@ def walker_jacobian(state, F: float, K_r: float, K_l: float, params, slope, *,
     B : ndarray, shape (5, 3)
         d(state-dot)/d(F, K_r, K_l).
     """
-    from ..models.walker.dynamics import derivatives
-
     def f(z):
         s = tuple(z[:5]) + (0.0, 0.0)
         return np.array(derivatives(s, z[5], z[6], z[7], params, slope)[:5])
@@ -367,8 +364,6 @@ class LinearComponent:
 
     def to_control(self):
         """The component as a python-control ``TransferFunction`` matrix (outputs x inputs)."""
-        import control
-
         if self.n_states == 0:
             return control.tf(self.D.tolist(), [[[1.0]] * len(self.inputs)] * len(self.outputs))
         return control.ss2tf(control.ss(self.A, self.B, self.C, self.D))
@@ -623,11 +618,9 @@ def _is_speed_user(run: Run) -> bool:
 def speed_user_component(run: Run, index: int) -> LinearComponent:
     """The speed-keeping user (:mod:`walkassist.models.human.speed`) linearised at the
     ``index``-th walker sample: states (q, F), input ``v``, output ``F``."""
-    from ..models.human import speed as user
-
-    defaults = user.SpeedUserParameters()
+    defaults = speed_user.SpeedUserParameters()
     values = {n: run.first(f"human.{n}", getattr(defaults, n)) for n in _SPEED_USER_PARAMS}
-    p = user.SpeedUserParameters(**values)
+    p = speed_user.SpeedUserParameters(**values)
     t = run.time("walker")[index]
     v = float(run["walker.v"][index])
     F = float(run.at("human.F", np.array([t]))[0])
@@ -636,7 +629,7 @@ def speed_user_component(run: Run, index: int) -> LinearComponent:
     else:  # unsaturated steady state: the command equals the force
         q = (F - p.K_p * (p.v_ref - v)) / p.K_i if p.K_i > 0 else 0.0
     jac = _central_difference(
-        lambda z: np.array(user.derivatives((z[0], z[1]), z[2], p)), np.array([q, F, v]), 1e-6)
+        lambda z: np.array(speed_user.derivatives((z[0], z[1]), z[2], p)), np.array([q, F, v]), 1e-6)
     return LinearComponent(name="human", inputs=("v",), outputs=("F",),
                            A=jac[:, :2], B=jac[:, 2:], C=np.array([[0.0, 1.0]]),
                            D=np.zeros((1, 1)))
@@ -857,8 +850,6 @@ MARGIN_FREQUENCY_FLOOR = 1e-3
 
 
 def _margins(L, time: float) -> LoopMargins:
-    import control
-
     gm, pm, _, wpc, wgc, _ = control.stability_margins(L, returnall=True)
     gm, pm = np.atleast_1d(gm).astype(float), np.atleast_1d(pm).astype(float)
     wpc, wgc = np.atleast_1d(wpc).astype(float), np.atleast_1d(wgc).astype(float)
@@ -898,8 +889,6 @@ def loop_margins(plant: LinearComponent, user: LinearComponent, *,
     time : float, optional
         The operating point [s], for the record.
     """
-    import control
-
     P = reduce_component(plant, (force,), (signal,)).to_control()
     U = reduce_component(user, (signal,), (force,)).to_control()
     L = control.minreal(-U * P, verbose=False)

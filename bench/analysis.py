@@ -18,7 +18,7 @@ from pathlib import Path
 
 from walkassist.analysis import stability
 from walkassist.analysis.metrics import compute_metrics
-from walkassist.analysis.recording import load_run
+from walkassist.recording.reader import load_run
 from walkassist.analysis.report import analyze
 from walkassist.cosim.mcap_log import McapObserver
 from walkassist.cosim.observer import ComponentInfo, VariableInfo

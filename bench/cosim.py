@@ -27,7 +27,7 @@ from walkassist.cosim.algorithm import Algorithm  # noqa: E402
 from walkassist.cosim.api import run_system  # noqa: E402
 from walkassist.cosim.execution import Execution  # noqa: E402
 from walkassist.cosim.observer import s_to_ns  # noqa: E402
-from walkassist.cosim.scenario import load_scenario  # noqa: E402
+from walkassist.app.scenarios import load_scenario  # noqa: E402
 from walkassist.cosim.system import read_system  # noqa: E402
 
 

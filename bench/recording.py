@@ -33,7 +33,7 @@ os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 
 from mcap.reader import make_reader  # noqa: E402
 
-from walkassist.cosim import run_scenario  # noqa: E402
+from walkassist.app import run_scenario  # noqa: E402
 from walkassist.cosim.mcap_log import McapObserver  # noqa: E402
 from walkassist.cosim.observer import Observer  # noqa: E402
 

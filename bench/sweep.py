@@ -19,7 +19,7 @@ import sys
 import tempfile
 from pathlib import Path
 
-from walkassist.cosim.study import read_study, run_study
+from walkassist.sweep.study import read_study, run_study
 
 STUDY = """
 [study]

@@ -6,13 +6,15 @@
 - *observer* (:mod:`.observer`): reads values after each step (MCAP logger, recorder).
 - *manipulator* (:mod:`.manipulator`): may change values before a step (scenarios).
 - *execution* (:mod:`.execution`): owns all of the above and drives time.
-- *scenario* (:mod:`.scenario`): plain data, a system plus parameter values and events.
+- *scenario* (:mod:`.scenario`): plain data, events at times.
 
-Master time is integer nanoseconds; seconds appear only at the edges.
+Master time is integer nanoseconds; seconds appear only at the edges. The master knows
+no application: the walk-assist robot's scenarios, outcome and Foxglove scene are in
+:mod:`walkassist.app`.
 """
 
 from .algorithm import Algorithm
-from .api import MODE_NAMES, RunResult, run_scenario, run_system
+from .api import RunResult, run_system
 from .execution import Execution, StopReason
 from .observer import Observer
 from .recorder import Recorder, Recording
@@ -21,7 +23,6 @@ from .system import System, VariableId, read_system
 __all__ = [
     "Algorithm",
     "Execution",
-    "MODE_NAMES",
     "Observer",
     "Recorder",
     "Recording",
@@ -30,6 +31,5 @@ __all__ = [
     "System",
     "VariableId",
     "read_system",
-    "run_scenario",
     "run_system",
 ]

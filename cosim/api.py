@@ -1,9 +1,11 @@
-"""The plain Python API of the master: :func:`run_system`, :func:`run_scenario`,
-:class:`RunResult`.
+"""The plain Python API of the master: :func:`run_system` and its :class:`RunResult`.
 
->>> from walkassist.cosim import run_scenario
->>> r = run_scenario("paper-flat-16", fmu_dir="build/fmus")
->>> r.goal_error_position, r.real_time_factor
+>>> from walkassist.cosim import run_system
+>>> r = run_system("build/fmus/paper.ssp", stop_time=5.0)
+>>> r.stop_reason, r.final["walker.x"], r.real_time_factor
+
+The master knows no application: what a run means for a walk-assist robot (goal
+error, time in each controller mode) is computed above it, in :mod:`walkassist.app`.
 """
 
 from __future__ import annotations
@@ -27,20 +29,11 @@ from .system import (Component, Connection, ParameterValue, System, VariableId,
                      read_system)
 
 __all__ = [
-    "MODE_NAMES",
     "RunResult",
     "run_system",
-    "run_scenario",
     "apply_replacements",
     "parameter_values",
-    "HUMAN_INTERFACE_INPUTS",
 ]
-
-#: Controller ``mode`` codes (docs/architecture.md) -> names used in summaries.
-MODE_NAMES = {0: "passive", 1: "passive_free_heading", 2: "active", 3: "fallback", 4: "done"}
-
-#: Inputs a human model may have (docs/human-model-interface.md), fed from the walker.
-HUMAN_INTERFACE_INPUTS = ("x", "y", "theta", "v", "omega", "alpha")
 
 
 @dataclass(frozen=True)
@@ -50,6 +43,7 @@ class RunResult:
     Attributes
     ----------
     scenario : str or None
+        The name the run was given (a scenario's), or None.
     system_path : str
     stop_reason : str
         ``"stop_time"``, ``"stop_signal"`` or ``"terminated"``.
@@ -61,12 +55,6 @@ class RunResult:
     algorithm : str
     final : Mapping[str, object]
         Every observed variable at the end, by ``"component.variable"``.
-    goal_error_position : float or None
-        Distance of the walker (x, y) from the controller's goal (goal_x, goal_y) [m].
-    goal_error_heading : float or None
-        Heading error theta - goal_theta wrapped to [-pi, pi] [rad].
-    mode_time : Mapping[str, float]
-        Simulated time in each controller mode [s] (:data:`MODE_NAMES`).
     wall_time : float
         [s]
     real_time_factor : float
@@ -83,20 +71,10 @@ class RunResult:
     step_size: float
     algorithm: str
     final: Mapping[str, Any]
-    goal_error_position: float | None
-    goal_error_heading: float | None
-    mode_time: Mapping[str, float]
     wall_time: float
     real_time_factor: float
     warnings: tuple[str, ...] = ()
     recording: Recording | None = field(default=None, repr=False)
-
-    @property
-    def reached_goal(self) -> bool | None:
-        """Within 5 cm and 2 degrees of the goal (``None`` without a goal)."""
-        if self.goal_error_position is None or self.goal_error_heading is None:
-            return None
-        return self.goal_error_position <= 0.05 and abs(self.goal_error_heading) <= math.radians(2)
 
     def summary(self) -> dict[str, Any]:
         """JSON-ready dict (what ``walkassist run --json`` prints)."""
@@ -108,28 +86,10 @@ class RunResult:
             "n_steps": self.n_steps,
             "step_size": self.step_size,
             "algorithm": self.algorithm,
-            "goal_error_position": self.goal_error_position,
-            "goal_error_heading": self.goal_error_heading,
-            "goal_error_heading_deg": None if self.goal_error_heading is None
-            else math.degrees(self.goal_error_heading),
-            "reached_goal": self.reached_goal,
-            "mode_time": dict(self.mode_time),
             "wall_time": self.wall_time,
             "real_time_factor": self.real_time_factor,
             "warnings": list(self.warnings),
         }
-
-
-class _ModeTimer(Observer):
-    """Counts the simulated time in each controller mode (fast path: one slot read)."""
-
-    def __init__(self, execution: Execution, vid: VariableId) -> None:
-        self._arr, self._j = execution.algorithm.value_slot(vid)
-        self.counts: dict[int, int] = {}
-
-    def step_complete(self, view, step_size_ns, time_ns):
-        m = int(self._arr[self._j])
-        self.counts[m] = self.counts.get(m, 0) + step_size_ns
 
 
 def parameter_values(system: System, assignments: Mapping[str, Any] | Sequence[str],
@@ -168,8 +128,8 @@ def apply_replacements(system: System, replacements: Mapping[str, str | os.PathL
 
     Connections into inputs the new FMU lacks are dropped; the new FMU's unconnected
     inputs are connected by name to the one other component with an output of that
-    name (a human model's ``x``, ``v``, ... come from the walker,
-    ``docs/human-model-interface.md``); parameters it lacks are dropped. Connections
+    name (e.g. a human model's ``x``, ``v``, ... from the walker); parameters it
+    lacks are dropped. Connections
     from outputs it lacks are an error (checked later with the rest of the system).
 
     Returns
@@ -294,11 +254,6 @@ def run_system(system: System | str | os.PathLike, *,
                        stop_time_ns=None if stop_time is None else s_to_ns(stop_time),
                        scenario=scenario, extra_warnings=warnings)
         stack.enter_context(ex)
-        timer = None
-        if system.component("controller") is not None and \
-                "mode" in ex.algorithm.observed_names("controller"):
-            timer = _ModeTimer(ex, VariableId("controller", "mode"))
-            ex.observers.append(timer)
         wall0 = _time.perf_counter()
         reason = ex.run(progress=progress)
         wall = _time.perf_counter() - wall0
@@ -306,57 +261,12 @@ def run_system(system: System | str | os.PathLike, *,
         for comp in ex.components:
             for n, v in zip(ex.algorithm.observed_names(comp), ex.values(comp)):
                 final[f"{comp}.{n}"] = v
-        pos_err = head_err = None
-        if all(k in final for k in ("walker.x", "walker.y", "controller.goal_x",
-                                    "controller.goal_y")):
-            pos_err = math.hypot(final["walker.x"] - final["controller.goal_x"],
-                                 final["walker.y"] - final["controller.goal_y"])
-        if "walker.theta" in final and "controller.goal_theta" in final:
-            d = final["walker.theta"] - final["controller.goal_theta"]
-            head_err = math.atan2(math.sin(d), math.cos(d))
-        mode_time = {}
-        if timer is not None:
-            mode_time = {name: ns_to_s(timer.counts.get(m, 0)) for m, name in MODE_NAMES.items()}
-            for m, t in sorted(timer.counts.items()):
-                if m not in MODE_NAMES:
-                    mode_time[f"mode_{m}"] = ns_to_s(t)
         sim = ns_to_s(ex.time_ns - ex.start_time_ns)
         return RunResult(
             scenario=scenario, system_path=system.path, stop_reason=reason,
             end_time=ns_to_s(ex.time_ns), n_steps=ex.n_steps,
             step_size=ns_to_s(ex.step_size_ns), algorithm=ex.algorithm_kind.value,
-            final=final, goal_error_position=pos_err, goal_error_heading=head_err,
-            mode_time=mode_time, wall_time=wall,
+            final=final, wall_time=wall,
             real_time_factor=sim / wall if wall > 0 else math.inf,
             warnings=tuple(ex.warnings),
             recording=recorder.recording if recorder else None)
-
-
-def run_scenario(name: str, *, fmu_dir: str | os.PathLike | None = None,
-                 parameters: Mapping[str, Any] | Sequence[str] | None = None,
-                 replacements: Mapping[str, str | os.PathLike] | None = None,
-                 stop_time: float | None = None, step_size: float | None = None,
-                 algorithm: Algorithm | str | None = None,
-                 observers: Sequence[Observer] = (),
-                 manipulators: Sequence[Manipulator] = (),
-                 record: bool = False,
-                 progress: Callable[[int, int], None] | None = None) -> RunResult:
-    """Run a named scenario (:data:`walkassist.cosim.scenario.SCENARIOS`).
-
-    ``fmu_dir`` defaults to ``$WALKASSIST_FMU_DIR``, else ``./build/fmus``. The other
-    parameters are those of :func:`run_system`.
-    """
-    from .scenario import get_scenario, load_scenario
-    from .manipulator import ScheduledValues
-    with contextlib.ExitStack() as stack:
-        for obs in observers:  # closed on bad input too (closing twice is safe)
-            stack.callback(obs.close)
-        system = load_scenario(name, fmu_dir=fmu_dir)
-        events = get_scenario(name).events
-        if events:
-            manipulators = tuple(manipulators) + (ScheduledValues(
-                [(e.time_ns, e.variable, e.value) for e in events]),)
-        return run_system(system, parameters=parameters, replacements=replacements,
-                          stop_time=stop_time, step_size=step_size, algorithm=algorithm,
-                          observers=observers, manipulators=manipulators, record=record,
-                          scenario=name, progress=progress)

@@ -46,8 +46,8 @@ from typing import Any, Callable, Mapping, Sequence
 
 import orjson
 
-from . import foxglove
-from .mcap_writer import ChunkedWriter
+from ..app import foxglove  # FIXME(layout): the walker's topics move out of the master
+from ..recording.writer import ChunkedWriter
 from .observer import (ComponentInfo, EventLevel, ExecutionView, Observer, VariableInfo,
                        reader)
 from .. import __version__ as _WALKASSIST_VERSION
@@ -785,7 +785,7 @@ def _variable_record(v: VariableInfo, schema_property: Mapping[str, Any] | None)
     is then that property's keyword; of any other field, or of any field without a
     property, it is the :data:`COMPONENT_DEFAULTS` entry ``"<field>.<causality>"``,
     else ``"<field>"``, else none. A reader that applies the same rules (e.g.
-    ``analysis.recording.Run.declared``) gets every field back.
+    ``recording.reader.Run.declared``) gets every field back.
     """
     record: dict[str, Any] = {"name": v.name}
     for key, value in (("type", v.type), ("causality", v.causality),

@@ -1,125 +1,24 @@
-"""Scenarios: plain data naming a shipped system, a parameter set and timed events.
+"""Scenarios in libcosim's sense: plain data, events at times, applied to an execution.
 
-The paper's system ships as SSP sources in ``cosim/systems/paper/``; each scenario
-adds one ``.ssv`` parameter set to it. The FMUs are looked up by file name in the
-FMU folder: ``fmu_dir``, else ``$WALKASSIST_FMU_DIR``, else ``./build/fmus``.
+A :class:`ValueEvent` sets a parameter or an unconnected input at a master time; the
+execution applies a scenario's events through
+:class:`~walkassist.cosim.manipulator.ScheduledValues`.
 """
 
 from __future__ import annotations
 
-import os
-import zipfile
-from dataclasses import dataclass, replace
-from pathlib import Path
+from dataclasses import dataclass
 from typing import Any
 
-from ..errors import ConfigurationError
-from .system import System, VariableId, read_parameter_set, read_system
+from .system import VariableId
 
-__all__ = ["ValueEvent", "Scenario", "SCENARIOS", "SYSTEMS_DIR", "default_fmu_dir",
-           "load_scenario", "get_scenario", "write_system_archives"]
-
-#: Folder of the shipped SSP sources.
-SYSTEMS_DIR = Path(__file__).resolve().parent / "systems"
+__all__ = ["ValueEvent"]
 
 
 @dataclass(frozen=True)
 class ValueEvent:
-    """Set ``variable`` to ``value`` at ``time_ns`` [ns]."""
+    """Set ``variable`` to ``value`` at ``time_ns`` [ns] of master time."""
 
     time_ns: int
     variable: VariableId
     value: Any
-
-
-@dataclass(frozen=True)
-class Scenario:
-    """A named scenario.
-
-    Attributes
-    ----------
-    name : str
-    description : str
-        One line, for ``walkassist scenarios``.
-    system : str
-        Folder under :data:`SYSTEMS_DIR`.
-    parameter_set : str
-        ``.ssv`` file under the system's ``resources/``.
-    events : tuple of ValueEvent
-    """
-
-    name: str
-    description: str
-    system: str
-    parameter_set: str
-    events: tuple[ValueEvent, ...] = ()
-
-
-SCENARIOS: dict[str, Scenario] = {s.name: s for s in (
-    Scenario("paper-flat-6", "flat ground, user force f_m = 6 N (paper Fig. 7)",
-             "paper", "paper-flat-6.ssv"),
-    Scenario("paper-flat-10", "flat ground, user force f_m = 10 N (paper Figs. 4-7)",
-             "paper", "paper-flat-10.ssv"),
-    Scenario("paper-flat-16", "flat ground, user force f_m = 16 N (paper Fig. 7)",
-             "paper", "paper-flat-16.ssv"),
-    Scenario("paper-slope-16", "logistic slope h = 0.2 m at y = 3 m, f_m = 16 N "
-             "(paper Figs. 8-10)", "paper", "paper-slope-16.ssv"),
-)}
-
-
-def default_fmu_dir() -> Path:
-    """``$WALKASSIST_FMU_DIR`` if set, else ``./build/fmus``."""
-    return Path(os.environ.get("WALKASSIST_FMU_DIR") or "build/fmus")
-
-
-def get_scenario(name: str) -> Scenario:
-    """The scenario called ``name``; :class:`ConfigurationError` listing the known ones."""
-    try:
-        return SCENARIOS[name]
-    except KeyError:
-        raise ConfigurationError(f"unknown scenario {name!r}; known: "
-                                 f"{', '.join(SCENARIOS)}") from None
-
-
-def load_scenario(name: str, *, fmu_dir: str | os.PathLike | None = None) -> System:
-    """The scenario's :class:`System`: the shipped SSD, its parameter set, and the
-    components' FMUs taken from ``fmu_dir`` by file name."""
-    sc = get_scenario(name)
-    folder = SYSTEMS_DIR / sc.system
-    system = read_system(folder)
-    values = read_parameter_set(folder / "resources" / sc.parameter_set)
-    fmu_dir = Path(fmu_dir) if fmu_dir is not None else default_fmu_dir()
-    comps = tuple(replace(c, source=str((fmu_dir / Path(c.source).name).resolve()))
-                  for c in system.components)
-    return replace(system, name=sc.name, components=comps,
-                   parameters=system.parameters + values)
-
-
-def write_system_archives(fmu_dir: str | os.PathLike) -> list[Path]:
-    """Pack each shipped system whose FMUs are all in ``fmu_dir`` as
-    ``fmu_dir/<system>.ssp``: its SSD, every ``.ssv`` and the FMUs (``walkassist build``
-    calls this). Systems with an FMU missing are skipped.
-
-    Returns
-    -------
-    list of Path
-        The archives written.
-    """
-    fmu_dir = Path(fmu_dir)
-    written = []
-    for folder in sorted(p for p in SYSTEMS_DIR.iterdir() if (p / "SystemStructure.ssd").is_file()):
-        system = read_system(folder)
-        fmus = [fmu_dir / Path(c.source).name for c in system.components]
-        if not all(f.is_file() for f in fmus):
-            continue
-        out = fmu_dir / f"{folder.name}.ssp"
-        part = out.with_suffix(".ssp.part")
-        with zipfile.ZipFile(part, "w", zipfile.ZIP_DEFLATED) as zf:
-            zf.write(folder / "SystemStructure.ssd", "SystemStructure.ssd")
-            for ssv in sorted((folder / "resources").glob("*.ssv")):
-                zf.write(ssv, f"resources/{ssv.name}")
-            for f in sorted(set(fmus)):
-                zf.write(f, f"resources/{f.name}")
-        os.replace(part, out)
-        written.append(out)
-    return written

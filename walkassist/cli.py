@@ -18,14 +18,14 @@ __all__ = ["main", "SUBCOMMANDS"]
 
 #: name -> (module, one-line help). Modules are imported only when their command runs.
 SUBCOMMANDS: dict[str, tuple[str, str]] = {
-    "build": ("walkassist.fmu_build.cli", "build the FMUs into a folder"),
-    "run": ("walkassist.cosim.cli", "run a system or a named scenario"),
-    "scenarios": ("walkassist.cosim.cli_scenarios", "list the named scenarios"),
-    "export-ssp": ("walkassist.cosim.cli_export", "write a scenario as a self-contained .ssp"),
-    "recover": ("walkassist.cosim.recover", "rewrite a truncated MCAP run with indexes"),
+    "build": ("walkassist.app.cli_build", "build the FMUs into a folder"),
+    "run": ("walkassist.app.cli_run", "run a system or a named scenario"),
+    "scenarios": ("walkassist.app.cli_scenarios", "list the named scenarios"),
+    "export-ssp": ("walkassist.app.cli_export", "write a scenario as a self-contained .ssp"),
+    "recover": ("walkassist.recording.recover", "rewrite a truncated MCAP run with indexes"),
     "analyze": ("walkassist.analysis.cli", "analyse a run: metrics, figures, stability"),
-    "sweep": ("walkassist.cosim.study", "run a parameter study on Dask"),
-    "analyze-study": ("walkassist.analysis.study", "summary figures of a study"),
+    "sweep": ("walkassist.sweep.study", "run a parameter study on Dask"),
+    "analyze-study": ("walkassist.sweep.summary", "summary figures of a study"),
 }
 
 

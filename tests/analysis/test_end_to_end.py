@@ -22,7 +22,7 @@ from numpy.testing import assert_allclose
 
 from walkassist.analysis import stability as st
 from walkassist.analysis.metrics import compute_metrics
-from walkassist.analysis.recording import load_run
+from walkassist.recording.reader import load_run
 from walkassist.cosim.mcap_log import SIGNIFICANT_DIGITS
 
 _SSD = """<?xml version="1.0" encoding="UTF-8"?>
@@ -161,7 +161,7 @@ def test_fmus_reproduce_the_log_and_the_linearisation(user_walker, tmp_path):
 
 @pytest.fixture(scope="module")
 def paper_flat_10(fmu_dir, tmp_path_factory):
-    from walkassist.cosim import run_scenario
+    from walkassist.app import run_scenario
     from walkassist.cosim.mcap_log import McapObserver
 
     path = tmp_path_factory.mktemp("paper") / "paper-flat-10.mcap"

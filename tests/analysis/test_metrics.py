@@ -6,9 +6,9 @@ import pytest
 from numpy.testing import assert_allclose
 
 from walkassist.analysis.metrics import compute_metrics
-from walkassist.analysis.recording import load_run
+from walkassist.recording.reader import load_run
 
-from conftest import straight_run, write_recording
+from recordings import straight_run, write_recording
 
 
 def test_straight_run_at_constant_speed(straight_mcap):
@@ -71,7 +71,7 @@ def test_metrics_are_flat_scalars(active_mcap):
 
 
 def test_user_force_from_the_walker_input_without_a_human_channel(tmp_path):
-    from conftest import active_segment_run
+    from recordings import active_segment_run
 
     rows = active_segment_run()
     del rows["human"]

@@ -3,9 +3,9 @@
 import json
 
 from walkassist.analysis import paper
-from walkassist.analysis.recording import load_run
+from walkassist.recording.reader import load_run
 
-from conftest import active_segment_run, as_written, straight_run, write_recording
+from recordings import active_segment_run, as_written, straight_run, write_recording
 
 
 def _runs(tmp_path):

@@ -10,7 +10,7 @@ from numpy.testing import assert_allclose
 
 from walkassist import cli
 from walkassist.analysis.metrics import compute_metrics
-from walkassist.analysis.recording import load_run
+from walkassist.recording.reader import load_run
 
 
 def _analyze(*argv):

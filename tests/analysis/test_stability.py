@@ -7,9 +7,9 @@ import pytest
 from numpy.testing import assert_allclose
 
 from walkassist.analysis import stability as st
-from walkassist.analysis.recording import load_run
+from walkassist.recording.reader import load_run
 
-from conftest import WALKER, straight_run, write_recording
+from recordings import WALKER, straight_run, write_recording
 
 
 def test_walker_under_a_known_gain_has_the_known_poles(straight_mcap):

@@ -10,11 +10,11 @@ import pytest
 from numpy.testing import assert_allclose
 
 from walkassist.analysis.metrics import compute_metrics
-from walkassist.analysis.recording import load_run
+from walkassist.recording.reader import load_run
 from walkassist.cosim.mcap_log import McapObserver
 from walkassist.cosim.observer import ComponentInfo, VariableInfo
 
-from conftest import PARAMETERS, UNITS, active_segment_run, straight_run
+from recordings import PARAMETERS, UNITS, active_segment_run, straight_run
 
 INPUTS = {"walker": ("F", "K_r", "K_l"), "human": (), "controller": ("x", "y")}
 
@@ -100,7 +100,7 @@ def test_logger_file_cut_short_still_loads(tmp_path):
 
 
 def test_recovered_file_gives_the_metrics_of_the_part_kept(tmp_path):
-    from walkassist.cosim.recover import recover
+    from walkassist.recording.recover import recover
 
     path = _record(straight_run(t_end=30.0), tmp_path / "long.mcap", tmp_path)
     data = path.read_bytes()

@@ -11,7 +11,8 @@ import pytest
 from cfmu import CModel, CVar, build_fmu
 from cosim_fixtures import fmu_dir  # noqa: F401 (fixture)
 from walkassist import cli
-from walkassist.cosim import run_scenario, run_system
+from walkassist.app import run_scenario, run_walkassist
+from walkassist.cosim import run_system
 from walkassist.cosim.system import Component, Connection, ParameterValue, System, VariableId
 from walkassist.errors import FMUError
 
@@ -47,7 +48,7 @@ def toy_system(fmu_dir):
 
 
 def test_summary_goal_error_and_mode_time(toy_system):
-    r = run_system(toy_system)
+    r = run_walkassist(toy_system)
     assert r.stop_reason == "stop_signal" and r.n_steps == 31
     assert r.end_time == pytest.approx(3.1)
     assert r.goal_error_position == pytest.approx(0.05, abs=1e-12)
@@ -61,7 +62,7 @@ def test_summary_goal_error_and_mode_time(toy_system):
 
 
 def test_parameters_change_the_outcome(toy_system):
-    r = run_system(toy_system, parameters={"controller.goal_y": 3.1, "walker.v_start": 2.0})
+    r = run_walkassist(toy_system, parameters={"controller.goal_y": 3.1, "walker.v_start": 2.0})
     # y = 2 t: done at y = 3.2 >= 3.1 after 16 steps
     assert r.n_steps == 16 and r.goal_error_position == pytest.approx(0.1, abs=1e-12)
 

@@ -19,7 +19,7 @@ import pytest
 from mcap.reader import make_reader
 
 from walkassist.cosim.mcap_log import WALL_CLOCK_VARIABLES
-from walkassist.cosim.recover import scan
+from walkassist.recording.recover import scan
 
 import mcap_npm
 from mcap_checks import check_layout_resolves, python_view, validate_recording
@@ -146,7 +146,7 @@ def test_provenance_of_a_paper_run(paper_run, fmu_dir):
 
 
 def _connections(fmu_dir):
-    from walkassist.cosim.scenario import load_scenario
+    from walkassist.app.scenarios import load_scenario
 
     return [str(c) for c in load_scenario(SCENARIO, fmu_dir=fmu_dir).connections]
 
@@ -169,7 +169,7 @@ def test_provenance_has_the_coupling_of_a_gauss_seidel_run(paper_run, fmu_dir):
 def jacobi_run(fmu_dir, tmp_path_factory):
     """A short Jacobi run through the API (no command line to tell the algorithm),
     with the components as the observers saw them."""
-    from walkassist.cosim import run_scenario
+    from walkassist.app import run_scenario
     from walkassist.cosim.mcap_log import McapObserver
     from walkassist.cosim.observer import Observer
 
@@ -218,7 +218,7 @@ def test_lean_components_record_reads_back_whole(jacobi_run):
     the same inputs and parameter start values as the full record of before."""
     from dataclasses import replace
 
-    from walkassist.analysis.recording import load_run
+    from walkassist.recording.reader import load_run
 
     path, components = jacobi_run
     run = load_run(path)

@@ -27,7 +27,7 @@ from cfmu import build_fmu
 import mcap_npm
 from mcap_checks import check_layout_resolves, validate_recording
 
-HERE = Path(__file__).resolve().parent
+SUPPORT = Path(__file__).resolve().parents[1] / "support"
 COMPONENT_TOPICS = ("/walker", "/human", "/controller")
 
 
@@ -137,9 +137,9 @@ def test_sigkill_mid_run_then_recover(fmus, recorded, tmp_path):
     survives, and ``walkassist recover`` makes a complete file of them."""
     fmu_dir = next(iter(fmus.values())).parent
     broken = tmp_path / "killed.mcap"
-    proc = subprocess.Popen([sys.executable, str(HERE / "mcap_cfmus.py"), str(fmu_dir),
+    proc = subprocess.Popen([sys.executable, str(SUPPORT / "mcap_cfmus.py"), str(fmu_dir),
                              str(broken)], stdout=subprocess.PIPE, text=True,
-                            env={**os.environ, "PYTHONPATH": str(HERE)})
+                            env={**os.environ, "PYTHONPATH": str(SUPPORT)})
     flushed = []
     try:
         while len(flushed) < 4:  # initialisation, then 1 s, 2 s, 3 s

@@ -11,7 +11,7 @@ from lxml import etree
 import fmpy.ssp
 from cosim_fixtures import coupled_linear_system, fmu_dir, linear_fmus  # noqa: F401 (fixtures)
 from walkassist.cosim import run_system
-from walkassist.cosim.scenario import SCENARIOS, SYSTEMS_DIR, load_scenario
+from walkassist.app.scenarios import SCENARIOS, SYSTEMS_DIR, load_scenario
 from walkassist.cosim.system import (VariableId, read_parameter_set, read_system,
                                      units_compatible, write_ssd, write_ssp)
 from walkassist.errors import ConfigurationError, SystemStructureError
@@ -146,7 +146,7 @@ def test_variable_id_parse():
 def test_build_packs_the_paper_system_next_to_the_fmus(tmp_path, linear_fmus):
     import shutil
 
-    from walkassist.cosim.scenario import write_system_archives
+    from walkassist.app.scenarios import write_system_archives
 
     assert write_system_archives(tmp_path) == []  # FMUs missing: nothing written
     for name in ("walker", "human_paper", "controller"):

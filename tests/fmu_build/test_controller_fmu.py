@@ -115,7 +115,7 @@ def test_paper_case_through_the_master(fmu_paths, scenario):
     """End to end: walker, human and controller FMUs in the real master, stop on done."""
     from pathlib import Path
 
-    from walkassist.cosim import run_scenario
+    from walkassist.app import run_scenario
 
     res = run_scenario(scenario, fmu_dir=Path(fmu_paths["controller"]).parent)
     print(f"{scenario} through the master: {res.end_time:.2f} s, "
@@ -132,7 +132,7 @@ def test_coarse_communication_step_through_the_master(fmu_paths):
     """h = 0.05 s: gains at the middle of the held step, stop at the nearest point."""
     from pathlib import Path
 
-    from walkassist.cosim import run_scenario
+    from walkassist.app import run_scenario
 
     res = run_scenario("paper-flat-10", fmu_dir=Path(fmu_paths["controller"]).parent,
                        step_size=0.05)

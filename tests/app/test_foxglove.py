@@ -1,4 +1,4 @@
-"""cosim/foxglove.py and the Foxglove side of cosim/mcap_log.py.
+"""app/foxglove.py and the Foxglove side of cosim/mcap_log.py.
 
 Every well-known message of a recording validates against Foxglove's published JSON
 Schemas (the ``@foxglove/schemas`` npm package, installed by the test), the vendored
@@ -16,7 +16,7 @@ import pytest
 from mcap.reader import make_reader
 from numpy.testing import assert_allclose
 
-from walkassist.cosim import foxglove
+from walkassist.app import foxglove
 from walkassist.cosim.mcap_log import McapObserver
 
 import mcap_npm

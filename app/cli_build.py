@@ -1,8 +1,12 @@
-"""``walkassist build``: build every FMU of ``fmu_build/slaves/`` into a folder."""
+"""``walkassist build``: build every FMU of ``fmu_build/slaves/`` into a folder, and pack
+each shipped system whose FMUs are there as ``<system>.ssp``."""
 
 from __future__ import annotations
 
 import argparse
+
+from ..fmu_build.build import build_all
+from .scenarios import write_system_archives
 
 __all__ = ["add_arguments", "main"]
 
@@ -17,11 +21,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 def main(args: argparse.Namespace) -> int:
     """Build the FMUs; print one line per FMU. Errors propagate as ModelBuildError."""
-    from .build import build_all
-
     for fmu in build_all(args.out, args.names or None):
         print(f"{fmu.path}  {fmu.guid}  ({fmu.package})")
-    from ..cosim.scenario import write_system_archives  # the paper's system as .ssp
     for archive in write_system_archives(args.out):
         print(f"{archive}  (SSP system)")
     return 0

@@ -1,4 +1,4 @@
-"""cosim/study.py: study files, their expansion into hashed runs, and sweeps on Dask.
+"""sweep/study.py: study files, their expansion into hashed runs, and sweeps on Dask.
 
 The reading and expansion tests use small files written here (FMU hashes are hashes of
 bytes, so any file serves as an FMU that is never run). The sweep tests run the real
@@ -13,7 +13,7 @@ from pathlib import Path
 
 import pytest
 
-from walkassist.cosim.study import expand_runs, file_sha256, read_study
+from walkassist.sweep.study import expand_runs, file_sha256, read_study
 from walkassist.errors import ConfigurationError
 
 
@@ -295,7 +295,7 @@ def small_study(tmp_path_factory, built_fmus) -> Path:
 @pytest.fixture(scope="module")
 def local_sweep(small_study, tmp_path_factory):
     """The small study on a local cluster of 2 workers."""
-    from walkassist.cosim.study import run_study
+    from walkassist.sweep.study import run_study
 
     out = tmp_path_factory.mktemp("local")
     return run_study(read_study(small_study), out, workers=2, progress=False)
@@ -311,7 +311,7 @@ def _table(path: Path) -> list[dict[str, str]]:
 def test_local_sweep_table_and_failure_row(local_sweep, small_study):
     import json
 
-    from walkassist.analysis.study import read_path
+    from walkassist.sweep.summary import read_path
 
     runs = expand_runs(read_study(small_study))
     assert len(runs) == 7
@@ -370,7 +370,7 @@ def test_parquet_table_matches_the_csv(local_sweep):
 
 
 def test_second_invocation_runs_nothing_new(local_sweep, small_study):
-    from walkassist.cosim.study import run_study
+    from walkassist.sweep.study import run_study
 
     out = Path(local_sweep.out_dir)
     before = {p.name: p.stat().st_mtime_ns for p in (out / "runs").iterdir()}
@@ -488,7 +488,7 @@ replace = { human = "human_speed.fmu" }
 
 
 def test_the_example_study_is_valid(built_fmus, tmp_path):
-    from walkassist.cosim.study import check_runs
+    from walkassist.sweep.study import check_runs
 
     text = (REPO / "studies" / "slope-force.toml").read_text()
     assert 'fmu_dir = "../build/fmus"' in text
@@ -514,7 +514,7 @@ def test_the_example_study_is_valid(built_fmus, tmp_path):
 def test_a_run_that_kills_its_worker_is_a_row_and_is_tried_again(built_fmus, tmp_path):
     from cfmu import CModel, CVar, build_fmu  # tests/cosim/conftest.py puts it on the path
 
-    from walkassist.cosim.study import run_study
+    from walkassist.sweep.study import run_study
 
     crash = build_fmu(CModel("crash_human", (
         CVar("f_m", causality="parameter", start=10.0, unit="N"),
@@ -544,8 +544,8 @@ fmus = ["human_paper.fmu", "{crash}"]
 
 
 def test_a_study_of_an_ssp_archive(built_fmus, tmp_path):
-    from walkassist.cosim.scenario import load_scenario
-    from walkassist.cosim.study import run_study
+    from walkassist.app.scenarios import load_scenario
+    from walkassist.sweep.study import run_study
     from walkassist.cosim.system import write_ssp
 
     ssp = write_ssp(load_scenario("paper-flat-10", fmu_dir=built_fmus), tmp_path / "p.ssp",

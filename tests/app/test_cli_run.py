@@ -1,4 +1,4 @@
-"""cosim/cli.py, cli_scenarios.py, cli_export.py: the subcommands end to end."""
+"""app/cli_run.py, cli_scenarios.py, cli_export.py: the subcommands end to end."""
 
 from __future__ import annotations
 
@@ -11,7 +11,7 @@ from cfmu import build_fmu
 from cosim_fixtures import coupled_linear_system, linear_model, fmu_dir, linear_fmus  # noqa: F401 (fixtures)
 from walkassist import cli
 from walkassist.cosim import run_system
-from walkassist.cosim.scenario import SCENARIOS
+from walkassist.app.scenarios import SCENARIOS
 from walkassist.cosim.system import write_ssd
 
 

@@ -41,7 +41,17 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Iterable, Mapping, Sequence
 
+import dask
+from distributed import Client, LocalCluster, as_completed
+
+from ..analysis.metrics import compute_metrics
+from ..app.api import run_scenario, run_walkassist
+from ..app.scenarios import SYSTEMS_DIR, get_scenario, load_scenario
+from ..cosim.mcap_log import McapObserver
+from ..cosim.slave import describe_fmu
+from ..cosim.system import read_system
 from ..errors import ConfigurationError, WalkassistError
+from ..recording.reader import load_run
 
 __all__ = [
     "Axis",
@@ -700,15 +710,9 @@ def check_runs(study: Study, runs: Sequence[RunSpec]) -> None:
         missing or unreadable FMU is not reported here: the runs that need it fail, each
         with its error.
     """
-    from .slave import describe_fmu
-
     if study.scenario is not None:
-        from .scenario import load_scenario
-
         base = load_scenario(study.scenario, fmu_dir=study.fmu_dir)
     else:
-        from .system import read_system
-
         base = read_system(study.system)
     sources = {c.name: c.source for c in base.components}
     names: dict[str, set[str] | None] = {}
@@ -751,8 +755,6 @@ def _scenario_sha256(scenario: str, fmu_dir: str) -> str:
     events, the shipped SSP sources of its system (``.ssd`` and every ``.ssv``), and
     each component's FMU in ``fmu_dir`` (``"missing"`` for an FMU not there: the runs
     then fail, and are new runs once the FMU is built)."""
-    from .scenario import SYSTEMS_DIR, get_scenario, load_scenario
-
     found = get_scenario(scenario)
     digest = hashlib.sha256(f"scenario:{scenario}\0{found.events!r}\0".encode())
     digest.update(bytes.fromhex(file_sha256(SYSTEMS_DIR / found.system)))
@@ -764,10 +766,9 @@ def _scenario_sha256(scenario: str, fmu_dir: str) -> str:
 
 
 def _simulate(spec: RunSpec, mcap_path: str) -> None:
-    """One run through the master (``walkassist.cosim.run_scenario``/``run_system``),
-    recorded to ``mcap_path`` by the MCAP observer."""
-    from . import run_scenario, run_system
-    from .mcap_log import McapObserver
+    """One run through the master (:func:`~walkassist.app.api.run_scenario` or
+    :func:`~walkassist.app.api.run_walkassist`), recorded to ``mcap_path`` by the MCAP
+    observer."""
 
     parameters = dict(spec.parameters)
     replacements = {comp: path for comp, path, _sha in spec.replace}
@@ -779,16 +780,13 @@ def _simulate(spec: RunSpec, mcap_path: str) -> None:
                          step_size=spec.step_size, algorithm=spec.algorithm,
                          observers=(observer,))
         else:
-            run_system(spec.system, parameters=parameters, replacements=replacements,
+            run_walkassist(spec.system, parameters=parameters, replacements=replacements,
                        stop_time=spec.stop_time, step_size=spec.step_size,
                        algorithm=spec.algorithm, observers=(observer,))
 
 
 def _metrics(mcap_path: str) -> dict[str, Any]:
     """The analysis metrics of a recorded run (flat dict of scalars)."""
-    from ..analysis.metrics import compute_metrics
-    from ..analysis.recording import load_run
-
     return compute_metrics(load_run(mcap_path))
 
 
@@ -1006,9 +1004,6 @@ def _dispatch(todo: list[RunSpec], runs_dir: str, workers: int, scheduler: str |
               timing: dict[str, float]):
     """Yield (spec, row, persist) as runs finish on the cluster; time the cluster's
     start into ``timing["cluster"]`` [s]."""
-    import dask
-    from distributed import Client, LocalCluster, as_completed
-
     token = uuid.uuid4().hex[:8]
     started = time.perf_counter()
     # A run that kills its worker (a crashing FMU) is tried on one other worker, then
@@ -1067,11 +1062,8 @@ def _dispatch(todo: list[RunSpec], runs_dir: str, workers: int, scheduler: str |
 
 
 def _warm_up() -> None:
-    """Import what a run needs, once per local worker, before the runs are timed."""
-    import fmpy  # noqa: F401
-
-    from ..analysis import metrics, recording  # noqa: F401
-    from . import api, mcap_log  # noqa: F401
+    """Run once per local worker before the runs are timed: unpickling this function
+    imports this module, and with it everything a run needs."""
 
 
 def _read_row(path: Path) -> dict[str, Any] | None:

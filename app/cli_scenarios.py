@@ -4,6 +4,8 @@ from __future__ import annotations
 
 import argparse
 
+from .scenarios import SCENARIOS
+
 __all__ = ["add_arguments", "main"]
 
 
@@ -13,7 +15,6 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 def main(args: argparse.Namespace) -> int:
     """Print ``name  description`` per scenario."""
-    from .scenario import SCENARIOS
     width = max(len(n) for n in SCENARIOS)
     for name, sc in SCENARIOS.items():
         print(f"{name:<{width}}  {sc.description}")

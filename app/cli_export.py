@@ -9,6 +9,10 @@ from __future__ import annotations
 
 import argparse
 
+from ..cosim.slave import describe_fmu
+from ..cosim.system import check_system, write_ssp
+from .scenarios import load_scenario
+
 __all__ = ["add_arguments", "main"]
 
 
@@ -23,9 +27,6 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 def main(args: argparse.Namespace) -> int:
     """Write the archive; print its path."""
-    from .scenario import load_scenario
-    from .slave import describe_fmu
-    from .system import check_system, write_ssp
     system = load_scenario(args.scenario, fmu_dir=args.fmu_dir)
     descriptions = {c.name: describe_fmu(c.source, component=c.name)
                     for c in system.components}

@@ -1,6 +1,6 @@
 """Summary figures of a parameter study (``walkassist analyze-study DIR``).
 
-Reads what ``walkassist sweep`` wrote into DIR (:mod:`walkassist.cosim.study`): the table
+Reads what ``walkassist sweep`` wrote into DIR (:mod:`walkassist.sweep.study`): the table
 ``results.csv``, ``study.json`` (the axis columns) and the runs' recordings
 ``runs/<name>.mcap``. Writes into ``DIR/figures/`` (or ``--out``):
 

@@ -1,4 +1,4 @@
-"""analysis/study.py: the summary figures of a real (small) study.
+"""sweep/summary.py: the summary figures of a real (small) study.
 
 (Named ``test_study_summary.py``: ``tests/cosim/test_study.py`` has the basename
 ``test_study`` and the tests are not packages.)
@@ -11,7 +11,7 @@ from pathlib import Path
 
 import pytest
 
-from walkassist.analysis.study import SUMMARY_METRICS, analyze_study, read_path, read_results
+from walkassist.sweep.summary import SUMMARY_METRICS, analyze_study, read_path, read_results
 from walkassist.errors import ConfigurationError, RecordingError
 
 REPO = Path(__file__).resolve().parents[2]
@@ -36,7 +36,7 @@ parameters = {{ "human.f_m" = nan }}
 @pytest.fixture(scope="module")
 def study_dir(tmp_path_factory) -> Path:
     """A swept study of 3 runs (one failing) on a local cluster of 1 worker."""
-    from walkassist.cosim.study import read_study, run_study
+    from walkassist.sweep.study import read_study, run_study
     from walkassist.fmu_build.build import discover_slaves, ensure_built, is_up_to_date
 
     names = discover_slaves()

@@ -16,8 +16,9 @@ import pytest
 
 from cfmu import build_fmu
 from cosim_fixtures import human_model
-from walkassist.cosim import run_scenario, run_system
-from walkassist.cosim.scenario import SCENARIOS
+from walkassist.app import run_scenario, run_walkassist
+from walkassist.cosim import run_system
+from walkassist.app.scenarios import SCENARIOS
 from walkassist.fmu_build.build import discover_slaves, ensure_built, is_up_to_date
 
 REPO = Path(__file__).resolve().parents[2]
@@ -102,7 +103,7 @@ def test_exported_archive_runs_like_the_scenario(paper_fmus, tmp_path):
 
 def test_paper_coupling_order_comes_from_the_declared_dependencies(paper_fmus):
     from walkassist.cosim.algorithm import plan_coupling
-    from walkassist.cosim.scenario import load_scenario
+    from walkassist.app.scenarios import load_scenario
     from walkassist.cosim.slave import describe_fmu
 
     system = load_scenario("paper-flat-16", fmu_dir=paper_fmus)
@@ -118,7 +119,7 @@ def test_jacobi_and_a_slower_controller_through_the_real_fmus(paper_fmus):
 
     import numpy as np
 
-    from walkassist.cosim.scenario import load_scenario
+    from walkassist.app.scenarios import load_scenario
 
     _assert_reached(run_scenario("paper-flat-16", fmu_dir=paper_fmus, algorithm="jacobi"))
     # multirate: the controller steps every 10th communication step (0.1 s, its period)
@@ -126,7 +127,7 @@ def test_jacobi_and_a_slower_controller_through_the_real_fmus(paper_fmus):
     system = replace(system, components=tuple(
         replace(c, step_multiple=10) if c.name == "controller" else c
         for c in system.components))
-    r = run_system(system, record=True)
+    r = run_walkassist(system, record=True)
     assert r.stop_reason == "stop_signal" and r.goal_error_position < 0.1
     k = r.recording.signal("controller.K_r")[1:]
     blocks = k[: len(k) // 10 * 10].reshape(-1, 10)
@@ -158,7 +159,7 @@ def test_a_run_in_a_thread_leaves_a_clean_exit(paper_fmus, tmp_path):
 
     script = (
         "import threading\n"
-        "from walkassist.cosim import run_scenario\n"
+        "from walkassist.app import run_scenario\n"
         "def run():\n"
         f"    run_scenario('paper-flat-16', fmu_dir={str(paper_fmus)!r}, stop_time=0.2)\n"
         "thread = threading.Thread(target=run)\n"

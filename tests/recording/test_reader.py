@@ -7,10 +7,10 @@ import numpy as np
 import pytest
 from numpy.testing import assert_allclose
 
-from walkassist.analysis.recording import load_run
+from walkassist.recording.reader import load_run
 from walkassist.errors import RecordingError
 
-from conftest import straight_run, write_recording
+from recordings import straight_run, write_recording
 
 
 def test_loads_every_component_with_units(straight_mcap):

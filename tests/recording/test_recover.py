@@ -1,4 +1,4 @@
-"""cosim/recover.py and crash safety of cosim/mcap_log.py.
+"""recording/recover.py and crash safety of cosim/mcap_log.py.
 
 A writer process is killed with SIGKILL; the file it leaves must hold every message up
 to the last chunk flushed before the kill, and ``walkassist recover`` must turn it into
@@ -21,11 +21,11 @@ from mcap.reader import make_reader
 
 from walkassist import cli
 from walkassist.cosim.mcap_log import McapObserver, WallClock
-from walkassist.cosim.recover import recover, scan
+from walkassist.recording.recover import recover, scan
 
 from mcap_fake_view import FakeView, drive
 
-HERE = Path(__file__).resolve().parent
+SUPPORT = Path(__file__).resolve().parents[1] / "support"
 
 
 def _messages(path):
@@ -40,9 +40,9 @@ def _kill_writer(tmp_path, seconds_before_kill):
     """Start the crash driver, wait until it reports ``seconds_before_kill`` flushed
     simulated seconds, SIGKILL it; return (file, last reported time [ns])."""
     out = tmp_path / "killed.mcap"
-    proc = subprocess.Popen([sys.executable, str(HERE / "mcap_fake_view.py"), str(out),
+    proc = subprocess.Popen([sys.executable, str(SUPPORT / "mcap_fake_view.py"), str(out),
                              str(tmp_path / "fmus")], stdout=subprocess.PIPE, text=True,
-                            env={**os.environ, "PYTHONPATH": str(HERE)})
+                            env={**os.environ, "PYTHONPATH": str(SUPPORT)})
     last = None
     try:
         for _ in range(seconds_before_kill):

@@ -21,8 +21,10 @@ import sys
 import time
 from pathlib import Path
 
+from ..cosim.algorithm import Algorithm
+from ..cosim.mcap_log import McapObserver, WallClock
 from ..errors import ConfigurationError
-from .algorithm import Algorithm
+from .api import run_scenario, run_walkassist
 
 __all__ = ["add_arguments", "main", "parse_replacements", "format_summary",
            "default_recording_path"]
@@ -139,8 +141,6 @@ def default_recording_path(name: str) -> Path:
 
 def main(args: argparse.Namespace) -> int:
     """Run; return the exit status."""
-    from .api import run_scenario, run_system
-
     if (args.scenario is None) == (args.system is None):
         raise ConfigurationError("give either --scenario NAME or a SYSTEM file, not both "
                                  "or neither")
@@ -148,7 +148,6 @@ def main(args: argparse.Namespace) -> int:
     observers = []
     out = None
     if not args.no_log:
-        from .mcap_log import McapObserver, WallClock
         out = args.out or default_recording_path(args.scenario or args.system)
         options = {}
         if args.log_digits is not None:
@@ -171,7 +170,7 @@ def main(args: argparse.Namespace) -> int:
         if args.scenario is not None:
             result = run_scenario(args.scenario, fmu_dir=args.fmu_dir, **common)
         else:
-            result = run_system(args.system, **common)
+            result = run_walkassist(args.system, **common)
     finally:
         if progress is not None:
             progress.done(None if result is None else result.stop_reason)
