@@ -14,6 +14,7 @@ input type and one read per observed type.
 from __future__ import annotations
 
 import functools
+from array import array
 from dataclasses import dataclass
 from enum import Enum
 from operator import itemgetter
@@ -181,7 +182,7 @@ class _Port:
 
     __slots__ = ("slave", "name", "multiple", "observed", "observed_names", "inputs",
                  "links", "real_links", "strings", "static_values", "value_time", "copies",
-                 "real_inputs", "reads", "writes")
+                 "real_inputs", "reads", "writes", "modified")
 
     def __init__(self, slave: Slave, multiple: int) -> None:
         self.slave = slave
@@ -211,6 +212,7 @@ class _Port:
         self.real_inputs = None       # the Real input buffer (NaN/Inf check in one sum)
         self.reads: list = []         # bound ValueBlock.read of the observed blocks
         self.writes: list = []        # bound ValueBlock.write of the input blocks
+        self.modified: list = []      # (dst values, i, src values, j, modify): manipulated
 
 
 class FixedStepAlgorithm:
@@ -250,6 +252,7 @@ class FixedStepAlgorithm:
                 for j, nm in enumerate(blk.names):
                     slot[VariableId(port.name, nm)] = (blk, j)
         self._slot = slot
+        self._links: dict[VariableId, tuple] = {}  # input -> (port, its copy)
         by_end: dict[str, dict[str, list]] = {}
         for c in system.connections:
             t = slaves[c.end.component].description.variable(c.end.variable).type
@@ -267,6 +270,8 @@ class FixedStepAlgorithm:
                 port.inputs.append(blk)
                 port.links.append((blk, links))
                 port.copies.extend((blk.values, i, src, j) for i, src, j in links)
+                for (i, src, j), c in zip(links, conns):
+                    self._links[c.end] = (port, (blk.values, i, src, j))
                 port.writes.append(blk.write)
                 if t == "Real":
                     port.real_inputs = blk.values
@@ -388,6 +393,8 @@ class FixedStepAlgorithm:
     def _transfer(port: _Port, t: float, check: bool = True) -> None:
         for dst, i, src, j in port.copies:
             dst[i] = src[j]
+        for dst, i, src, j, modify in port.modified:
+            dst[i] = modify(src[j])
         if check and port.real_inputs is not None:
             total = sum(port.real_inputs)  # NaN and Inf survive the sum: one check
             if total - total != 0.0:
@@ -400,6 +407,38 @@ class FixedStepAlgorithm:
                             time=src.value_time)
         for write in port.writes:
             write()
+
+    def modify_input(self, variable: VariableId, modify: Callable[[float], float], *,
+                     initial: float = 0.0):
+        """From now on, hand the Real input ``variable`` ``modify(value)`` instead of its
+        connection's value (a manipulator's modifier, :mod:`.manipulator`).
+
+        Parameters
+        ----------
+        variable : VariableId
+            A Real input, connected or not (once per input).
+        modify : callable(float) -> float
+        initial : float
+            For an unconnected input: the value set on it so far.
+
+        Returns
+        -------
+        array or None
+            For an unconnected input, the one-element buffer holding the value set on it
+            (what ``modify`` receives; setting the input writes there); else None.
+        """
+        found = self._links.get(variable)
+        if found is not None:
+            port, copy = found
+            port.copies.remove(copy)
+            port.modified.append((*copy, modify))
+            return None
+        port = self.ports[variable.component]
+        blk = port.slave.block([variable.variable], "Real")
+        held = array("d", [float(initial)])
+        port.modified.append((blk.values, 0, held, 0, modify))
+        port.writes.append(blk.write)
+        return held
 
     def values(self, component: str) -> list:
         """Observed values of ``component`` (aligned with :meth:`observed_names`)."""

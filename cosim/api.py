@@ -24,6 +24,7 @@ from .execution import Execution
 from .manipulator import Manipulator
 from .observer import Observer, ns_to_s, s_to_ns
 from .recorder import Recorder, Recording
+from .scenario import Scenario, read_scenario, system_scenario
 from .slave import describe_fmu
 from .system import (Component, Connection, ParameterValue, System, VariableId,
                      read_system)
@@ -201,7 +202,8 @@ def run_system(system: System | str | os.PathLike, *,
                observers: Sequence[Observer] = (),
                manipulators: Sequence[Manipulator] = (),
                record: bool = False, scenario: str | None = None,
-               progress: Callable[[int, int], None] | None = None) -> RunResult:
+               progress: Callable[[int, int], None] | None = None,
+               events: Scenario | str | os.PathLike | None = None) -> RunResult:
     """Run a system to its stop time or stop signal.
 
     Parameters
@@ -224,6 +226,9 @@ def run_system(system: System | str | os.PathLike, *,
     scenario : str, optional
         Name to report.
     progress : callable(time_ns, stop_time_ns), optional
+    events : Scenario or path-like, optional
+        Signal manipulators and timed events (:mod:`.scenario`), or a TOML scenario
+        file; applied after those the system carries (its SSP annotation).
 
     Returns
     -------
@@ -246,13 +251,18 @@ def run_system(system: System | str | os.PathLike, *,
             system, warnings = apply_replacements(system, replacements)
         if parameters:
             system = system.with_parameters(parameter_values(system, parameters))
+        script = Scenario()
+        if system.scenario_text:
+            script = script + system_scenario(system)
+        if events is not None:
+            script = script + (events if isinstance(events, Scenario) else read_scenario(events))
         recorder = Recorder() if record else None
         obs_list = list(observers) + ([recorder] if recorder else [])
         ex = Execution(system, observers=obs_list, manipulators=manipulators,
                        algorithm=algorithm,
                        step_size_ns=None if step_size is None else s_to_ns(step_size),
                        stop_time_ns=None if stop_time is None else s_to_ns(stop_time),
-                       scenario=scenario, extra_warnings=warnings)
+                       scenario=scenario, extra_warnings=warnings, events=script or None)
         stack.enter_context(ex)
         wall0 = _time.perf_counter()
         reason = ex.run(progress=progress)

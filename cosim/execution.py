@@ -26,9 +26,10 @@ from typing import Any, Callable, Sequence
 from ..errors import (ConfigurationError, FMUError, SimulationError,
                       WalkassistError)
 from .algorithm import Algorithm, CouplingPlan, FixedStepAlgorithm, plan_coupling
-from .manipulator import Manipulator
+from .manipulator import Manipulator, scenario_manipulators
 from .observer import (ComponentInfo, EventLevel, Observer, ns_to_s, s_to_ns,
                        values_reader)
+from .scenario import Scenario, check_scenario
 from .slave import Slave, SlaveDescription, describe_fmu, load_slave
 from .system import Connection, System, VariableId, check_system, parse_value
 
@@ -62,13 +63,18 @@ class Execution:
         [ns]; default the system's stop time.
     scenario : str, optional
         Name of the scenario (for observers).
+    events : Scenario, optional
+        Signal manipulators and timed events (:mod:`.scenario`), checked against the
+        system when it loads (every problem at once) and run as manipulators after
+        ``manipulators``.
     """
 
     def __init__(self, system: System, *, observers: Sequence[Observer] = (),
                  manipulators: Sequence[Manipulator] = (),
                  algorithm: Algorithm | str | None = None, step_size_ns: int | None = None,
                  stop_time_ns: int | None = None, scenario: str | None = None,
-                 extra_warnings: Sequence[str] = ()) -> None:
+                 extra_warnings: Sequence[str] = (),
+                 events: Scenario | None = None) -> None:
         self.system = system
         self.system_path = system.path
         self.scenario = scenario
@@ -105,6 +111,10 @@ class Execution:
         self._stop_slot = None
         self._value_cache: dict[str, list] = {}
         self._cache_time = -1
+        self.events = events or None
+        #: JSON-ready manipulators and events of the run (provenance), or None
+        self.manipulation = None if self.events is None else self.events.record()
+        self._held: dict[VariableId, Any] = {}
         try:
             self._setup()
         except BaseException:
@@ -155,6 +165,14 @@ class Execution:
                 variables=tuple(d.variable(n).info() for n in names))
         if system.stop_signal is not None:
             self._stop_slot = self.algorithm.value_slot(system.stop_signal)
+        if self.events is not None:
+            targets = check_scenario(
+                self.events, connections=system.connections, step_size_ns=self.step_size_ns,
+                start_time_ns=self.start_time_ns, stop_time_ns=self.stop_time_ns,
+                step_multiples=self.step_multiples, path=system.path,
+                variables={n: {v.name: v for v in d.variables}
+                           for n, d in self.descriptions.items()})
+            self.manipulators.extend(scenario_manipulators(self.events, targets))
 
     # -- the view -------------------------------------------------------------------
     @property
@@ -207,7 +225,33 @@ class Execution:
         if v is None:
             raise ConfigurationError("unknown variable", component=variable.component,
                                      variable=variable.variable)
+        held = self._held.get(variable)
+        if held is not None:  # a manipulated unconnected input: its modifier reads this
+            held[0] = parse_value(v.type, value)
+            return
         self.slaves[variable.component].set_values({variable.variable: parse_value(v.type, value)})
+
+    def get_value(self, variable: VariableId) -> Any:
+        """The current value of a variable (for manipulators): the value set on a
+        manipulated unconnected input, else the slave's."""
+        held = self._held.get(variable)
+        if held is not None:
+            return held[0]
+        return self.slaves[variable.component].get_values([variable.variable])[variable.variable]
+
+    def modify_input(self, variable: VariableId, modify: Callable[[float], float]) -> None:
+        """The Real input ``variable`` receives ``modify(value)`` from now on (for
+        manipulators; see :meth:`.algorithm.FixedStepAlgorithm.modify_input`)."""
+        v = self.descriptions[variable.component].variable(variable.variable)
+        initial = self.parameters.get(str(variable), v.start)
+        held = self.algorithm.modify_input(
+            variable, modify, initial=parse_value("Real", 0.0 if initial is None else initial))
+        if held is not None:
+            self._held[variable] = held
+
+    def log(self, level: int, source: str, message: str) -> None:
+        """Report an event at the current time to the observers (for manipulators)."""
+        self._emit(level, source, message)
 
     # -- running --------------------------------------------------------------------
     def _emit(self, level: int, source: str, message: str) -> None:
@@ -224,6 +268,8 @@ class Execution:
     def initialize(self) -> None:
         """Initialise the slaves and tell the observers."""
         try:
+            for m in self.manipulators:
+                m.simulation_initializing(self, self.start_time_ns)
             self.algorithm.initialize(self.start_time_ns, self.stop_time_ns)
             self._initialized = True
             # every parameter's value: the applied ones and the FMUs' own defaults

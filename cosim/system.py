@@ -192,6 +192,10 @@ class System:
         A Boolean output that ends the run when it turns true.
     units : Mapping[str, dict]
         Unit definitions of the SSD (name -> base-unit exponents and factor).
+    scenario_text : str or None
+        A scenario (manipulators and timed events) as TOML text, carried in the
+        annotation ``<wa:Scenario>`` of ``ssd:DefaultExperiment``
+        (:func:`walkassist.cosim.scenario.system_scenario` reads it).
     """
 
     name: str
@@ -205,6 +209,7 @@ class System:
     algorithm: str = "gauss-seidel"
     stop_signal: VariableId | None = None
     units: Mapping[str, dict] = field(default_factory=dict)
+    scenario_text: str | None = None
 
     def component(self, name: str) -> Component | None:
         """The component called ``name``, or ``None``."""
@@ -547,8 +552,12 @@ def read_system(path: str | os.PathLike, *, ssd_name: str = "SystemStructure.ssd
                             f"{p.target.component}")
 
     start, stop, step_size, algorithm, stop_signal = 0.0, None, 0.01, "gauss-seidel", None
+    scenario_text = None
     de = root.find("ssd:DefaultExperiment", NS)
     if de is not None:
+        sc = _annotation(de, "Scenario")
+        if sc is not None:
+            scenario_text = sc.text or ""
         try:
             start = float(de.get("startTime", "0"))
             stop = float(de.get("stopTime")) if de.get("stopTime") is not None else None
@@ -579,7 +588,7 @@ def read_system(path: str | os.PathLike, *, ssd_name: str = "SystemStructure.ssd
         components=tuple(components), connections=tuple(connections),
         parameters=tuple(parameters), start_time=start, stop_time=stop,
         step_size=step_size, algorithm=algorithm, stop_signal=stop_signal,
-        units=_read_units(root),
+        units=_read_units(root), scenario_text=scenario_text,
     )
 
 
@@ -838,6 +847,8 @@ def write_ssd(system: System, path: str | os.PathLike, *,
     if system.stop_signal is not None:
         cs_attrs["stopSignal"] = str(system.stop_signal)
     ET.SubElement(an, _q("wa", "CoSimulation"), cs_attrs)
+    if system.scenario_text:
+        ET.SubElement(an, _q("wa", "Scenario"), {"format": "toml"}).text = system.scenario_text
     ET.indent(root)
     ET.ElementTree(root).write(path, xml_declaration=True, encoding="UTF-8")
 
