@@ -14,11 +14,12 @@ from typing import Any, Callable, Mapping, Sequence
 
 from ..cosim.algorithm import Algorithm
 from ..cosim.api import run_system
-from ..cosim.manipulator import Manipulator, ScheduledValues
+from ..cosim.manipulator import Manipulator
 from ..cosim.observer import Observer
+from ..cosim.scenario import Scenario, read_scenario
 from ..cosim.system import System
 from .outcome import ModeTimer, WalkAssistResult, walk_assist_result
-from .scenarios import get_scenario, load_scenario
+from .scenarios import load_scenario, scenario_events
 
 __all__ = ["run_walkassist", "run_scenario"]
 
@@ -31,7 +32,8 @@ def run_walkassist(system: System | str | os.PathLike, *,
                    observers: Sequence[Observer] = (),
                    manipulators: Sequence[Manipulator] = (),
                    record: bool = False, scenario: str | None = None,
-                   progress: Callable[[int, int], None] | None = None) -> WalkAssistResult:
+                   progress: Callable[[int, int], None] | None = None,
+                   events: Scenario | str | os.PathLike | None = None) -> WalkAssistResult:
     """Run a system through the master and add the walk-assist outcome.
 
     The keywords are those of :func:`walkassist.cosim.api.run_system`. A system without
@@ -46,7 +48,7 @@ def run_walkassist(system: System | str | os.PathLike, *,
     run = run_system(system, parameters=parameters, replacements=replacements,
                      stop_time=stop_time, step_size=step_size, algorithm=algorithm,
                      observers=(*observers, timer), manipulators=manipulators,
-                     record=record, scenario=scenario, progress=progress)
+                     record=record, scenario=scenario, progress=progress, events=events)
     return walk_assist_result(run, timer)
 
 
@@ -58,22 +60,23 @@ def run_scenario(name: str, *, fmu_dir: str | os.PathLike | None = None,
                  observers: Sequence[Observer] = (),
                  manipulators: Sequence[Manipulator] = (),
                  record: bool = False,
-                 progress: Callable[[int, int], None] | None = None) -> WalkAssistResult:
+                 progress: Callable[[int, int], None] | None = None,
+                 events: Scenario | str | os.PathLike | None = None) -> WalkAssistResult:
     """Run a named scenario (:data:`walkassist.app.scenarios.SCENARIOS`).
 
-    ``fmu_dir`` defaults to ``$WALKASSIST_FMU_DIR``, else ``./build/fmus``. The other
-    keywords are those of :func:`run_walkassist`.
+    ``fmu_dir`` defaults to ``$WALKASSIST_FMU_DIR``, else ``./build/fmus``. ``events``
+    (manipulators and timed events, or a scenario file) apply after the scenario's own.
+    The other keywords are those of :func:`run_walkassist`.
     """
     with contextlib.ExitStack() as stack:
         for obs in observers:  # closed on bad input too (closing twice is safe)
             stack.callback(obs.close)
         system = load_scenario(name, fmu_dir=fmu_dir)
-        events = get_scenario(name).events
-        if events:
-            manipulators = tuple(manipulators) + (ScheduledValues(
-                [(e.time_ns, e.variable, e.value) for e in events]),)
+        script = scenario_events(name)
+        if events is not None:
+            script = script + (events if isinstance(events, Scenario) else read_scenario(events))
         return run_walkassist(system, parameters=parameters, replacements=replacements,
                               stop_time=stop_time, step_size=step_size,
                               algorithm=algorithm, observers=observers,
                               manipulators=manipulators, record=record, scenario=name,
-                              progress=progress)
+                              progress=progress, events=script or None)

@@ -2,16 +2,21 @@
 
 The archive holds SystemStructure.ssd, the FMUs under ``resources/`` and the scenario's
 effective parameter values as ``resources/<NAME>.ssv``; any SSP 1.0 tool, and
-``walkassist run OUT.ssp``, can load it.
+``walkassist run OUT.ssp``, can load it. The scenario's manipulators and timed events (and
+those of ``--events FILE.toml``) travel as TOML in the annotation ``<wa:Scenario>`` of
+``ssd:DefaultExperiment`` (docs/scenarios.md); ``walkassist run OUT.ssp`` applies them.
 """
 
 from __future__ import annotations
 
 import argparse
+from dataclasses import replace
 
+from ..cosim.observer import s_to_ns
+from ..cosim.scenario import check_scenario, read_scenario
 from ..cosim.slave import describe_fmu
 from ..cosim.system import check_system, write_ssp
-from .scenarios import load_scenario
+from .scenarios import load_scenario, scenario_events
 
 __all__ = ["add_arguments", "main"]
 
@@ -22,6 +27,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--fmu-dir", metavar="DIR",
                         help="where the FMUs are (default $WALKASSIST_FMU_DIR, else "
                              "./build/fmus)")
+    parser.add_argument("--events", action="append", default=[], metavar="FILE.toml",
+                        help="manipulators and timed events to keep in the archive "
+                             "(after the scenario's own; repeatable)")
     parser.add_argument("out", metavar="OUT.ssp")
 
 
@@ -31,6 +39,19 @@ def main(args: argparse.Namespace) -> int:
     descriptions = {c.name: describe_fmu(c.source, component=c.name)
                     for c in system.components}
     check_system(system, descriptions)
+    script = scenario_events(args.scenario)
+    for path in args.events:
+        script = script + read_scenario(path)
+    if script:
+        check_scenario(script, connections=system.connections,
+                       step_size_ns=s_to_ns(system.step_size),
+                       start_time_ns=s_to_ns(system.start_time),
+                       stop_time_ns=(2**62 if system.stop_time is None
+                                     else s_to_ns(system.stop_time)),
+                       step_multiples={c.name: c.step_multiple for c in system.components},
+                       variables={n: {v.name: v for v in d.variables}
+                                  for n, d in descriptions.items()})
+        system = replace(system, scenario_text=script.to_toml())
     out = write_ssp(system, args.out, name=args.scenario)
     print(out)
     return 0

@@ -3,6 +3,8 @@
     walkassist run (--scenario NAME | SYSTEM.ssp) [--fmu-dir DIR] [--stop-time S]
         [--step S] [--algorithm gauss-seidel|jacobi] [--param comp.var=value ...]
         [--replace comp=PATH.fmu ...] [--out RUN.mcap | --no-log] [--json]
+        [--events FILE.toml ...] [--delay TARGET=S ...] [--noise TARGET=DIST:LEVEL[:seed=N] ...]
+        [--manipulate TYPE:TARGET=ARGS ...] [--at TIME:comp.var=VALUE ...]
 
 Every run is logged to MCAP by default (``--out``, default
 ``runs/<scenario or system>-<timestamp>.mcap``).
@@ -23,11 +25,13 @@ from pathlib import Path
 
 from ..cosim.algorithm import Algorithm
 from ..cosim.mcap_log import McapObserver, WallClock
+from ..cosim.scenario import (Scenario, StageKind, parse_short_event,
+                              parse_short_manipulator, read_scenario)
 from ..errors import ConfigurationError
 from .api import run_scenario, run_walkassist
 
 __all__ = ["add_arguments", "main", "parse_replacements", "format_summary",
-           "default_recording_path"]
+           "default_recording_path", "command_line_events"]
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -60,6 +64,59 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                              "(default), or write 0: two runs give identical messages")
     parser.add_argument("--json", action="store_true", help="print the summary as JSON")
     parser.add_argument("--no-progress", action="store_true", help="no progress bar")
+    _add_event_arguments(parser)
+
+
+class _InOrder(argparse.Action):
+    """Appends ``(option, value)`` to ``args.events``: manipulators compose in the order
+    written, across the options."""
+
+    def __call__(self, parser, namespace, values, option_string=None):
+        namespace.events = [*(namespace.events or []), (self.dest, values)]
+
+
+def _add_event_arguments(parser: argparse.ArgumentParser) -> None:
+    """Manipulators and timed events (docs/scenarios.md), in the order given."""
+    group = parser.add_argument_group("manipulators and timed events (docs/scenarios.md)")
+    group.set_defaults(events=[])
+    group.add_argument("--events", dest="file", action=_InOrder, metavar="FILE.toml",
+                       help="a scenario file of manipulators and events (repeatable)")
+    group.add_argument("--delay", dest="delay", action=_InOrder, metavar="TARGET=S",
+                       help="delay a signal by S seconds, e.g. controller.F=0.08")
+    group.add_argument("--noise", dest="noise", action=_InOrder,
+                       metavar="TARGET=DIST:LEVEL[:seed=N]",
+                       help="add noise, e.g. controller.F=gaussian:1.5:seed=3 (gaussian: "
+                            "standard deviation, uniform: half width)")
+    group.add_argument("--manipulate", dest="manipulate", action=_InOrder,
+                       metavar="TYPE:TARGET=ARGS",
+                       help="any manipulator, e.g. quantize:controller.F=0.5, "
+                            "override:human.F=0:start=3, saturate:controller.F=-5:20")
+    group.add_argument("--at", dest="at", action=_InOrder, metavar="TIME:COMP.VAR=VALUE",
+                       help="set a parameter or unconnected input at TIME [s], e.g. "
+                            "3.0:human.v_ref=0")
+
+
+def command_line_events(items: list[tuple[str, str]]) -> Scenario | None:
+    """The scenario of the options ``--events``, ``--delay``, ``--noise``,
+    ``--manipulate``, ``--at`` (as ``(option, value)`` in the order given); None if none.
+    The problems of the short forms are kept for the check against the system."""
+    out = Scenario()
+    for option, value in items:
+        if option == "file":
+            out = out + read_scenario(value)
+        elif option == "at":
+            out = out + parse_short_event(value)
+        elif option == "manipulate":
+            kind, sep, rest = value.partition(":")
+            try:
+                out = out + parse_short_manipulator(StageKind(kind), rest)
+            except ValueError:
+                raise ConfigurationError(
+                    f"--manipulate {value!r}: unknown type {kind!r}; choose "
+                    f"{', '.join(k.value for k in StageKind)}") from None
+        else:
+            out = out + parse_short_manipulator(StageKind(option), value)
+    return out or None
 
 
 def _log_digits(text: str):
@@ -145,6 +202,7 @@ def main(args: argparse.Namespace) -> int:
         raise ConfigurationError("give either --scenario NAME or a SYSTEM file, not both "
                                  "or neither")
     replacements = parse_replacements(args.replace)
+    events = command_line_events(args.events)
     observers = []
     out = None
     if not args.no_log:
@@ -164,7 +222,8 @@ def main(args: argparse.Namespace) -> int:
         progress = _Progress(sys.stderr)
     common = dict(parameters=args.param, replacements=replacements,
                   stop_time=args.stop_time, step_size=args.step, algorithm=args.algorithm,
-                  progress=progress, observers=observers)
+                  progress=progress, observers=observers,
+                  events=events)
     result = None
     try:
         if args.scenario is not None:

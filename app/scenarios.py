@@ -1,5 +1,7 @@
-"""The walk-assist scenarios: plain data naming a shipped system, a parameter set and
-timed events (:class:`~walkassist.cosim.scenario.ValueEvent`).
+"""The walk-assist scenarios: plain data naming a shipped system, a parameter set,
+timed events (:class:`~walkassist.cosim.scenario.ValueEvent`) and a scenario file of
+signal manipulators and events (``<system>/scenarios/<file>.toml``, format in
+``docs/scenarios.md``).
 
 The paper's system ships as SSP sources in ``app/systems/paper/``; each scenario
 adds one ``.ssv`` parameter set to it. The FMUs are looked up by file name in the
@@ -13,12 +15,13 @@ import zipfile
 from dataclasses import dataclass, replace
 from pathlib import Path
 
-from ..cosim.scenario import ValueEvent
+from ..cosim.scenario import Scenario as EventScenario
+from ..cosim.scenario import ValueEvent, read_scenario
 from ..cosim.system import System, read_parameter_set, read_system
 from ..errors import ConfigurationError
 
 __all__ = ["Scenario", "SCENARIOS", "SYSTEMS_DIR", "default_fmu_dir",
-           "load_scenario", "get_scenario", "write_system_archives"]
+           "load_scenario", "get_scenario", "scenario_events", "write_system_archives"]
 
 #: Folder of the shipped SSP sources.
 SYSTEMS_DIR = Path(__file__).resolve().parent / "systems"
@@ -38,6 +41,8 @@ class Scenario:
     parameter_set : str
         ``.ssv`` file under the system's ``resources/``.
     events : tuple of ValueEvent
+    events_file : str or None
+        A scenario file (manipulators and events) under the system's ``scenarios/``.
     """
 
     name: str
@@ -45,6 +50,7 @@ class Scenario:
     system: str
     parameter_set: str
     events: tuple[ValueEvent, ...] = ()
+    events_file: str | None = None
 
 
 SCENARIOS: dict[str, Scenario] = {s.name: s for s in (
@@ -56,6 +62,12 @@ SCENARIOS: dict[str, Scenario] = {s.name: s for s in (
              "paper", "paper-flat-16.ssv"),
     Scenario("paper-slope-16", "logistic slope h = 0.2 m at y = 3 m, f_m = 16 N "
              "(paper Figs. 8-10)", "paper", "paper-slope-16.ssv"),
+    Scenario("paper-flat-10-sensor-lag", "paper-flat-10 with the controller's force sensor "
+             "80 ms late", "paper", "paper-flat-10.ssv", events_file="sensor-lag.toml"),
+    Scenario("paper-flat-10-noisy-sensor", "paper-flat-10 with a noisy (1.5 N) force sensor "
+             "quantised to 0.5 N", "paper", "paper-flat-10.ssv", events_file="noisy-sensor.toml"),
+    Scenario("user-stops", "paper-flat-10, the user lets go at t = 3 s (push overridden to 0)",
+             "paper", "paper-flat-10.ssv", events_file="user-stops.toml"),
 )}
 
 
@@ -71,6 +83,16 @@ def get_scenario(name: str) -> Scenario:
     except KeyError:
         raise ConfigurationError(f"unknown scenario {name!r}; known: "
                                  f"{', '.join(SCENARIOS)}") from None
+
+
+def scenario_events(name: str) -> EventScenario:
+    """The manipulators and timed events of the scenario called ``name``: its value
+    events, then its scenario file."""
+    sc = get_scenario(name)
+    out = EventScenario(events=tuple(e.as_event() for e in sc.events))
+    if sc.events_file:
+        out = out + read_scenario(SYSTEMS_DIR / sc.system / "scenarios" / sc.events_file)
+    return out
 
 
 def load_scenario(name: str, *, fmu_dir: str | os.PathLike | None = None) -> System:

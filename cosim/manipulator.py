@@ -19,7 +19,7 @@ receive a :class:`ValueWriter` (the execution).
 manipulators runs exactly as before: the algorithm has no modifier to call.
 
 Each stage sees every value its input receives (one *sample* per step of the receiving
-component), also while it is not active, so that a delay switched on has its history
+component, and one for the initialisation), also while it is not active, so that a delay switched on has its history
 and a rate limit starts from the current value. The algorithm may hand an input its
 value several times at one time (initialisation, iterated algebraic loops): a stage
 advances its state once per sample time and gives the same output for the same input.
@@ -169,13 +169,17 @@ class _Delay(Stage):
         self.now_ns = now_ns
         if self.buf is not None:
             self.idx = (self.idx + 1) % len(self.buf)
+            self.filling = False
 
     def __call__(self, x: float) -> float:
         buf = self.buf
-        if buf is None:
+        if buf is None or (self.filling and self.initial is None):
+            # the initialisation's sample: the history is the initial value, by default
+            # the value the input has when the initialisation ends
             fill = x if self.initial is None else self.initial
             buf = self.buf = [fill] * (self.n + 1)
             self.idx = 0
+            self.filling = True
         buf[self.idx] = x
         if not self.active:
             return x
@@ -407,7 +411,7 @@ class SignalChain(Manipulator):
     def simulation_initializing(self, writer: ValueWriter, time_ns: int) -> None:
         """Install the modifier and set the stages active as at ``time_ns``."""
         writer.modify_input(self.target.input, self.apply)
-        self._now = time_ns
+        self._now = -1  # the initialisation is a sample of its own, before the first step
         self.update(writer, time_ns, quiet=True)
         self._announce = [s for s in self.stages if s.active]
         self._next_change = time_ns  # the first step logs the stages active from the start
@@ -456,13 +460,31 @@ class ScenarioEvents(Manipulator):
         self._next = 0
         self._next_ns = self._events[0].time_ns if self._events else None
         self._ramps: list[list] = []
+        self._early: list[Event] = []
         self._by_name: dict[str, list[tuple[SignalChain, Stage]]] = {}
         for chain in chains:
             for stage in chain.stages:
                 self._by_name.setdefault(stage.spec.name, []).append((chain, stage))
 
+    def simulation_initializing(self, writer: ValueWriter, time_ns: int) -> None:
+        """Set the values of the set events at the start time before initialisation
+        (FMI allows changing fixed parameters only then); they are logged at the first
+        step."""
+        self._early = []
+        while (self._next < len(self._events) and self._events[self._next].time_ns <= time_ns
+               and self._events[self._next].action is EventAction.SET):
+            ev = self._events[self._next]
+            writer.set_value(VariableId.parse(ev.target), ev.value)
+            self._early.append(ev)
+            self._next += 1
+        self._next_ns = time_ns
+
     def step_commencing(self, writer: ValueWriter, time_ns: int) -> None:
         """Fire the events due at ``time_ns`` and move the ramps on."""
+        if self._early:
+            for ev in self._early:
+                writer.log(EventLevel.INFO, "scenario", ev.describe())
+            self._early = []
         if self._next_ns is not None and time_ns >= self._next_ns:
             while self._next < len(self._events) and self._events[self._next].time_ns <= time_ns:
                 self._fire(writer, self._events[self._next], time_ns)

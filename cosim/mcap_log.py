@@ -238,7 +238,9 @@ def provenance(view: ExecutionView, command_line: Sequence[str] | None = None, *
     the component names in stepping order) and ``connections`` (JSON list of
     ``"a.x -> b.u"``), ``step_multiples`` (JSON object: component -> communication steps
     per step of it) and ``algebraic_loops`` (JSON object: ``loops``, lists of component
-    names, and ``iterated``, whether they are iterated to a fixed point), each left out
+    names, and ``iterated``, whether they are iterated to a fixed point), ``manipulators``
+    and ``events`` (JSON lists of the scenario's tables, :meth:`.scenario.Scenario.record`;
+    only when the run has a scenario), each left out
     when the view lacks the attribute it comes from (``algorithm_kind``,
     ``coupling_order``, ``connections``, ``step_multiples``, ``plan``; see
     :class:`.observer.ExecutionView`). The package versions, Python and platform are
@@ -275,6 +277,10 @@ def provenance(view: ExecutionView, command_line: Sequence[str] | None = None, *
     multiples = getattr(view, "step_multiples", None)
     if multiples is not None:
         record["step_multiples"] = json.dumps({str(k): int(v) for k, v in multiples.items()})
+    manipulation = getattr(view, "manipulation", None)
+    if manipulation is not None:  # the run's scenario (cosim/scenario.py)
+        for key, items in manipulation.items():
+            record[key] = json.dumps(items, default=str)
     plan = getattr(view, "plan", None)
     if plan is not None:
         record["algebraic_loops"] = json.dumps(

@@ -165,9 +165,9 @@ class ManipulatorSpec:
                                "type": self.kind.value}
         out.update(self.settings)
         if self.start_ns is not None:
-            out["start"] = self.start_ns * 1e-9
+            out["start"] = self.start_ns / 1e9
         if self.stop_ns is not None:
-            out["stop"] = self.stop_ns * 1e-9
+            out["stop"] = self.stop_ns / 1e9
         if not self.enabled:
             out["enabled"] = False
         return out
@@ -211,7 +211,7 @@ class Event:
             out["value"] = self.value
         elif self.action is EventAction.RAMP:
             out["to"] = self.value
-            out["duration"] = self.duration_ns * 1e-9
+            out["duration"] = self.duration_ns / 1e9
             if self.start_value is not None:
                 out["from"] = self.start_value
         out.update(self.settings)
@@ -704,8 +704,8 @@ def check_scenario(scenario: Scenario, *, variables: Mapping[str, Mapping[str, A
     ----------
     scenario : Scenario
     variables : mapping
-        component -> variable name -> an object with ``type`` and ``causality`` (the
-        FMUs' model variables).
+        component -> variable name -> an object with ``type``, ``causality`` and
+        ``variability`` (the FMUs' model variables).
     connections : sequence of Connection
     step_size_ns, start_time_ns, stop_time_ns : int
         [ns]
@@ -828,6 +828,12 @@ def check_scenario(scenario: Scenario, *, variables: Mapping[str, Mapping[str, A
                 problems.append(f"{at}.{ev.action.value}: {vid} is connected from "
                                 f"{into[vid].start}: events set unconnected inputs (manipulate "
                                 "the connection with an override instead)")
+            if (v.causality == "parameter" and getattr(v, "variability", "") in ("fixed", "constant")
+                    and (ev.time_ns > start_time_ns or ev.action is EventAction.RAMP)):
+                problems.append(f"{at}.{ev.action.value}: {vid} is a {v.variability} parameter: "
+                                "FMI allows changing it only before initialisation (an event "
+                                "at the start time); later, manipulate the signal it drives "
+                                "(e.g. an override on an output)")
             if ev.action is EventAction.RAMP and v.type != "Real":
                 problems.append(f"{at}: a ramp needs a Real variable, {vid} is {v.type}")
             if (ev.action is EventAction.RAMP

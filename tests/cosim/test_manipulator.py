@@ -14,6 +14,7 @@ from cosim_fixtures import fmu_dir  # noqa: F401 (fixture)
 from walkassist.cosim import Execution, Observer, run_system
 from walkassist.cosim.scenario import (Scenario, parse_scenario, parse_short_event,
                                        parse_short_manipulator)
+from walkassist.errors import ConfigurationError
 from walkassist.cosim.system import Component, Connection, ParameterValue, System, VariableId
 
 V = VariableId
@@ -25,7 +26,8 @@ def source_fmu(fmu_dir):
     # y = t + h (a ramp) or a sine, at the end of each step; k: a parameter echoed by kout
     return build_fmu(CModel("msource", (
         CVar("shape", "Integer", "parameter", start=0),
-        CVar("k", causality="parameter", start=1.0),
+        CVar("k", causality="parameter", start=1.0, variability="tunable"),
+        CVar("c", causality="parameter", start=1.0),
         CVar("y", causality="output", start=0.0),
         CVar("kout", causality="output", start=0.0)),
         step="double tt = t + h; V(y) = V(shape) ? 3.0 * sin(2.0 * M_PI * tt) : tt; "
@@ -73,8 +75,8 @@ def test_a_delayed_ramp_equals_the_shifted_ramp_exactly(source_fmu, sink_fmu):
     # with an initial value
     d2 = run_system(system, record=True, events=_manip(
         {"target": "K.u", "type": "delay", "delay": n * H, "initial": -1.0})).recording
-    assert_array_equal(d2.signal("K.u")[:n + 1], -1.0)   # the initial value for n steps
-    assert_array_equal(d2.signal("K.u")[n + 1:], u0[1:-n])
+    assert_array_equal(d2.signal("K.u")[:n], -1.0)   # the initial value for n steps
+    assert_array_equal(d2.signal("K.u")[n:], u0[:-n])
 
 
 def test_a_delay_on_a_multirate_receiver_counts_its_steps(source_fmu, sink_fmu):
@@ -149,12 +151,12 @@ def test_periodic_dropout_holds_the_last_value(source_fmu, sink_fmu):
     dropped = 0
     for k in range(1, len(t)):
         start_ns = round((t[k] - H) * 1e9)  # the sample of the step that ended at t[k]
-        if start_ns % 100_000_000 < 30_000_000 and k > 1:
+        if start_ns % 100_000_000 < 30_000_000:
             assert u[k] == u[k - 1]
             dropped += 1
         else:
             assert u[k] == y[k]
-    assert dropped == 29  # 3 of every 10 samples, but not the very first one
+    assert dropped == 30  # 3 of every 10 samples (the first holds the initial value)
 
 
 def test_random_dropout_sets_a_value(source_fmu, sink_fmu):
@@ -206,6 +208,16 @@ def test_an_event_sets_a_parameter_at_exactly_its_step(source_fmu, sink_fmu):
     k = int(np.argmin(np.abs(t - 0.3)))
     assert np.all(kout[:k + 1] == 1.0) and np.all(kout[k + 1:] == 5.0)
     assert (300_000_000, "scenario", "set S.k = 5") in log.events
+
+
+def test_a_fixed_parameter_changes_only_at_the_start(source_fmu, sink_fmu):
+    with pytest.raises(ConfigurationError, match="S.c is a fixed parameter"):
+        run_system(_system(source_fmu, sink_fmu), events=parse_short_event("0.3:S.c=5"))
+    log = _Log()
+    r = run_system(_system(source_fmu, sink_fmu), observers=[log],
+                   events=parse_short_event("0:S.k=4"))
+    assert r.final["S.kout"] == 4.0  # set before initialisation
+    assert (0, "scenario", "set S.k = 4") in log.events
 
 
 def test_ramp_start_stop_and_retune_events(source_fmu, sink_fmu):
