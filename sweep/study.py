@@ -3,7 +3,9 @@
 A *study* is plain data read from TOML (:func:`read_study`): a base system (a named
 scenario or an SSP file), fixed parameter values, and *axes*. Each axis is a list of
 values, a range (grid) or seeded random samples over one ``comp.var`` parameter, over
-several linked parameters, or over ``--replace`` FMUs of one component. The runs are the
+several linked parameters, over a setting of a named signal manipulator (``[[manipulator]]``
+and ``[[event]]`` tables of the study, as in a scenario file: ``docs/scenarios.md``), or
+over ``--replace`` FMUs of one component. The runs are the
 Cartesian product of the axes, followed by any explicit ``[[cases]]``
 (:func:`expand_runs`).
 
@@ -45,9 +47,10 @@ import dask
 from distributed import Client, LocalCluster, as_completed
 
 from ..analysis.metrics import compute_metrics
-from ..app.api import run_scenario, run_walkassist
-from ..app.scenarios import SYSTEMS_DIR, get_scenario, load_scenario
+from ..app.api import run_walkassist
+from ..app.scenarios import SYSTEMS_DIR, get_scenario, load_scenario, scenario_events
 from ..cosim.mcap_log import McapObserver
+from ..cosim.scenario import Scenario, parse_scenario
 from ..cosim.slave import describe_fmu
 from ..cosim.system import read_system
 from ..errors import ConfigurationError, WalkassistError
@@ -80,6 +83,9 @@ BLAS_ENV: dict[str, str] = {
 
 #: Version of the row format and of the run-hash recipe; part of every run's hash.
 _RECIPE = 1
+
+#: Prefix of the run parameters that set a manipulator's setting (``name.setting``).
+MANIPULATOR_PREFIX = "manipulator:"
 
 _ALGORITHMS = ("gauss-seidel", "jacobi")
 
@@ -193,6 +199,9 @@ class Study:
         FMUs replaced in every run, by component.
     axes : tuple of Axis
     cases : tuple of Case
+    events : str
+        The study's ``[[manipulator]]`` and ``[[event]]`` tables as a scenario file's TOML
+        (``""``: none); axes over ``manipulator = "name.setting"`` change their settings.
     """
 
     name: str
@@ -207,6 +216,7 @@ class Study:
     replace: tuple[tuple[str, str], ...] = ()
     axes: tuple[Axis, ...] = ()
     cases: tuple[Case, ...] = ()
+    events: str = ""
 
 
 @dataclass(frozen=True)
@@ -228,13 +238,16 @@ class RunSpec:
         [s]
     algorithm : str or None
     parameters : tuple of (str, object)
-        Every parameter value of the run (study-wide and axes), sorted by name.
+        Every parameter value of the run (study-wide and axes), sorted by name; those
+        named ``manipulator:<name>.<setting>`` set a manipulator's setting.
     replace : tuple of (str, str, str)
         (component, absolute FMU path, FMU SHA-256), sorted by component.
     labels : tuple of (str, object)
         The axis values of this run by column name (replace axes: the FMU's file name).
     fmu_dir : str
         Where a scenario's FMUs are found (their contents are in ``system_sha256``).
+    events : str
+        The study's manipulators and events (TOML, :attr:`Study.events`).
     """
 
     study: str
@@ -249,10 +262,14 @@ class RunSpec:
     replace: tuple[tuple[str, str, str], ...]
     labels: tuple[tuple[str, Any], ...] = field(default=())
     fmu_dir: str = ""
+    events: str = ""
 
     def hash_inputs(self) -> dict[str, Any]:
-        """The inputs that identify the run (file contents by hash, not by path)."""
-        return {
+        """The inputs that identify the run (file contents by hash, not by path; the
+        study's manipulators and events only when it has some, so that the names of the
+        runs of studies without them stay as they were)."""
+        extra = {"events": self.events} if self.events else {}
+        return {**extra,
             "recipe": _RECIPE,
             "scenario": self.scenario,
             "system_sha256": self.system_sha256,
@@ -284,7 +301,7 @@ def _canonical(value: Any) -> Any:
 _STUDY_KEYS = {"name", "scenario", "system", "stop_time", "step_size", "algorithm",
                "fmu_dir"}
 _AXIS_KEYS = {"name", "variable", "variables", "replace", "values", "range", "random",
-              "fmus"}
+              "fmus", "manipulator"}
 
 
 def read_study(path: str | os.PathLike) -> Study:
@@ -321,8 +338,12 @@ def read_study(path: str | os.PathLike) -> Study:
         head = {}
     for key in sorted(set(head) - _STUDY_KEYS):
         problems.append(f"[study]: unknown key {key!r}")
-    for key in sorted(set(data) - {"study", "parameters", "replace", "axes", "cases"}):
+    for key in sorted(set(data) - {"study", "parameters", "replace", "axes", "cases",
+                                   "manipulator", "event"}):
         problems.append(f"unknown table {key!r}")
+    events = parse_scenario({k: data[k] for k in ("manipulator", "event") if k in data},
+                            source=str(path))
+    problems.extend(events.problems)
 
     scenario = head.get("scenario")
     system = head.get("system")
@@ -426,6 +447,7 @@ def read_study(path: str | os.PathLike) -> Study:
         replace=replace,
         axes=tuple(axes),
         cases=tuple(cases),
+        events=events.to_toml() if events else "",
     )
 
 
@@ -458,10 +480,19 @@ def _read_axis(raw, where, problems, fmu_path) -> Axis | None:
         return None
     for key in sorted(set(raw) - _AXIS_KEYS):
         problems.append(f"{where}: unknown key {key!r}")
-    kinds = [k for k in ("variable", "variables", "replace") if k in raw]
+    kinds = [k for k in ("variable", "variables", "replace", "manipulator") if k in raw]
     if len(kinds) != 1:
-        problems.append(f"{where}: needs exactly one of 'variable', 'variables', 'replace'")
+        problems.append(f"{where}: needs exactly one of 'variable', 'variables', 'replace', "
+                        "'manipulator'")
         return None
+    if "manipulator" in raw:  # a setting of a named manipulator: "name.setting"
+        setting = raw["manipulator"]
+        if not isinstance(setting, str) or "." not in setting.strip("."):
+            problems.append(f"{where}: manipulator must be \"name.setting\", got {setting!r}")
+            return None
+        raw = {k: v for k, v in raw.items() if k != "manipulator"}
+        raw.setdefault("name", setting)
+        raw["variable"] = MANIPULATOR_PREFIX + setting
     if "replace" in raw:
         comp = raw["replace"]
         fmus = raw.get("fmus")
@@ -674,7 +705,7 @@ def expand_runs(study: Study, *, system_sha256: str | None = None) -> list[RunSp
             step_size=study.step_size, algorithm=study.algorithm,
             parameters=tuple(sorted(merged.items())),
             replace=tuple((c, p, sha(p)) for c, p in sorted(replace.items())),
-            labels=tuple(labels), fmu_dir=study.fmu_dir)
+            labels=tuple(labels), fmu_dir=study.fmu_dir, events=study.events)
 
     runs: list[RunSpec] = []
     points = [axis.assignments() for axis in study.axes]
@@ -733,7 +764,14 @@ def check_runs(study: Study, runs: Sequence[RunSpec]) -> None:
             if comp not in sources:
                 problems[f"replace {comp}: no component {comp!r} in the system "
                          f"(components: {', '.join(sources)})"] = None
+        try:
+            _run_events(spec)
+        except ConfigurationError as err:
+            for p in err.problems or (err.message,):
+                problems[p] = None
         for key, _value in spec.parameters:
+            if key.startswith(MANIPULATOR_PREFIX):
+                continue
             comp, _, var = key.partition(".")
             if comp not in fmus:
                 problems[f"{key}: no component {comp!r} in the system "
@@ -756,7 +794,9 @@ def _scenario_sha256(scenario: str, fmu_dir: str) -> str:
     each component's FMU in ``fmu_dir`` (``"missing"`` for an FMU not there: the runs
     then fail, and are new runs once the FMU is built)."""
     found = get_scenario(scenario)
-    digest = hashlib.sha256(f"scenario:{scenario}\0{found.events!r}\0".encode())
+    events = scenario_events(scenario)
+    events = events.to_toml() if events else repr(found.events)
+    digest = hashlib.sha256(f"scenario:{scenario}\0{events}\0".encode())
     digest.update(bytes.fromhex(file_sha256(SYSTEMS_DIR / found.system)))
     for component in load_scenario(scenario, fmu_dir=fmu_dir).components:
         source = Path(component.source)
@@ -770,19 +810,35 @@ def _simulate(spec: RunSpec, mcap_path: str) -> None:
     :func:`~walkassist.app.api.run_walkassist`), recorded to ``mcap_path`` by the MCAP
     observer."""
 
-    parameters = dict(spec.parameters)
+    parameters = {k: v for k, v in spec.parameters if not k.startswith(MANIPULATOR_PREFIX)}
     replacements = {comp: path for comp, path, _sha in spec.replace}
     command = ["walkassist", "sweep", f"--study={spec.study}", f"--run={spec.name}"]
+    events = _run_events(spec)
     with McapObserver(mcap_path, command_line=command) as observer:
-        if spec.scenario is not None:
-            run_scenario(spec.scenario, fmu_dir=spec.fmu_dir, parameters=parameters,
-                         replacements=replacements, stop_time=spec.stop_time,
-                         step_size=spec.step_size, algorithm=spec.algorithm,
-                         observers=(observer,))
-        else:
-            run_walkassist(spec.system, parameters=parameters, replacements=replacements,
+        system = (load_scenario(spec.scenario, fmu_dir=spec.fmu_dir)
+                  if spec.scenario is not None else spec.system)
+        run_walkassist(system, parameters=parameters, replacements=replacements,
                        stop_time=spec.stop_time, step_size=spec.step_size,
-                       algorithm=spec.algorithm, observers=(observer,))
+                       algorithm=spec.algorithm, observers=(observer,),
+                       scenario=spec.scenario, events=events)
+
+
+def _run_events(spec: RunSpec) -> Scenario | None:
+    """The manipulators and events of a run: the named scenario's, then the study's,
+    with the run's manipulator settings (:data:`MANIPULATOR_PREFIX`) applied.
+
+    Raises
+    ------
+    ConfigurationError
+        For a setting of a manipulator that does not exist, or a bad value."""
+    events = scenario_events(spec.scenario) if spec.scenario is not None else Scenario()
+    if spec.events:
+        events = events + parse_scenario(tomllib.loads(spec.events), source=spec.study)
+    settings = {k[len(MANIPULATOR_PREFIX):]: v for k, v in spec.parameters
+                if k.startswith(MANIPULATOR_PREFIX)}
+    if settings:
+        events = events.with_settings(settings)
+    return events or None
 
 
 def _metrics(mcap_path: str) -> dict[str, Any]:

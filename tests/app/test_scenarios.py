@@ -13,11 +13,14 @@ import sys
 from pathlib import Path
 
 import pytest
+from mcap.reader import make_reader
 
 from cfmu import build_fmu
 from cosim_fixtures import human_model
 from walkassist.app import run_scenario, run_walkassist
 from walkassist.cosim import run_system
+from walkassist.cosim.mcap_log import McapObserver
+from walkassist.recording.reader import load_run
 from walkassist.app.scenarios import SCENARIOS
 from walkassist.fmu_build.build import discover_slaves, ensure_built, is_up_to_date
 
@@ -176,3 +179,31 @@ def test_a_run_in_a_thread_leaves_a_clean_exit(paper_fmus, tmp_path):
         errors = err.read_text()
         assert out.read_text().strip() == "ran", errors
         assert done.returncode == 0 and "corrupted" not in errors, errors[-500:]
+
+
+def test_sensor_lag_scenario_delays_the_controllers_force_exactly(paper_fmus, tmp_path):
+    out = tmp_path / "lag.mcap"
+    with McapObserver(out, command_line=["test"]) as obs:
+        run_scenario("paper-flat-10-sensor-lag", fmu_dir=paper_fmus, stop_time=2.0,
+                     observers=[obs])
+    run = load_run(out)
+    human, sensed = run["human.F"], run["controller.F"]
+    assert len(human) == 201
+    # 80 ms = 8 steps; the walker feels the push at once, the controller 8 steps late
+    assert (sensed[8:] == human[:-8]).all() and (sensed[:8] == human[0]).all()
+    assert (run["walker.F"] == human).all()
+    provenance = run.metadata["walkassist.provenance"]
+    assert json.loads(provenance["manipulators"])[0]["delay"] == 0.08
+    with open(out, "rb") as f:
+        logs = [json.loads(m.data)["message"] for _s, _c, m in
+                make_reader(f).iter_messages(topics=["/log"])]
+    assert "started force-sensor (delay on controller.F)" in logs
+
+
+def test_user_stops_scenario_takes_the_push_away_at_3_s(paper_fmus):
+    r = run_scenario("user-stops", fmu_dir=paper_fmus, stop_time=4.0, record=True)
+    t, walker_f, human_f = (r.recording.time, r.recording.signal("walker.F"),
+                            r.recording.signal("human.F"))
+    after = t > 3.0 + 1e-9
+    assert (walker_f[after] == 0.0).all() and (walker_f[~after] == human_f[~after]).all()
+    assert (human_f[after] > 5.0).all()  # the human's own output stays as it was

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import os
+import re
 import zipfile
 
 import pytest
@@ -55,7 +56,8 @@ def test_scenarios_resolve_fmus_by_name_in_the_fmu_dir(name, tmp_path, monkeypat
         {"walker.fmu", "human_paper.fmu", "controller.fmu"}
     assert all(os.path.dirname(c.source) == str(tmp_path) for c in s.components)
     f_m = s.parameter_map()[VariableId("human", "f_m")].value
-    assert f_m == float(name.rsplit("-", 1)[1])
+    named = re.search(r"-(flat|slope)-(\d+)", name)  # paper-flat-10 and scenarios on it
+    assert named is None or f_m == float(named.group(2))
     slope = s.parameter_map()[VariableId("walker", "slope_type")].value
     assert slope == (1 if "slope" in name else 0)
 

@@ -13,7 +13,8 @@ from pathlib import Path
 
 import pytest
 
-from walkassist.sweep.study import expand_runs, file_sha256, read_study
+from walkassist.recording.reader import load_run
+from walkassist.sweep.study import check_runs, expand_runs, file_sha256, read_study, run_study
 from walkassist.errors import ConfigurationError
 
 
@@ -565,3 +566,55 @@ values = [7.0, 11.0]
     # F = f_m (1 + 0.2 sin(pi t / 2)) is f_m at t = 0: the values reached the archive's FMU
     assert [r["F_min"] for r in result.rows] == pytest.approx([7.0, 11.0], abs=1e-9)
     assert result.rows[0]["n_steps"] == 6
+
+
+def test_a_study_axis_over_a_delay_gives_one_row_per_value(built_fmus, tmp_path):
+    study = read_study(_write(tmp_path / "lag.toml", f"""
+[study]
+scenario = "paper-flat-10"
+fmu_dir = "{built_fmus}"
+stop_time = 0.5
+[[manipulator]]
+name = "sensor"
+target = "controller.F"
+type = "delay"
+delay = 0.0
+[[axes]]
+manipulator = "sensor.delay"
+values = [0.0, 0.05, 0.1]
+"""))
+    runs = expand_runs(study)
+    assert [dict(r.labels)["sensor.delay"] for r in runs] == [0.0, 0.05, 0.1]
+    assert len({r.name for r in runs}) == 3
+    result = run_study(study, tmp_path / "out", workers=1, progress=False)
+    rows = result.rows
+    assert [r["status"] for r in rows] == ["ok"] * 3
+    assert [r["sensor.delay"] for r in rows] == [0.0, 0.05, 0.1]
+    for row, n in zip(rows, (0, 5, 10)):  # the delay in steps of 0.01 s reached the run
+        run = load_run(row["mcap"])
+        human, sensed = run["human.F"], run["controller.F"]
+        assert (sensed[n:] == human[:len(human) - n]).all()
+        if n:
+            assert not (sensed == human).all()
+    # a setting no manipulator has is found before anything runs
+    bad = read_study(_write(tmp_path / "bad.toml", f"""
+[study]
+scenario = "paper-flat-10"
+fmu_dir = "{built_fmus}"
+[[axes]]
+manipulator = "sensor.delay"
+values = [0.1]
+"""))
+    with pytest.raises(ConfigurationError, match="no manipulator 'sensor'"):
+        check_runs(bad, expand_runs(bad))
+
+
+def test_the_force_sensor_study_is_valid(built_fmus, tmp_path):
+    text = (REPO / "studies" / "force-sensor.toml").read_text()
+    study = read_study(_write(tmp_path / "force-sensor.toml",
+                              text.replace('"../build/fmus"', f'"{built_fmus}"')))
+    runs = expand_runs(study)
+    check_runs(study, runs)
+    assert len(runs) == 7 * 4 == len({r.name for r in runs})
+    delays = sorted({dict(r.labels)["force-sensor.delay"] for r in runs})
+    assert delays[0] == 0.0 and delays[-1] == 0.3
