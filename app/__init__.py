@@ -4,8 +4,10 @@
   named scenarios of ``walkassist run --scenario``;
 - *outcome* (:mod:`.outcome`): goal error and time in each controller mode of a run;
 - *api* (:mod:`.api`): :func:`run_scenario`, :func:`run_walkassist`;
-- *foxglove* (:mod:`.foxglove`): the walker's Foxglove visualisation (pose, transforms,
-  force arrow, plan, terrain, goal, controller-mode log);
+- *visualisation* (:mod:`.visualisation`): the walker's Foxglove topics (pose,
+  transforms, force arrow, plan, terrain, goal, controller-mode log), an extension of
+  the master's MCAP logger, and :func:`~.visualisation.walk_assist_logger`; the messages
+  are built by :mod:`.foxglove`;
 - the ``run``, ``scenarios`` and ``export-ssp`` commands (``cli_*.py``).
 """
 

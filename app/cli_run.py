@@ -22,9 +22,10 @@ import time
 from pathlib import Path
 
 from ..cosim.algorithm import Algorithm
-from ..cosim.mcap_log import McapObserver, WallClock
+from ..cosim.mcap_log import WallClock
 from ..errors import ConfigurationError
 from .api import run_scenario, run_walkassist
+from .visualisation import walk_assist_logger
 
 __all__ = ["add_arguments", "main", "parse_replacements", "format_summary",
            "default_recording_path"]
@@ -157,8 +158,8 @@ def main(args: argparse.Namespace) -> int:
             options["zstd_level"] = args.log_zstd_level
         if args.log_wall_clock is not None:
             options["wall_clock"] = WallClock(args.log_wall_clock)
-        observers.append(McapObserver(out, command_line=["walkassist", *sys.argv[1:]],
-                                      **options))
+        observers.append(walk_assist_logger(out, command_line=["walkassist", *sys.argv[1:]],
+                                            **options))
     progress = None
     if not args.no_progress and not args.json and sys.stderr.isatty():
         progress = _Progress(sys.stderr)

@@ -18,7 +18,8 @@ from typing import Sequence
 
 import numpy as np
 
-from ._foxglove_schemas import SCHEMAS
+from ..recording.format import LOG_SCHEMA, LOG_SCHEMA_NAME, log_message, timestamp
+from ._foxglove_schemas import SCHEMAS as _VENDORED
 
 __all__ = [
     "SCHEMAS",
@@ -39,6 +40,12 @@ __all__ = [
     "force_arrow_entity",
     "log",
 ]
+
+#: schema name (e.g. ``"foxglove.PoseInFrame"``) -> Foxglove's JSON Schema (JSON text) of
+#: every well-known message walkassist writes.
+SCHEMAS = {**_VENDORED, LOG_SCHEMA_NAME: LOG_SCHEMA}
+#: ``foxglove.Log`` (:func:`walkassist.recording.format.log_message`).
+log = log_message
 
 WORLD_FRAME = "world"
 WALKER_FRAME = "walker"
@@ -82,12 +89,6 @@ def _quaternion(theta: float, alpha: float) -> tuple[float, float, float, float]
     ch, sh = math.cos(0.5 * theta), math.sin(0.5 * theta)
     ca, sa = math.cos(0.5 * alpha), math.sin(0.5 * alpha)
     return sa * ch, -sa * sh, ca * sh, ca * ch
-
-
-def timestamp(time_ns: int) -> dict:
-    """A Foxglove ``time`` ``{"sec", "nsec"}`` from integer nanoseconds (>= 0)."""
-    sec, nsec = divmod(int(time_ns), 1_000_000_000)
-    return {"sec": sec, "nsec": nsec}
 
 
 def _vec(x: float, y: float, z: float) -> dict:
@@ -290,10 +291,3 @@ def force_arrow_entity(time_ns: int, force: float, *, scale: float = 0.05,
              "color": _color(1.0, 0.6, 0.0, 1.0)}
     return scene_entity(time_ns, "walker/user_force", frame_id=WALKER_FRAME,
                         arrows=[arrow], frame_locked=True)
-
-
-def log(time_ns: int, level: int, name: str, message: str) -> dict:
-    """``foxglove.Log`` of ``message`` from ``name`` at ``level`` (1 debug .. 5 fatal)."""
-    return {"timestamp": timestamp(time_ns), "level": int(level), "message": str(message),
-            "name": str(name), "file": "", "line": 0}
-

@@ -20,7 +20,7 @@ from walkassist.analysis import stability
 from walkassist.analysis.metrics import compute_metrics
 from walkassist.recording.reader import load_run
 from walkassist.analysis.report import analyze
-from walkassist.cosim.mcap_log import McapObserver
+from walkassist.app.visualisation import walk_assist_logger
 from walkassist.cosim.observer import ComponentInfo, VariableInfo
 from walkassist.models.controller.closed_loop import PAPER_CASES, run_closed_loop
 from walkassist.models.walker.dynamics import WalkerParameters, wheel_outputs
@@ -91,7 +91,7 @@ def main(out_dir: str | None = None) -> None:
           f"{result.time.size} samples")
     view = _View(result, case, tmp)
     path = tmp / "hill-16.mcap"
-    with McapObserver(path) as obs:
+    with walk_assist_logger(path) as obs:
         obs.simulation_initialized(view, 0)
         for k in range(1, result.time.size):
             view.k = k

@@ -28,6 +28,7 @@ from walkassist.cosim.api import run_system  # noqa: E402
 from walkassist.cosim.execution import Execution  # noqa: E402
 from walkassist.cosim.observer import s_to_ns  # noqa: E402
 from walkassist.app.scenarios import load_scenario  # noqa: E402
+from walkassist.app.visualisation import walk_assist_logger  # noqa: E402
 from walkassist.cosim.system import read_system  # noqa: E402
 
 
@@ -126,9 +127,8 @@ def bare_loop(system, args, n_steps, *, timed=False):
 
 
 def logged_run(system, args):
-    from walkassist.cosim.mcap_log import McapObserver
     with tempfile.TemporaryDirectory() as tmp:
-        obs = McapObserver(Path(tmp) / "bench.mcap")
+        obs = walk_assist_logger(Path(tmp) / "bench.mcap")
         r = run_system(system, step_size=args.step, stop_time=args.stop_time,
                        observers=[obs])
         size = (Path(tmp) / "bench.mcap").stat().st_size

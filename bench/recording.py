@@ -1,6 +1,8 @@
 """Cost of logging every signal to MCAP on ``paper-flat-16`` (issue 5).
 
-Runs the scenario without any observer, then with :class:`McapObserver`, alternately
+Runs the scenario without any observer, then with the application's MCAP logger
+(:func:`walkassist.app.visualisation.walk_assist_logger`: the master's logger with the
+walker's Foxglove topics), alternately
 (``--repeat`` pairs), and prints
 
 - the wall time of each run and the overhead of logging (logged / bare - 1, of the
@@ -34,7 +36,7 @@ os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 from mcap.reader import make_reader  # noqa: E402
 
 from walkassist.app import run_scenario  # noqa: E402
-from walkassist.cosim.mcap_log import McapObserver  # noqa: E402
+from walkassist.app.visualisation import walk_assist_logger  # noqa: E402
 from walkassist.cosim.observer import Observer  # noqa: E402
 
 
@@ -104,7 +106,8 @@ def main(argv=None) -> int:
     def run_logged(path):
         # the observer's construction counts, in it and in all
         t0, c0 = time.perf_counter(), time.process_time()
-        timed = _Timed(McapObserver(path, command_line=["bench/recording.py"], **options))
+        timed = _Timed(walk_assist_logger(path, command_line=["bench/recording.py"],
+                                          **options))
         timed.seconds = time.perf_counter() - t0
         result = run_scenario(args.scenario, fmu_dir=args.fmu_dir,
                               stop_time=args.stop_time, observers=(timed,))

@@ -128,7 +128,7 @@ def apply_replacements(system: System, replacements: Mapping[str, str | os.PathL
 
     Connections into inputs the new FMU lacks are dropped; the new FMU's unconnected
     inputs are connected by name to the one other component with an output of that
-    name (e.g. a human model's ``x``, ``v``, ... from the walker); parameters it
+    name (e.g. a replacement plant model's ``u`` from the one ``u`` output); parameters it
     lacks are dropped. Connections
     from outputs it lacks are an error (checked later with the rest of the system).
 

@@ -12,7 +12,7 @@ Lifecycle, in this order::
 :meth:`Execution.run` does the loop. A step is only: manipulators'
 ``step_commencing``, the algorithm's ``do_step``, advance time, observers'
 ``step_complete``. The run stops at the stop time or when the stop signal (a Boolean
-output, the controller's ``done``) turns true.
+output the system names, e.g. ``plant.done``) turns true.
 """
 
 from __future__ import annotations

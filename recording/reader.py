@@ -23,6 +23,9 @@ from typing import Any, Iterable, Mapping
 import numpy as np
 
 from ..errors import RecordingError
+from . import format as fmt
+from .format import VariableMeta
+from .writer import MAGIC
 
 __all__ = [
     "COMPONENTS",
@@ -35,28 +38,7 @@ __all__ = [
 #: The components whose channels a run is made of; ``walker`` is required.
 COMPONENTS = ("walker", "human", "controller")
 _REQUIRED = ("walker",)
-_MCAP_MAGIC = b"\x89MCAP0\r\n"
-
-
-@dataclass(frozen=True)
-class VariableMeta:
-    """What the channel's JSON Schema says about one variable.
-
-    Attributes
-    ----------
-    unit : str or None
-        Unit symbol from ``x-unit``, e.g. ``"m/s"``.
-    causality : str or None
-        From ``x-causality``: ``"input"``, ``"output"``, ``"parameter"``, ...
-    description : str or None
-    type : str or None
-        The JSON type (``"number"``, ``"integer"``, ``"boolean"``, ``"string"``).
-    """
-
-    unit: str | None = None
-    causality: str | None = None
-    description: str | None = None
-    type: str | None = None
+_MCAP_MAGIC = MAGIC
 
 
 @dataclass(frozen=True)
@@ -180,12 +162,9 @@ class Run:
     def parameter(self, key: str) -> Any:
         """A parameter's value: from the ``walkassist.parameters`` metadata (decoded
         JSON), else the start value in ``walkassist.components``, else None."""
-        params = self.metadata.get("walkassist.parameters", {})
+        params = self.metadata.get(fmt.PARAMETERS, {})
         if key in params:
-            try:
-                return json.loads(params[key])
-            except (TypeError, ValueError):
-                return params[key]
+            return fmt.decode_parameter(params[key])
         component, _, variable = key.partition(".")
         for var in self.declared(component):
             if var.get("name") == variable:
@@ -204,22 +183,8 @@ class Run:
         (field -> schema keyword), else the record's ``defaults`` entry
         ``"<field>.<causality>"``, else ``"<field>"``; ``null`` is no value.
         """
-        text = self.metadata.get("walkassist.components", {}).get(component)
-        if not text:
-            return []
-        try:
-            record = json.loads(text)
-        except (TypeError, ValueError):
-            return []
-        if not isinstance(record, dict):
-            return []
-        defaults = record.get("defaults") or {}
-        from_schema = record.get("from_schema") or {}
-        properties = self.schemas.get(component, {}).get("properties")
-        if not isinstance(properties, dict):
-            properties = {}
-        return [_full_variable(v, defaults, from_schema, properties.get(str(v.get("name"))))
-                for v in record.get("variables", []) if isinstance(v, dict)]
+        return fmt.decode_component(self.metadata.get(fmt.COMPONENTS, {}).get(component),
+                                    self.schemas.get(component))
 
     def inputs(self, component: str) -> tuple[str, ...]:
         """Names of the component's inputs, from its channel schema or its declaration."""
@@ -259,7 +224,7 @@ class Run:
     def step_size(self) -> float:
         """The communication step [s]: from the metadata if recorded, else the median
         spacing of the walker's samples (NaN with fewer than two samples)."""
-        for record in ("walkassist.provenance", "walkassist.parameters"):
+        for record in (fmt.PROVENANCE, fmt.PARAMETERS):
             md = self.metadata.get(record, {})
             for name in ("step_size", "step_size_s", "step_size_ns"):
                 if name in md:
@@ -276,7 +241,7 @@ class Run:
     @property
     def scenario(self) -> str | None:
         """The scenario name, if the provenance metadata records one."""
-        for record in ("walkassist.provenance", "walkassist.parameters"):
+        for record in (fmt.PROVENANCE, fmt.PARAMETERS):
             name = self.metadata.get(record, {}).get("scenario")
             if name:
                 return name
@@ -290,53 +255,7 @@ class Run:
         return pd.DataFrame(dict(series.signals), index=pd.Index(series.time, name="t"))
 
 
-def _full_variable(variable: Mapping[str, Any], defaults: Mapping[str, Any],
-                   from_schema: Mapping[str, str], schema_property: Any) -> dict:
-    """A variable of ``walkassist.components`` with its left-out fields filled in (see
-    :meth:`Run.declared`); an old, full record's variable as it is (no ``defaults``,
-    no ``from_schema``)."""
-    prop = schema_property if isinstance(schema_property, dict) else None
-
-    def implied(key: str, causality: Any) -> Any:
-        if prop is not None and key in from_schema:
-            return prop.get(from_schema[key])
-        return defaults.get(f"{key}.{causality}", defaults.get(key))
-
-    full = dict(variable)
-    # the causality first: the defaults of the other fields may depend on it
-    if "causality" not in full:
-        full["causality"] = implied("causality", None)
-    for key in [*from_schema, *(k.partition(".")[0] for k in defaults)]:
-        if key not in full:
-            full[key] = implied(key, full["causality"])
-    return {k: v for k, v in full.items() if v is not None}
-
-
 # -- reading ---------------------------------------------------------------------
-
-def _schema(data: bytes) -> dict:
-    """A channel's JSON Schema, parsed; empty when it is not JSON."""
-    try:
-        schema = json.loads(data.decode("utf-8")) if data else {}
-    except (UnicodeDecodeError, ValueError):
-        return {}
-    return schema if isinstance(schema, dict) else {}
-
-
-def _schema_meta(schema: Mapping[str, Any]) -> dict[str, VariableMeta]:
-    props = schema.get("properties", {})
-    if not isinstance(props, dict):
-        return {}
-    meta = {}
-    for name, prop in props.items():
-        if isinstance(prop, dict):
-            kind = prop.get("type")
-            meta[name] = VariableMeta(
-                unit=prop.get("x-unit"), causality=prop.get("x-causality"),
-                description=prop.get("description"),
-                type=kind if isinstance(kind, str) else None)
-    return meta
-
 
 def _to_array(values: list) -> np.ndarray:
     if all(v is None or isinstance(v, (bool, int, float)) for v in values):
@@ -388,15 +307,20 @@ def _check_path(path: str) -> None:
                              path=path)
 
 
-def load_run(path: str | os.PathLike, *, components: Iterable[str] = COMPONENTS) -> Run:
+def load_run(path: str | os.PathLike, *, components: Iterable[str] | None = COMPONENTS,
+             required: Iterable[str] = _REQUIRED) -> Run:
     """Read a recorded run.
 
     Parameters
     ----------
     path : str or path-like
         An MCAP file written by walkassist (finished, recovered or truncated).
-    components : iterable of str, default :data:`COMPONENTS`
-        The component channels to load (topics ``/<name>``).
+    components : iterable of str or None, default :data:`COMPONENTS`
+        The component channels to load (topics ``/<name>``); None: every component
+        channel (topic ``/<name>`` with schema ``walkassist.<name>``).
+    required : iterable of str, default ``("walker",)``
+        Components whose channel must have messages; ``()`` for a recording of any
+        system (which then needs at least one component channel with messages).
 
     Returns
     -------
@@ -405,8 +329,8 @@ def load_run(path: str | os.PathLike, *, components: Iterable[str] = COMPONENTS)
     Raises
     ------
     RecordingError
-        The file is missing, is not MCAP, cannot be decoded, or has no ``/walker``
-        channel in the documented layout.
+        The file is missing, is not MCAP, cannot be decoded, or lacks a ``required``
+        channel (any component channel, when none is required).
     """
     from mcap.exceptions import McapError
     from mcap.records import Channel, Message, Metadata, Schema
@@ -414,7 +338,8 @@ def load_run(path: str | os.PathLike, *, components: Iterable[str] = COMPONENTS)
 
     path = os.fspath(path)
     _check_path(path)
-    wanted = {f"/{name}": name for name in components}
+    wanted = ({} if components is None
+              else {fmt.component_topic(name): name for name in components})
     schemas: dict[int, Schema] = {}
     channels: dict[int, Channel] = {}
     rows: dict[str, list[dict]] = {}
@@ -436,9 +361,12 @@ def load_run(path: str | os.PathLike, *, components: Iterable[str] = COMPONENTS)
                     # walkassist.components records refer to them (Run.declared)
                     schema = schemas.get(record.schema_id)
                     name = record.topic[1:]
+                    if components is None and schema is not None and \
+                            fmt.is_component_channel(record.topic, schema.name):
+                        wanted.setdefault(record.topic, name)
                     if name not in parsed and (record.topic in wanted or (
-                            schema is not None and schema.name == f"walkassist.{name}")):
-                        parsed[name] = _schema(schema.data) if schema else {}
+                            schema is not None and fmt.is_component_channel(record.topic, schema.name))):
+                        parsed[name] = fmt.parse_schema(schema.data) if schema else {}
                 elif isinstance(record, Metadata):
                     metadata[record.name] = dict(record.metadata)
                 elif isinstance(record, Message):
@@ -468,18 +396,23 @@ def load_run(path: str | os.PathLike, *, components: Iterable[str] = COMPONENTS)
             if not rows and not isinstance(err, (McapError, struct.error)):
                 raise RecordingError(f"cannot read the MCAP records ({err})", path=path) from err
             truncated = True
-    missing = [name for name in _REQUIRED if name not in rows]
+    required = tuple(required)
+    missing = [name for name in required if name not in rows]
+    if not required and not rows:
+        found = ", ".join(sorted(topics)) or "none"
+        raise RecordingError(f"not a walkassist recording: no messages on component "
+                             f"channels (topics found: {found})", path=path)
     if missing:
         found = ", ".join(sorted(topics)) or "none"
         raise RecordingError(
             f"not a walkassist recording: no messages on "
             f"{', '.join('/' + m for m in missing)} (topics found: {found})", path=path)
     series = {}
-    for name in components:
+    for name in (wanted.values() if components is None else components):
         if name in rows:
             time, signals = _columns(rows[name], log_times[name])
             series[name] = ComponentSeries(name=name, time=time, signals=signals,
-                                           meta=_schema_meta(parsed.get(name, {})))
+                                           meta=fmt.schema_meta(parsed.get(name, {})))
     ignored = tuple(t for t in topics if t not in wanted)
     return Run(path=path, components=series, metadata=metadata, truncated=truncated,
                ignored_topics=ignored, schemas=parsed)

@@ -28,10 +28,12 @@ from mcap.stream_reader import breakup_chunk
 from mcap.writer import CompressionType, IndexType, Writer
 
 from ..errors import RecordingError
+from .format import RECOVERY
+from .writer import MAGIC
 
 __all__ = ["ScanResult", "RecoveryReport", "scan", "recover", "add_arguments", "main"]
 
-_MAGIC = b"\x89MCAP0\r\n"
+_MAGIC = MAGIC
 _RECORD_HEAD = struct.Struct("<BQ")
 _READERS = {Opcode.SCHEMA: Schema, Opcode.CHANNEL: Channel, Opcode.METADATA: Metadata,
             Opcode.ATTACHMENT: Attachment, Opcode.FOOTER: Footer}
@@ -226,7 +228,7 @@ def recover(broken: str | os.PathLike, fixed: str | os.PathLike) -> RecoveryRepo
                 writer.add_attachment(record.create_time, record.log_time, record.name,
                                       record.media_type, record.data)
         lost = found.file_bytes - found.valid_bytes
-        writer.add_metadata("walkassist.recovery", {
+        writer.add_metadata(RECOVERY, {
             "source": str(broken), "source_bytes": str(found.file_bytes),
             "valid_bytes": str(found.valid_bytes), "lost_bytes": str(lost),
             "chunks_read": str(found.chunks), "messages": str(counts["messages"]),

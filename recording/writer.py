@@ -96,9 +96,13 @@ class ChunkedWriter:
         return schema.id
 
     def register_channel(self, topic: str, message_encoding: str, schema_id: int,
-                         metadata: Mapping[str, str] | None = None) -> int:
-        """Add a channel record to the open chunk; return its id (1, 2, ...)."""
-        channel = Channel(id=len(self._channels) + 1, topic=topic,
+                         metadata: Mapping[str, str] | None = None, *,
+                         channel_id: int | None = None) -> int:
+        """Add a channel record to the open chunk; return its id: ``channel_id`` (a
+        caller's own numbering, unique), else 1, 2, ... in order of registration."""
+        if channel_id is None:
+            channel_id = len(self._channels) + 1
+        channel = Channel(id=int(channel_id), topic=topic,
                           message_encoding=message_encoding, schema_id=schema_id,
                           metadata=dict(metadata or {}))
         self._channels.append(channel)

@@ -47,7 +47,7 @@ from distributed import Client, LocalCluster, as_completed
 from ..analysis.metrics import compute_metrics
 from ..app.api import run_scenario, run_walkassist
 from ..app.scenarios import SYSTEMS_DIR, get_scenario, load_scenario
-from ..cosim.mcap_log import McapObserver
+from ..app.visualisation import walk_assist_logger
 from ..cosim.slave import describe_fmu
 from ..cosim.system import read_system
 from ..errors import ConfigurationError, WalkassistError
@@ -768,12 +768,12 @@ def _scenario_sha256(scenario: str, fmu_dir: str) -> str:
 def _simulate(spec: RunSpec, mcap_path: str) -> None:
     """One run through the master (:func:`~walkassist.app.api.run_scenario` or
     :func:`~walkassist.app.api.run_walkassist`), recorded to ``mcap_path`` by the MCAP
-    observer."""
+    logger with the walker's Foxglove topics."""
 
     parameters = dict(spec.parameters)
     replacements = {comp: path for comp, path, _sha in spec.replace}
     command = ["walkassist", "sweep", f"--study={spec.study}", f"--run={spec.name}"]
-    with McapObserver(mcap_path, command_line=command) as observer:
+    with walk_assist_logger(mcap_path, command_line=command) as observer:
         if spec.scenario is not None:
             run_scenario(spec.scenario, fmu_dir=spec.fmu_dir, parameters=parameters,
                          replacements=replacements, stop_time=spec.stop_time,

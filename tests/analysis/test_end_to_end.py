@@ -23,7 +23,7 @@ from numpy.testing import assert_allclose
 from walkassist.analysis import stability as st
 from walkassist.analysis.metrics import compute_metrics
 from walkassist.recording.reader import load_run
-from walkassist.cosim.mcap_log import SIGNIFICANT_DIGITS
+from walkassist.recording.format import SIGNIFICANT_DIGITS
 
 _SSD = """<?xml version="1.0" encoding="UTF-8"?>
 <ssd:SystemStructureDescription xmlns:ssd="http://ssp-standard.org/SSP1/SystemStructureDescription"

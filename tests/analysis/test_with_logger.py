@@ -1,7 +1,7 @@
 """The loader and the metrics on files written by the project's own MCAP logger.
 
 A small execution view replays the synthetic runs of ``conftest`` through the real
-:class:`~walkassist.cosim.mcap_log.McapObserver`, exactly as the master drives it.
+:func:`~walkassist.app.visualisation.walk_assist_logger`, exactly as the master drives it.
 """
 
 import math
@@ -11,7 +11,7 @@ from numpy.testing import assert_allclose
 
 from walkassist.analysis.metrics import compute_metrics
 from walkassist.recording.reader import load_run
-from walkassist.cosim.mcap_log import McapObserver
+from walkassist.app.visualisation import walk_assist_logger
 from walkassist.cosim.observer import ComponentInfo, VariableInfo
 
 from recordings import PARAMETERS, UNITS, active_segment_run, straight_run
@@ -59,7 +59,7 @@ class ReplayView:
 
 def _record(rows, path, tmp_path):
     view = ReplayView(rows, tmp_path)
-    with McapObserver(path) as obs:
+    with walk_assist_logger(path) as obs:
         obs.simulation_initialized(view, 0)
         for k in range(1, len(rows["walker"])):
             view.k = k

@@ -1,4 +1,4 @@
-"""app/foxglove.py and the Foxglove side of cosim/mcap_log.py.
+"""app/foxglove.py and the recordings of app/visualisation.py.
 
 Every well-known message of a recording validates against Foxglove's published JSON
 Schemas (the ``@foxglove/schemas`` npm package, installed by the test), the vendored
@@ -17,7 +17,7 @@ from mcap.reader import make_reader
 from numpy.testing import assert_allclose
 
 from walkassist.app import foxglove
-from walkassist.cosim.mcap_log import McapObserver
+from walkassist.app.visualisation import walk_assist_logger
 
 import mcap_npm
 from mcap_checks import check_layout_resolves
@@ -32,7 +32,7 @@ def npm():
 def fake_run(tmp_path_factory):
     tmp = tmp_path_factory.mktemp("fox")
     path = tmp / "run.mcap"
-    drive(McapObserver(path), FakeView(tmp / "fmus"), 400)
+    drive(walk_assist_logger(path), FakeView(tmp / "fmus"), 400)
     return path
 
 

@@ -1,14 +1,23 @@
 """Recordings of cosim/mcap_log.py read by @mcap/core, the TypeScript reader Foxglove
-uses (installed from npm by the test), indexed and streaming, with CRCs checked."""
+uses (installed from npm by the test), indexed and streaming, with CRCs checked: of the
+walk-assist application's logger (with the walker's topics) and of a system of C FMUs
+that has no walker, whose recording holds only its own channels."""
 
 from __future__ import annotations
 
 import json
 import struct
 
+import numpy as np
 import pytest
+from numpy.testing import assert_allclose
 
+from walkassist.app.visualisation import walk_assist_logger
+from walkassist.cosim import run_system
 from walkassist.cosim.mcap_log import McapObserver
+from walkassist.recording.reader import load_run
+
+import mcap_cfmus
 
 import mcap_npm
 from mcap_checks import python_view
@@ -22,7 +31,7 @@ def npm():
 
 def test_indexed_and_streaming_reads_agree_with_python(npm, tmp_path):
     path = tmp_path / "run.mcap"
-    drive(McapObserver(path), FakeView(tmp_path / "fmus"), 300)
+    drive(walk_assist_logger(path), FakeView(tmp_path / "fmus"), 300)
     result = json.loads(mcap_npm.node("read_mcap.js", str(path)))
     expected = python_view(path)
     for mode in ("indexed", "streaming"):
@@ -70,3 +79,36 @@ def test_corrupted_chunk_fails_the_crc_check(npm, tmp_path):
     bad.write_bytes(bytes(data))
     with pytest.raises(AssertionError, match="failed"):
         mcap_npm.node("read_mcap.js", str(bad), "--stream-only")
+
+
+@pytest.mark.parametrize("logger", ["generic", "walk-assist"])
+def test_a_system_without_walker_holds_only_its_own_channels(npm, tmp_path, logger):
+    # the walk-assist application attaches its walker extension to every run: on a
+    # system without its components it declares nothing
+    path = tmp_path / "oscillator.mcap"
+    system = mcap_cfmus.oscillator_system(tmp_path / "fmus", stop_time=2.0)
+    observer = (McapObserver(path) if logger == "generic" else walk_assist_logger(path))
+    result = run_system(system, observers=(observer,))
+    assert result.n_steps == 200
+    read = json.loads(mcap_npm.node("read_mcap.js", str(path)))
+    for mode in ("indexed", "streaming"):
+        topics = read[mode]["topics"]
+        assert set(topics) == {"/plant", "/law", "/log"}, mode
+        assert topics["/plant"]["count"] == topics["/law"]["count"] == 201
+        assert topics["/plant"] == python_view(path)["/plant"]
+        assert sorted(read[mode]["metadata"]) == ["walkassist.components",
+                                                 "walkassist.parameters",
+                                                 "walkassist.provenance"]
+    assert read["indexed"]["schemas"] == {"/plant": "walkassist.plant",
+                                          "/law": "walkassist.law", "/log": "foxglove.Log"}
+    # and the recording reads back, values and declarations, through the reader
+    run = load_run(path, components=None, required=())
+    assert list(run.components) == ["plant", "law"]
+    assert run.unit("plant.x") == "m" and run.parameter("plant.k") == 10.0
+    saturated = run["law.saturated"] == 1.0  # |u| > 3 N: clipped to 3 N
+    assert saturated[1] and not saturated.all()
+    assert_allclose(np.abs(run["law.u"][saturated]), 3.0, rtol=0, atol=0)
+    assert_allclose(run["plant.E"][1:], 0.5 * 2.0 * run["plant.v"][1:] ** 2
+                    + 0.5 * 10.0 * run["plant.x"][1:] ** 2, rtol=1e-10)
+    assert {v["name"] for v in run.declared("law")} == {"kp", "kd", "r", "x", "v", "u",
+                                                        "saturated"}

@@ -1,5 +1,8 @@
 """cosim/mcap_log.py: the MCAP observer, driven by a small in-test ExecutionView.
 
+The walker's Foxglove topics (an extension the application attaches) are tested in
+tests/app/test_visualisation.py.
+
 End-to-end runs with the real master and FMUs are in test_mcap_run.py.
 """
 
@@ -16,14 +19,16 @@ from mcap.reader import make_reader
 from mcap.stream_reader import StreamReader
 from mcap.records import Chunk
 
-from walkassist.cosim.mcap_log import (WALL_CLOCK_VARIABLES, McapObserver, WallClock, component_schema,
-                                       logged_variables)
+from walkassist.cosim.mcap_log import LoggerExtension, McapObserver, WallClock
+from walkassist.recording.format import Channel
+from walkassist.recording.format import component_schema, logged_variables
 from walkassist.cosim.observer import EventLevel
 from walkassist.errors import RecordingError
 
 from mcap_fake_view import FakeView, drive
 
 STEPS = 500  # 5 s of simulation at 10 ms
+WALL_CLOCK_VARIABLES = ("controller.solve_time",)  # the fake controller's clock reading
 
 
 @pytest.fixture(scope="module")
@@ -55,6 +60,8 @@ def test_one_message_per_component_and_step(run):
         assert counts[f"/{name}"] == STEPS + 1
     assert summary.statistics.message_count == len(msgs) == obs.messages_written
     assert summary.statistics.chunk_count >= 5
+    # the logger names no component: only the components' channels and /log
+    assert set(counts) == {"/walker", "/human", "/controller", "/log"}
 
 
 def test_every_variable_is_logged_and_validates(run):
@@ -94,17 +101,6 @@ def test_exact_values_without_rounding(tmp_path):
     digits = max(len(str(x).replace("-", "").replace(".", "").lstrip("0"))
                  for x in last.values() if type(x) is float)
     assert digits > 10
-
-
-def test_preview_rounded_by_default(tmp_path):
-    view = FakeView(tmp_path / "fmus")
-    drive(McapObserver(tmp_path / "d.mcap"), view, 20)
-    rows = [json.loads(d) for t, _, _, d, _ in _read(tmp_path / "d.mcap")[2]
-            if t == "/controller"]
-    assert all(float(f"{r['plan_y_1']:.6g}") == r["plan_y_1"] for r in rows)
-    view.set_time(20 * view.step_size_ns)
-    x = view.values("controller")[2]  # an input: the default 12 digits
-    assert rows[-1]["x"] == float(f"{x:.12g}") and float(f"{x:.6g}") != x
 
 
 def test_rounded_values_have_at_most_the_digits_asked(tmp_path):
@@ -179,35 +175,9 @@ def test_provenance_and_parameters(run):
     assert comps["human"]["variables"][0]["start"] == 10.0
 
 
-def test_log_has_mode_changes_fallbacks_and_master_events(run):
-    path, _, _ = run
-    _, _, msgs = _read(path)
-    logs = [(lt, json.loads(d)) for t, lt, _, d, _ in msgs if t == "/log"]
-    text = [(m["name"], m["level"], m["message"]) for _, m in logs]
-    assert ("controller", EventLevel.INFO, "mode passive -> active") in text
-    assert ("controller", EventLevel.WARNING, "mode active -> fallback") in text
-    assert ("controller", EventLevel.INFO, "mode fallback -> passive") in text
-    assert any(n == "controller" and "fallback_count = 1" in m for n, _, m in text)
-    assert ("master", EventLevel.WARNING, "algebraic loop: 3 iterations") in text
-    assert text[-1] == ("master", EventLevel.INFO, "simulation ended")
-    switch = next(lt for lt, m in logs if m["message"] == "mode passive -> active")
-    assert switch == 2_000_000_000
-
-
-def test_plan_only_when_it_changes_and_static_scene_once(run):
-    path, view, obs = run
-    _, _, msgs = _read(path)
-    counts = Counter(t for t, *_ in msgs)
-    assert counts["/scene"] == 1
-    assert counts["/controller/plan"] == 11  # t = 0, 0.5, ..., 5.0 s
-    n_viz = STEPS * view.step_size_ns // obs.viz_period_ns + 1  # from t = 0 on
-    assert counts["/tf"] == counts["/walker/pose"] == counts["/walker/user_force"] == n_viz
-    scene = json.loads(next(d for t, _, _, d, _ in msgs if t == "/scene"))
-    assert {e["id"] for e in scene["entities"]} == {"walker/body", "goal", "terrain"}
-
-
 def _record(path, wall_clock):
-    drive(McapObserver(path, wall_clock=wall_clock), FakeView(path.parent / "fmus"), 120)
+    drive(McapObserver(path, wall_clock=wall_clock, wall_clock_variables=WALL_CLOCK_VARIABLES),
+          FakeView(path.parent / "fmus"), 120)
     return [(t, lt, d) for t, lt, _, d, _ in _read(path)[2]]
 
 
@@ -215,6 +185,8 @@ def test_identical_message_data_for_identical_runs(tmp_path):
     first = _record(tmp_path / "a.mcap", WallClock.OMIT)
     second = _record(tmp_path / "b.mcap", WallClock.OMIT)
     assert first == second and len(first) > 360
+    assert json.loads(_read(tmp_path / "a.mcap")[1]["walkassist.provenance"][
+        "wall_clock_variables"]) == list(WALL_CLOCK_VARIABLES)
     rows = [json.loads(d) for t, _, d in first if t == "/controller"]
     assert {r["solve_time"] for r in rows} == {0.0}
 
@@ -291,21 +263,6 @@ def test_plan_preview_has_fewer_digits(tmp_path):
     assert any(float(f"{r['x']:.3g}") != r["x"] for r in rows)
 
 
-def test_foxglove_messages_are_rounded(tmp_path):
-    from walkassist.cosim.mcap_log import VIZ_DIGITS
-
-    view = FakeView(tmp_path / "fmus")
-    path = tmp_path / "v.mcap"
-    drive(McapObserver(path), view, 60)
-    tfs = [json.loads(d) for t, _, _, d, _ in _read(path)[2] if t == "/tf"]
-    values = [v for m in tfs for part in ("translation", "rotation")
-              for v in m[part].values()]
-    assert len(values) == 7 * len(tfs) > 7
-    assert all(float(f"{v:.{VIZ_DIGITS}g}") == v for v in values)
-    q = tfs[-1]["rotation"]
-    assert abs(sum(v * v for v in q.values()) - 1.0) < 1e-6
-
-
 @pytest.mark.parametrize("row, expected", [
     ([1.5, 2, True], {"a": 1.5, "n": 2, "b": True}),
     ([math.nan, 3, False], {"a": None, "n": 3, "b": False}),
@@ -335,3 +292,143 @@ def test_step_message_encoding_edge_cases(row, expected):
         # numpy scalars (not what fmpy returns, but possible from other masters)
         view.row = [np.float64(row[0]), np.int32(row[1]), np.bool_(row[2])]
         assert json.loads(channel.encode(b'{"t":0.07')) == {"t": 0.07, **expected}
+
+
+class _ListSink:
+    """A message sink that keeps everything it is given, in order."""
+
+    def __init__(self):
+        self.channels, self.metadata, self.messages = {}, {}, []
+        self.flushes = self.closes = 0
+
+    def add_channel(self, channel_id, channel):
+        assert channel_id not in self.channels
+        self.channels[channel_id] = channel
+
+    def add_metadata(self, name, record):
+        self.metadata[name] = dict(record)
+
+    def add_messages(self, time_ns, messages):
+        for channel_id, data in messages:
+            assert channel_id in self.channels  # declared before its first message
+            self.messages.append((self.channels[channel_id].topic, time_ns, bytes(data)))
+
+    def flush(self):
+        self.flushes += 1
+
+    def close(self):
+        self.closes += 1
+
+
+class _Speedometer(LoggerExtension):
+    """An extension: the walker's speed on /speed every 10th step, a line when fast."""
+
+    def __init__(self):
+        self.calls = []
+
+    def channels(self, view):
+        self.calls.append("channels")
+        self.on = "walker" in view.components
+        if not self.on:
+            return ()
+        schema = json.dumps({"type": "object", "properties": {"v": {"type": "number"}}})
+        return [Channel("/speed", "example.Speed", schema.encode())]
+
+    def initialized(self, view, time_ns, out):
+        self.calls.append("initialized")
+        if self.on:
+            out.publish("/speed", time_ns, b'{"v":0}')
+
+    def sampled(self, view, time_ns, out):
+        if self.on and time_ns % 100_000_000 == 0:
+            v = view.values("walker")[9]
+            out.publish("/speed", time_ns, {"v": v})
+            if v > 0.5:
+                out.log(time_ns, EventLevel.INFO, "speedometer", "fast")
+
+
+def test_extension_channels_messages_and_log_lines(tmp_path):
+    path = tmp_path / "ext.mcap"
+    extension = _Speedometer()
+    drive(McapObserver(path, extensions=(extension,)), FakeView(tmp_path / "fmus"), 200)
+    assert extension.calls == ["channels", "initialized"]
+    summary, _, msgs = _read(path)
+    speeds = [(lt, json.loads(d)) for t, lt, _, d, _ in msgs if t == "/speed"]
+    # the initial message, then one at every 0.1 s from t = 0 (the initial values) on
+    assert [lt for lt, _ in speeds] == [0, *range(0, 2_000_000_001, 100_000_000)]
+    assert speeds[-1][1]["v"] == pytest.approx(0.8 * (1.0 - math.exp(-2.0)), rel=1e-12)
+    fast = [lt for t, lt, _, d, _ in msgs if t == "/log" and b'"fast"' in d]
+    assert fast and fast[0] == next(lt for lt, m in speeds[1:] if m["v"] > 0.5)
+    schema = next(s for s in summary.schemas.values() if s.name == "example.Speed")
+    assert json.loads(schema.data)["properties"] == {"v": {"type": "number"}}
+
+
+def test_extension_without_its_components_adds_nothing(tmp_path):
+    view = FakeView(tmp_path / "fmus")
+    del view.components["walker"]
+    path = tmp_path / "none.mcap"
+    extension = _Speedometer()
+    drive(McapObserver(path, extensions=(extension,)), view, 20)
+    assert extension.calls == ["channels", "initialized"]
+    assert {t for t, *_ in _read(path)[2]} == {"/human", "/controller", "/log"}
+
+
+def test_publishing_to_an_undeclared_topic_is_an_error(tmp_path):
+    class Stray(LoggerExtension):
+        def initialized(self, view, time_ns, out):
+            out.publish("/nowhere", time_ns, {})
+
+    obs = McapObserver(tmp_path / "stray.mcap", extensions=(Stray(),))
+    with pytest.raises(RecordingError, match="/nowhere"):
+        obs.simulation_initialized(FakeView(tmp_path / "fmus"), 0)
+    obs.close()
+
+    class Impostor(LoggerExtension):  # a component's channel is not an extension's
+        def sampled(self, view, time_ns, out):
+            out.publish("/walker", time_ns, {"t": 0.0})
+
+    obs = McapObserver(tmp_path / "impostor.mcap", extensions=(Impostor(),))
+    with pytest.raises(RecordingError, match="/walker"):
+        obs.simulation_initialized(FakeView(tmp_path / "fmus"), 0)
+    obs.close()
+
+    class Clash(LoggerExtension):
+        def channels(self, view):
+            return [Channel("/walker", "example.Clash", b"{}")]
+
+    obs = McapObserver(tmp_path / "clash.mcap", extensions=(Clash(),))
+    with pytest.raises(RecordingError, match="two channels on topic /walker"):
+        obs.simulation_initialized(FakeView(tmp_path / "fmus"), 0)
+    obs.close()
+
+
+def test_a_second_sink_gets_what_the_file_gets(tmp_path):
+    path = tmp_path / "run.mcap"
+    sink = _ListSink()
+    obs = McapObserver(path, sinks=(sink,), extensions=(_Speedometer(),))
+    drive(obs, FakeView(tmp_path / "fmus"), 250,
+          events=[(100, EventLevel.WARNING, "master", "a warning")])
+    summary, meta, msgs = _read(path)
+    assert [(t, lt, d) for t, lt, _, d, _ in msgs] == sink.messages
+    assert meta == sink.metadata
+    assert {c.id: c.topic for c in summary.channels.values()} == \
+        {i: c.topic for i, c in sink.channels.items()}
+    for channel in summary.channels.values():
+        declared = sink.channels[channel.id]
+        assert summary.schemas[channel.schema_id].name == declared.schema_name
+        assert summary.schemas[channel.schema_id].data == declared.schema
+        assert dict(channel.metadata) == dict(declared.metadata)
+    assert sink.flushes >= 3 and sink.closes == 1
+    obs.close()
+    assert sink.closes == 1
+
+
+def test_sinks_without_a_file(tmp_path):
+    sink = _ListSink()
+    drive(McapObserver(None, sinks=(sink,)), FakeView(tmp_path / "fmus"), 10)
+    assert {c.topic for c in sink.channels.values()} == {"/log", "/walker", "/human",
+                                                         "/controller"}
+    assert len(sink.messages) == 3 * 11 + 1 and sink.closes == 1
+    assert not list(tmp_path.glob("*.mcap"))
+    with pytest.raises(RecordingError, match="nothing to write to"):
+        McapObserver(None)

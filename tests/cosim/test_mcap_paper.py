@@ -18,7 +18,7 @@ from collections import Counter
 import pytest
 from mcap.reader import make_reader
 
-from walkassist.cosim.mcap_log import WALL_CLOCK_VARIABLES
+from walkassist.app.visualisation import WALL_CLOCK_VARIABLES, walk_assist_logger
 from walkassist.recording.recover import scan
 
 import mcap_npm
@@ -170,7 +170,6 @@ def jacobi_run(fmu_dir, tmp_path_factory):
     """A short Jacobi run through the API (no command line to tell the algorithm),
     with the components as the observers saw them."""
     from walkassist.app import run_scenario
-    from walkassist.cosim.mcap_log import McapObserver
     from walkassist.cosim.observer import Observer
 
     class Components(Observer):
@@ -180,7 +179,7 @@ def jacobi_run(fmu_dir, tmp_path_factory):
     seen = Components()
     path = tmp_path_factory.mktemp("jacobi-run") / f"{SCENARIO}-jacobi.mcap"
     run_scenario(SCENARIO, fmu_dir=fmu_dir, stop_time=0.2, algorithm="jacobi",
-                 observers=(McapObserver(path, command_line=["pytest"]), seen))
+                 observers=(walk_assist_logger(path, command_line=["pytest"]), seen))
     return path, seen.components
 
 

@@ -19,7 +19,9 @@ from mcap.reader import make_reader
 
 from walkassist import cli
 from walkassist.cosim import run_system
-from walkassist.cosim.mcap_log import McapObserver, WallClock
+from walkassist.app.visualisation import DIGITS_OVERRIDES, walk_assist_logger
+from walkassist.cosim.mcap_log import WallClock
+from walkassist.recording.format import SIGNIFICANT_DIGITS
 from walkassist.errors import SimulationError
 
 import mcap_cfmus
@@ -40,7 +42,7 @@ def fmus(tmp_path_factory):
 def recorded(fmus, tmp_path_factory):
     path = tmp_path_factory.mktemp("mcap-run") / "run.mcap"
     result = run_system(mcap_cfmus.system(fmus, stop_time=4.0),
-                        observers=(McapObserver(path, wall_clock=WallClock.OMIT),))
+                        observers=(walk_assist_logger(path, wall_clock=WallClock.OMIT),))
     return path, result
 
 
@@ -98,7 +100,7 @@ def test_identical_input_gives_identical_message_data(recorded, fmus, tmp_path):
     path, _ = recorded
     again = tmp_path / "again.mcap"
     run_system(mcap_cfmus.system(fmus, stop_time=4.0),
-               observers=(McapObserver(again, wall_clock=WallClock.OMIT),))
+               observers=(walk_assist_logger(again, wall_clock=WallClock.OMIT),))
     assert _messages(again) == _messages(path)
 
 
@@ -124,7 +126,7 @@ def test_failed_run_is_closed_with_its_error(fmus, tmp_path):
     system = system.with_parameters([ParameterValue(VariableId("walker", "m"), "Real", 0.0)])
     path = tmp_path / "failed.mcap"
     with pytest.raises(SimulationError):
-        run_system(system, observers=(McapObserver(path),))
+        run_system(system, observers=(walk_assist_logger(path),))
     with open(path, "rb") as f:
         reader = make_reader(f)
         assert reader.get_summary() is not None
@@ -175,7 +177,6 @@ def test_fmi3_components_are_recorded_like_fmi2_ones(tmp_path):
 
     import jsonschema
 
-    from walkassist.cosim.mcap_log import DIGITS_OVERRIDES, SIGNIFICANT_DIGITS
 
     models = (mcap_cfmus.walker_model(), mcap_cfmus.human_model(),
               mcap_cfmus.controller_model())
@@ -183,7 +184,7 @@ def test_fmi3_components_are_recorded_like_fmi2_ones(tmp_path):
              for m in models}
     path = tmp_path / "fmi3.mcap"
     result = run_system(mcap_cfmus.system(fmus3, stop_time=1.0),
-                        observers=(McapObserver(path, wall_clock=WallClock.OMIT),))
+                        observers=(walk_assist_logger(path, wall_clock=WallClock.OMIT),))
     with open(path, "rb") as f:
         messages = [(s, c.topic, json.loads(m.data))
                     for s, c, m in make_reader(f).iter_messages()]

@@ -1,4 +1,4 @@
-"""recording/recover.py and crash safety of cosim/mcap_log.py.
+"""recording/recover.py and crash safety of cosim/mcap_log.py (as the application uses it).
 
 A writer process is killed with SIGKILL; the file it leaves must hold every message up
 to the last chunk flushed before the kill, and ``walkassist recover`` must turn it into
@@ -20,7 +20,8 @@ from mcap.exceptions import McapError
 from mcap.reader import make_reader
 
 from walkassist import cli
-from walkassist.cosim.mcap_log import McapObserver, WallClock
+from walkassist.app.visualisation import walk_assist_logger
+from walkassist.cosim.mcap_log import WallClock
 from walkassist.recording.recover import recover, scan
 
 from mcap_fake_view import FakeView, drive
@@ -82,7 +83,7 @@ def test_sigkill_loses_nothing_before_the_last_flushed_second(tmp_path):
         assert times[:len(expected)] == expected
     # the recovered messages equal those of an undisturbed run of the same input
     ref = tmp_path / "ref.mcap"
-    drive(McapObserver(ref, wall_clock=WallClock.OMIT), FakeView(tmp_path / "fmus"),
+    drive(walk_assist_logger(ref, wall_clock=WallClock.OMIT), FakeView(tmp_path / "fmus"),
           last_ns // 10_000_000)
     ref_msgs = [m for m in _messages(ref) if m[1] <= last_ns and m[0] != "/log"]
     got = [m for m in msgs if m[1] <= last_ns and m[0] != "/log"]
@@ -95,7 +96,7 @@ def test_sigkill_loses_nothing_before_the_last_flushed_second(tmp_path):
 
 def test_every_truncation_point_gives_a_prefix(tmp_path):
     path = tmp_path / "run.mcap"
-    drive(McapObserver(path, chunk_period_ns=200_000_000), FakeView(tmp_path / "fmus"), 150)
+    drive(walk_assist_logger(path, chunk_period_ns=200_000_000), FakeView(tmp_path / "fmus"), 150)
     full = _messages(path)
     data = path.read_bytes()
     previous = -1
@@ -116,7 +117,7 @@ def test_every_truncation_point_gives_a_prefix(tmp_path):
 
 def test_cli_recover(tmp_path, capsys):
     path = tmp_path / "run.mcap"
-    drive(McapObserver(path), FakeView(tmp_path / "fmus"), 50)
+    drive(walk_assist_logger(path), FakeView(tmp_path / "fmus"), 50)
     broken = tmp_path / "broken.mcap"
     broken.write_bytes(path.read_bytes()[:-500])
     assert cli.main(["recover", str(broken), str(tmp_path / "fixed.mcap")]) == 0
@@ -134,6 +135,6 @@ def test_cli_recover_rejects_a_non_mcap_file(tmp_path, capsys):
 
 def test_recover_refuses_to_overwrite_its_input(tmp_path):
     path = tmp_path / "run.mcap"
-    drive(McapObserver(path), FakeView(tmp_path / "fmus"), 5)
+    drive(walk_assist_logger(path), FakeView(tmp_path / "fmus"), 5)
     with pytest.raises(ValueError):
         recover(path, path)

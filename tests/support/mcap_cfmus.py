@@ -136,6 +136,44 @@ def system(fmus: dict[str, Path], *, stop_time: float | None = 4.0,
                   stop_time=stop_time, step_size=step_size)
 
 
+def oscillator_system(out_dir: Path, *, stop_time: float = 2.0,
+                      step_size: float = 0.01) -> System:
+    """A system with no walker, human or controller: a mass on a spring (``plant``)
+    held at ``r`` by a proportional-derivative law (``law``); C FMUs built into
+    ``out_dir``."""
+    plant = CModel("plant", (
+        CVar("m", causality="parameter", start=2.0, unit="kg"),
+        CVar("k", causality="parameter", start=8.0, unit="N/m"),
+        CVar("u", causality="input", start=0.0, unit="N"),
+        CVar("x", causality="output", start=1.0, unit="m"),
+        CVar("v", causality="output", start=0.0, unit="m/s"),
+        CVar("E", causality="local", start=8.0, unit="J")),
+        step="V(v) += h * (V(u) - V(k) * V(x)) / V(m); V(x) += h * V(v);"
+             " V(E) = 0.5 * V(m) * V(v) * V(v) + 0.5 * V(k) * V(x) * V(x);",
+        dependencies={"x": [], "v": []})
+    law = CModel("law", (
+        CVar("kp", causality="parameter", start=4.0),
+        CVar("kd", causality="parameter", start=1.5),
+        CVar("r", causality="parameter", start=-0.25, unit="m"),
+        CVar("x", causality="input", start=0.0, unit="m"),
+        CVar("v", causality="input", start=0.0, unit="m/s"),
+        CVar("u", causality="output", start=0.0, unit="N"),
+        CVar("saturated", type="Boolean", causality="output", start=False)),
+        step="V(u) = -V(kp) * (V(x) - V(r)) - V(kd) * V(v);"
+             " V(saturated) = fabs(V(u)) > 3.0; if (V(saturated)) V(u) = V(u) > 0 ? 3.0 : -3.0;",
+        dependencies={"u": [], "saturated": []})
+    out_dir.mkdir(parents=True, exist_ok=True)
+    paths = {m.name: build_fmu(m, out_dir) for m in (plant, law)}
+    v = VariableId
+    conns = (Connection(v("plant", "x"), v("law", "x")),
+             Connection(v("plant", "v"), v("law", "v")),
+             Connection(v("law", "u"), v("plant", "u")))
+    return System("oscillator", str(out_dir),
+                  tuple(Component(n, str(p)) for n, p in paths.items()), conns,
+                  (ParameterValue(v("plant", "k"), "Real", 10.0),),
+                  stop_time=stop_time, step_size=step_size)
+
+
 class FlushReporter(Observer):
     """Prints ``mcap.flushed_until_ns`` whenever it grows (put it after ``mcap``)."""
 
@@ -153,7 +191,8 @@ if __name__ == "__main__":
     import time
 
     from walkassist.cosim import run_system
-    from walkassist.cosim.mcap_log import McapObserver, WallClock
+    from walkassist.app.visualisation import walk_assist_logger
+    from walkassist.cosim.mcap_log import WallClock
 
     class _Slow(Observer):  # keeps the run going long enough to be killed mid-way
         def step_complete(self, view, step_size_ns, time_ns):
@@ -161,5 +200,5 @@ if __name__ == "__main__":
 
     fmu_dir, out = Path(sys.argv[1]), sys.argv[2]
     fmus = {n: fmu_dir / f"{n}.fmu" for n in ("walker", "human", "controller")}
-    mcap = McapObserver(out, command_line=sys.argv, wall_clock=WallClock.OMIT)
+    mcap = walk_assist_logger(out, command_line=sys.argv, wall_clock=WallClock.OMIT)
     run_system(system(fmus, stop_time=600.0), observers=(mcap, FlushReporter(mcap), _Slow()))

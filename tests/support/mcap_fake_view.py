@@ -147,11 +147,12 @@ def drive(observer, view: FakeView, n_steps: int, *, sleep_s: float = 0.0,
 
 
 if __name__ == "__main__":  # crash driver: python mcap_fake_view.py OUT.mcap FMU_DIR
-    from walkassist.cosim.mcap_log import McapObserver, WallClock
+    from walkassist.app.visualisation import walk_assist_logger
+    from walkassist.cosim.mcap_log import WallClock
 
     out, fmu_dir = sys.argv[1], Path(sys.argv[2])
     view = FakeView(fmu_dir)
-    obs = McapObserver(out, command_line=sys.argv, wall_clock=WallClock.OMIT)
+    obs = walk_assist_logger(out, command_line=sys.argv, wall_clock=WallClock.OMIT)
     obs.simulation_initialized(view, 0)
     k = 0
     while True:  # until killed
