@@ -24,6 +24,7 @@ __all__ = [
     "NonFiniteValueError",
     "RecordingError",
     "PlanningError",
+    "PlanningTimeout",
 ]
 
 #: Exit status for bad input (files, parameters, systems).
@@ -157,3 +158,7 @@ class NonFiniteValueError(SimulationError):
 
 class PlanningError(WalkassistError, ArithmeticError):
     """The trajectory planner could not produce a plan (used inside the controller)."""
+
+
+class PlanningTimeout(PlanningError):
+    """The trajectory planner ran out of its time budget (``.decision``: its last iterate)."""

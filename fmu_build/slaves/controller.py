@@ -8,7 +8,8 @@ system's algorithm: the controller is stepped before the walker) holds them. ``d
 is raised after the step whose end is nearest to the predicted goal-line crossing. Parameters are validated on leaving initialization mode (one
 :class:`~walkassist.errors.ParameterError` naming every bad value). A non-finite
 measurement is *not* an FMI error here: the controller enters its fallback mode and
-logs the reason through FMI (status warning), and its outputs stay finite.
+logs the reason through FMI (status warning), and its outputs stay finite: the safe
+braking of :mod:`~walkassist.models.controller.safety`.
 """
 
 from __future__ import annotations
@@ -20,6 +21,7 @@ from pythonfmu.enums import Fmi2Status
 from ...models.controller.mpc import (N_PREVIEW, ControllerMode, ControllerSettings, Goal,
                                       Measurement, MPCController)
 from ...models.controller.planner import Objective, PlannerSettings
+from ...models.controller.safety import SafetySettings
 from ...models.walker.dynamics import WalkerParameters
 from ._walker_parameters import walker_parameter_variables
 from .base import Causality, Check, SlaveBase, VarType, input_, output, parameter
@@ -29,6 +31,7 @@ __all__ = ["ControllerSlave"]
 _P = WalkerParameters()
 _S = ControllerSettings()
 _PL = PlannerSettings()
+_SF = SafetySettings()
 _INPUTS = ("x", "y", "theta", "v", "omega", "alpha", "z", "F")
 _PREVIEW_NAMES = tuple((f"plan_x_{i}", f"plan_y_{i}", f"plan_theta_{i}")
                        for i in range(N_PREVIEW))
@@ -73,6 +76,21 @@ class ControllerSlave(SlaveBase):
                   type=VarType.INTEGER),
         parameter("compute_latency", _S.compute_latency, "s",
                   "Delay before a new plan is applied [s], >= 0", check=Check.NONNEGATIVE),
+        parameter("v_max", _SF.v_max, "m/s",
+                  "Speed limit in every mode [m/s] (plans and speed guard)",
+                  check=Check.POSITIVE),
+        parameter("v_safe", _SF.v_safe, "m/s",
+                  "Speed the fallback brakes to and holds [m/s], <= v_max",
+                  check=Check.NONNEGATIVE),
+        parameter("a_brake", _SF.a_brake, "m/s2",
+                  "Comfortable deceleration of the fallback and the speed guard [m/s2]",
+                  check=Check.POSITIVE),
+        parameter("evaluation_budget", _S.evaluation_budget, None,
+                  "Evaluations a re-planning cascade may do (0: unlimited; deterministic)",
+                  type=VarType.INTEGER),
+        parameter("time_budget", _S.time_budget, "s",
+                  "CPU time a re-planning cascade may take [s] (0: unlimited)",
+                  check=Check.NONNEGATIVE),
         *walker_parameter_variables("controller's copy"),
         input_("x", 0.0, "m", "Measured x [m]"),
         input_("y", 0.0, "m", "Measured y [m]"),
@@ -97,6 +115,9 @@ class ControllerSlave(SlaveBase):
                "Smallest scaled constraint of the plan in use on the verification grid"),
         output("replan_count", None, "Re-planning cascades so far", type=VarType.INTEGER),
         output("fallback_count", None, "Steps that fell back so far", type=VarType.INTEGER),
+        output("overrun_count", None,
+               "Re-planning cascades that ran out of their budget so far (the plan in use "
+               "was kept, or the fallback braked)", type=VarType.INTEGER),
     ) + _preview_outputs()
 
     def __init__(self, **kwargs) -> None:
@@ -126,6 +147,9 @@ class ControllerSlave(SlaveBase):
                                     n_check=max(200, 4 * int(self.n_grid)),
                                     K_max=self.K_max, objective=objective),
             compute_latency=self.compute_latency,
+            safety=SafetySettings(v_max=self.v_max, v_safe=self.v_safe, a_brake=self.a_brake),
+            evaluation_budget=int(self.evaluation_budget),
+            time_budget=self.time_budget,
         )
         self._ctrl = MPCController(settings)  # validates: ParameterError names the values
         self.K_r = self.K_l = 0.0
@@ -151,6 +175,7 @@ class ControllerSlave(SlaveBase):
         self.solve_time, self.solve_iterations = out.solve_time, int(out.solve_iterations)
         self.feasibility_margin = out.feasibility_margin
         self.replan_count, self.fallback_count = int(out.replan_count), int(out.fallback_count)
+        self.overrun_count = int(out.overrun_count)
         for (nx, ny, nth), px, py, pth in zip(_PREVIEW_NAMES, out.preview_x, out.preview_y,
                                               out.preview_theta):
             setattr(self, nx, px)

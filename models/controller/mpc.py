@@ -24,10 +24,21 @@ Policies:
   failed while a later one succeeded is skipped for ``retry_period`` and then tried
   again first (the cascade's order is kept) with a budget of ``retry_iterations`` SLSQP
   iterations and no grid refinement;
-- *fallback*: when the measurement is not finite or every mode fails, the mode is
-  fallback, the reason is logged as an event, and the gains are the passive part
-  (K >= 0) of the previous plan at the current time, or zero without one. Gains are
-  always finite and within [-K_max, K_max].
+- *fallback*: when the measurement is not finite, every mode fails, or the re-plan ran
+  out of its time budget without a plan to keep, the mode is fallback, the reason is
+  logged as an event, and the gains are the safe braking law of
+  :func:`~walkassist.models.controller.safety.fallback_gains` (K > 0: brake to a safe
+  speed at a comfortable deceleration, keep the heading);
+- *budget*: a re-planning cascade may do ``evaluation_budget`` evaluations (and take
+  ``time_budget`` of CPU time, when set); when it runs out the current plan is kept (logged, ``overrun_count``), or without one the
+  fallback brakes; the next cascade resumes the solve that ran out from its last
+  iterate (at most ``max_resumes`` times, then its mode counts as failed);
+- *speed limit*: the plans keep v <= ``safety.v_max`` and, in every mode, the speed
+  guard (:func:`~walkassist.models.controller.safety.guard_gains`) adds braking near the
+  limit.
+
+Gains are always finite and within [-K_max, K_max]; outside the active mode they are
+>= 0.
 """
 
 from __future__ import annotations
@@ -39,11 +50,12 @@ from enum import IntEnum
 
 import numpy as np
 
-from ...errors import ParameterError, PlanningError
+from ...errors import ParameterError, PlanningError, PlanningTimeout
 from .._checks import value_problems
 from ..slope import fit_cubic_slope
 from ..walker.dynamics import WalkerParameters, derivatives
-from .planner import BoundaryState, Plan, PlanMode, PlannerSettings, plan_trajectory
+from .planner import Budget, BoundaryState, Plan, PlanMode, PlannerSettings, plan_trajectory
+from .safety import SafetySettings, fallback_gains, guard_gains
 
 __all__ = [
     "ControllerMode",
@@ -129,6 +141,23 @@ class ControllerSettings:
         The mode with a free final heading is tried only while the plan in use has more
         than this left [s]; closer to the goal the cascade is passive -> active, so the
         goal heading is reached (with active steering if need be); default 2.
+    safety : SafetySettings
+        Speed limit (also the plans' ``v_max``), the fallback's safe speed and
+        deceleration.
+    evaluation_budget : int
+        Evaluations of the nonlinear programs (each a batched evaluation of the flat
+        map, 0.1-0.4 ms here) a re-planning cascade may do, >= 0 (0: unlimited);
+        default 60. The deterministic bound of the re-planning latency: a run gives the
+        same plans on any machine.
+    time_budget : float
+        CPU time [s] of the controller's thread a re-planning cascade may take, >= 0;
+        default 0 (unlimited). For real-time use: CPU rather than wall time, so that a
+        busy host does not count against the controller (on a dedicated on-board
+        computer the two agree), but a run that meets it is no longer reproducible.
+    max_resumes : int
+        A solve that ran out of budget is resumed from its last iterate at the next
+        re-plan, at most this many times in a row; then its mode counts as failed
+        (skipped for ``retry_period``); default 3.
     """
 
     goal: Goal = Goal()
@@ -141,6 +170,10 @@ class ControllerSettings:
     retry_iterations: int = 4
     retry_period: float = 0.5
     free_heading_min_time: float = 2.0
+    safety: SafetySettings = SafetySettings()
+    evaluation_budget: int = 60
+    time_budget: float = 0.0
+    max_resumes: int = 3
 
     def validate(self) -> "ControllerSettings":
         """Raise :class:`~walkassist.errors.ParameterError` naming every bad value."""
@@ -157,12 +190,22 @@ class ControllerSettings:
             ("compute_latency", self.compute_latency, "nonnegative"),
             ("endgame_time", self.endgame_time, "nonnegative"),
             ("capture_radius", self.capture_radius, "positive")])
+        if not (isinstance(self.evaluation_budget, int) and self.evaluation_budget >= 0):
+            problems.append(f"evaluation_budget = {self.evaluation_budget!r} must be an "
+                            "integer >= 0")
+        if not (isinstance(self.max_resumes, int) and self.max_resumes >= 0):
+            problems.append(f"max_resumes = {self.max_resumes!r} must be an integer >= 0")
         if not (isinstance(self.retry_iterations, int) and self.retry_iterations >= 1):
             problems.append(f"retry_iterations = {self.retry_iterations!r} must be an integer >= 1")
         problems += value_problems([
             ("retry_period", self.retry_period, "nonnegative"),
             ("free_heading_min_time", self.free_heading_min_time, "nonnegative"),
-            ("tau_max", self.params.tau_max, "positive")])
+            ("tau_max", self.params.tau_max, "positive"),
+            ("time_budget", self.time_budget, "nonnegative")])
+        problems += self.safety.problems()
+        if g.v > self.safety.v_max:
+            problems.append(f"goal_v = {g.v!r} must not exceed the speed limit "
+                            f"v_max = {self.safety.v_max!r}")
         for check in (self.params.validate, self.planner.validate):
             try:
                 check()
@@ -229,6 +272,8 @@ class ControlOutput:
     feasibility_margin : float
         Verification margin of the plan in use [-] (>= 0).
     replan_count, fallback_count : int
+    overrun_count : int
+        Re-planning cascades that ran out of their time budget.
     preview_x, preview_y, preview_theta : tuple of float, length N_PREVIEW
         Points of the plan in use [m, m, rad], equally spaced in plan time from its
         start (the re-plan instant, where the walker was predicted to be) to its end, so
@@ -246,6 +291,7 @@ class ControlOutput:
     feasibility_margin: float
     replan_count: int
     fallback_count: int
+    overrun_count: int
     preview_x: tuple
     preview_y: tuple
     preview_theta: tuple
@@ -306,6 +352,7 @@ class MPCController:
         self._mode = ControllerMode.FALLBACK
         self._done = False
         self._fallback_reason: str | None = None
+        self._fallback_kind: str | None = None
         self._last_time: float | None = None
         self._last_mode = ControllerMode.FALLBACK
         self._last_along: float | None = None
@@ -315,8 +362,13 @@ class MPCController:
         self._solve_iterations = 0
         self._last_meas: Measurement | None = None
         self._failed_modes: dict = {}  # mode -> time of its last failed attempt [s]
+        self._partial: dict = {}  # mode -> last iterate of a solve that ran out of budget
+        self._resumes: dict = {}  # mode -> solves in a row that ran out of budget
+        self._overrun_count = 0
+        self._guarding = False
+        self._planner = replace(settings.planner, v_max=settings.safety.v_max)
         self._retry_settings = replace(
-            settings.planner, max_iter=min(settings.retry_iterations, settings.planner.max_iter),
+            self._planner, max_iter=min(settings.retry_iterations, settings.planner.max_iter),
             max_evaluations=3 * settings.retry_iterations)
 
     # -- public ---------------------------------------------------------------------
@@ -402,11 +454,17 @@ class MPCController:
         self._mode = ControllerMode.DONE
         self.events.append(ControllerEvent(t, "info", f"done: {why}"))
 
-    def _enter_fallback(self, t: float, reason: str) -> None:
+    def _enter_fallback(self, t: float, reason: str, detail: str = "", *,
+                        kind: str | None = None) -> None:
+        """Fallback for ``reason``; logged (with ``detail``) when its ``kind`` (default:
+        the reason) differs from the fallback in force."""
         self._fallback_count += 1
-        if reason != self._fallback_reason:
-            self.events.append(ControllerEvent(t, "warning", f"fallback: {reason}"))
+        kind = reason if kind is None else kind
+        if kind != self._fallback_kind:
+            text = f"fallback: {reason}" + (f": {detail}" if detail else "")
+            self.events.append(ControllerEvent(t, "warning", text))
         self._fallback_reason = reason
+        self._fallback_kind = kind
         self._mode = ControllerMode.FALLBACK
 
     def _replan(self, t: float, meas: Measurement) -> None:
@@ -414,6 +472,7 @@ class MPCController:
         g = s.goal
         t_wall = _time.perf_counter()
         t_cpu = _time.process_time()
+        budget = Budget(evaluations=s.evaluation_budget, cpu_time=s.time_budget)
         slope = fit_cubic_slope(meas.y, meas.z, meas.alpha, g.y, g.z, g.alpha)
         delay = s.compute_latency if (self._plan is not None and
                                       self._fallback_reason is None) else 0.0
@@ -425,12 +484,13 @@ class MPCController:
             start = BoundaryState(meas.x, meas.y, meas.theta, meas.v, meas.omega)
         goal = BoundaryState(g.x, g.y, g.theta, g.v, 0.0)
         warm = None
-        if self._plan is not None:
-            warm = (self._plan, t0 - self._plan_t0)
+        if self._plan is not None and t0 - self._plan_t0 < self._plan.tf:
+            warm = (self._plan, t0 - self._plan_t0)  # what is left of it
         reasons = []
         iterations = 0
         new_plan = None
         failed = {}
+        out_of_time = False
         modes = list(PlanMode)
         if self._plan is not None and self._plan.tf - (t0 - self._plan_t0) < s.free_heading_min_time:
             # close to the goal the heading must be reached: passive, else active
@@ -443,30 +503,56 @@ class MPCController:
                                f"t = {last_failure + s.retry_period:.3g} s")
                 continue
             cheap = last_failure is not None
-            settings = self._retry_settings if cheap else s.planner
+            settings = self._retry_settings if cheap else self._planner
             try:
                 new_plan = plan_trajectory(start, goal, F=meas.F, slope=slope, params=s.params,
                                            mode=mode, settings=settings, warm_start=warm,
-                                           refine=not cheap)
+                                           refine=not cheap, budget=budget,
+                                           initial_guess=self._partial.pop(mode, None))
                 iterations += new_plan.iterations
+                self._resumes.pop(mode, None)
                 break
+            except PlanningTimeout as err:
+                # the next cascade resumes this solve from its last iterate, at most
+                # max_resumes times in a row; then the mode counts as failed
+                resumes = self._resumes.get(mode, 0) + 1
+                if resumes > s.max_resumes:
+                    failed[mode] = t
+                    self._resumes.pop(mode, None)
+                else:
+                    self._partial[mode] = err.decision
+                    self._resumes[mode] = resumes
+                reasons.append(str(err))
+                out_of_time = True
+                break  # the budget is spent: the later modes were not tried
             except PlanningError as err:
                 failed[mode] = t
+                self._resumes.pop(mode, None)
                 reasons.append(str(err))
         # retries (later, cheap) only for modes that failed while a later one succeeded
-        self._failed_modes = failed if new_plan is not None else {}
+        # or ran out of budget; when every mode failed all get the full budget next time
+        self._failed_modes = failed if (new_plan is not None or out_of_time) else {}
         self._solve_time = _time.perf_counter() - t_wall
         self.replan_times.append(self._solve_time)
         self.replan_cpu_times.append(_time.process_time() - t_cpu)
         self._solve_iterations = iterations
         self._replan_count += 1
+        if out_of_time:
+            self._overrun_count += 1
+        if new_plan is None and out_of_time and self._plan_usable(t):
+            self.events.append(ControllerEvent(
+                t, "warning", "re-plan out of budget, kept the current plan: "
+                + "; ".join(reasons)))
+            return
         if new_plan is None:
-            self._enter_fallback(t, "no feasible plan in any mode: " + "; ".join(reasons))
+            why = ("re-plan out of budget, no plan to keep" if out_of_time
+                   else "no feasible plan in any mode")
+            self._enter_fallback(t, why, "; ".join(reasons), kind="no plan")
             return
         if self._fallback_reason is not None:
             self.events.append(ControllerEvent(t, "info", f"recovered from fallback "
                                                f"({self._fallback_reason})"))
-            self._fallback_reason = None
+            self._fallback_reason = self._fallback_kind = None
         if self._plan is not None and new_plan.mode != self._plan.mode:
             self.events.append(ControllerEvent(
                 t, "info", f"mode {ControllerMode(int(new_plan.mode)).name.lower()}"))
@@ -475,6 +561,20 @@ class MPCController:
         else:
             self._plan, self._plan_t0 = new_plan, t
             self._mode = ControllerMode(int(new_plan.mode))
+
+    def _plan_usable(self, t: float) -> bool:
+        """A plan is in use (not in fallback) and has time left at ``t``."""
+        return (self._plan is not None and self._fallback_reason is None
+                and t - self._plan_t0 < self._plan.tf)
+
+    def _fill(self, meas: Measurement) -> Measurement:
+        """``meas`` with its non-finite fields taken from the last finite measurement
+        (left non-finite without one: the braking laws then brake hard)."""
+        last = self._last_meas
+        if last is None:
+            return meas
+        return Measurement(**{k: (v if math.isfinite(v) else getattr(last, k))
+                              for k, v in meas.__dict__.items()})
 
     def _predict(self, t: float, meas: Measurement, delay: float, slope) -> tuple:
         """State (x, y, theta, v, omega) expected ``delay`` [s] after ``t``.
@@ -499,33 +599,53 @@ class MPCController:
 
     # -- outputs --------------------------------------------------------------------
     def _gains(self, t_out: float, meas: Measurement) -> tuple:
+        """The mode's gains with the speed guard on top; ``meas`` as filled by
+        :meth:`_fill`."""
+        s = self.settings
+        K_max = s.planner.K_max
+        K_r, K_l = self._mode_gains(t_out, meas)
+        out = guard_gains(K_r, K_l, meas.v, meas.omega, meas.theta, meas.alpha, meas.F,
+                          settings=s.safety, params=s.params, K_max=K_max)
+        if out != (K_r, K_l) and not self._guarding:
+            self.events.append(ControllerEvent(
+                t_out, "warning", f"speed guard: v = {meas.v:.3g} m/s near the limit "
+                f"{s.safety.v_max:.3g} m/s, braking"))
+            self._guarding = True
+        elif self._guarding and meas.v < s.safety.v_max - 2.0 * s.safety.band:
+            self._guarding = False  # logged again only after a clear release
+        return out
+
+    def _mode_gains(self, t_out: float, meas: Measurement) -> tuple:
         s = self.settings
         K_max = s.planner.K_max
         if self._done:
             m = self._last_meas
             if m is None:
-                return 0.0, 0.0
+                return self._fallback_gains(meas)
             K = m.F * s.params.r ** 2 / (2.0 * max(m.v, 0.1))
             K = min(max(K, 0.0), K_max) if math.isfinite(K) else 0.0
             return K, K
-        if self._plan is None:
-            return 0.0, 0.0
+        if self._plan is None or self._fallback_reason is not None:
+            return self._fallback_gains(meas)
         tp = t_out - self._plan_t0
         if tp > self._plan.tf:
-            return 0.0, 0.0
+            return self._fallback_gains(meas)
         K_r, K_l = self._plan.gains_at(tp)
-        if self._fallback_reason is not None:
-            K_r, K_l = max(K_r, 0.0), max(K_l, 0.0)
         if not (math.isfinite(K_r) and math.isfinite(K_l)):
-            return 0.0, 0.0
+            return self._fallback_gains(meas)
         return min(max(K_r, -K_max), K_max), min(max(K_l, -K_max), K_max)
+
+    def _fallback_gains(self, meas: Measurement) -> tuple:
+        s = self.settings
+        return fallback_gains(meas.v, meas.omega, meas.theta, meas.alpha, meas.F,
+                              settings=s.safety, params=s.params, K_max=s.planner.K_max)
 
     def _output(self, t_out: float, meas: Measurement) -> ControlOutput:
         if self._last_time is not None and t_out > self._last_time:
             self.mode_time[self._last_mode] += t_out - self._last_time
         self._last_time = t_out
         self._last_mode = self._mode
-        K_r, K_l = self._gains(t_out, meas)
+        K_r, K_l = self._gains(t_out, self._fill(meas))
         plan = self._plan
         if plan is not None:
             cached = self._preview
@@ -546,7 +666,7 @@ class MPCController:
             plan_cost=float(cost), solve_time=self._solve_time,
             solve_iterations=self._solve_iterations, feasibility_margin=float(margin),
             replan_count=self._replan_count, fallback_count=self._fallback_count,
-            preview_x=px, preview_y=py, preview_theta=pth,
+            overrun_count=self._overrun_count, preview_x=px, preview_y=py, preview_theta=pth,
         )
 
 

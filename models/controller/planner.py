@@ -18,7 +18,8 @@ Constraints, per grid point and wheel (all regular, no division by a wheel speed
   (no pivot turns about a stopped wheel, where the gain would have to be infinite);
 - passivity (passive modes only) ``tau * wheel speed <= 0``;
 - speed floor ``v >= v_lo`` with ``v_lo = min(v_min, v(0) / 2)`` so that the measured
-  start is always admitted;
+  start is always admitted, and (with a finite ``v_max``) the speed limit
+  ``v <= max(v_max, v(0))``;
 - heading within ``max_heading_error`` of the goal heading (relaxed to admit the start),
   and a duration of at most ``max_detour`` times the straight-line time plus 2 s: the
   planner does not send the user round a loop.
@@ -37,11 +38,12 @@ from enum import IntEnum
 import numpy as np
 from scipy.optimize import minimize
 
-from ...errors import ParameterError, PlanningError
+from ...errors import ParameterError, PlanningError, PlanningTimeout
 from ..walker.dynamics import WalkerParameters
 from .flatness import FlatBasis, FlatTrajectory, flat_to_state
 
 __all__ = [
+    "Budget",
     "PlanMode",
     "Objective",
     "BoundaryState",
@@ -71,6 +73,41 @@ class Objective(IntEnum):
     MINIMUM_TIME = 1
     #: Energy the motors put into the wheels [J] (scaled), plus a small speed term.
     MINIMUM_ACTIVE_ENERGY = 2
+
+
+class Budget:
+    """The work one re-planning cascade may do, shared by its solves.
+
+    Parameters
+    ----------
+    evaluations : int
+        Evaluations of the nonlinear program (objective and constraints at a point, or
+        their finite-difference Jacobian: one batched evaluation of the flat map each)
+        [-], 0 for no limit. Deterministic: the same run gives the same plans on any
+        machine.
+    cpu_time : float
+        CPU time of the calling thread [s] (:func:`time.thread_time`) from the
+        construction of the budget, 0 for no limit. Bounds the latency on the machine
+        at hand, at the price of reproducibility when it runs out.
+    """
+
+    def __init__(self, *, evaluations: int = 0, cpu_time: float = 0.0) -> None:
+        self.evaluations = int(evaluations)
+        self.used = 0
+        self._deadline = _time.thread_time() + cpu_time if cpu_time > 0.0 else None
+
+    def charge(self) -> bool:
+        """Count one evaluation; True when the budget is exhausted (do not evaluate)."""
+        self.used += 1
+        if self.evaluations and self.used > self.evaluations:
+            return True
+        return self._deadline is not None and _time.thread_time() > self._deadline
+
+    @property
+    def exhausted(self) -> bool:
+        """No evaluation left."""
+        return ((self.evaluations > 0 and self.used >= self.evaluations)
+                or (self._deadline is not None and _time.thread_time() > self._deadline))
 
 
 @dataclass(frozen=True)
@@ -112,6 +149,9 @@ class PlannerSettings:
         Gain limit |K| [N m s/rad], default 2.
     v_min : float
         Speed floor [m/s], default 0.3 (relaxed to half the start speed if lower).
+    v_max : float
+        Speed limit [m/s] of the plans (relaxed to the start speed if higher); default
+        inf (none). The controller passes its speed limit.
     margin : float
         Safety margin of the scaled constraints on the optimiser's grid, default 1e-3.
     max_iter : int
@@ -144,6 +184,7 @@ class PlannerSettings:
     n_check: int = 200
     K_max: float = 2.0
     v_min: float = 0.3
+    v_max: float = math.inf
     margin: float = 1e-3
     max_iter: int = 40
     max_iter_cold: int = 100
@@ -169,6 +210,8 @@ class PlannerSettings:
             value = getattr(self, name)
             if not (math.isfinite(value) and value > 0.0):
                 problems.append(f"{name} = {value!r} must be finite and > 0")
+        if not (self.v_max > self.v_min):
+            problems.append(f"v_max = {self.v_max!r} must exceed v_min = {self.v_min!r}")
         for name in ("margin", "effort_weight"):
             value = getattr(self, name)
             if not (math.isfinite(value) and value >= 0.0):
@@ -274,6 +317,7 @@ class _Problem:
         self.v_ref = max(goal.v, 1e-3)
         self.w_ref = self.v_ref / params.r
         self.v_lo = min(settings.v_min, 0.5 * start.v)
+        self.v_hi = max(settings.v_max, start.v)
         # wheels keep rolling forward fast enough for the gain law to make tau_max
         # (K_max w >= tau_max), relaxed to admit the measured start
         w0 = min(start.v + params.b * start.omega, start.v - params.b * start.omega) / params.r
@@ -316,7 +360,8 @@ class _Problem:
         for col, end in ((0, (x0, y0, v0, vd0, c0, s0, w0, dz0, d2z0)),
                          (3, (xf, yf, vf, vdf, cf, sf, wf, dzf, d2zf))):
             for flat, values in enumerate(_flat_boundary(*end, tf, tf2)):
-                bc[flat, :, col:col + 3] = np.stack(np.broadcast_arrays(*values), axis=-1)
+                for i, value in enumerate(values):  # scalars or (B,) arrays
+                    bc[flat, :, col + i] = value
         return bc[0], bc[1], a, b, tf
 
     def trajectory(self, P, n: int) -> FlatTrajectory:
@@ -372,6 +417,8 @@ class _Problem:
                 parts.append(-tau * wh / (self.tau_max * self.w_ref))
             parts.append((wh - self.w_lo) / self.w_ref)
         parts.append((tr.v - self.v_lo) / self.v_ref)
+        if math.isfinite(self.v_hi):
+            parts.append((self.v_hi - tr.v) / self.v_ref)
         parts.append(tr.theta_cos * self.cg + tr.theta_sin * self.sg - self.heading_lo)
         return np.concatenate(parts, axis=-1) - margin
 
@@ -575,7 +622,9 @@ def _cold_start(problem: _Problem) -> np.ndarray:
 def plan_trajectory(start: BoundaryState, goal: BoundaryState, *, F: float, slope,
                     params: WalkerParameters, mode: PlanMode = PlanMode.PASSIVE,
                     settings: PlannerSettings = PlannerSettings(),
-                    warm_start: tuple | None = None, refine: bool = True) -> Plan:
+                    warm_start: tuple | None = None, refine: bool = True,
+                    initial_guess: np.ndarray | None = None,
+                    budget: Budget | None = None) -> Plan:
     """Solve one nonlinear program (eq. 26 or 27) from ``start`` to ``goal``.
 
     Parameters
@@ -598,6 +647,13 @@ def plan_trajectory(start: BoundaryState, goal: BoundaryState, *, F: float, slop
         When the solution violates a constraint on the verification grid, solve again on
         a grid twice as fine with the constraints tightened by the violation, at most
         twice (default).
+    initial_guess : ndarray, shape (n_var,), optional
+        A decision vector to start from instead of ``warm_start`` (the last iterate of
+        a solve of the same mode that ran out of budget), with the iteration limit of a
+        cold start.
+    budget : Budget, optional
+        The work the solve may do (charged at every evaluation); shared by the solves
+        of one re-planning cascade.
 
     Returns
     -------
@@ -608,6 +664,8 @@ def plan_trajectory(start: BoundaryState, goal: BoundaryState, *, F: float, slop
     ------
     PlanningError
         No feasible plan was found; the message says why.
+    PlanningTimeout
+        The budget ran out; ``.decision`` holds the last iterate.
     """
     t_start = _time.perf_counter()
     settings.validate()
@@ -621,7 +679,11 @@ def plan_trajectory(start: BoundaryState, goal: BoundaryState, *, F: float, slop
         raise PlanningError("goal speed must be > 0")
     problem = _Problem(start, goal, F, slope, params, mode, settings)
     x0 = None
-    if warm_start is not None:
+    if initial_guess is not None:
+        guess = np.asarray(initial_guess, dtype=float)
+        if guess.shape == (problem.n_var,) and np.all(np.isfinite(guess)):
+            x0 = guess.copy()
+    if x0 is None and warm_start is not None:
         prev, elapsed = warm_start
         try:
             x0 = prev._warm_start(elapsed, problem)
@@ -629,13 +691,15 @@ def plan_trajectory(start: BoundaryState, goal: BoundaryState, *, F: float, slop
             x0 = None
         if x0 is not None and not np.all(np.isfinite(x0)):
             x0 = None
+    warm = x0 is not None and initial_guess is None
     if x0 is None:
         x0 = _cold_start(problem)
 
-    max_iter = settings.max_iter if warm_start is not None else settings.max_iter_cold
+    max_iter = settings.max_iter if warm else settings.max_iter_cold
     name = problem.mode.name.lower()
     try:
-        x, res, nit = _slsqp(problem, x0, settings.n_grid, settings.margin, max_iter)
+        x, res, nit = _slsqp(problem, x0, settings.n_grid, settings.margin, max_iter,
+                             budget)
         check = _verify(problem, x)
         grid, margin = settings.n_grid, settings.margin
         for _ in range(2 if refine else 0):
@@ -644,10 +708,15 @@ def plan_trajectory(start: BoundaryState, goal: BoundaryState, *, F: float, slop
             if not (-1.0 < check < 0.0 and 2 * grid <= settings.n_check // 2):
                 break
             grid, margin = 2 * grid, margin - 1.5 * check
-            x, res, nit2 = _slsqp(problem, x, grid, margin, max_iter)
+            x, res, nit2 = _slsqp(problem, x, grid, margin, max_iter, budget)
             nit += nit2
             check = _verify(problem, x)
     except _BudgetExhausted as stop:
+        if stop.timed_out:
+            err = PlanningTimeout(f"{name}: out of budget after {stop.evaluations} "
+                                  "evaluations")
+            err.decision = stop.decision
+            raise err from None
         raise PlanningError(f"{name}: no feasible plan within {stop.evaluations} "
                             "evaluations") from None
     if not np.all(np.isfinite(x)):
@@ -663,8 +732,11 @@ def plan_trajectory(start: BoundaryState, goal: BoundaryState, *, F: float, slop
 
 
 class _BudgetExhausted(Exception):
-    def __init__(self, evaluations: int) -> None:
+    def __init__(self, evaluations: int, decision: np.ndarray | None = None,
+                 timed_out: bool = False) -> None:
         self.evaluations = evaluations
+        self.decision = decision
+        self.timed_out = timed_out
         super().__init__(evaluations)
 
 
@@ -679,11 +751,14 @@ def _verify(problem: _Problem, x: np.ndarray, n: int | None = None) -> float:
     return float(np.min(c)) if np.all(np.isfinite(c)) else -math.inf
 
 
-def _slsqp(problem: _Problem, x0: np.ndarray, G: int, margin: float, max_iter: int) -> tuple:
+def _slsqp(problem: _Problem, x0: np.ndarray, G: int, margin: float, max_iter: int,
+           budget: Budget | None = None) -> tuple:
     """SLSQP on a G-point grid with constraints tightened by ``margin``.
 
     The optimiser sees the duration divided by its initial value, so that all decision
-    variables are of order one. Returns (x, scipy result, iterations).
+    variables are of order one. Returns (x, scipy result, iterations). When
+    ``budget`` runs out an evaluation raises :class:`_BudgetExhausted` with the point
+    it was asked for.
     """
     settings = problem.settings
     n = problem.n_var
@@ -691,13 +766,15 @@ def _slsqp(problem: _Problem, x0: np.ndarray, G: int, margin: float, max_iter: i
     D = np.ones(n)
     D[i_tf] = max(float(x0[i_tf]), 1.0)
     cache = {"x": None, "xj": None, "count": 0}
-    budget = settings.max_evaluations
+    max_evaluations = settings.max_evaluations
 
     def value(z):
         if cache["x"] is None or not np.array_equal(cache["x"], z):
             cache["count"] += 1
-            if budget and cache["count"] > budget:
-                raise _BudgetExhausted(budget)
+            if max_evaluations and cache["count"] > max_evaluations:
+                raise _BudgetExhausted(max_evaluations)
+            if budget is not None and budget.charge():
+                raise _BudgetExhausted(budget.used - 1, z * D, timed_out=True)
             x = (z * D)[None, :]
             tr = problem.trajectory(x, G)
             cache["x"] = z.copy()
@@ -707,6 +784,8 @@ def _slsqp(problem: _Problem, x0: np.ndarray, G: int, margin: float, max_iter: i
 
     def jac(z):
         if cache["xj"] is None or not np.array_equal(cache["xj"], z):
+            if budget is not None and budget.charge():
+                raise _BudgetExhausted(budget.used - 1, z * D, timed_out=True)
             h = 1e-7 * np.maximum(1.0, np.abs(z))
             Z = np.repeat(z[None, :], n + 1, axis=0)
             Z[1:] += np.diag(h)

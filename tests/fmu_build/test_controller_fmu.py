@@ -27,7 +27,8 @@ def test_model_description_has_no_direct_feedthrough(fmu_paths):
     md = read_model_description(str(fmu_paths["controller"]))
     names = {v.name: v for v in md.modelVariables}
     for name in ("K_r", "K_l", "mode", "done", "plan_tf", "plan_cost", "solve_time",
-                 "solve_iterations", "feasibility_margin", "replan_count", "fallback_count"):
+                 "solve_iterations", "feasibility_margin", "replan_count", "fallback_count",
+                 "overrun_count"):
         assert names[name].causality == "output"
     for i in range(N_PREVIEW):
         for kind in ("x", "y", "theta"):
@@ -97,16 +98,18 @@ def test_nan_measurement_gives_fallback_not_error(fmu_paths, fmu_run):
     run.step(0.01)
     K_r, K_l, mode, count = run.get("K_r", "K_l", "mode", "fallback_count")
     assert mode == int(ControllerMode.FALLBACK) and count == 1
-    assert math.isfinite(K_r) and math.isfinite(K_l) and K_r >= 0.0 and K_l >= 0.0
+    assert math.isfinite(K_r) and math.isfinite(K_l) and K_r >= 0.01 and K_l >= 0.01  # braking
     assert any("fallback: non-finite measurement v" in msg for _, msg in run.log), run.log
 
 
 def test_unreachable_goal_gives_fallback_with_reason(fmu_paths, fmu_run):
-    run = fmu_run(fmu_paths["controller"]).init(goal_x=0.0, goal_y=-3.0)
+    # without a budget every mode is tried to its end
+    run = fmu_run(fmu_paths["controller"]).init(goal_x=0.0, goal_y=-3.0, evaluation_budget=0)
     run.set(x=0.0, y=0.0, theta=math.pi / 2, v=1.0, omega=0.0, F=10.0)
     run.step(0.01)
     assert run.get("mode") == int(ControllerMode.FALLBACK)
     assert any("no feasible plan in any mode" in msg for _, msg in run.log), run.log
+    assert run.get("overrun_count") == 0
     assert math.isfinite(run.get("K_r")) and math.isfinite(run.get("K_l"))
 
 
@@ -139,3 +142,40 @@ def test_coarse_communication_step_through_the_master(fmu_paths):
     assert res.stop_reason == "stop_signal"
     assert res.goal_error_position < 0.025  # half a step at 1 m/s
     assert abs(res.goal_error_heading) < math.radians(0.5)
+
+
+def test_every_mode_infeasible_brakes_in_the_recording(fmu_paths, tmp_path):
+    """Issue 17: ``controller.tau_max=0.15`` makes every mode infeasible from t = 0. Through
+    ``walkassist run`` the recording shows the fallback braking the walker from 1 m/s to
+    the safe speed (never faster, K > 0 throughout) and the event on /log."""
+    import json
+    import subprocess
+    import sys
+    from pathlib import Path
+
+    from mcap.reader import make_reader
+
+    from walkassist.models.controller.safety import SafetySettings
+
+    out = tmp_path / "infeasible.mcap"
+    done = subprocess.run(
+        [sys.executable, "-m", "walkassist.cli", "run", "--scenario", "paper-flat-10",
+         "--fmu-dir", str(Path(fmu_paths["controller"]).parent), "--param",
+         "controller.tau_max=0.15", "--stop-time", "20", "--out", str(out), "--no-progress"],
+        capture_output=True, text=True)
+    assert done.returncode == 0, done.stderr
+    rows = {"/walker": [], "/controller": [], "/log": []}
+    with open(out, "rb") as f:
+        for _, channel, message in make_reader(f).iter_messages():
+            if channel.topic in rows:
+                rows[channel.topic].append(json.loads(message.data))
+    safe = SafetySettings()
+    v = [r["v"] for r in rows["/walker"]]
+    assert max(v) <= 1.0 + 1e-12 and all(b <= a + 1e-9 for a, b in zip(v, v[1:]))
+    assert v[-1] == pytest.approx(safe.v_safe, abs=0.01)
+    ctrl = rows["/controller"][1:]
+    assert all(r["mode"] == int(ControllerMode.FALLBACK) for r in ctrl)
+    assert min(min(r["K_r"], r["K_l"]) for r in ctrl) >= safe.K_floor
+    logs = [r["message"] for r in rows["/log"]]
+    assert any("fallback: " in m and ("no feasible plan" in m or "out of budget" in m)
+               for m in logs), logs

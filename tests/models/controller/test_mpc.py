@@ -1,6 +1,7 @@
 """Tests of models/controller/mpc.py: the paper's four closed loops and bad input."""
 
 import math
+from dataclasses import replace
 
 import numpy as np
 import pytest
@@ -10,6 +11,10 @@ from walkassist.errors import ParameterError
 from walkassist.models.controller.closed_loop import PAPER_CASES, PaperCase, run_closed_loop
 from walkassist.models.controller.mpc import (N_PREVIEW, ControllerMode, ControllerSettings,
                                               Goal, Measurement, MPCController, _unwrap)
+from walkassist.models.controller.planner import PlanMode
+from walkassist.models.controller.safety import SafetySettings
+from walkassist.models.slope import FlatSlope, LogisticSlope
+from walkassist.models.walker.dynamics import WalkerParameters, integrate
 
 GOAL = Goal(6.0, 6.0, math.pi / 2, 1.0)
 START = Measurement(0.0, 0.0, math.pi / 2, 1.0, 0.0, 0.0, 0.0, 10.0)
@@ -93,7 +98,8 @@ def test_nan_measurement_falls_back_and_recovers():
 @pytest.mark.parametrize("goal", [Goal(0.0, -3.0, math.pi / 2), Goal(0.2, 0.3, 0.0)],
                          ids=["behind", "too-close"])
 def test_unreachable_goal_gives_fallback_with_reason(goal):
-    ctrl = MPCController(ControllerSettings(goal=goal))
+    # without a budget every mode is tried to its end (with one: see the budget tests)
+    ctrl = MPCController(ControllerSettings(goal=goal, evaluation_budget=0))
     out = ctrl.step(0.0, START)
     assert out.mode == ControllerMode.FALLBACK
     _assert_safe(out)
@@ -168,7 +174,9 @@ def test_latency_is_compensated_in_closed_loop():
 def test_active_steering_reaches_a_hard_goal_heading():
     """Goal heading 126 deg with a weak user (2 N): passive on the way, active at the end."""
     goal = Goal(6.0, 6.0, 2.2, 1.0)
-    res = run_closed_loop(PaperCase("turn-2", 2.0), settings=ControllerSettings(goal=goal))
+    # unlimited, as before the budget: the case with its budget is in bench/planner.py
+    res = run_closed_loop(PaperCase("turn-2", 2.0),
+                          settings=ControllerSettings(goal=goal, evaluation_budget=0))
     dist, dtheta = res.final_error(goal)
     print(f"turn-2: error {dist * 100:.2f} cm {math.degrees(dtheta):.2f} deg, "
           f"time in modes {res.mode_time}")
@@ -190,3 +198,126 @@ def test_preview_unwrap_is_numpys():
         expected = np.unwrap(theta)
         expected += 2.0 * math.pi * round((near - expected[0]) / (2.0 * math.pi))
         assert_allclose(_unwrap(theta.tolist(), near), expected, rtol=0.0, atol=0.0)
+
+
+# -- safety: fallback, speed limit, time budget ---------------------------------------
+
+SAFE = SafetySettings()
+
+
+def test_every_mode_infeasible_brakes_to_the_safe_speed():
+    """tau_max = 0.15 N m: no plan in any mode from t = 0 (issue 17: the walker used to
+    roll free and reach 9 m/s). The fallback brakes at a comfortable deceleration to the
+    safe speed and holds it against the 10 N push."""
+    settings = ControllerSettings(goal=GOAL, params=WalkerParameters(tau_max=0.15))
+    res = run_closed_loop(PAPER_CASES[1], settings=settings, t_max=20.0)
+    v = res.state[:, 3]
+    assert res.mode_time["fallback"] == pytest.approx(20.0, abs=1e-9)
+    assert np.all(res.K_r >= SAFE.K_floor) and np.all(res.K_l >= SAFE.K_floor)
+    assert np.all(res.state[:, 6] == 0.0)  # nothing injected
+    assert np.max(v) <= 1.0 and np.all(np.diff(v) <= 1e-9)  # only ever slower
+    assert np.max(-np.diff(v) / 0.01) <= SAFE.a_brake * 1.02
+    assert v[-1] == pytest.approx(SAFE.v_safe, abs=0.01)
+    # logged once, not at every failed re-plan
+    assert 1 <= len(res.events) <= 3
+    assert all(e.level == "warning" and e.message.startswith("fallback:") for e in res.events)
+
+
+def _loop_with_measurement(F_measured, *, t_max=12.0, settings=None, slope=FlatSlope(),
+                           f_m=10.0):
+    """Closed loop in which the controller reads ``F_measured(t, F)`` as the force."""
+    settings = settings or ControllerSettings(goal=GOAL)
+    ctrl = MPCController(settings)
+    params = WalkerParameters()
+    state = (0.0, 0.0, math.pi / 2, 1.0, 0.0, 0.0, 0.0)
+    rows = []
+    for i in range(int(round(t_max / 0.01)) + 1):
+        t = i * 0.01
+        F = f_m * (1.0 + 0.2 * math.sin(math.pi * t / 2.0))
+        z, dz, _, _ = slope.derivatives(state[1])
+        out = ctrl.step(t, Measurement(*state[:5], math.atan(dz), z, F_measured(t, F)))
+        rows.append((t, *state[:5], out.K_r, out.K_l, int(out.mode)))
+        if out.done:
+            break
+        state = integrate(state, 0.01, F, out.K_r, out.K_l, params, slope)
+    return np.array(rows), ctrl
+
+
+def test_a_nan_force_measurement_brakes_safely_and_recovers():
+    rows, ctrl = _loop_with_measurement(lambda t, F: math.nan if 2.0 <= t < 4.0 else F,
+                                        t_max=16.0)
+    t, v, K_r, K_l, mode = rows[:, 0], rows[:, 4], rows[:, 6], rows[:, 7], rows[:, 8]
+    lost = (t >= 2.0) & (t < 4.0)
+    assert np.all(mode[lost] == int(ControllerMode.FALLBACK))
+    assert np.all(K_r[lost] >= SAFE.K_floor) and np.all(K_l[lost] >= SAFE.K_floor)
+    # braking for the last force seen (the real one ripples by +-2 N, +-0.08 m/s^2):
+    # slower at a comfortable rate, towards v_safe
+    dv = np.diff(v[lost])
+    assert np.all(dv <= 1e-3) and np.max(-dv / 0.01) <= SAFE.a_brake + 0.1
+    assert v[lost][-1] == pytest.approx(SAFE.v_safe, abs=0.02)  # 0.7 m/s in 1.4 s
+    texts = [e.message for e in ctrl.events]
+    assert any("fallback: non-finite measurement F" in m for m in texts)
+    assert any(m.startswith("recovered") for m in texts)
+    # planning resumes from the slow walker (cold solves spread over a few re-plans by
+    # the budget) within 1.5 s and still reaches the goal
+    assert np.all(mode[t >= 5.5] != int(ControllerMode.FALLBACK))
+    assert math.hypot(rows[-1, 1] - 6.0, rows[-1, 2] - 6.0) < 0.05
+
+
+@pytest.mark.parametrize("v_max, f_m", [(1.5, 60.0), (1.05, 60.0), (1.05, 80.0)])
+def test_downhill_with_a_strong_push_holds_the_speed_limit(v_max, f_m):
+    """The paper's hill mirrored (0.5 m down, up to 14 deg) with a 60-80 N push."""
+    slope = LogisticSlope(-0.5, 2.0, 3.0)
+    z, dz, _, _ = slope.derivatives(6.0)
+    goal = Goal(6.0, 6.0, math.pi / 2, 1.0, z, math.atan(dz))
+    settings = ControllerSettings(goal=goal, safety=SafetySettings(v_max=v_max))
+    rows, ctrl = _loop_with_measurement(lambda t, F: F, settings=settings, slope=slope,
+                                        f_m=f_m, t_max=20.0)
+    v, K_r, K_l, mode = rows[:, 4], rows[:, 6], rows[:, 7], rows[:, 8]
+    assert np.max(v) <= v_max
+    passive = mode <= int(ControllerMode.PASSIVE_FREE_HEADING)
+    assert np.all(K_r[passive] >= 0.0) and np.all(K_l[passive] >= 0.0)
+    assert math.hypot(rows[-1, 1] - 6.0, rows[-1, 2] - 6.0) < 0.05
+
+
+def test_a_replan_out_of_time_keeps_the_plan():
+    ctrl = MPCController(ControllerSettings(goal=GOAL))
+    ctrl.step(0.0, START)
+    plan = ctrl.plan
+    ctrl.settings = replace(ctrl.settings, evaluation_budget=1)  # nothing fits any more
+    moved = Measurement(0.0, 0.1, math.pi / 2, 1.0, 0.0, 0.0, 0.0, 10.0)
+    out = ctrl.step(0.1, moved)
+    assert ctrl.plan is plan and out.mode == ControllerMode.PASSIVE
+    assert out.overrun_count == 1 and out.replan_count == 2
+    (event,) = ctrl.pop_events()
+    assert event.level == "warning" and "out of budget, kept the current plan" in event.message
+    assert out.K_r == pytest.approx(float(plan.gains(0.1)[0][0]), abs=1e-12)
+
+
+def test_a_first_plan_out_of_time_falls_back_and_resumes():
+    """No plan to keep: fallback braking; the next re-plans resume the solve from its
+    last iterate, at most max_resumes times, then the mode counts as failed."""
+    ctrl = MPCController(ControllerSettings(goal=GOAL, evaluation_budget=1, max_resumes=2))
+    out = ctrl.step(0.0, START)
+    assert out.mode == ControllerMode.FALLBACK and out.overrun_count == 1
+    assert out.K_r >= SAFE.K_floor and out.K_l >= SAFE.K_floor
+    (event,) = ctrl.pop_events()
+    assert "re-plan out of budget, no plan to keep" in event.message
+    assert PlanMode.PASSIVE in ctrl._partial
+    for k in (1, 2, 3):
+        ctrl.step(0.1 * k, START)
+    # passive resumed twice, then failed: the third cascade went on to the next mode
+    assert PlanMode.PASSIVE in ctrl._failed_modes
+    assert PlanMode.PASSIVE_FREE_HEADING in ctrl._partial
+    ctrl.settings = replace(ctrl.settings, evaluation_budget=0)
+    out = ctrl.step(0.4, START)
+    assert out.mode != ControllerMode.FALLBACK  # planned again
+
+
+def test_speed_limit_and_goal_speed_are_checked():
+    with pytest.raises(ParameterError) as err:
+        MPCController(ControllerSettings(goal=Goal(v=2.0), time_budget=-1.0,
+                                         safety=SafetySettings(v_safe=3.0)))
+    text = str(err.value)
+    assert "goal_v = 2.0 must not exceed the speed limit" in text
+    assert "time_budget" in text and "v_safe = 3.0 must not exceed v_max" in text
