@@ -6,9 +6,11 @@ Conventions, so that every number can be checked by hand:
   Everything that happens over an interval is attributed to its left sample: the
   controller's outputs at ``t_k`` (mode, gains) are what the walker uses during the
   interval (zero-order hold), and time-weighted statistics use the value at ``t_k``.
-- The goal is reached at the first sample where the controller reports ``mode`` 4
-  (done) or ``done`` true; statistics "before the goal" use the intervals that start
-  before that time (the whole run if the goal is never reached).
+- The run has *reached its goal* when it ends within the tolerance of
+  :mod:`walkassist.models.goal` (the same test as the run summary's). The *goal time*
+  is the first sample where the controller reports ``mode`` 4 (done) or ``done`` true;
+  statistics "before the goal" use the intervals that start before that time (the
+  whole run if the controller never reports done).
 - Distance is the length of the polygon through the logged positions (x, y, z).
 """
 
@@ -19,19 +21,17 @@ from typing import Any
 
 import numpy as np
 
+from ..models.controller.mpc import ControllerMode
+from ..models.goal import goal_errors, within_tolerance
 from ..recording.reader import Run
 
-__all__ = ["MODE_NAMES", "compute_metrics", "mode_intervals", "wrap_angle"]
+__all__ = ["MODE_NAMES", "compute_metrics", "mode_intervals"]
 
-#: Controller mode codes (docs/architecture.md) and their names in metric keys.
-MODE_NAMES = {0: "passive", 1: "passive_free_heading", 2: "active", 3: "fallback", 4: "done"}
+#: Controller mode codes (:class:`~walkassist.models.controller.mpc.ControllerMode`)
+#: and their names in metric keys and summaries (``passive``, ``active``, ...).
+MODE_NAMES: dict[int, str] = {int(m): m.name.lower() for m in ControllerMode}
 
 _NAN = math.nan
-
-
-def wrap_angle(angle):
-    """Angle wrapped to [-pi, pi) [rad]."""
-    return (np.asarray(angle, dtype=float) + math.pi) % (2.0 * math.pi) - math.pi
 
 
 def _goal_time(run: Run) -> float:
@@ -130,7 +130,9 @@ def compute_metrics(run: Run) -> dict[str, Any]:
         - ``final_x``, ``final_y`` [m], ``final_theta`` [rad], ``final_v`` [m/s].
         - ``final_position_error`` [m] (planar distance to the goal),
           ``final_heading_error`` [rad] (wrapped, signed: theta - goal_theta).
-        - ``reached_goal`` (the controller reported done), ``time_to_goal`` [s].
+        - ``reached_goal`` (ended within :data:`~walkassist.models.goal.POSITION_TOLERANCE`
+          and :data:`~walkassist.models.goal.HEADING_TOLERANCE` of the goal),
+          ``time_to_goal`` [s] (when the controller reported done; NaN if never).
         - ``time_in_<mode>`` [s] and ``distance_in_<mode>`` [m] for every mode of
           :data:`MODE_NAMES`; ``passive_time_fraction`` (passive and passive free
           heading over the time before the goal), ``path_length`` [m].
@@ -162,11 +164,12 @@ def compute_metrics(run: Run) -> dict[str, Any]:
 
     for name in ("x", "y", "theta", "v"):
         m[f"final_{name}"] = last(f"walker.{name}")
-    m["final_position_error"] = float(math.hypot(m["final_x"] - m["goal_x"],
-                                                 m["final_y"] - m["goal_y"]))
-    m["final_heading_error"] = float(wrap_angle(m["final_theta"] - m["goal_theta"]))
+    m["final_position_error"], m["final_heading_error"] = goal_errors(
+        m["final_x"], m["final_y"], m["final_theta"], m["goal_x"], m["goal_y"],
+        m["goal_theta"])
+    m["reached_goal"] = within_tolerance(m["final_position_error"],
+                                         m["final_heading_error"])
     t_goal = _goal_time(run)
-    m["reached_goal"] = bool(math.isfinite(t_goal))
     m["time_to_goal"] = float(t_goal - t[0]) if math.isfinite(t_goal) and n else _NAN
 
     # -- modes, distance ------------------------------------------------------

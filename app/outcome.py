@@ -11,15 +11,12 @@ import math
 from dataclasses import dataclass, field, fields
 from typing import Any, Mapping
 
+from ..analysis.metrics import MODE_NAMES
 from ..cosim.api import RunResult
 from ..cosim.observer import ExecutionView, Observer, ns_to_s, reader
-from ..models.controller.mpc import ControllerMode
 from ..models.goal import goal_errors, within_tolerance
 
 __all__ = ["MODE_NAMES", "ModeTimer", "WalkAssistResult", "walk_assist_result"]
-
-#: Controller ``mode`` codes -> the names used in summaries (``passive``, ...).
-MODE_NAMES: dict[int, str] = {int(m): m.name.lower() for m in ControllerMode}
 
 
 class ModeTimer(Observer):

@@ -173,7 +173,7 @@ def test_paper_flat_10_metrics_agree_with_the_master(paper_flat_10):
     path, result = paper_flat_10
     run = load_run(path)
     m = compute_metrics(run)
-    assert m["reached_goal"] is (result.stop_reason == "stop_signal")
+    assert m["reached_goal"] is result.reached_goal is True
     # the recording keeps SIGNIFICANT_DIGITS of each Real: x, y (< 10 m) and theta
     # (~1.6 rad) to within 5e-12 relative, a few 1e-11 absolute
     atol = 10.0 ** (2 - SIGNIFICANT_DIGITS)

@@ -56,12 +56,23 @@ def test_run_with_a_known_active_segment(active_mcap):
     assert m["n_fallback_replans"] == 1
 
 
-def test_run_that_never_reaches_the_goal(tmp_path):
+def test_run_whose_controller_never_reports_done(tmp_path):
+    # it ends on the goal (reached: the tolerance test), but no goal time is known
     path = write_recording(tmp_path / "r.mcap", straight_run(done_at_end=False))
     m = compute_metrics(load_run(path))
-    assert m["reached_goal"] is False
+    assert m["reached_goal"] is True
     assert math.isnan(m["time_to_goal"])
     assert_allclose(m["time_in_passive"], 6.0, atol=1e-9)
+
+
+@pytest.mark.parametrize("offset, reached", [(0.049, True), (0.051, False)])
+def test_reached_goal_is_the_position_tolerance(tmp_path, offset, reached):
+    run = straight_run(done_at_end=False)
+    for row in run["controller"]:
+        row["goal_y"] += offset
+    m = compute_metrics(load_run(write_recording(tmp_path / "r.mcap", run)))
+    assert_allclose(m["final_position_error"], offset, atol=1e-9)
+    assert m["reached_goal"] is reached
 
 
 def test_metrics_are_flat_scalars(active_mcap):
