@@ -41,6 +41,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from xml.sax.saxutils import quoteattr
 
+from .. import __version__, errors, models
 from ..errors import ModelBuildError
 
 __all__ = [
@@ -241,13 +242,9 @@ def vendored_sources() -> dict[str, bytes]:
     ``walkassist``, plus empty ``__init__.py`` files for the package root and
     ``fmu_build`` (the real ones may import build-time code).
     """
-    import walkassist
-    from walkassist import models
-
-    root = Path(walkassist.__file__).parent
     files: dict[str, bytes] = {
         "__init__.py": b'"""Vendored walkassist sources of one FMU (generated)."""\n',
-        "errors.py": (root / "errors.py").read_bytes(),
+        "errors.py": Path(errors.__file__).read_bytes(),
         "fmu_build/__init__.py": b"",
     }
     for base, prefix in ((Path(models.__path__[0]), "models"),
@@ -295,7 +292,6 @@ def model_description(cls: type, name: str, guid: str) -> bytes:
     """
     from pythonfmu import __version__ as pythonfmu_version
 
-    from .. import __version__
     from .slaves.base import Causality
 
     variables = cls.variables

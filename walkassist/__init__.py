@@ -7,8 +7,13 @@ Sub-packages, one concern each:
 
 - :mod:`walkassist.models` -- plain-Python physics and control laws (no FMI).
 - :mod:`walkassist.fmu_build` -- thin FMU classes and the build that exports them.
-- :mod:`walkassist.cosim` -- the co-simulation master (slaves, algorithms, observers).
+- :mod:`walkassist.cosim` -- the generic co-simulation master (slaves, algorithms,
+  observers, manipulators, execution, scenarios); it names no walker.
+- :mod:`walkassist.recording` -- the MCAP format of a run (writer, reader, recovery).
+- :mod:`walkassist.app` -- the walk-assist application: systems, scenarios, outcome,
+  the walker's Foxglove scene, the commands.
 - :mod:`walkassist.analysis` -- offline analysis of MCAP runs.
+- :mod:`walkassist.sweep` -- parameter studies on Dask.
 """
 
 __all__ = ["__version__"]
