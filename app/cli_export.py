@@ -9,7 +9,7 @@ from __future__ import annotations
 
 import argparse
 
-from ..cosim.slave import describe_fmu
+from ..cosim.description import describe_fmu
 from ..cosim.system import check_system, write_ssp
 from .scenarios import load_scenario
 

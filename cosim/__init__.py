@@ -1,6 +1,8 @@
 """The co-simulation master, in libcosim's vocabulary.
 
-- *slave* (:mod:`.slave`): one loaded FMU instance; the only module that calls FMI.
+- *slave* (:mod:`.slave`): the interface of one loaded model instance; one binding per
+  FMI version implements it (:mod:`.fmi2`, :mod:`.fmi3`, chosen by :mod:`.importer`
+  from the FMU's :mod:`.description`), the only modules that call FMI.
 - *algorithm* (:mod:`.algorithm`): connects variables and steps the slaves
   (Gauss-Seidel or Jacobi, multirate).
 - *observer* (:mod:`.observer`): reads values after each step (MCAP logger, recorder).

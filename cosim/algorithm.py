@@ -20,7 +20,8 @@ from operator import itemgetter
 from typing import Callable, Mapping, Sequence
 
 from ..errors import ConfigurationError, NonFiniteValueError
-from .slave import Slave, SlaveDescription
+from .description import SlaveDescription
+from .slave import Slave
 from .system import System, VariableId
 
 __all__ = ["Algorithm", "CouplingPlan", "plan_coupling", "FixedStepAlgorithm"]

@@ -24,7 +24,7 @@ from .execution import Execution
 from .manipulator import Manipulator
 from .observer import Observer, ns_to_s, s_to_ns
 from .recorder import Recorder, Recording
-from .slave import describe_fmu
+from .description import describe_fmu
 from .system import (Component, Connection, ParameterValue, System, VariableId,
                      read_system)
 

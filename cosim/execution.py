@@ -29,7 +29,9 @@ from .algorithm import Algorithm, CouplingPlan, FixedStepAlgorithm, plan_couplin
 from .manipulator import Manipulator
 from .observer import (ComponentInfo, EventLevel, Observer, ns_to_s, s_to_ns,
                        values_reader)
-from .slave import Slave, SlaveDescription, describe_fmu, load_slave
+from .description import SlaveDescription, describe_fmu
+from .importer import load_slave
+from .slave import Slave
 from .system import Connection, System, VariableId, check_system, parse_value
 
 __all__ = ["StopReason", "Execution"]

@@ -48,7 +48,7 @@ from ..analysis.metrics import compute_metrics
 from ..app.api import run_scenario, run_walkassist
 from ..app.scenarios import SYSTEMS_DIR, get_scenario, load_scenario
 from ..cosim.mcap_log import McapObserver
-from ..cosim.slave import describe_fmu
+from ..cosim.description import describe_fmu
 from ..cosim.system import read_system
 from ..errors import ConfigurationError, WalkassistError
 from ..recording.reader import load_run

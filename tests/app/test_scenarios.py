@@ -104,7 +104,7 @@ def test_exported_archive_runs_like_the_scenario(paper_fmus, tmp_path):
 def test_paper_coupling_order_comes_from_the_declared_dependencies(paper_fmus):
     from walkassist.cosim.algorithm import plan_coupling
     from walkassist.app.scenarios import load_scenario
-    from walkassist.cosim.slave import describe_fmu
+    from walkassist.cosim.description import describe_fmu
 
     system = load_scenario("paper-flat-16", fmu_dir=paper_fmus)
     plan = plan_coupling(system, {c.name: describe_fmu(c.source) for c in system.components})

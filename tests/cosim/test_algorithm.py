@@ -13,7 +13,7 @@ from cfmu import CModel, CVar, build_fmu
 from cosim_fixtures import coupled_linear_system, linear_model, fmu_dir, linear_fmus  # noqa: F401 (fixtures)
 from walkassist.cosim import run_system
 from walkassist.cosim.algorithm import plan_coupling
-from walkassist.cosim.slave import describe_fmu
+from walkassist.cosim.description import describe_fmu
 from walkassist.cosim.system import Component, Connection, ParameterValue, System, VariableId
 
 V = VariableId

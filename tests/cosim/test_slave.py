@@ -1,4 +1,5 @@
-"""cosim/slave.py: FMI 2.0 and 3.0 slaves through fmpy."""
+"""cosim/slave.py and its bindings cosim/fmi2.py, cosim/fmi3.py: FMI 2.0 and 3.0 slaves
+through fmpy, behind one interface."""
 
 from __future__ import annotations
 
@@ -8,7 +9,11 @@ from numpy.testing import assert_allclose
 from cfmu import build_fmu
 from cosim_fixtures import coupled_linear_system, linear_model, fmu_dir, linear_fmus  # noqa: F401 (fixtures)
 from walkassist.cosim import run_system
-from walkassist.cosim.slave import describe_fmu, load_slave
+from walkassist.cosim.description import describe_fmu
+from walkassist.cosim.fmi2 import FMI2Slave
+from walkassist.cosim.fmi3 import FMI3Slave
+from walkassist.cosim.importer import load_slave
+from walkassist.cosim.slave import Slave, ValueBlock
 from walkassist.errors import FMICallError
 
 
@@ -29,10 +34,12 @@ def test_fmi3_description_folds_types(fmi3_linear):
 def test_slave_lifecycle_values_and_state(version, fmu_dir, tmp_path, linear_fmus, fmi3_linear):
     path = linear_fmus[0] if version == 2 else fmi3_linear
     with load_slave("A", path, unpack_dir=str(tmp_path / "A")) as s:
+        assert isinstance(s, Slave) and type(s) is (FMI2Slave if version == 2 else FMI3Slave)
         s.set_values({"a": -2.0, "x0": 1.0, "u": 0.5})
         s.enter_initialization(0.0, 1.0)
         s.exit_initialization()
         blk = s.block(["y", "u"], "Real")
+        assert isinstance(blk, ValueBlock)
         assert list(blk.read()) == [1.0, 0.5]
         state = s.get_state()
         s.do_step(0.0, 0.1)
@@ -48,7 +55,6 @@ def test_slave_lifecycle_values_and_state(version, fmu_dir, tmp_path, linear_fmu
 
 
 def test_unknown_value_reference_is_a_typed_error(tmp_path, linear_fmus):
-    from walkassist.cosim.slave import ValueBlock
     with load_slave("A", linear_fmus[0], unpack_dir=str(tmp_path / "A")) as s:
         s.enter_initialization(0.0)
         blk = s.block(["y"], "Real")
@@ -90,3 +96,28 @@ def test_fmi2_log_messages_reach_their_own_instance(fmu_dir, tmp_path):
         first.do_step(0.1, 0.1)
         assert [text for _, text in first.messages] == ["k is 1", "k is 1"]
         assert [text for _, text in second.messages] == ["k is 2"]
+
+
+def test_only_the_bindings_call_fmi():
+    """FMI is called in cosim/slave.py, fmi2.py and fmi3.py and nowhere else."""
+    import re
+    from pathlib import Path
+
+    import walkassist
+    root = Path(walkassist.__file__).resolve().parent.parent
+    calling = set()
+    for path in root.rglob("*.py"):
+        rel = path.relative_to(root).as_posix()
+        if rel.startswith((".venv/", "tests/", "bench/", "build/")):
+            continue
+        text = path.read_text()
+        if re.search(r"from fmpy\.fmi[123] import|FMU[23]Slave|_functions\[", text):
+            calling.add(rel)
+    assert calling == {"cosim/slave.py", "cosim/fmi2.py", "cosim/fmi3.py"}
+
+
+def test_the_bindings_implement_the_whole_interface():
+    for binding in (FMI2Slave, FMI3Slave):
+        assert not binding.__abstractmethods__
+    with pytest.raises(TypeError):
+        Slave("x", None)  # the interface alone cannot be instantiated

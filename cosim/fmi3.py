@@ -1,0 +1,95 @@
+"""The FMI 3.0 co-simulation binding: :class:`FMI3Slave`, through fmpy's ``FMU3Slave``.
+
+One of the modules that call FMI (with :mod:`.slave` and :mod:`.fmi2`); the lifecycle
+and the status checks are :class:`~walkassist.cosim.slave.Slave`'s and
+:class:`~walkassist.cosim.slave.FMUSlave`'s.
+"""
+
+from __future__ import annotations
+
+import ctypes
+
+from fmpy.fmi3 import FMU3Slave
+
+from .description import SlaveDescription
+from .slave import FMUSlave
+
+__all__ = ["FMI3Slave"]
+
+
+class FMI3Slave(FMUSlave):
+    """One FMI 3.0 co-simulation FMU instance (see :class:`~walkassist.cosim.slave.Slave`).
+
+    Parameters
+    ----------
+    name : str
+        Instance name in the system.
+    description : SlaveDescription
+        An FMI 3.0 FMU's, from :func:`~walkassist.cosim.description.describe_fmu`.
+    unpack_dir : str
+        Folder the FMU is (or will be) unpacked into.
+    """
+
+    PREFIX = "fmi3"
+    VR_TYPE = ctypes.c_uint32
+    ACCESSORS = {
+        "Real": (ctypes.c_double, "fmi3GetFloat64", "fmi3SetFloat64"),
+        "Integer": (ctypes.c_int32, "fmi3GetInt32", "fmi3SetInt32"),
+        "Enumeration": (ctypes.c_int64, "fmi3GetInt64", "fmi3SetInt64"),
+        "Boolean": (ctypes.c_bool, "fmi3GetBoolean", "fmi3SetBoolean"),
+        "String": (ctypes.c_char_p, "fmi3GetString", "fmi3SetString"),
+    }
+
+    def __init__(self, name: str, description: SlaveDescription, unpack_dir: str) -> None:
+        super().__init__(name, description, unpack_dir)
+        self._logger = None
+        self._do_step = None
+        self._terminate_requested = ctypes.c_bool()
+        self._step_refs = ()
+
+    def _load(self, unzip_dir: str):
+        d = self.description
+        return FMU3Slave(guid=d.guid, unzipDirectory=unzip_dir,
+                         modelIdentifier=d.model_identifier, instanceName=self.name)
+
+    def _instantiate(self, logging_on: bool) -> None:
+        def logger(env, status, category, message):
+            self._record(int(status), category, message)
+        self._logger = logger  # fmpy wraps it; kept alive with the instance
+        self._fmu.instantiate(loggingOn=logging_on, logMessage=logger)
+
+    def _bind_step(self) -> None:
+        self._do_step = self._fmu._functions["fmi3DoStep"]
+        event, early, last = ctypes.c_bool(), ctypes.c_bool(), ctypes.c_double()
+        self._step_refs = (ctypes.byref(event), ctypes.byref(self._terminate_requested),
+                           ctypes.byref(early), ctypes.byref(last))
+        self._step_outputs = (event, early, last)  # alive as long as their references
+
+    def _block_args(self, vr_arr, n: int, values) -> tuple:
+        return (self._fmu.component, vr_arr, n, values, n)
+
+    def enter_initialization(self, start_time_s: float, stop_time_s: float | None = None) -> None:
+        """``fmi3EnterInitializationMode`` with the experiment's times."""
+        self.time_s = start_time_s
+        self._call("enterInitializationMode", "fmi3EnterInitializationMode",
+                   startTime=start_time_s, stopTime=stop_time_s)
+
+    def do_step(self, time_s: float, step_s: float) -> bool:
+        """``fmi3DoStep``; ``True`` when the FMU sets ``terminateSimulation``."""
+        self.time_s = time_s
+        status = self._do_step(self._fmu.component, time_s, step_s, True, *self._step_refs)
+        if status:
+            self._check(status, "fmi3DoStep")
+        return bool(self._terminate_requested.value)
+
+    def get_state(self):
+        """``fmi3GetFMUState``."""
+        return self._call("getFMUState", "fmi3GetFMUState")
+
+    def set_state(self, state) -> None:
+        """``fmi3SetFMUState``."""
+        self._call("setFMUState", "fmi3SetFMUState", state)
+
+    def free_state(self, state) -> None:
+        """``fmi3FreeFMUState``."""
+        self._call("freeFMUState", "fmi3FreeFMUState", state)
