@@ -255,9 +255,9 @@ class Execution:
             m.step_commencing(self, t)
         terminate = self.algorithm.do_step(t)
         self.n_steps += 1
-        self.time_ns = t + self.step_size_ns
+        self.time_ns = self._terminate_time_ns(t) if terminate else t + self.step_size_ns
         for obs in self.observers:
-            obs.step_complete(self, self.step_size_ns, self.time_ns)
+            obs.step_complete(self, self.time_ns - t, self.time_ns)
         if self._stop_slot is not None:
             arr, j = self._stop_slot
             if arr[j]:
@@ -266,6 +266,17 @@ class Execution:
             self.finished, self.stop_reason = True, StopReason.TERMINATED
         if self.time_ns + self.step_size_ns // 2 >= self.stop_time_ns and not self.finished:
             self.finished, self.stop_reason = True, StopReason.STOP_TIME
+
+    def _terminate_time_ns(self, t: int) -> int:
+        """The end of a step from ``t`` [ns] in which a slave asked to terminate: the
+        earliest time a slave asked at, within the step (a step shortened to it)."""
+        end = t + self.step_size_ns
+        for slave in self.slaves.values():
+            if slave.terminate_time_s is not None:
+                end = min(end, max(t, s_to_ns(slave.terminate_time_s)))
+                self._emit(EventLevel.INFO, slave.name, "asks to terminate the simulation "
+                           f"at t = {slave.terminate_time_s:.9g} s")
+        return end
 
     def run(self, *, progress: Callable[[int, int], None] | None = None,
             progress_every: int = 50) -> str:

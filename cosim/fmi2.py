@@ -23,11 +23,15 @@ from fmpy.fmi2 import (FMU2Slave, fmi2CallbackAllocateMemoryTYPE, fmi2CallbackFr
 from fmpy.logging import addLoggerProxy
 
 from .description import SlaveDescription
-from .slave import FMUSlave
+from .slave import DISCARD, FMUSlave
 
 __all__ = ["FMI2Slave"]
 
 _log = logging.getLogger(__name__)
+
+#: fmi2StatusKind values
+_LAST_SUCCESSFUL_TIME = 2
+_TERMINATED = 3
 
 
 class FMI2Slave(FMUSlave):
@@ -88,12 +92,29 @@ class FMI2Slave(FMUSlave):
         self._call("enterInitializationMode", "fmi2EnterInitializationMode")
 
     def do_step(self, time_s: float, step_s: float) -> bool:
-        """``fmi2DoStep``; always ``False`` (no request to terminate)."""
+        """``fmi2DoStep``; ``True`` when it returns ``fmi2Discard`` and
+        ``fmi2GetBooleanStatus(fmi2Terminated)`` is true (the FMU asks to end the
+        simulation, at ``fmi2GetRealStatus(fmi2LastSuccessfulTime)``). A discard
+        without it is a failed step."""
         self.time_s = time_s
         status = self._do_step(self._fmu.component, time_s, step_s, 1)
         if status:
+            if status == DISCARD and self._asks_to_terminate(time_s + step_s):
+                return True
             self._check(status, "fmi2DoStep")
         return False
+
+    def _asks_to_terminate(self, end_s: float) -> bool:
+        """After a discarded step: whether the FMU asks to terminate; if so set
+        :attr:`terminate_time_s` (its last successful time, else ``end_s``)."""
+        fns, comp = self._fmu._functions, self._fmu.component
+        flag, last = ctypes.c_int(0), ctypes.c_double(end_s)
+        if fns["fmi2GetBooleanStatus"](comp, _TERMINATED, ctypes.byref(flag)) or not flag.value:
+            return False
+        if fns["fmi2GetRealStatus"](comp, _LAST_SUCCESSFUL_TIME, ctypes.byref(last)):
+            last.value = end_s
+        self.terminate_time_s = min(max(last.value, self.time_s), end_s)
+        return True
 
     def get_state(self):
         """``fmi2GetFMUstate``."""

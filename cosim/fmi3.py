@@ -63,7 +63,8 @@ class FMI3Slave(FMUSlave):
         event, early, last = ctypes.c_bool(), ctypes.c_bool(), ctypes.c_double()
         self._step_refs = (ctypes.byref(event), ctypes.byref(self._terminate_requested),
                            ctypes.byref(early), ctypes.byref(last))
-        self._step_outputs = (event, early, last)  # alive as long as their references
+        self._last_successful_time = last
+        self._step_outputs = (event, early)  # alive as long as their references
 
     def _block_args(self, vr_arr, n: int, values) -> tuple:
         return (self._fmu.component, vr_arr, n, values, n)
@@ -75,12 +76,17 @@ class FMI3Slave(FMUSlave):
                    startTime=start_time_s, stopTime=stop_time_s)
 
     def do_step(self, time_s: float, step_s: float) -> bool:
-        """``fmi3DoStep``; ``True`` when the FMU sets ``terminateSimulation``."""
+        """``fmi3DoStep``; ``True`` when the FMU sets ``terminateSimulation`` (at its
+        ``lastSuccessfulTime``)."""
         self.time_s = time_s
         status = self._do_step(self._fmu.component, time_s, step_s, True, *self._step_refs)
         if status:
             self._check(status, "fmi3DoStep")
-        return bool(self._terminate_requested.value)
+        if self._terminate_requested.value:
+            end_s = time_s + step_s
+            self.terminate_time_s = min(max(self._last_successful_time.value, time_s), end_s)
+            return True
+        return False
 
     def get_state(self):
         """``fmi3GetFMUState``."""

@@ -42,13 +42,15 @@ from ..errors import FMICallError, FMUError
 from .description import SlaveDescription
 from .observer import EventLevel
 
-__all__ = ["Slave", "ValueBlock", "FMUSlave", "FMUBlock"]
+__all__ = ["Slave", "ValueBlock", "FMUSlave", "FMUBlock", "DISCARD"]
 
 _log = logging.getLogger(__name__)
 
 #: FMI status names by code (FMI 2.0; FMI 3.0 uses the first five).
 _STATUS = ("OK", "Warning", "Discard", "Error", "Fatal", "Pending")
 _WARNING = 1
+#: The FMI status code of ``discard`` (FMI 2.0 and 3.0).
+DISCARD = 2
 
 
 class ValueBlock(abc.ABC):
@@ -104,6 +106,9 @@ class Slave(abc.ABC):
     messages : list of (int, str)
         The model's log messages (:class:`~walkassist.cosim.observer.EventLevel`, text)
         not yet handed to observers; the execution empties it.
+    terminate_time_s : float or None
+        Set when :meth:`do_step` returned ``True``: the time [s] up to which the model
+        computed before asking to end (its last successful time); ``None`` before.
     """
 
     def __init__(self, name: str, description: SlaveDescription) -> None:
@@ -112,6 +117,7 @@ class Slave(abc.ABC):
         self.fmi_version = description.fmi_version
         self.time_s: float = 0.0
         self.messages: list[tuple[int, str]] = []
+        self.terminate_time_s: float | None = None
 
     # -- lifecycle ----------------------------------------------------------------
     @abc.abstractmethod
@@ -133,7 +139,8 @@ class Slave(abc.ABC):
         Returns
         -------
         bool
-            ``True`` when the model asks to terminate the simulation.
+            ``True`` when the model asks to terminate the simulation (then
+            :attr:`terminate_time_s` says up to when it computed).
         """
 
     @abc.abstractmethod

@@ -4,6 +4,10 @@ These FMUs were not made by this project's build: they stand for models "from an
 tool". A model is a list of scalar variables and a few lines of C for the step
 (``t`` start of the step [s], ``h`` step [s], variables as ``V(name)``) and, for direct
 feedthrough, for the outputs (``calc``, run before every get).
+
+FMI 2.0 termination: a step may set ``c->terminated = 1`` and ``c->time`` (the last
+successful time) and ``return fmi2Discard;``; ``fmi2GetBooleanStatus(fmi2Terminated)``
+and ``fmi2GetRealStatus(fmi2LastSuccessfulTime)`` report them.
 """
 
 from __future__ import annotations
@@ -110,7 +114,7 @@ DEFINES
 
 typedef struct {
     double r[NR + 1]; int i[NI + 1]; int b[NB + 1];
-    double time;
+    double time; int terminated;
     fmi2CallbackFunctions cb;
     char name[128];
 } Comp;
@@ -205,9 +209,11 @@ fmi2Status fmi2DoStep(fmi2Component x, fmi2Real t, fmi2Real h, fmi2Boolean nosp)
 }
 fmi2Status fmi2CancelStep(fmi2Component c) { return fmi2Error; }
 fmi2Status fmi2GetStatus(fmi2Component c, const fmi2StatusKind s, fmi2Status* v) { return fmi2Error; }
-fmi2Status fmi2GetRealStatus(fmi2Component c, const fmi2StatusKind s, fmi2Real* v) { return fmi2Error; }
+fmi2Status fmi2GetRealStatus(fmi2Component x, const fmi2StatusKind s, fmi2Real* v) {
+    if (s != fmi2LastSuccessfulTime) return fmi2Error; *v = ((Comp*)x)->time; return fmi2OK; }
 fmi2Status fmi2GetIntegerStatus(fmi2Component c, const fmi2StatusKind s, fmi2Integer* v) { return fmi2Error; }
-fmi2Status fmi2GetBooleanStatus(fmi2Component c, const fmi2StatusKind s, fmi2Boolean* v) { return fmi2Error; }
+fmi2Status fmi2GetBooleanStatus(fmi2Component x, const fmi2StatusKind s, fmi2Boolean* v) {
+    if (s != fmi2Terminated) return fmi2Error; *v = ((Comp*)x)->terminated; return fmi2OK; }
 fmi2Status fmi2GetStringStatus(fmi2Component c, const fmi2StatusKind s, fmi2String* v) { return fmi2Error; }
 """
 
