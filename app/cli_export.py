@@ -12,9 +12,9 @@ from __future__ import annotations
 import argparse
 from dataclasses import replace
 
+from ..cosim.description import describe_fmu
 from ..cosim.observer import s_to_ns
 from ..cosim.scenario import check_scenario, read_scenario
-from ..cosim.slave import describe_fmu
 from ..cosim.system import check_system, write_ssp
 from .scenarios import load_scenario, scenario_events
 

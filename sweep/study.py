@@ -49,9 +49,9 @@ from distributed import Client, LocalCluster, as_completed
 from ..analysis.metrics import compute_metrics
 from ..app.api import run_walkassist
 from ..app.scenarios import SYSTEMS_DIR, get_scenario, load_scenario, scenario_events
-from ..cosim.mcap_log import McapObserver
+from ..app.visualisation import walk_assist_logger
+from ..cosim.description import describe_fmu
 from ..cosim.scenario import Scenario, parse_scenario
-from ..cosim.slave import describe_fmu
 from ..cosim.system import read_system
 from ..errors import ConfigurationError, WalkassistError
 from ..recording.reader import load_run
@@ -808,13 +808,13 @@ def _scenario_sha256(scenario: str, fmu_dir: str) -> str:
 def _simulate(spec: RunSpec, mcap_path: str) -> None:
     """One run through the master (:func:`~walkassist.app.api.run_scenario` or
     :func:`~walkassist.app.api.run_walkassist`), recorded to ``mcap_path`` by the MCAP
-    observer."""
+    logger with the walker's Foxglove topics."""
 
     parameters = {k: v for k, v in spec.parameters if not k.startswith(MANIPULATOR_PREFIX)}
     replacements = {comp: path for comp, path, _sha in spec.replace}
     command = ["walkassist", "sweep", f"--study={spec.study}", f"--run={spec.name}"]
     events = _run_events(spec)
-    with McapObserver(mcap_path, command_line=command) as observer:
+    with walk_assist_logger(mcap_path, command_line=command) as observer:
         system = (load_scenario(spec.scenario, fmu_dir=spec.fmu_dir)
                   if spec.scenario is not None else spec.system)
         run_walkassist(system, parameters=parameters, replacements=replacements,
