@@ -4,8 +4,10 @@
 from __future__ import annotations
 
 import dataclasses
+import json
 import textwrap
 import tomllib
+from pathlib import Path
 
 import pytest
 
@@ -225,3 +227,19 @@ def test_an_empty_scenario_is_false():
         colour = "red"
     """)
     assert "unknown key for a delay manipulator" in parse_scenario(tomllib.loads(text)).problems[0]
+
+
+def test_the_json_schema_accepts_the_shipped_files_and_what_we_write():
+    jsonschema = pytest.importorskip("jsonschema")
+    root = Path(__file__).resolve().parents[2]
+    schema = json.loads((root / "docs" / "scenario.schema.json").read_text())
+    validator = jsonschema.Draft202012Validator(schema)
+    files = sorted((root / "app" / "systems").glob("*/scenarios/*.toml"))
+    assert files
+    for f in files:
+        assert list(validator.iter_errors(tomllib.loads(f.read_text()))) == [], f
+    written = tomllib.loads(parse_scenario(tomllib.loads(GOOD)).to_toml())
+    assert list(validator.iter_errors(written)) == []
+    bad = {"manipulator": [{"target": "a.u", "type": "delay", "delay": -1.0}],
+           "event": [{"time": 1.0, "set": "a.b"}]}
+    assert len(list(validator.iter_errors(bad))) == 2
