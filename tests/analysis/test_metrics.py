@@ -77,3 +77,30 @@ def test_user_force_from_the_walker_input_without_a_human_channel(tmp_path):
     del rows["human"]
     m = compute_metrics(load_run(write_recording(tmp_path / "r.mcap", rows)))
     assert_allclose([m["F_mean"], m["F_std"], m["F_max"]], [11.0, 2.0, 15.0], atol=1e-9)
+
+
+def test_free_heading_counts_as_passive_and_saturated_torque_as_at_limit(tmp_path):
+    # the straight walk (t = 0 .. 6 s, dt = 0.1 s, done at 6 s), with mode 1 (passive
+    # free heading) on [1, 2), mode 2 (active) on [3, 4), and torques at the 5 N m limit:
+    # right on [4.0, 4.5), left on [4.2, 4.7), both at the last sample (no interval),
+    # and 4.99 N m on [5.0, 5.1) (below the limit)
+    rows = straight_run()
+    for k in range(10, 20):
+        rows["controller"][k]["mode"] = 1
+    for k in range(30, 40):
+        rows["controller"][k]["mode"] = 2
+    walker = rows["walker"]
+    for k in range(40, 45):
+        walker[k]["tau_r"] = -5.0
+    for k in range(42, 47):
+        walker[k]["tau_l"] = 5.0
+    walker[60]["tau_r"] = walker[60]["tau_l"] = -5.0
+    walker[50]["tau_r"] = -4.99
+    m = compute_metrics(load_run(write_recording(tmp_path / "r.mcap", rows)))
+    exact = {"time_in_passive": 4.0, "time_in_passive_free_heading": 1.0,
+             "time_in_active": 1.0, "distance_in_passive_free_heading": 1.0,
+             "passive_time_fraction": 5.0 / 6.0,
+             "time_at_torque_limit": 0.7, "tau_peak_r": 5.0, "tau_peak_l": 5.0,
+             "tau_peak_ratio": 1.0}
+    for key, value in exact.items():
+        assert_allclose(m[key], value, atol=1e-9, err_msg=key)

@@ -54,11 +54,12 @@ def test_fmu_gives_the_model_gains(fmu_paths, fmu_run):
         run.set(**{n: getattr(meas, n) for n in INPUTS})
         run.step(h)
         ref = model.step(t, meas, output_time=t + 0.5 * h, stop_time=t + h)
-        got = run.get("K_r", "K_l", "mode", "replan_count", "plan_tf")
+        got = run.get("K_r", "K_l", "mode", "replan_count", "plan_tf", "feasibility_margin")
         assert got[0] == pytest.approx(ref.K_r, abs=1e-12)
         assert got[1] == pytest.approx(ref.K_l, abs=1e-12)
         assert got[2] == int(ref.mode) and got[3] == ref.replan_count
         assert got[4] == pytest.approx(ref.plan_tf, abs=1e-12)
+        assert got[5] == pytest.approx(ref.feasibility_margin, abs=1e-12)
         # the preview: the whole plan from its start, changing only at re-plans
         preview = run.get(*(f"plan_y_{i}" for i in range(N_PREVIEW)))
         assert_allclose(preview, ref.preview_y, rtol=0.0, atol=1e-12)
@@ -68,7 +69,6 @@ def test_fmu_gives_the_model_gains(fmu_paths, fmu_run):
     assert run.get("replan_count") == 15
     assert len(previews) == 15  # one preview per plan
     assert run.get("mode") == int(ControllerMode.PASSIVE)
-    assert run.get("feasibility_margin") >= 0.0
     assert run.get("plan_y_9") == pytest.approx(6.0, abs=1e-9)
 
 

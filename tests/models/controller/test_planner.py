@@ -26,6 +26,26 @@ def _expected(b):
     return np.array([b.x, b.y, math.cos(b.theta), math.sin(b.theta), b.v, b.omega])
 
 
+def _assert_meets_constraints(plan, start, goal, settings=PlannerSettings()):
+    """Every constraint of the planner's docstring, checked on the returned plan's own
+    trajectory at the verification grid's times (a nonnegative ``plan.margin`` only
+    says that the planner believed so)."""
+    tr = plan.sample(np.linspace(0.0, plan.tf, settings.n_check))
+    tau_max, K_max, tol = PARAMS.tau_max, settings.K_max, 1e-9
+    w0 = min(start.v + PARAMS.b * start.omega, start.v - PARAMS.b * start.omega) / PARAMS.r
+    for tau, w in ((tr.tau_r, tr.w_r), (tr.tau_l, tr.w_l)):
+        assert np.max(np.abs(tau) - np.minimum(tau_max, K_max * np.abs(w))) <= tol
+        assert np.min(w) >= min(tau_max / K_max, 0.5 * w0) - tol
+        if plan.mode != PlanMode.ACTIVE:
+            assert np.max(tau * w) <= tol  # passive: neither wheel drives
+    assert np.min(tr.v) >= min(settings.v_min, 0.5 * start.v) - tol
+    heading = tr.theta_cos * math.cos(goal.theta) + tr.theta_sin * math.sin(goal.theta)
+    assert np.min(heading) >= min(math.cos(settings.max_heading_error),
+                                  math.cos(start.theta - goal.theta) - 0.05) - tol
+    chord = math.hypot(goal.x - start.x, goal.y - start.y)
+    assert plan.tf <= settings.max_detour * chord / goal.v + 2.0 + tol
+
+
 @pytest.mark.parametrize("mode", list(PlanMode))
 def test_boundary_conditions_met(mode):
     slope = LogisticSlope(0.2, 2.0, 3.0)
@@ -36,7 +56,7 @@ def test_boundary_conditions_met(mode):
     goal = GOAL if mode != PlanMode.PASSIVE_FREE_HEADING else BoundaryState(
         GOAL.x, GOAL.y, plan.theta_final, GOAL.v, GOAL.omega)
     assert_allclose(end, _expected(goal), atol=1e-9)
-    assert plan.margin >= 0.0
+    _assert_meets_constraints(plan, start, GOAL)
 
 
 def _replay(plan, F, slope, h=2e-3):
@@ -147,14 +167,15 @@ def test_active_plan_respects_torque_limit_on_fine_grid():
                            params=PARAMS, mode=PlanMode.ACTIVE)
     tr = plan.sample(np.linspace(0.0, plan.tf, 2001))
     assert np.max(np.abs(np.concatenate([tr.tau_r, tr.tau_l]))) <= PARAMS.tau_max
-    assert plan.margin >= 0.0
+    _assert_meets_constraints(plan, START, BoundaryState(2.0, 3.0, 0.0, 1.0))
 
 
 @pytest.mark.parametrize("objective", list(Objective))
 def test_objectives_give_feasible_plans(objective):
     plan = plan_trajectory(START, GOAL, F=10.0, slope=FlatSlope(), params=PARAMS,
                            mode=PlanMode.ACTIVE, settings=PlannerSettings(objective=objective))
-    assert plan.margin >= 0.0 and math.isfinite(plan.cost)
+    assert math.isfinite(plan.cost)
+    _assert_meets_constraints(plan, START, GOAL)
 
 
 def test_minimum_time_is_faster_than_walking_speed():
