@@ -162,6 +162,24 @@ def active_segment_run():
     return {"walker": logged_inputs(walker), "human": human, "controller": controller}
 
 
+#: The speed-keeping user's parameters (walkassist.models.human.speed) in
+#: :func:`speed_user_run`.
+SPEED_USER = dict(v_ref=1.0, K_p=60.0, K_i=30.0, T_m=0.2, F_max=40.0, F_start=10.0)
+
+
+def speed_user_run(*, dt=0.1, order=("walker", "human", "controller")):
+    """The straight walk (F = 10 N, v = 1 m/s, the gains holding the speed) pushed by
+    the speed-keeping user at its steady state (v = v_ref, q = F / K_i), as a
+    Gauss-Seidel run stepped in ``order``; returns (components, metadata)."""
+    rows = straight_run(dt=dt)
+    rows["human"] = [dict(t=r["t"], F=10.0, q=10.0 / SPEED_USER["K_i"], v=1.0, **SPEED_USER)
+                     for r in rows["human"]]
+    declared = {"human": json.dumps({"fmu_path": "human_speed.fmu", "variables": [
+        {"name": "v", "causality": "input", "start": 0.0}]})}
+    provenance = {"algorithm": "gauss-seidel", "coupling_order": json.dumps(list(order)),
+                  "step_size_ns": str(int(round(dt * 1e9)))}
+    return rows, {"walkassist.components": declared, "walkassist.provenance": provenance}
+
 @pytest.fixture
 def straight_mcap(tmp_path):
     return write_recording(tmp_path / "straight.mcap", straight_run(),

@@ -201,7 +201,9 @@ def test_paper_flat_10_report(paper_flat_10, tmp_path):
     text = (tmp_path / "report.md").read_text()
     assert f"| `final_position_error` | m | {data['final_position_error']:.4g} |" in text
     assert data["stability_plant_ok"] is True  # passive all the way: dissipative
-    assert data["stability_coupling_ok"] is True
+    # the paper's user is open-loop: nothing couples at the communication step (the
+    # user-walker runs above judge a coupling that can fail)
+    assert data["stability_coupling_rho"] == 0.0 and "the coupled map is empty" in text
     assert "walker (`walker.fmu`" in text and ": agree" in text
     for name in ("path", "states", "inputs", "poles"):
         assert matplotlib.image.imread(tmp_path / f"{name}.png").shape[0] > 300

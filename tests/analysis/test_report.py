@@ -12,6 +12,8 @@ from walkassist import cli
 from walkassist.analysis.metrics import compute_metrics
 from walkassist.analysis.recording import load_run
 
+from conftest import speed_user_run, write_recording
+
 
 def _analyze(*argv):
     return subprocess.run([sys.executable, "-m", "walkassist.cli", "analyze", *argv],
@@ -30,7 +32,9 @@ def test_analyze_writes_report_figures_and_metrics(active_mcap, straight_mcap, t
     m = data["metrics"]
     assert_allclose(m["energy_injected"], 80.0, atol=1e-9)
     assert m["stability_plant_ok"] is False  # the active segment is flagged
-    assert m["stability_coupling_ok"] is True
+    # no closed-loop user: nothing couples at the communication step (judged below)
+    assert m["stability_coupling_rho"] == 0.0
+    assert "the coupled map is empty" in (out / "report.md").read_text()
     assert list(data["compare"].values())[0]["time_in_passive"] == pytest.approx(6.0)
     report = (out / "report.md").read_text()
     assert "![path](path.png)" in report and "![compare](compare_path.png)" in report
@@ -81,3 +85,16 @@ def test_bad_input_is_one_line_and_exit_status_2(tmp_path, case, message):
     lines = out.stderr.strip().splitlines()
     assert len(lines) == 1 and message in lines[0] and "Traceback" not in out.stderr
     assert lines[0].startswith("walkassist analyze: error: ")
+
+
+@pytest.mark.parametrize("dt, ok", [(0.1, True), (1.0, False)])
+def test_coupling_verdict_of_a_closed_loop_user(tmp_path, dt, ok):
+    # the speed-keeping user and the walker: stable up to a step of 0.79 s
+    # (test_stability.py derives it in closed form)
+    rows, metadata = speed_user_run(dt=dt)
+    path = write_recording(tmp_path / "r.mcap", rows, metadata=metadata)
+    assert cli.main(["analyze", str(path), "--out", str(tmp_path / "r")]) == 0
+    m = json.loads((tmp_path / "r" / "metrics.json").read_text())["metrics"]
+    assert m["stability_coupling_ok"] is ok
+    assert_allclose(m["stability_max_stable_step"], 0.79, atol=0.005)
+    assert (m["stability_coupling_rho"] > 1.0) is not ok

@@ -9,7 +9,7 @@ from numpy.testing import assert_allclose
 from walkassist.analysis import stability as st
 from walkassist.analysis.recording import load_run
 
-from conftest import WALKER, straight_run, write_recording
+from conftest import SPEED_USER, WALKER, speed_user_run, straight_run, write_recording
 
 
 def test_walker_under_a_known_gain_has_the_known_poles(straight_mcap):
@@ -128,3 +128,45 @@ def test_the_recorded_algorithm_comes_before_the_command_line(tmp_path):
                                    "algorithm": recorded, "command_line": json.dumps(argv)}})
         res = st.coupling_stability(load_run(path), n_points=1)
         assert res.algorithm is st.Algorithm(recorded)
+
+
+def _speed_user_maps(h, p):
+    """The macro-step maps of (v, q, F), Gauss-Seidel (walker first) and Jacobi, in
+    closed form. Walker seen from F to v: v' = -a v + F / m with a = 2 K / (m r^2) =
+    F / (m v); user: q' = -v, F' = (K_i q - K_p v - F) / T_m (deviations)."""
+    m, a = WALKER["m"], 10.0 / (WALKER["m"] * 1.0)
+    K_p, K_i, T = p["K_p"], p["K_i"], p["T_m"]
+    phi, gam = math.exp(-a * h), (1.0 - math.exp(-a * h)) / (a * m)
+    E = math.exp(-h / T)
+    Phi = np.array([[1.0, 0.0], [K_i * (1.0 - E), E]])
+    Gam = np.array([-h, -K_i * h + (K_i * T - K_p) * (1.0 - E)])
+    walker_row = np.array([phi, 0.0, gam])  # reads F at t_n
+    jacobi = np.vstack([walker_row, np.column_stack([Gam, Phi])])  # the user reads v(t_n)
+    gs = np.vstack([walker_row, np.outer(Gam, walker_row)  # the user reads v(t_n+1)
+                    + np.column_stack([np.zeros(2), Phi])])
+    return gs, jacobi
+
+
+def _rho(matrix):
+    return float(np.max(np.abs(np.linalg.eigvals(matrix))))
+
+
+def test_coupling_check_with_the_speed_user_against_the_closed_form(tmp_path):
+    rows, metadata = speed_user_run()
+    path = write_recording(tmp_path / "r.mcap", rows, metadata=metadata)
+    p = SPEED_USER
+    res = st.coupling_stability(load_run(path), n_points=3)
+    h = 0.1
+    gs, jacobi = _speed_user_maps(h, p)
+    assert_allclose(res.rho, _rho(gs), atol=1e-6)
+    assert_allclose(res.rho_other, _rho(jacobi), atol=1e-6)
+    assert abs(_rho(gs) - _rho(jacobi)) > 1e-4  # the two algorithms are told apart
+    # exact: det(s I - A_cl) = s^3 + (a + 1/T) s^2 + (a + K_p / m) s / T + K_i / (m T)
+    m, a, T = WALKER["m"], 10.0 / WALKER["m"], p["T_m"]
+    poles = np.roots([1.0, a + 1.0 / T, (a + p["K_p"] / m) / T, p["K_i"] / (m * T)])
+    assert_allclose(res.rho_exact, math.exp(np.max(poles.real) * h), atol=1e-6)
+    # the largest stable step: where the closed-form map's radius crosses 1
+    H = res.max_stable_step[0]
+    assert_allclose(res.max_stable_step, H, rtol=1e-9)
+    assert _rho(_speed_user_maps(0.999 * H, p)[0]) <= 1.0 < _rho(_speed_user_maps(1.001 * H, p)[0])
+    assert res.ok and any("3 coupled states" in n for n in res.notes)
