@@ -41,8 +41,9 @@ def _schema(component: str, row: dict) -> bytes:
 
 
 def write_recording(path, components: dict, *, metadata=None, chunk_size=4096,
-                    finish=True, foxglove=True):
-    """Write ``components`` (name -> list of row dicts with ``t``) as a walkassist MCAP."""
+                    finish=True, foxglove=True, in_time_order=True):
+    """Write ``components`` (name -> list of row dicts with ``t``) as a walkassist MCAP
+    (the messages in time order, else component by component in the rows' order)."""
     from mcap.writer import Writer
 
     f = open(path, "wb")
@@ -58,7 +59,9 @@ def write_recording(path, components: dict, *, metadata=None, chunk_size=4096,
         sid = writer.register_schema(name="foxglove.Log", encoding="jsonschema", data=b"{}")
         log = writer.register_channel(topic="/log", message_encoding="json", schema_id=sid)
         writer.add_message(log, log_time=0, publish_time=0, data=b'{"message": "hi"}')
-    events = sorted((row["t"], name, row) for name, rows in components.items() for row in rows)
+    events = [(row["t"], name, row) for name, rows in components.items() for row in rows]
+    if in_time_order:
+        events.sort(key=lambda event: event[:2])
     for t, name, row in events:
         ns = int(round(t * 1e9))
         writer.add_message(ids[name], log_time=ns, publish_time=ns,

@@ -104,3 +104,24 @@ def test_free_heading_counts_as_passive_and_saturated_torque_as_at_limit(tmp_pat
              "tau_peak_ratio": 1.0}
     for key, value in exact.items():
         assert_allclose(m[key], value, atol=1e-9, err_msg=key)
+
+
+def test_statistics_stop_at_the_goal_reported_by_the_mode_alone(tmp_path):
+    # the straight walk with the goal reached at 5 s (mode 4, no `done` variable), a
+    # fallback (mode 3) on [2, 2.5), half the speed after the goal, and an energy
+    # meter that starts at 100 J
+    rows = straight_run(done_at_end=False)
+    for k, row in enumerate(rows["controller"]):
+        del row["done"]
+        row["mode"] = 4 if k >= 50 else (3 if 20 <= k < 25 else 0)
+    for k, row in enumerate(rows["walker"]):
+        row["E_dissipated"] += 100.0
+        if k > 50:
+            row["v"] = 0.5
+    m = compute_metrics(load_run(write_recording(tmp_path / "r.mcap", rows)))
+    exact = {"time_to_goal": 5.0, "time_in_fallback": 0.5, "time_in_done": 1.0,
+             "passive_time_fraction": 4.5 / 5.0, "speed_error_max": 0.0,
+             "speed_error_rms": 0.0, "energy_dissipated": 60.0}
+    for key, value in exact.items():
+        assert_allclose(m[key], value, atol=1e-9, err_msg=key)
+    assert m["reached_goal"] is True

@@ -40,6 +40,18 @@ def test_zero_order_hold_resampling(straight_mcap):
     assert_allclose(lin, [0.05], atol=1e-12)
 
 
+def test_messages_out_of_time_order_and_null_values(tmp_path):
+    # the walker's messages written last step first; its F unknown (null) at 0.3 s
+    rows = straight_run()
+    rows["walker"][3]["F"] = None
+    rows["walker"].reverse()
+    run = load_run(write_recording(tmp_path / "r.mcap", rows, in_time_order=False))
+    assert_allclose(run.time("walker"), np.arange(61) * 0.1, atol=1e-12)
+    assert_allclose(run["walker.y"], run.time("walker"), atol=1e-12)  # rows kept whole
+    F = run["walker.F"]
+    assert math.isnan(F[3]) and np.all(np.isfinite(np.delete(F, 3)))
+
+
 def test_truncated_file_yields_the_messages_before_the_cut(tmp_path):
     full = write_recording(tmp_path / "full.mcap", straight_run(), chunk_size=2048)
     data = full.read_bytes()

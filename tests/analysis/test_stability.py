@@ -170,3 +170,4 @@ def test_coupling_check_with_the_speed_user_against_the_closed_form(tmp_path):
     assert_allclose(res.max_stable_step, H, rtol=1e-9)
     assert _rho(_speed_user_maps(0.999 * H, p)[0]) <= 1.0 < _rho(_speed_user_maps(1.001 * H, p)[0])
     assert res.ok and any("3 coupled states" in n for n in res.notes)
+    assert "Gauss-Seidel in the recorded stepping order: walker, human, controller" in res.notes

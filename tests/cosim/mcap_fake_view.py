@@ -146,11 +146,15 @@ def drive(observer, view: FakeView, n_steps: int, *, sleep_s: float = 0.0,
     observer.close()
 
 
-if __name__ == "__main__":  # crash driver: python mcap_fake_view.py OUT.mcap FMU_DIR
+if __name__ == "__main__":
+    # crash driver: python mcap_fake_view.py OUT.mcap FMU_DIR [STEP_NS [WAIT_AT_NS]]
+    # steps until killed, printing the simulated time [ns] once a simulated second (its
+    # chunk flushed); at WAIT_AT_NS it prints and waits for the kill
     from walkassist.cosim.mcap_log import McapObserver, WallClock
 
     out, fmu_dir = sys.argv[1], Path(sys.argv[2])
-    view = FakeView(fmu_dir)
+    view = FakeView(fmu_dir, step_size_ns=int(sys.argv[3]) if len(sys.argv) > 3 else 10_000_000)
+    wait_at_ns = int(sys.argv[4]) if len(sys.argv) > 4 else -1
     obs = McapObserver(out, command_line=sys.argv, wall_clock=WallClock.OMIT)
     obs.simulation_initialized(view, 0)
     k = 0
@@ -158,6 +162,6 @@ if __name__ == "__main__":  # crash driver: python mcap_fake_view.py OUT.mcap FM
         k += 1
         view.set_time(k * view.step_size_ns)
         obs.step_complete(view, view.step_size_ns, k * view.step_size_ns)
-        if k % 100 == 0:
+        if k * view.step_size_ns % 1_000_000_000 == 0:
             print(k * view.step_size_ns, flush=True)  # simulated ns, once a second
-            time.sleep(0.05)
+            time.sleep(600 if k * view.step_size_ns == wait_at_ns else 0.05)

@@ -70,6 +70,19 @@ def test_gauss_seidel_order_follows_declared_feedthrough(gain_fmu, ramp_fmu):
     assert_allclose(rj.recording.signal("G.y")[1:], 3 * (rj.recording.time[1:] - 0.1), atol=1e-12)
 
 
+@pytest.mark.parametrize("first", ["G", "R"])
+def test_jacobi_reads_the_outputs_of_the_step_before_in_any_order(gain_fmu, ramp_fmu, first):
+    # Jacobi steps in the system's order, but every slave reads the outputs of t_n:
+    # listed first or second, the gain sees the ramp one step late.
+    comps = {"G": Component("G", str(gain_fmu)), "R": Component("R", str(ramp_fmu))}
+    order = (first, "R" if first == "G" else "G")
+    system = System("chain", "chain", tuple(comps[n] for n in order),
+                    (Connection(V("R", "y"), V("G", "u")),), stop_time=0.5, step_size=0.1)
+    rj = run_system(system, algorithm="jacobi", record=True)
+    assert_allclose(rj.recording.signal("G.y")[1:], 3 * (rj.recording.time[1:] - 0.1),
+                    atol=1e-12)
+
+
 def test_multirate_component_steps_every_multiple(linear_fmus, ramp_fmu):
     system = System("mr", "mr", (Component("R", str(ramp_fmu), step_multiple=5),),
                     stop_time=1.0, step_size=0.02)

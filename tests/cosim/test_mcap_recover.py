@@ -15,11 +15,14 @@ import sys
 from collections import Counter
 from pathlib import Path
 
+import numpy as np
 import pytest
+from numpy.testing import assert_allclose
 from mcap.exceptions import McapError
 from mcap.reader import make_reader
 
 from walkassist import cli
+from walkassist.analysis.recording import load_run
 from walkassist.cosim.mcap_log import McapObserver, WallClock
 from walkassist.cosim.recover import recover, scan
 
@@ -36,13 +39,14 @@ def _messages(path):
                 for _, c, m in reader.iter_messages(log_time_order=False)]
 
 
-def _kill_writer(tmp_path, seconds_before_kill):
+def _kill_writer(tmp_path, seconds_before_kill, *driver_args):
     """Start the crash driver, wait until it reports ``seconds_before_kill`` flushed
     simulated seconds, SIGKILL it; return (file, last reported time [ns])."""
     out = tmp_path / "killed.mcap"
+    path = os.pathsep.join(p for p in (str(HERE), os.environ.get("PYTHONPATH")) if p)
     proc = subprocess.Popen([sys.executable, str(HERE / "mcap_fake_view.py"), str(out),
-                             str(tmp_path / "fmus")], stdout=subprocess.PIPE, text=True,
-                            env={**os.environ, "PYTHONPATH": str(HERE)})
+                             str(tmp_path / "fmus"), *driver_args], stdout=subprocess.PIPE,
+                            text=True, env={**os.environ, "PYTHONPATH": path})
     last = None
     try:
         for _ in range(seconds_before_kill):
@@ -91,6 +95,25 @@ def test_sigkill_loses_nothing_before_the_last_flushed_second(tmp_path):
         recovery = {m.name: m.metadata for m in make_reader(f).iter_metadata()}
     assert recovery["walkassist.recovery"]["complete"] == "false"
     assert "walkassist.provenance" in recovery
+
+
+def test_sigkill_at_a_long_step_keeps_the_last_closed_chunk(tmp_path):
+    """At a 0.1 s step a second's chunk (a few KB) fits in the stream's buffer: it is on
+    disk only if the flush reaches the operating system. Killed while waiting right
+    after the flush of 3 s, the file holds every step up to 3 s."""
+    broken, last_ns = _kill_writer(tmp_path, 3, "100000000", "3000000000")
+    assert last_ns == 3_000_000_000
+    run = load_run(broken)
+    assert run.truncated  # no summary, no footer
+    for name in ("walker", "human", "controller"):
+        assert_allclose(run.time(name), np.arange(31) * 0.1, atol=1e-9)
+    ref = tmp_path / "ref.mcap"
+    drive(McapObserver(ref, wall_clock=WallClock.OMIT),
+          FakeView(tmp_path / "fmus", step_size_ns=100_000_000), 30)
+    recover(broken, tmp_path / "fixed.mcap")
+    got = _messages(tmp_path / "fixed.mcap")
+    assert Counter(m for m in got if m[0] != "/log") == Counter(
+        m for m in _messages(ref) if m[0] != "/log")
 
 
 def test_every_truncation_point_gives_a_prefix(tmp_path):

@@ -241,3 +241,28 @@ def test_objectives_trade_as_named_on_a_steep_hill():
     assert min(plans.values(), key=lambda p: p.tf) is plans[Objective.MINIMUM_TIME]
     assert min(speed_err, key=speed_err.get) == Objective.WALKING_SPEED
     assert min(energy, key=energy.get) == Objective.MINIMUM_ACTIVE_ENERGY
+
+
+@pytest.mark.parametrize("start, goal, mode, F", [
+    # slow start: the wheels turn below tau_max / K_max, the gain limit binds
+    (BoundaryState(0.0, 0.0, math.pi / 2, 0.15), BoundaryState(0.5, 3.0, math.pi / 2, 1.0),
+     PlanMode.ACTIVE, 10.0),
+    # hard braking to a slow goal: the speed floor binds
+    (BoundaryState(0.0, 0.0, math.pi / 2, 1.2), BoundaryState(0.0, 1.5, math.pi / 2, 0.31),
+     PlanMode.PASSIVE, 1.0),
+    # a goal beside the walker at its heading: the heading bound binds
+    (START, BoundaryState(3.0, 0.5, math.pi / 2, 1.0), PlanMode.ACTIVE, 10.0),
+], ids=["gain-limit", "speed-floor", "heading-bound"])
+def test_plans_where_a_constraint_binds_meet_it(start, goal, mode, F):
+    plan = plan_trajectory(start, goal, F=F, slope=FlatSlope(), params=PARAMS, mode=mode)
+    _assert_meets_constraints(plan, start, goal)
+
+
+def test_a_plan_that_fails_verification_is_refused():
+    # a 6-point optimiser grid without margin: the passive optimum drives a little
+    # between the grid points; without refinement it is refused, with it repaired
+    settings = PlannerSettings(n_grid=6, margin=0.0)
+    kw = dict(F=6.0, slope=FlatSlope(), params=PARAMS, mode=PlanMode.PASSIVE, settings=settings)
+    with pytest.raises(PlanningError, match="no feasible plan .* on the verification grid"):
+        plan_trajectory(START, GOAL, refine=False, **kw)
+    _assert_meets_constraints(plan_trajectory(START, GOAL, **kw), START, GOAL, settings)

@@ -1,0 +1,382 @@
+"""Mutation check: plant chosen bugs in the core modules, one at a time, and run the
+matching test modules against each; a mutant is *killed* when they fail.
+
+    make mutants                           # every mutant
+    .venv/bin/python tests/mutants/run.py -k metrics      # mutants of matching modules
+    .venv/bin/python tests/mutants/run.py --list
+
+Each mutant is one operator (a relational or arithmetic operator swapped, a sign
+flipped, a statement removed, a constant changed, ...) applied to one chosen line of a
+core module: the coupling algorithm, the manipulators, the planner's constraints, the
+walker's braking law and integrator, the MCAP logger, writer and reader, the metrics and
+the stability checks. The seven bugs planted by hand in issue 15 are among them
+(``planted``). A mutant no test can tell from the original is marked ``equivalent``,
+with the reason; it is run anyway, and reported if a test kills it after all.
+
+The mutated code lives in a copy of the package in a temporary folder, first on
+``PYTHONPATH`` (with ``PYTHONSAFEPATH`` so that the working directory does not come
+first): the worktree is never modified, and an interrupted run leaves nothing behind.
+The test modules of a mutant must not build the project's FMUs (an FMU vendors its
+model sources when it is built, so a mutant would end up in ``build/fmus``).
+
+Exit status: 0 when every mutant not marked equivalent was killed, 1 otherwise (or when
+a mutant's line is no longer in its module: the table below is stale), 2 when the tests
+fail without any mutant.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import shutil
+import subprocess
+import sys
+import tempfile
+import time
+import tomllib
+from dataclasses import dataclass
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[2]
+
+#: The test modules run against the mutants of each module (repository paths).
+TESTS = {
+    "cosim/algorithm.py": ("tests/cosim/test_algorithm.py",),
+    "cosim/manipulator.py": ("tests/cosim/test_execution.py",),
+    "cosim/mcap_log.py": ("tests/cosim/test_mcap_log.py", "tests/cosim/test_mcap_recover.py"),
+    "cosim/mcap_writer.py": ("tests/cosim/test_mcap_log.py",
+                             "tests/cosim/test_mcap_recover.py"),
+    "analysis/recording.py": ("tests/analysis/test_recording.py",),
+    "models/controller/planner.py": ("tests/models/controller/test_planner.py",),
+    "models/walker/dynamics.py": ("tests/models/walker/test_dynamics.py",),
+    "analysis/metrics.py": ("tests/analysis/test_metrics.py",),
+    "analysis/stability.py": ("tests/analysis/test_stability.py",),
+}
+
+
+@dataclass(frozen=True)
+class Mutant:
+    """One planted bug: ``old`` (exactly once in ``path``) replaced by ``new``."""
+
+    path: str
+    operator: str
+    old: str
+    new: str
+    planted: bool = False
+    equivalent: str = ""
+
+
+def _m(path, operator, old, new, **kw) -> Mutant:
+    return Mutant(path, operator, old, new, **kw)
+
+
+ALG, MAN, LOG, WRI, REA = ("cosim/algorithm.py", "cosim/manipulator.py", "cosim/mcap_log.py",
+                           "cosim/mcap_writer.py", "analysis/recording.py")
+PLA, DYN, MET, STA = ("models/controller/planner.py", "models/walker/dynamics.py",
+                      "analysis/metrics.py", "analysis/stability.py")
+
+MUTANTS = (
+    # -- the coupling algorithm -------------------------------------------------------
+    _m(ALG, "Gauss-Seidel reads the outputs only after every slave stepped", """\
+                terminate |= port.slave.do_step(t, (h_ns * m) * 1e-9)
+                for read in port.reads:
+                    read()
+                port.value_time = (time_ns + h_ns * m) * 1e-9
+""", """\
+                terminate |= port.slave.do_step(t, (h_ns * m) * 1e-9)
+                port.value_time = (time_ns + h_ns * m) * 1e-9
+            for port in self._order:
+                if not k % port.multiple:
+                    for read in port.reads:
+                        read()
+""", planted=True),
+    _m(ALG, "Jacobi hands each slave its inputs just before its step (Gauss-Seidel)", """\
+            for port in active:
+                transfer(port, t)
+            for port in active:
+                terminate |= port.slave.do_step(t, (h_ns * port.multiple) * 1e-9)
+            for port in active:
+                for read in port.reads:
+                    read()
+""", """\
+            for port in active:
+                transfer(port, t)
+                terminate |= port.slave.do_step(t, (h_ns * port.multiple) * 1e-9)
+                for read in port.reads:
+                    read()
+            for port in active:
+"""),
+    _m(ALG, "a step multiple's slave steps one base step", """\
+                terminate |= port.slave.do_step(t, (h_ns * m) * 1e-9)""", """\
+                terminate |= port.slave.do_step(t, h_ns * 1e-9)"""),
+    _m(ALG, "the order's ties go to the last ready component",
+       "pick = ready[0] if ready else remaining[0]", "pick = ready[-1] if ready else remaining[0]"),
+    _m(ALG, "iteration stops after the first pass", """\
+                if previous is not None and all(""", """\
+                if all("""),
+    _m(ALG, "a non-finite input is passed on unchecked",
+       "if check and port.real_inputs is not None:", "if False:"),
+    # -- manipulators -----------------------------------------------------------------
+    _m(MAN, "an event is applied one step late (<= to <)",
+       "self._events[self._next][0] <= time_ns", "self._events[self._next][0] < time_ns"),
+    # -- the MCAP logger, writer and reader --------------------------------------------
+    _m(LOG, "chunk closing >= to >", """\
+        if time_ns >= self._next_flush_ns:
+            self._flush()""", """\
+        if time_ns > self._next_flush_ns:
+            self._flush()""", planted=True),
+    _m(LOG, "the chunk period counts from the previous deadline plus a step", """\
+            self._next_flush_ns = int(time_ns) + self.chunk_period_ns
+
+    def event_logged""", """\
+            self._next_flush_ns = int(time_ns) + self.chunk_period_ns + step_size_ns
+
+    def event_logged"""),
+    _m(LOG, "no flush after initialisation", """\
+        self._flush()  # schemas, channels and the first step are on disk at once""", """\
+        pass"""),
+    _m(WRI, "ChunkedWriter.flush leaves the stream's buffer", """\
+        self._close_chunk()
+        self._stream.flush()
+
+    # -- chunks""", """\
+        self._close_chunk()
+
+    # -- chunks""", planted=True),
+    _m(WRI, "the chunk's CRC is off by one bit", "uncompressed_crc=zlib.crc32(raw),",
+       "uncompressed_crc=zlib.crc32(raw) ^ 1,"),
+    _m(WRI, "a chunk's end time keeps its first message's (> to <)",
+       "if log_time > self._chunk_end:", "if log_time < self._chunk_end:"),
+    _m(WRI, "the message index offsets all point at the first index", """\
+            position += len(parts[-1])""", """\
+            pass"""),
+    _m(WRI, "a chunk is closed only at flush (size limit ignored)",
+       "if len(buf) > self._chunk_size:", "if False:"),
+    _m(REA, "a held value is looked up without the 1 ns tolerance",
+       'idx = np.searchsorted(t_src, time + 1e-9, side="right") - 1',
+       'idx = np.searchsorted(t_src, time, side="left") - 1'),
+    _m(REA, "step_size_ns read as seconds", 'return value * 1e-9 if name.endswith("_ns") else value',
+       "return value"),
+    _m(REA, "messages kept in file order", "if np.any(order != np.arange(order.size)):",
+       "if False:"),
+    _m(REA, "a cut recording is not marked truncated", """\
+            truncated = True
+    missing""", """\
+            truncated = False
+    missing"""),
+    _m(REA, "a null value read as 0", "math.nan if v is None else float(v)",
+       "0.0 if v is None else float(v)"),
+    # -- the planner's constraints -------------------------------------------------------
+    _m(PLA, "passivity on the right wheel only", """\
+            if self.mode != PlanMode.ACTIVE:
+                parts.append(-tau * wh / (self.tau_max * self.w_ref))""", """\
+            if self.mode != PlanMode.ACTIVE and tau is tr.tau_r:
+                parts.append(-tau * wh / (self.tau_max * self.w_ref))""", planted=True),
+    _m(PLA, "torque limit sqrt(2) tau_max", "parts.append(np.minimum(1.0, K2 * wh * wh)",
+       "parts.append(np.minimum(2.0, K2 * wh * wh)"),
+    _m(PLA, "gain limit dropped", "parts.append(np.minimum(1.0, K2 * wh * wh)",
+       "parts.append(np.minimum(1.0, 1e6 * wh * wh)"),
+    _m(PLA, "speed floor sign (- to +)", "parts.append((tr.v - self.v_lo) / self.v_ref)",
+       "parts.append((tr.v + self.v_lo) / self.v_ref)"),
+    _m(PLA, "wheel speed floor dropped", "parts.append((wh - self.w_lo) / self.w_ref)",
+       "parts.append((wh + self.w_lo) / self.w_ref)"),
+    _m(PLA, "heading bound dropped",
+       "parts.append(tr.theta_cos * self.cg + tr.theta_sin * self.sg - self.heading_lo)",
+       "parts.append(tr.theta_cos * self.cg + tr.theta_sin * self.sg + 2.0)"),
+    _m(PLA, "verification accepts a violated plan (>= 0 to >= -0.1)",
+       "if not check >= 0.0:", "if not check >= -0.1:"),
+    _m(PLA, "refinement loosens instead of tightening (- to +)",
+       "grid, margin = 2 * grid, margin - 1.5 * check",
+       "grid, margin = 2 * grid, margin + 1.5 * check",
+       equivalent="the refinement runs only when a first solution violates the "
+                  "verification grid; then either tightening or loosening ends in a "
+                  "plan that passes verification or in PlanningError, and no test "
+                  "plan needs the refinement to succeed"),
+    # -- the walker: braking law, integrator ------------------------------------------------
+    _m(DYN, "braking law sign flipped (integrator)", """\
+        tr = -K_r * w_r
+""", """\
+        tr = K_r * w_r
+""", planted=True),
+    _m(DYN, "braking law sign flipped (derivatives)", """\
+    tau_r = _clip(-K_r * w_r, p.tau_max)
+    tau_l = _clip(-K_l * w_l, p.tau_max)
+    v_dot""", """\
+    tau_r = _clip(K_r * w_r, p.tau_max)
+    tau_l = _clip(K_l * w_l, p.tau_max)
+    v_dot"""),
+    _m(DYN, "brake_torque sign flipped", "return _clip(-K * wheel_speed, tau_max)",
+       "return _clip(K * wheel_speed, tau_max)"),
+    _m(DYN, "the integrator's torque not saturated", """\
+        tr = tau_max if tr > tau_max else (-tau_max if tr < -tau_max else tr)""", """\
+        tr = tr"""),
+    _m(DYN, "left wheel speed (- to +)", "w_l = (v - b * omega) * inv_r",
+       "w_l = (v + b * omega) * inv_r"),
+    _m(DYN, "RK4 weights of v (2 to 1)", "v += h6 * (a[3] + 2.0 * (b[3] + c[3]) + d[3])",
+       "v += h6 * (a[3] + 1.0 * (b[3] + c[3]) + d[3])"),
+    _m(DYN, "the slope force's sign (- to +)",
+       "v_dot = (tr + tl) * inv_mr + a_F - g * sin_t * dz * cos_a",
+       "v_dot = (tr + tl) * inv_mr + a_F + g * sin_t * dz * cos_a"),
+    # -- metrics ----------------------------------------------------------------------
+    _m(MET, "passive_time_fraction ignores mode 1",
+       "passive = before & ((mode == 0) | (mode == 1))", "passive = before & (mode == 0)",
+       planted=True),
+    _m(MET, "time_at_torque_limit never true",
+       "at_limit |= tau[:-1] >= tau_max * (1.0 - 1e-6)",
+       "at_limit |= np.zeros(dt.shape, dtype=bool)", planted=True),
+    _m(MET, "torque at the limit taken at the interval's right end",
+       "at_limit |= tau[:-1] >= tau_max * (1.0 - 1e-6)",
+       "at_limit |= tau[1:] >= tau_max * (1.0 - 1e-6)"),
+    _m(MET, "statistics before the goal include the goal's interval (< to <=)",
+       "before = t[:-1] < t_goal if", "before = t[:-1] <= t_goal if"),
+    _m(MET, "the mode of an interval taken at its right end",
+       'mode = run.at("controller.mode", t[:-1])', 'mode = run.at("controller.mode", t[1:])'),
+    _m(MET, "energy from the last sample only", "m[name] = float(e[-1] - e[0])",
+       "m[name] = float(e[-1])"),
+    _m(MET, "the goal reached in fallback (4 to 3)",
+       'done |= np.round(run["controller.mode"]) == 4',
+       'done |= np.round(run["controller.mode"]) == 3'),
+    _m(MET, "a re-plan counted where the count stays (> to >=)",
+       "replans = np.flatnonzero(increase > 0)", "replans = np.flatnonzero(increase >= 0)"),
+    # -- the stability checks ---------------------------------------------------------
+    _m(STA, "Gauss-Seidel map: a stepped component's output not updated", """\
+                u[i] = ui
+                y[i] = output(i, x, u)""", """\
+                u[i] = ui"""),
+    _m(STA, "zero-order hold input matrix without the step",
+       "big[:n, n:] = comp.B * step", "big[:n, n:] = comp.B"),
+    _m(STA, "the monolithic coupling's sign (+= to -=)",
+       "A[xs[i]:xs[i + 1], xs[j]:xs[j + 1]] += np.outer(ci.B[:, k], cj.C[o])",
+       "A[xs[i]:xs[i + 1], xs[j]:xs[j + 1]] -= np.outer(ci.B[:, k], cj.C[o])"),
+    _m(STA, "the recorded stepping order ignored", """\
+    order = _run_order(run) if algo is Algorithm.GAUSS_SEIDEL else None""", """\
+    order = None""",
+       equivalent="with two coupled components (the only coupled systems here: walker "
+                  "and a closed-loop user) both Gauss-Seidel orders give similar maps "
+                  "(a cyclic shift), so rho and the largest stable step are equal; the "
+                  "order shows only in the notes, which tests/analysis/test_end_to_end.py "
+                  "checks on real runs"),
+)
+
+
+def _package_dirs() -> list[tuple[str, Path]]:
+    """(import name, folder) of every package of pyproject.toml, parents first."""
+    config = tomllib.loads((ROOT / "pyproject.toml").read_text())
+    dirs = config["tool"]["setuptools"]["package-dir"]
+    return sorted(((name, ROOT / folder) for name, folder in dirs.items()),
+                  key=lambda item: item[0].count("."))
+
+
+def _shadow(dest: Path) -> dict[str, Path]:
+    """Copy the package into ``dest`` as installed (import layout); return the map from
+    each mutated module's repository path to its copy."""
+    ignore = shutil.ignore_patterns("__pycache__", "*.pyc")
+    packages = _package_dirs()
+    for name, folder in packages:
+        shutil.copytree(folder, dest / name.replace(".", "/"), ignore=ignore,
+                        dirs_exist_ok=True)
+    copies = {}
+    for path in TESTS:
+        source = (ROOT / path).resolve()
+        name, folder = max(((n, f) for n, f in packages if source.is_relative_to(f)),
+                           key=lambda item: len(item[1].parts))
+        copies[path] = dest / name.replace(".", "/") / source.relative_to(folder)
+    return copies
+
+
+def _env(shadow: Path) -> dict[str, str]:
+    env = dict(os.environ, PYTHONSAFEPATH="1", PYTHONDONTWRITEBYTECODE="1",
+               OPENBLAS_NUM_THREADS=os.environ.get("OPENBLAS_NUM_THREADS", "1"))
+    env["PYTHONPATH"] = os.pathsep.join(p for p in (str(shadow), env.get("PYTHONPATH")) if p)
+    return env
+
+
+def _pytest(tests, env, timeout) -> tuple[str, float]:
+    """Run ``tests``; return ("pass" | "fail" | "timeout" | "error <code>", seconds)."""
+    start = time.perf_counter()
+    cmd = [sys.executable, "-m", "pytest", "-x", "-q", "--no-header", "-p", "no:cacheprovider",
+           "-o", "addopts=", *tests]
+    try:
+        done = subprocess.run(cmd, cwd=ROOT, env=env, capture_output=True, text=True,
+                              timeout=timeout)
+    except subprocess.TimeoutExpired:
+        return "timeout", time.perf_counter() - start
+    status = {0: "pass", 1: "fail"}.get(done.returncode, f"error {done.returncode}")
+    if status.startswith("error"):
+        sys.stderr.write(done.stdout[-2000:] + done.stderr[-2000:])
+    return status, time.perf_counter() - start
+
+
+def main(argv=None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    parser.add_argument("-k", default="", help="only the mutants of modules whose path "
+                        "contains this, or whose operator does")
+    parser.add_argument("--list", action="store_true", help="list the mutants and exit")
+    parser.add_argument("--timeout", type=float, default=600.0,
+                        help="seconds per test run; a mutant that hangs counts as killed")
+    args = parser.parse_args(argv)
+    if sys.version_info < (3, 11):
+        parser.error("needs Python 3.11 or later (PYTHONSAFEPATH)")
+    mutants = [m for m in MUTANTS if args.k in m.path or args.k in m.operator]
+    stale = [m for m in mutants if (ROOT / m.path).read_text().count(m.old) != 1]
+    for m in stale:
+        print(f"STALE {m.path}: {m.operator}: its line is not (once) in the module")
+    if args.list or stale:
+        for m in mutants:
+            print(f"{m.path:32s} {'planted ' if m.planted else ''}{m.operator}")
+        return 1 if stale else 0
+    results = {}
+    with tempfile.TemporaryDirectory(prefix="walkassist-mutants-") as tmp:
+        shadow = Path(tmp)
+        copies = _shadow(shadow)
+        env = _env(shadow)
+        where = subprocess.run([sys.executable, "-c", "import walkassist.cosim.algorithm as m;"
+                                "print(m.__file__)"], env=env, cwd=ROOT, capture_output=True,
+                               text=True).stdout.strip()
+        if not where.startswith(str(shadow)):
+            print(f"the copy of the package is not the one imported ({where})")
+            return 2
+        modules = sorted({m.path for m in mutants}, key=list(TESTS).index)
+        for path in modules:
+            status, seconds = _pytest(TESTS[path], env, args.timeout)
+            print(f"baseline {path}: {status} ({seconds:.1f} s)", flush=True)
+            if status != "pass":
+                return 2
+        for m in mutants:
+            target = copies[m.path]
+            original = target.read_text()
+            target.write_text(original.replace(m.old, m.new))
+            try:
+                status, seconds = _pytest(TESTS[m.path], env, args.timeout)
+            finally:
+                target.write_text(original)
+            killed = status != "pass"
+            verdict = ("killed" if killed else "equivalent" if m.equivalent else "SURVIVED")
+            if killed and m.equivalent:
+                verdict = "killed (marked equivalent)"
+            results[m] = verdict
+            tag = "[planted] " if m.planted else ""
+            print(f"{verdict:10s} {m.path}: {tag}{m.operator} ({status}, {seconds:.1f} s)",
+                  flush=True)
+    print()
+    print(f"{'module':32s} {'killed':>6s} {'of':>3s}  survived  equivalent")
+    total_killed = total = 0
+    for path in modules:
+        rows = [(m, v) for m, v in results.items() if m.path == path]
+        killed = sum(v.startswith("killed") for _, v in rows)
+        print(f"{path:32s} {killed:6d} {len(rows):3d}  {sum(v == 'SURVIVED' for _, v in rows):8d}"
+              f"  {sum(v == 'equivalent' for _, v in rows):10d}")
+        total_killed += killed
+        total += len(rows)
+    planted = [v for m, v in results.items() if m.planted]
+    print(f"{'total':32s} {total_killed:6d} {total:3d}  "
+          f"(planted bugs of issue 15: {sum(v == 'killed' for v in planted)} of "
+          f"{len(planted)} killed)")
+    for m, v in results.items():
+        if v == "equivalent":
+            print(f"equivalent: {m.path}: {m.operator}: {m.equivalent}")
+    return 1 if any(v == "SURVIVED" for v in results.values()) else 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
