@@ -10,9 +10,9 @@ from numpy.testing import assert_allclose
 
 from walkassist import cli
 from walkassist.analysis.metrics import compute_metrics
-from walkassist.analysis.recording import load_run
+from walkassist.recording.reader import load_run
 
-from conftest import speed_user_run, write_recording
+from recordings import speed_user_run, write_recording
 
 
 def _analyze(*argv):
