@@ -3,14 +3,16 @@
 from __future__ import annotations
 
 import json
+import math
 
+import numpy as np
 import pytest
 from mcap.reader import make_reader
+from numpy.testing import assert_allclose
 
 from cfmu import build_fmu
 from cosim_fixtures import coupled_linear_system, linear_model, fmu_dir, linear_fmus  # noqa: F401 (fixtures)
 from walkassist import cli
-from walkassist.cosim import run_system
 from walkassist.app.scenarios import SCENARIOS
 from walkassist.cosim.system import write_ssd
 
@@ -29,21 +31,54 @@ def test_scenarios_lists_one_line_each(capsys):
     assert all(len(line.split()) > 3 for line in lines)
 
 
-def test_run_json_summary_with_options(capsys, ssd, linear_fmus):
-    status = cli.main(["run", str(ssd), "--no-log", "--json", "--algorithm", "jacobi",
-                       "--step", "0.02", "--stop-time", "0.5", "--param", "A.x0=2"])
-    out = capsys.readouterr().out
+def _recorded(path):
+    """The run's own recording: metadata records, and each topic's rows."""
+    with open(path, "rb") as f:
+        reader = make_reader(f)
+        metadata = {m.name: dict(m.metadata) for m in reader.iter_metadata()}
+        rows = {}
+        for _, c, m in reader.iter_messages():
+            rows.setdefault(c.topic, []).append(json.loads(m.data))
+    return metadata, rows
+
+
+def _linear_pair(n_steps, h, *, algorithm, x0_a=1.0, a_b=-3.0):
+    """y_A, y_B of the coupled pair of ``coupled_linear_system`` (A: x' = -x + 2 u,
+    B: x' = a_b x + u), each integrated exactly over a step with its input held:
+    Jacobi reads the outputs of t_n, Gauss-Seidel (A first) hands B the new y_A."""
+    def zoh(a, b):
+        e = math.exp(a * h)
+        return e, (e - 1.0) / a * b
+
+    (ea, ga), (eb, gb) = zoh(-1.0, 2.0), zoh(a_b, 1.0)
+    ya, yb = [x0_a], [0.0]
+    for _ in range(n_steps):
+        ya.append(ea * ya[-1] + ga * yb[-1])
+        yb.append(eb * yb[-1] + gb * (ya[-2] if algorithm == "jacobi" else ya[-1]))
+    return ya, yb
+
+
+def test_run_json_summary_with_options(capsys, ssd, tmp_path):
+    assert cli.main(["run", str(ssd), "--no-log", "--json", "--stop-time", "0.1"]) == 0
+    assert json.loads(capsys.readouterr().out)["recording"] is None
+    out = tmp_path / "r.mcap"
+    status = cli.main(["run", str(ssd), "--out", str(out), "--json", "--algorithm", "jacobi",
+                       "--step", "0.02", "--stop-time", "0.5", "--param", "A.x0=2",
+                       "--log-digits", "exact"])
+    summary = json.loads(capsys.readouterr().out)
     assert status == 0
-    summary = json.loads(out)
     assert summary["algorithm"] == "jacobi" and summary["n_steps"] == 25
-    assert summary["end_time"] == pytest.approx(0.5) and summary["recording"] is None
-    system = coupled_linear_system(*linear_fmus, step_size=0.02, stop_time=0.5,
-                                   algorithm="jacobi")
-    ref = run_system(system, parameters={"A.x0": 2.0})
+    assert summary["end_time"] == pytest.approx(0.5) and summary["recording"] == str(out)
     assert summary["wall_time"] > 0 and summary["real_time_factor"] > 0
-    assert ref.n_steps == 25
-    # the parameter reached the FMU: A starts at 2 instead of 1
-    assert run_system(system).final["A.y"] != ref.final["A.y"]
+    # the run's own recording: the parameter, the step and the algorithm it ran with
+    metadata, rows = _recorded(out)
+    assert metadata["walkassist.parameters"]["A.x0"] == "2.0"
+    provenance = metadata["walkassist.provenance"]
+    assert provenance["algorithm"] == "jacobi" and provenance["step_size_ns"] == "20000000"
+    ya, yb = _linear_pair(25, 0.02, algorithm="jacobi", x0_a=2.0)
+    assert_allclose([r["t"] for r in rows["/A"]], np.arange(26) * 0.02, atol=1e-12)
+    assert_allclose([r["y"] for r in rows["/A"]], ya, rtol=1e-12, atol=1e-15)
+    assert_allclose([r["y"] for r in rows["/B"]], yb, rtol=1e-12, atol=1e-15)
 
 
 def test_run_logs_to_mcap_by_default(capsys, ssd, tmp_path, monkeypatch):
@@ -58,14 +93,21 @@ def test_run_logs_to_mcap_by_default(capsys, ssd, tmp_path, monkeypatch):
     assert {"/A", "/B"} <= topics
 
 
-def test_replace_with_fmi3_fmu(capsys, ssd, fmu_dir):
+def test_replace_with_fmi3_fmu(capsys, ssd, fmu_dir, tmp_path):
     fmi3 = build_fmu(linear_model("lin3_cli", fmi_version=3), fmu_dir)
-    assert cli.main(["run", str(ssd), "--no-log", "--json"]) == 0
-    ref = json.loads(capsys.readouterr().out)
-    assert cli.main(["run", str(ssd), "--no-log", "--json", "--replace", f"B={fmi3}",
-                     "--param", "B.a=-3", "--param", "B.b=1"]) == 0
-    got = json.loads(capsys.readouterr().out)
-    assert got["n_steps"] == ref["n_steps"]
+    out = tmp_path / "r.mcap"
+    assert cli.main(["run", str(ssd), "--out", str(out), "--no-progress", "--log-digits",
+                     "exact", "--replace", f"B={fmi3}", "--param", "B.a=-2"]) == 0
+    capsys.readouterr()
+    metadata, rows = _recorded(out)
+    # the recording names the FMI 3.0 FMU for B, and B ran it with B.a = -2
+    assert metadata["walkassist.provenance"]["fmu.B"] == str(fmi3)
+    declared = json.loads(metadata["walkassist.components"]["B"])
+    assert (declared["model_name"], declared["fmi_version"]) == ("lin3_cli", "3.0")
+    assert json.loads(metadata["walkassist.components"]["A"])["fmi_version"] == "2.0"
+    ya, yb = _linear_pair(100, 0.01, algorithm="gauss-seidel", a_b=-2.0)
+    assert_allclose([r["y"] for r in rows["/A"]], ya, rtol=1e-12, atol=1e-15)
+    assert_allclose([r["y"] for r in rows["/B"]], yb, rtol=1e-12, atol=1e-15)
 
 
 def test_bad_replace_and_param(capsys, ssd):

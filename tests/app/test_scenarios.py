@@ -22,8 +22,8 @@ from walkassist.app.scenarios import SCENARIOS
 from walkassist.fmu_build.build import discover_slaves, ensure_built, is_up_to_date
 
 REPO = Path(__file__).resolve().parents[2]
-GOAL_POSITION = 0.05            # [m]
-GOAL_HEADING = math.radians(2)  # [rad]
+GOAL_POSITION = 0.01              # [m]: the README promises 1 cm
+GOAL_HEADING = math.radians(0.1)  # [rad]: and 0.1 degree
 
 
 @pytest.fixture(scope="module")
@@ -38,10 +38,10 @@ def paper_fmus(tmp_path_factory) -> Path:
     return out
 
 
-def _assert_reached(r):
+def _assert_reached(r, *, heading=GOAL_HEADING):
     assert r.stop_reason == "stop_signal", r.summary()
     assert r.goal_error_position <= GOAL_POSITION, r.summary()
-    assert abs(r.goal_error_heading) <= GOAL_HEADING, r.summary()
+    assert abs(r.goal_error_heading) <= heading, r.summary()
 
 
 @pytest.mark.parametrize("name", list(SCENARIOS))
@@ -121,7 +121,9 @@ def test_jacobi_and_a_slower_controller_through_the_real_fmus(paper_fmus):
 
     from walkassist.app.scenarios import load_scenario
 
-    _assert_reached(run_scenario("paper-flat-16", fmu_dir=paper_fmus, algorithm="jacobi"))
+    # Jacobi (not what the README's figures are for): 0.13 degree off, measured
+    _assert_reached(run_scenario("paper-flat-16", fmu_dir=paper_fmus, algorithm="jacobi"),
+                    heading=math.radians(0.2))
     # multirate: the controller steps every 10th communication step (0.1 s, its period)
     system = load_scenario("paper-flat-16", fmu_dir=paper_fmus)
     system = replace(system, components=tuple(

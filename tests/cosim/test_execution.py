@@ -95,6 +95,16 @@ def test_manipulator_and_recorder(linear_fmus):
     assert_allclose(y[3], e * y[2] + (1 - e) * 2 * 5, rtol=1e-14)
 
 
+def test_scheduled_values_apply_in_time_order_whatever_their_order(linear_fmus):
+    system = coupled_linear_system(*linear_fmus, stop_time=0.5, step_size=0.1)
+    system = System(system.name, system.path, system.components[:1], (),
+                    system.parameters[:3], stop_time=0.5, step_size=0.1)
+    events = ScheduledValues([(300_000_000, V("A", "u"), -1.0),
+                              (100_000_000, V("A", "u"), 5.0)])
+    r = run_system(system, manipulators=[events], record=True)
+    assert_allclose(r.recording.signal("A.u"), [0, 0, 5, 5, -1, -1])
+
+
 def test_execution_closes_twice_and_frees(linear_fmus):
     ex = Execution(coupled_linear_system(*linear_fmus))
     with ex:

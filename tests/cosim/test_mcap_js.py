@@ -7,6 +7,7 @@ import json
 import struct
 
 import pytest
+from mcap.reader import make_reader
 
 from walkassist.cosim.mcap_log import McapObserver
 
@@ -59,14 +60,20 @@ def test_streaming_reader_reads_a_truncated_file(npm, tmp_path):
     assert stream["topics"]["/human"]["count"] == walker["count"]
 
 
-def test_corrupted_chunk_fails_the_crc_check(npm, tmp_path):
+@pytest.mark.parametrize("mode", ["--stream-only", "--indexed-only"])
+def test_corrupted_chunk_fails_the_crc_check(npm, tmp_path, mode):
     path = tmp_path / "run.mcap"
     drive(McapObserver(path), FakeView(tmp_path / "fmus"), 150)
+    with open(path, "rb") as f:
+        chunk = make_reader(f).get_summary().chunk_indexes[1]
     data = bytearray(path.read_bytes())
-    # flip one byte inside the first chunk's compressed data
-    start = data.index(b"zstd") + 4 + 8 + 64
-    data[start] ^= 0xFF
+    # the chunk's data no longer matches its CRC: flip a bit of the stored CRC (the
+    # record: opcode, length, start and end time, size, then the CRC); the data still
+    # decompresses, so only the CRC check can find it
+    offset = chunk.chunk_start_offset + 1 + 8 + 8 + 8 + 8
+    (crc,) = struct.unpack_from("<I", data, offset)
+    struct.pack_into("<I", data, offset, crc ^ 1)
     bad = tmp_path / "bad.mcap"
     bad.write_bytes(bytes(data))
-    with pytest.raises(AssertionError, match="failed"):
-        mcap_npm.node("read_mcap.js", str(bad), "--stream-only")
+    with pytest.raises(AssertionError, match=f"Incorrect chunk CRC {crc} \\(expected {crc ^ 1}\\)"):
+        mcap_npm.node("read_mcap.js", str(bad), mode)

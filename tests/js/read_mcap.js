@@ -2,7 +2,7 @@
 // both indexed (summary, chunk and message indexes) and streaming (record by record,
 // as for a truncated file), with CRCs validated, and decodes every JSON message as
 // Foxglove does (TextDecoder + JSON.parse). Prints one JSON object on stdout.
-// Usage: node read_mcap.js FILE.mcap [--stream-only]
+// Usage: node read_mcap.js FILE.mcap [--stream-only | --indexed-only]
 "use strict";
 const fs = require("fs");
 const crypto = require("crypto");
@@ -84,10 +84,11 @@ function streaming(path) {
 async function main() {
   const path = process.argv[2];
   if (!path) {
-    console.error("usage: node read_mcap.js FILE.mcap [--stream-only]");
+    console.error("usage: node read_mcap.js FILE.mcap [--stream-only | --indexed-only]");
     process.exit(2);
   }
-  const result = { streaming: streaming(path) };
+  const result = {};
+  if (!process.argv.includes("--indexed-only")) result.streaming = streaming(path);
   if (!process.argv.includes("--stream-only")) result.indexed = await indexed(path);
   process.stdout.write(JSON.stringify(result));
 }

@@ -41,16 +41,16 @@ ROOT = Path(__file__).resolve().parents[2]
 
 #: The test modules run against the mutants of each module (repository paths).
 TESTS = {
-    "cosim/algorithm.py": ("tests/cosim/test_algorithm.py",),
+    "cosim/algorithm.py": ("tests/cosim/test_algorithm.py", "tests/cosim/test_execution.py"),
     "cosim/manipulator.py": ("tests/cosim/test_execution.py",),
-    "cosim/mcap_log.py": ("tests/cosim/test_mcap_log.py", "tests/cosim/test_mcap_recover.py"),
-    "cosim/mcap_writer.py": ("tests/cosim/test_mcap_log.py",
-                             "tests/cosim/test_mcap_recover.py"),
-    "analysis/recording.py": ("tests/analysis/test_recording.py",),
+    "cosim/mcap_log.py": ("tests/cosim/test_mcap_log.py", "tests/recording/test_recover.py"),
+    "recording/writer.py": ("tests/recording/test_writer.py", "tests/recording/test_recover.py"),
+    "recording/reader.py": ("tests/recording/test_reader.py",),
     "models/controller/planner.py": ("tests/models/controller/test_planner.py",),
     "models/walker/dynamics.py": ("tests/models/walker/test_dynamics.py",),
     "analysis/metrics.py": ("tests/analysis/test_metrics.py",),
     "analysis/stability.py": ("tests/analysis/test_stability.py",),
+    "app/cli_run.py": ("tests/app/test_cli_run.py",),
 }
 
 
@@ -71,9 +71,9 @@ def _m(path, operator, old, new, **kw) -> Mutant:
 
 
 ALG, MAN, LOG, WRI, REA = ("cosim/algorithm.py", "cosim/manipulator.py", "cosim/mcap_log.py",
-                           "cosim/mcap_writer.py", "analysis/recording.py")
-PLA, DYN, MET, STA = ("models/controller/planner.py", "models/walker/dynamics.py",
-                      "analysis/metrics.py", "analysis/stability.py")
+                           "recording/writer.py", "recording/reader.py")
+PLA, DYN, MET, STA, CLI = ("models/controller/planner.py", "models/walker/dynamics.py",
+                           "analysis/metrics.py", "analysis/stability.py", "app/cli_run.py")
 
 MUTANTS = (
     # -- the coupling algorithm -------------------------------------------------------
@@ -119,6 +119,8 @@ MUTANTS = (
     # -- manipulators -----------------------------------------------------------------
     _m(MAN, "an event is applied one step late (<= to <)",
        "self._events[self._next][0] <= time_ns", "self._events[self._next][0] < time_ns"),
+    _m(MAN, "events kept in the scenario's order, not in time order",
+       "self._events = sorted(events, key=lambda e: e[0])", "self._events = list(events)"),
     # -- the MCAP logger, writer and reader --------------------------------------------
     _m(LOG, "chunk closing >= to >", """\
         if time_ns >= self._next_flush_ns:
@@ -187,11 +189,7 @@ MUTANTS = (
        "if not check >= 0.0:", "if not check >= -0.1:"),
     _m(PLA, "refinement loosens instead of tightening (- to +)",
        "grid, margin = 2 * grid, margin - 1.5 * check",
-       "grid, margin = 2 * grid, margin + 1.5 * check",
-       equivalent="the refinement runs only when a first solution violates the "
-                  "verification grid; then either tightening or loosening ends in a "
-                  "plan that passes verification or in PlanningError, and no test "
-                  "plan needs the refinement to succeed"),
+       "grid, margin = 2 * grid, margin + 1.5 * check"),
     # -- the walker: braking law, integrator ------------------------------------------------
     _m(DYN, "braking law sign flipped (integrator)", """\
         tr = -K_r * w_r
@@ -247,15 +245,19 @@ MUTANTS = (
        "big[:n, n:] = comp.B * step", "big[:n, n:] = comp.B"),
     _m(STA, "the monolithic coupling's sign (+= to -=)",
        "A[xs[i]:xs[i + 1], xs[j]:xs[j + 1]] += np.outer(ci.B[:, k], cj.C[o])",
-       "A[xs[i]:xs[i + 1], xs[j]:xs[j + 1]] -= np.outer(ci.B[:, k], cj.C[o])"),
+       "A[xs[i]:xs[i + 1], xs[j]:xs[j + 1]] -= np.outer(ci.B[:, k], cj.C[o])",
+       equivalent="flipping the sign of every coupling term of two components is the "
+                  "similarity transform diag(I, -I): the same eigenvalues; the coupled "
+                  "part of a run has at most two components (the walker and a "
+                  "closed-loop user; the controller is a held source)"),
     _m(STA, "the recorded stepping order ignored", """\
     order = _run_order(run) if algo is Algorithm.GAUSS_SEIDEL else None""", """\
-    order = None""",
-       equivalent="with two coupled components (the only coupled systems here: walker "
-                  "and a closed-loop user) both Gauss-Seidel orders give similar maps "
-                  "(a cyclic shift), so rho and the largest stable step are equal; the "
-                  "order shows only in the notes, which tests/analysis/test_end_to_end.py "
-                  "checks on real runs"),
+    order = None"""),
+    # -- the run command ----------------------------------------------------------------
+    _m(CLI, "--replace ignored", "common = dict(parameters=args.param, replacements=replacements,",
+       "common = dict(parameters=args.param, replacements={},"),
+    _m(CLI, "--param ignored", "common = dict(parameters=args.param, replacements=replacements,",
+       "common = dict(parameters=[], replacements=replacements,"),
 )
 
 
