@@ -139,7 +139,8 @@ def test_sigkill_mid_run_then_recover(fmus, recorded, tmp_path):
     broken = tmp_path / "killed.mcap"
     proc = subprocess.Popen([sys.executable, str(SUPPORT / "mcap_cfmus.py"), str(fmu_dir),
                              str(broken)], stdout=subprocess.PIPE, text=True,
-                            env={**os.environ, "PYTHONPATH": str(SUPPORT)})
+                            env={**os.environ, "PYTHONPATH": os.pathsep.join(
+                                p for p in (str(SUPPORT), os.environ.get("PYTHONPATH")) if p)})
     flushed = []
     try:
         while len(flushed) < 4:  # initialisation, then 1 s, 2 s, 3 s
