@@ -12,7 +12,7 @@ Lifecycle, in this order::
 :meth:`Execution.run` does the loop. A step is only: manipulators'
 ``step_commencing``, the algorithm's ``do_step``, advance time, observers'
 ``step_complete``. The run stops at the stop time or when the stop signal (a Boolean
-output, the controller's ``done``) turns true.
+output the system names, e.g. ``plant.done``) turns true.
 """
 
 from __future__ import annotations
@@ -29,7 +29,9 @@ from .algorithm import Algorithm, CouplingPlan, FixedStepAlgorithm, plan_couplin
 from .manipulator import Manipulator
 from .observer import (ComponentInfo, EventLevel, Observer, ns_to_s, s_to_ns,
                        values_reader)
-from .slave import Slave, SlaveDescription, describe_fmu, load_slave
+from .description import SlaveDescription, describe_fmu
+from .importer import load_slave
+from .slave import Slave
 from .system import Connection, System, VariableId, check_system, parse_value
 
 __all__ = ["StopReason", "Execution"]
@@ -253,9 +255,9 @@ class Execution:
             m.step_commencing(self, t)
         terminate = self.algorithm.do_step(t)
         self.n_steps += 1
-        self.time_ns = t + self.step_size_ns
+        self.time_ns = self._terminate_time_ns(t) if terminate else t + self.step_size_ns
         for obs in self.observers:
-            obs.step_complete(self, self.step_size_ns, self.time_ns)
+            obs.step_complete(self, self.time_ns - t, self.time_ns)
         if self._stop_slot is not None:
             arr, j = self._stop_slot
             if arr[j]:
@@ -264,6 +266,17 @@ class Execution:
             self.finished, self.stop_reason = True, StopReason.TERMINATED
         if self.time_ns + self.step_size_ns // 2 >= self.stop_time_ns and not self.finished:
             self.finished, self.stop_reason = True, StopReason.STOP_TIME
+
+    def _terminate_time_ns(self, t: int) -> int:
+        """The end of a step from ``t`` [ns] in which a slave asked to terminate: the
+        earliest time a slave asked at, within the step (a step shortened to it)."""
+        end = t + self.step_size_ns
+        for slave in self.slaves.values():
+            if slave.terminate_time_s is not None:
+                end = min(end, max(t, s_to_ns(slave.terminate_time_s)))
+                self._emit(EventLevel.INFO, slave.name, "asks to terminate the simulation "
+                           f"at t = {slave.terminate_time_s:.9g} s")
+        return end
 
     def run(self, *, progress: Callable[[int, int], None] | None = None,
             progress_every: int = 50) -> str:

@@ -1,4 +1,4 @@
-"""recording/recover.py and crash safety of cosim/mcap_log.py.
+"""recording/recover.py and crash safety of cosim/mcap_log.py (as the application uses it).
 
 A writer process is killed with SIGKILL; the file it leaves must hold every message up
 to the last chunk flushed before the kill, and ``walkassist recover`` must turn it into
@@ -22,8 +22,9 @@ from mcap.exceptions import McapError
 from mcap.reader import make_reader
 
 from walkassist import cli
+from walkassist.app.visualisation import walk_assist_logger
+from walkassist.cosim.mcap_log import WallClock
 from walkassist.recording.reader import load_run
-from walkassist.cosim.mcap_log import McapObserver, WallClock
 from walkassist.recording.recover import recover, scan
 
 from mcap_fake_view import FakeView, drive
@@ -86,7 +87,7 @@ def test_sigkill_loses_nothing_before_the_last_flushed_second(tmp_path):
         assert times[:len(expected)] == expected
     # the recovered messages equal those of an undisturbed run of the same input
     ref = tmp_path / "ref.mcap"
-    drive(McapObserver(ref, wall_clock=WallClock.OMIT), FakeView(tmp_path / "fmus"),
+    drive(walk_assist_logger(ref, wall_clock=WallClock.OMIT), FakeView(tmp_path / "fmus"),
           last_ns // 10_000_000)
     ref_msgs = [m for m in _messages(ref) if m[1] <= last_ns and m[0] != "/log"]
     got = [m for m in msgs if m[1] <= last_ns and m[0] != "/log"]
@@ -108,7 +109,7 @@ def test_sigkill_at_a_long_step_keeps_the_last_closed_chunk(tmp_path):
     for name in ("walker", "human", "controller"):
         assert_allclose(run.time(name), np.arange(31) * 0.1, atol=1e-9)
     ref = tmp_path / "ref.mcap"
-    drive(McapObserver(ref, wall_clock=WallClock.OMIT),
+    drive(walk_assist_logger(ref, wall_clock=WallClock.OMIT),
           FakeView(tmp_path / "fmus", step_size_ns=100_000_000), 30)
     recover(broken, tmp_path / "fixed.mcap")
     got = _messages(tmp_path / "fixed.mcap")
@@ -118,7 +119,7 @@ def test_sigkill_at_a_long_step_keeps_the_last_closed_chunk(tmp_path):
 
 def test_every_truncation_point_gives_a_prefix(tmp_path):
     path = tmp_path / "run.mcap"
-    drive(McapObserver(path, chunk_period_ns=200_000_000), FakeView(tmp_path / "fmus"), 150)
+    drive(walk_assist_logger(path, chunk_period_ns=200_000_000), FakeView(tmp_path / "fmus"), 150)
     full = _messages(path)
     data = path.read_bytes()
     previous = -1
@@ -139,7 +140,7 @@ def test_every_truncation_point_gives_a_prefix(tmp_path):
 
 def test_cli_recover(tmp_path, capsys):
     path = tmp_path / "run.mcap"
-    drive(McapObserver(path), FakeView(tmp_path / "fmus"), 50)
+    drive(walk_assist_logger(path), FakeView(tmp_path / "fmus"), 50)
     broken = tmp_path / "broken.mcap"
     broken.write_bytes(path.read_bytes()[:-500])
     assert cli.main(["recover", str(broken), str(tmp_path / "fixed.mcap")]) == 0
@@ -157,6 +158,6 @@ def test_cli_recover_rejects_a_non_mcap_file(tmp_path, capsys):
 
 def test_recover_refuses_to_overwrite_its_input(tmp_path):
     path = tmp_path / "run.mcap"
-    drive(McapObserver(path), FakeView(tmp_path / "fmus"), 5)
+    drive(walk_assist_logger(path), FakeView(tmp_path / "fmus"), 5)
     with pytest.raises(ValueError):
         recover(path, path)
