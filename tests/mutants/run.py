@@ -135,7 +135,7 @@ MUTANTS = (
 
     def event_logged"""),
     _m(LOG, "no flush after initialisation", """\
-        self._flush()  # schemas, channels and the first step are on disk at once""", """\
+        self._flush()  # channels and the first step are on disk at once""", """\
         pass"""),
     _m(WRI, "ChunkedWriter.flush leaves the stream's buffer", """\
         self._close_chunk()
@@ -163,9 +163,9 @@ MUTANTS = (
        "if False:"),
     _m(REA, "a cut recording is not marked truncated", """\
             truncated = True
-    missing""", """\
+    required""", """\
             truncated = False
-    missing"""),
+    required"""),
     _m(REA, "a null value read as 0", "math.nan if v is None else float(v)",
        "0.0 if v is None else float(v)"),
     # -- the planner's constraints -------------------------------------------------------
