@@ -22,6 +22,7 @@ SUBCOMMANDS: dict[str, tuple[str, str]] = {
     "run": ("walkassist.app.cli_run", "run a system or a named scenario"),
     "scenarios": ("walkassist.app.cli_scenarios", "list the named scenarios"),
     "export-ssp": ("walkassist.app.cli_export", "write a scenario as a self-contained .ssp"),
+    "serve": ("walkassist.cosim.cli_serve", "replay a recording to live Foxglove clients"),
     "recover": ("walkassist.recording.recover", "rewrite a truncated MCAP run with indexes"),
     "analyze": ("walkassist.analysis.cli", "analyse a run: metrics, figures, stability"),
     "sweep": ("walkassist.sweep.study", "run a parameter study on Dask"),

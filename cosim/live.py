@@ -1,0 +1,331 @@
+"""Live view: a run's channels and messages served to Foxglove over WebSocket.
+
+:class:`LiveServer` is a message sink like the MCAP writer: it is told schemas,
+channels and messages (``register_schema``, ``register_channel``, ``add_message``,
+``add_messages``; the same calls and the same bytes as
+:class:`walkassist.recording.writer.ChunkedWriter`), and publishes them to every
+connected client with the Foxglove WebSocket protocol, which Foxglove and Lichtblick
+speak. The protocol is foxglove-sdk's (the ``foxglove`` package): its server runs in
+its own threads, outside the GIL, and this module only hands it bytes.
+
+What a client sees:
+
+- every channel registered so far, with its schema, as soon as it connects (the
+  protocol's *advertise*), and each message from the moment it subscribes;
+- on subscribing to a latched topic (``latched_topics``, e.g. a scene written once),
+  that topic's last message at once, stamped with the latest log time published so
+  far, so it arrives in time order; the other clients get it again too (the
+  foxglove-sdk Python API cannot address one client), which for a scene only replaces
+  what they show by the same;
+- the other channels' current state with their next message (a step later).
+
+A slow client never slows the publisher: foxglove-sdk queues at most ``backlog``
+messages per client and drops the oldest of a client that does not keep up. It does
+not report how many; :class:`LiveStats` counts the overflows it reports (at most one
+per 30 s, the SDK's throttle) and every message published. A client that vanishes is
+forgotten. Lifecycle: ``LiveServer(...)``, :meth:`LiveServer.start` (binds; also on
+``with``), any number of register/add calls, :meth:`LiveServer.close` (idempotent).
+"""
+
+from __future__ import annotations
+
+import logging
+import threading
+from dataclasses import dataclass
+from typing import Collection, Iterable, Mapping
+
+import foxglove
+from foxglove.websocket import ServerListener
+
+from ..errors import ConfigurationError
+
+__all__ = ["LiveServer", "LiveStats", "LiveServerError", "parse_address",
+           "DEFAULT_HOST", "DEFAULT_PORT", "DEFAULT_BACKLOG"]
+
+#: Where the server listens unless told otherwise: this machine only.
+DEFAULT_HOST = "127.0.0.1"
+#: The port Foxglove's and Lichtblick's connection dialogs propose.
+DEFAULT_PORT = 8765
+#: Messages queued per client before the oldest are dropped (foxglove-sdk's default).
+DEFAULT_BACKLOG = 1024
+
+#: The loggers through which foxglove-sdk reports a client's full outbox and its
+#: connections (``foxglove.set_log_level`` forwards its Rust logs to them).
+_SDK_LOGGER = "foxglove"
+_OVERFLOW_TEXT = "outbox for client"
+_REGISTERED_TEXT = "Registered client"
+
+
+class LiveServerError(ConfigurationError):
+    """The live server cannot listen where it was asked to (port in use, bad host)."""
+
+
+def parse_address(text: str | int, *, default_host: str = DEFAULT_HOST) -> tuple[str, int]:
+    """``"[HOST:]PORT"`` -> ``(host, port)``; the host defaults to loopback.
+
+    ``"8765"`` -> ``("127.0.0.1", 8765)``, ``"0.0.0.0:9000"`` -> ``("0.0.0.0", 9000)``,
+    ``"[::1]:8765"`` -> ``("::1", 8765)``. Port 0 asks the system for a free one.
+
+    Raises
+    ------
+    LiveServerError
+        Not of that form, or a port outside 0..65535.
+    """
+    raw = str(text).strip()
+    host, sep, port_text = raw.rpartition(":")
+    if not sep:
+        host = default_host
+    host = host.strip("[]") or default_host
+    try:
+        port = int(port_text)
+    except ValueError:
+        port = -1
+    if not 0 <= port <= 65535:
+        raise LiveServerError(f"--live {raw!r}: expected [HOST:]PORT with a port in 0..65535")
+    return host, port
+
+
+@dataclass
+class LiveStats:
+    """What the live server did.
+
+    Attributes
+    ----------
+    address : str
+        ``ws://host:port`` it listened on.
+    messages : int
+        Messages published (each to every subscribed client).
+    replays : int
+        Latched messages sent again to a client that subscribed late.
+    clients : int
+        Clients that connected.
+    overflows : int
+        Times foxglove-sdk reported a client's full outbox, i.e. dropped that client's
+        oldest messages (reported at most once per 30 s; it does not count the drops).
+    """
+
+    address: str = ""
+    messages: int = 0
+    replays: int = 0
+    clients: int = 0
+    overflows: int = 0
+
+    def summary(self) -> dict:
+        """JSON-ready dict."""
+        return {"address": self.address, "messages": self.messages,
+                "replays": self.replays, "clients": self.clients,
+                "overflows": self.overflows}
+
+
+class _SdkLog(logging.Handler):
+    """Counts foxglove-sdk's reports of connections and full outboxes."""
+
+    def __init__(self, stats: LiveStats) -> None:
+        super().__init__(logging.INFO)
+        self.stats = stats
+
+    def emit(self, record: logging.LogRecord) -> None:
+        text = record.getMessage()
+        if text.startswith(_OVERFLOW_TEXT):
+            self.stats.overflows += 1
+        elif text.startswith(_REGISTERED_TEXT):
+            self.stats.clients += 1
+
+
+class _Listener(ServerListener):
+    """Replays a latched topic's last message when a client subscribes to it."""
+
+    def __init__(self, server: "LiveServer") -> None:
+        self.server = server
+
+    def on_subscribe(self, client, channel) -> None:  # noqa: D102 (foxglove's protocol)
+        self.server._subscribed.set()
+        self.server._replay(channel.id)
+
+
+class LiveServer:
+    """A Foxglove WebSocket server fed like an MCAP writer (see the module docstring).
+
+    Parameters
+    ----------
+    host : str, default ``"127.0.0.1"``
+        Address to listen on (loopback: this machine only).
+    port : int, default 8765
+        0 picks a free port (see :attr:`port`).
+    name : str, default ``"walkassist"``
+        The server's name shown by the clients.
+    latched_topics : collection of str, optional
+        Topics whose last message a late subscriber gets at once.
+    backlog : int, default 1024
+        Messages queued per client; a client further behind loses the oldest.
+
+    Raises
+    ------
+    LiveServerError
+        From :meth:`start`: the port is in use or the host cannot be bound.
+    """
+
+    def __init__(self, host: str = DEFAULT_HOST, port: int = DEFAULT_PORT, *,
+                 name: str = "walkassist", latched_topics: Collection[str] = (),
+                 backlog: int = DEFAULT_BACKLOG) -> None:
+        if backlog < 1:
+            raise LiveServerError(f"backlog {backlog}: must be >= 1")
+        self.host = host
+        self.requested_port = int(port)
+        self.name = name
+        self.latched_topics = frozenset(latched_topics)
+        self.backlog = int(backlog)
+        self.stats = LiveStats()
+        self._context = foxglove.Context()
+        self._server = None
+        self._handler: _SdkLog | None = None
+        self._schemas: dict[int, foxglove.Schema] = {}
+        #: our channel id -> the SDK's channel (its ``base``: fewer Python layers per call)
+        self._channels: dict[int, object] = {}
+        self._keep: list[foxglove.Channel] = []
+        #: SDK channel id -> our channel id, of latched topics
+        self._latched: dict[int, int] = {}
+        self._latched_ids: set[int] = set()
+        #: our channel id -> last message of a latched topic
+        self._last: dict[int, bytes] = {}
+        self._latest_ns = 0
+        self._subscribed = threading.Event()
+        self._closed = False
+
+    # -- lifecycle ---------------------------------------------------------------
+
+    def start(self) -> "LiveServer":
+        """Listen; return self. Starting twice is a no-op."""
+        if self._server is not None or self._closed:
+            return self
+        self._handler = _SdkLog(self.stats)
+        sdk_log = logging.getLogger(_SDK_LOGGER)
+        sdk_log.addHandler(self._handler)
+        sdk_log.propagate = False  # counted here, not printed
+        if sdk_log.level == logging.NOTSET or sdk_log.level > logging.INFO:
+            sdk_log.setLevel(logging.INFO)
+        foxglove.set_log_level(logging.INFO)
+        try:
+            self._server = foxglove.start_server(
+                name=self.name, host=self.host, port=self.requested_port,
+                context=self._context, server_listener=_Listener(self),
+                message_backlog_size=self.backlog)
+        except RuntimeError as err:
+            self._detach_log()
+            raise LiveServerError(f"cannot serve on {self.host}:{self.requested_port}: "
+                                  f"{str(err).removeprefix('FoxgloveError: ')}") from err
+        self.stats.address = self.url
+        return self
+
+    @property
+    def port(self) -> int:
+        """The port listened on (the system's choice when 0 was asked for)."""
+        return self.requested_port if self._server is None else int(self._server.port)
+
+    @property
+    def url(self) -> str:
+        """``ws://host:port``."""
+        host = f"[{self.host}]" if ":" in self.host else self.host
+        return f"ws://{host}:{self.port}"
+
+    def wait_for_subscriber(self, timeout: float) -> bool:
+        """Wait up to ``timeout`` [s] for a client's first subscription; True if one came."""
+        return self._subscribed.wait(timeout)
+
+    def close(self) -> None:
+        """Stop the server and disconnect the clients. Idempotent."""
+        if self._closed:
+            return
+        self._closed = True
+        server, self._server = self._server, None
+        if server is not None:
+            server.stop()
+        for channel in self._keep:
+            channel.close()
+        self._detach_log()
+
+    def _detach_log(self) -> None:
+        if self._handler is not None:
+            logging.getLogger(_SDK_LOGGER).removeHandler(self._handler)
+            self._handler = None
+
+    def __enter__(self) -> "LiveServer":
+        return self.start()
+
+    def __exit__(self, *exc) -> None:
+        self.close()
+
+    # -- the sink ----------------------------------------------------------------
+
+    def register_schema(self, name: str, encoding: str, data: bytes) -> int:
+        """Remember a schema; return its id (1, 2, ...)."""
+        schema_id = len(self._schemas) + 1
+        self._schemas[schema_id] = foxglove.Schema(name=name, encoding=encoding,
+                                                   data=bytes(data))
+        return schema_id
+
+    def register_channel(self, topic: str, message_encoding: str, schema_id: int,
+                         metadata: Mapping[str, str] | None = None) -> int:
+        """Advertise a channel to the clients; return its id (1, 2, ...)."""
+        channel = foxglove.Channel(topic, schema=self._schemas.get(schema_id),
+                                   message_encoding=message_encoding,
+                                   context=self._context,
+                                   metadata={str(k): str(v)
+                                             for k, v in (metadata or {}).items()})
+        channel_id = len(self._channels) + 1
+        self._keep.append(channel)
+        self._channels[channel_id] = channel.base
+        if topic in self.latched_topics:
+            self._latched[channel.id()] = channel_id
+            self._latched_ids.add(channel_id)
+        return channel_id
+
+    def add_message(self, channel_id: int, log_time: int, data: bytes,
+                    publish_time: int | None = None, sequence: int = 0) -> None:
+        """Publish one message (``log_time`` [ns]) to the clients subscribed to it."""
+        if self._closed:
+            return
+        if log_time > self._latest_ns:
+            self._latest_ns = log_time
+        if channel_id in self._latched_ids:
+            self._last[channel_id] = data
+        self._channels[channel_id].log(data, log_time)
+        self.stats.messages += 1
+
+    def add_messages(self, log_time: int, messages: Iterable[tuple[int, bytes]],
+                     publish_time: int | None = None, sequence: int = 0) -> None:
+        """Publish messages of one time [ns]: ``(channel_id, data)`` pairs."""
+        if self._closed:
+            return
+        if log_time > self._latest_ns:
+            self._latest_ns = log_time
+        channels = self._channels
+        n = 0
+        for channel_id, data in messages:
+            if channel_id in self._latched_ids:
+                self._last[channel_id] = data
+            channels[channel_id].log(data, log_time)
+            n += 1
+        self.stats.messages += n
+
+    def add_metadata(self, name: str, data: Mapping[str, str]) -> None:
+        """Metadata records have no place in the WebSocket protocol: ignored."""
+
+    def flush(self) -> None:
+        """Nothing is buffered here: a no-op (the writer's interface)."""
+
+    def finish(self) -> None:
+        """The end of the data: the server stays up until :meth:`close`."""
+
+    # -- latching ----------------------------------------------------------------
+
+    def _replay(self, sdk_channel_id: int) -> None:
+        """A client subscribed to an SDK channel: send a latched topic's last message."""
+        channel_id = self._latched.get(sdk_channel_id)
+        if channel_id is None or self._closed:
+            return
+        data = self._last.get(channel_id)
+        if data is None:
+            return
+        self._channels[channel_id].log(data, self._latest_ns)
+        self.stats.replays += 1
