@@ -23,6 +23,7 @@ from pathlib import Path
 
 from ..cosim.algorithm import Algorithm
 from ..cosim.mcap_log import McapObserver, WallClock
+from ..cosim.realtime import RealTimePacer, check_factor
 from ..errors import ConfigurationError
 from .api import run_scenario, run_walkassist
 
@@ -60,6 +61,12 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                              "(default), or write 0: two runs give identical messages")
     parser.add_argument("--json", action="store_true", help="print the summary as JSON")
     parser.add_argument("--no-progress", action="store_true", help="no progress bar")
+    # -- pacing and the live view (issue 16) --
+    parser.add_argument("--realtime", type=float, nargs="?", const=1.0, default=None,
+                        metavar="FACTOR",
+                        help="pace the run to the wall clock: FACTOR simulated seconds per "
+                             "second (default 1.0; 0.5 = half speed); the summary gives the "
+                             "worst lag")
 
 
 def _log_digits(text: str):
@@ -125,6 +132,12 @@ def format_summary(summary: dict) -> str:
     rtf = summary["real_time_factor"]
     lines.append(f"wall time {summary['wall_time']:.2f} s, real-time factor "
                  f"{rtf:.1f}" if math.isfinite(rtf) else "real-time factor inf")
+    if summary.get("realtime"):
+        pace = summary["realtime"]
+        lines.append(f"paced x{pace['factor']:g}: {pace['wall_time']:.3f} s wall for "
+                     f"{pace['simulated_time']:.3f} s simulated, worst lag "
+                     f"{pace['worst_lag'] * 1e3:.1f} ms ({pace['late_steps']} of "
+                     f"{pace['steps']} steps late by > 1 ms)")
     if summary.get("recording"):
         lines.append(f"recording: {summary['recording']}")
     for w in summary["warnings"]:
@@ -146,6 +159,9 @@ def main(args: argparse.Namespace) -> int:
                                  "or neither")
     replacements = parse_replacements(args.replace)
     observers = []
+    pacer = None
+    if args.realtime is not None:
+        pacer = RealTimePacer(check_factor(args.realtime))
     out = None
     if not args.no_log:
         out = args.out or default_recording_path(args.scenario or args.system)
@@ -159,6 +175,8 @@ def main(args: argparse.Namespace) -> int:
             options["wall_clock"] = WallClock(args.log_wall_clock)
         observers.append(McapObserver(out, command_line=["walkassist", *sys.argv[1:]],
                                       **options))
+    if pacer is not None:  # last: its clock starts when the others are set up
+        observers.append(pacer)
     progress = None
     if not args.no_progress and not args.json and sys.stderr.isatty():
         progress = _Progress(sys.stderr)
@@ -176,6 +194,8 @@ def main(args: argparse.Namespace) -> int:
             progress.done(None if result is None else result.stop_reason)
     summary = result.summary()
     summary["recording"] = None if out is None else str(out)
+    if pacer is not None:
+        summary["realtime"] = pacer.report.summary()
     if args.json:
         print(json.dumps(summary))
     else:

@@ -9,6 +9,7 @@ by a deadline; it connects to loopback addresses only.
 
 from __future__ import annotations
 
+import contextlib
 import json
 import struct
 import time
@@ -42,6 +43,9 @@ class FoxgloveClient:
 
     url: str
     open_timeout: float = 10.0
+    #: frames the library reads ahead of :meth:`pump`; a small number makes a client
+    #: that stops pumping stop reading its socket (None: read everything ahead)
+    max_queue: int | None = None
     channels: dict = field(default_factory=dict)
     server_info: dict | None = None
     received: list = field(default_factory=list)
@@ -51,21 +55,22 @@ class FoxgloveClient:
         if host not in _LOOPBACK:
             raise ValueError(f"tests connect to loopback only, not {host}")
         self._ws = None
+        self._stack = contextlib.ExitStack()
         self._subs: dict[int, str] = {}
 
     def __enter__(self) -> "FoxgloveClient":
-        self._ws = connect(self.url, subprotocols=list(SUBPROTOCOLS), compression=None,
-                           open_timeout=self.open_timeout, max_size=None,
-                           max_queue=None)
+        self._ws = self._stack.enter_context(connect(
+            self.url, subprotocols=list(SUBPROTOCOLS), compression=None,
+            open_timeout=self.open_timeout, close_timeout=2, max_size=None,
+            max_queue=self.max_queue))
         return self
 
     def __exit__(self, *exc) -> None:
         self.close()
 
     def close(self) -> None:
-        if self._ws is not None:
-            self._ws.close()
-            self._ws = None
+        self._ws = None
+        self._stack.close()
 
     @property
     def subprotocol(self) -> str | None:

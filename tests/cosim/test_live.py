@@ -1,0 +1,111 @@
+"""cosim/live.py: the Foxglove WebSocket sink, with a real client on 127.0.0.1."""
+
+from __future__ import annotations
+
+import json
+import socket
+import time
+
+import pytest
+
+from foxglove_ws import FoxgloveClient
+from walkassist.cosim.live import LiveServer, LiveServerError, parse_address
+from walkassist.errors import ConfigurationError
+
+SCHEMA = json.dumps({"type": "object", "properties": {"t": {"type": "number"}}}).encode()
+
+
+def _server(**kw) -> LiveServer:
+    live = LiveServer("127.0.0.1", 0, **kw).start()
+    step_schema = live.register_schema("walkassist.a", "jsonschema", SCHEMA)
+    scene_schema = live.register_schema("foxglove.SceneUpdate", "jsonschema", b"{}")
+    live.step = live.register_channel("/a", "json", step_schema, {"component": "a"})
+    live.scene = live.register_channel("/scene", "json", scene_schema)
+    return live
+
+
+@pytest.mark.parametrize("text, expected", [
+    ("8765", ("127.0.0.1", 8765)), ("0", ("127.0.0.1", 0)),
+    ("0.0.0.0:9000", ("0.0.0.0", 9000)), ("[::1]:8765", ("::1", 8765)),
+    (":8000", ("127.0.0.1", 8000)),
+])
+def test_parse_address(text, expected):
+    assert parse_address(text) == expected
+
+
+@pytest.mark.parametrize("text", ["", "abc", "host:", "70000", "-1", "h:p"])
+def test_parse_address_rejects(text):
+    with pytest.raises(LiveServerError, match="HOST:]PORT"):
+        parse_address(text)
+
+
+def test_port_in_use_is_a_configuration_error():
+    with socket.socket() as taken:
+        taken.bind(("127.0.0.1", 0))
+        taken.listen()
+        port = taken.getsockname()[1]
+        live = LiveServer("127.0.0.1", port)
+        with pytest.raises(ConfigurationError, match=f"127.0.0.1:{port}.*in use"):
+            live.start()
+        live.close()
+        live.close()  # twice is safe
+
+
+def test_channels_schemas_and_messages_in_order():
+    with _server() as live, FoxgloveClient(live.url) as client:
+        assert client.wait_channels(["/a", "/scene"])
+        advertised = client.channels["/a"]
+        assert advertised["schemaName"] == "walkassist.a"
+        assert advertised["schemaEncoding"] == "jsonschema"
+        assert json.loads(advertised["schema"]) == json.loads(SCHEMA)
+        assert advertised["encoding"] == "json"
+        assert client.server_info["name"] == "walkassist"
+        client.subscribe(["/a"])
+        client.pump(0.5)
+        for i in range(200):
+            live.add_messages(i * 10_000_000, [(live.step, b'{"t":%.2f}' % (i * 0.01))])
+        assert client.pump(10, until=lambda: len(client.on("/a")) == 200)
+        got = client.on("/a")
+        assert [m.log_time for m in got] == [i * 10_000_000 for i in range(200)]
+        assert [m.data["t"] for m in got] == pytest.approx([i * 0.01 for i in range(200)])
+        assert live.stats.messages == 200 and live.stats.clients == 1
+
+
+def test_late_subscriber_gets_the_latched_topic_in_time_order():
+    with _server(latched_topics={"/scene"}) as live:
+        live.add_message(live.scene, 0, b'{"entities":["terrain"]}')
+        for i in range(1, 50):
+            live.add_message(live.step, i * 10_000_000, b'{"t":%.2f}' % (i * 0.01))
+        with FoxgloveClient(live.url) as late:
+            assert late.wait_channels(["/a", "/scene"])
+            late.subscribe(["/scene", "/a"])
+            assert late.pump(5, until=lambda: late.on("/scene"))
+            scene = late.on("/scene")
+            assert scene[0].data == {"entities": ["terrain"]}
+            assert scene[0].log_time == 49 * 10_000_000  # the latest time, not 0
+            live.add_message(live.step, 50 * 10_000_000, b'{"t":0.50}')
+            assert late.pump(5, until=lambda: late.on("/a"))
+            assert late.on("/a")[0].log_time >= scene[0].log_time
+        assert live.stats.replays == 1
+
+
+def test_a_client_that_stops_reading_does_not_block_the_publisher():
+    with _server(backlog=64) as live:
+        with FoxgloveClient(live.url, max_queue=1) as stalled, \
+                FoxgloveClient(live.url) as reader:
+            for c in (stalled, reader):
+                assert c.wait_channels(["/a"])
+                c.subscribe(["/a"])
+            reader.pump(0.5)
+            payload = b'{"t":0,"pad":"' + b"x" * 4000 + b'"}'
+            start = time.perf_counter()
+            for i in range(5000):  # 20 MB: far more than the sockets' buffers
+                live.add_message(live.step, i, payload)
+            publish = time.perf_counter() - start
+            reader.pump(5, until=lambda: reader.on("/a") and reader.on("/a")[-1].log_time == 4999)
+        # the publisher never waited for the stalled client: 5000 messages well within
+        # the time a blocked send would take (the stalled client read nothing at all)
+        assert publish < 5.0, publish
+        assert not stalled.received
+        assert reader.on("/a")[-1].log_time == 4999
+        assert live.stats.messages == 5000
