@@ -25,6 +25,8 @@ __all__ = ["add_arguments", "main", "serve"]
 
 #: How long ``--wait`` waits for a first client [s].
 WAIT_TIMEOUT_S = 600.0
+#: How long ``--wait`` lets a client's first subscriptions settle before replaying [s].
+WAIT_GRACE_S = 0.3
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -67,23 +69,16 @@ def serve(path, *, host: str, port: int, factor: float = 1.0, wait: bool = False
     latched = {c.topic for c in replay.channels.values() if c.messages == 1}
     pacer = WallClockPacer(factor)
     with LiveServer(host, port, latched_topics=latched) as live:
-        schema_ids: dict[tuple, int] = {}
-        channel_ids: dict[int, int] = {}
         for channel in replay.channels.values():
-            key = (channel.schema_name, channel.schema_encoding, channel.schema_data)
-            if key not in schema_ids:
-                schema_ids[key] = live.register_schema(*key) if channel.schema_name else 0
-            channel_ids[channel.id] = live.register_channel(
-                channel.topic, channel.message_encoding, schema_ids[key], channel.metadata)
+            live.add_channel(channel.id, channel)
         if announce is not None:
             announce(live.url)
-        if wait:
-            live.wait_for_subscriber(WAIT_TIMEOUT_S)
+        if wait and live.wait_for_subscriber(WAIT_TIMEOUT_S):
+            time.sleep(WAIT_GRACE_S)  # the rest of the client's subscriptions
         wall0 = time.perf_counter()
         for message in replay.messages():
             pacer.wait_until(message.log_time)
-            live.add_message(channel_ids[message.channel_id], message.log_time,
-                             message.data)
+            live.add_messages(message.log_time, ((message.channel_id, message.data),))
         wall = time.perf_counter() - wall0
         report = pacer.report()
         stats = live.stats.summary()

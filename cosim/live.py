@@ -1,10 +1,9 @@
 """Live view: a run's channels and messages served to Foxglove over WebSocket.
 
-:class:`LiveServer` is a message sink like the MCAP writer: it is told schemas,
-channels and messages (``register_schema``, ``register_channel``, ``add_message``,
-``add_messages``; the same calls and the same bytes as
-:class:`walkassist.recording.writer.ChunkedWriter`), and publishes them to every
-connected client with the Foxglove WebSocket protocol, which Foxglove and Lichtblick
+:class:`LiveServer` is a message sink (:class:`walkassist.recording.sink.MessageSink`)
+beside the MCAP file: the logger hands it the same channels and messages
+(``add_channel``, ``add_messages``; metadata records are not part of the protocol), and
+it publishes them to every connected client with the Foxglove WebSocket protocol, which Foxglove and Lichtblick
 speak. The protocol is foxglove-sdk's (the ``foxglove`` package): its server runs in
 its own threads, outside the GIL, and this module only hands it bytes.
 
@@ -24,7 +23,8 @@ messages per client and drops the oldest of a client that does not keep up. It d
 not report how many; :class:`LiveStats` counts the overflows it reports (at most one
 per 30 s, the SDK's throttle) and every message published. A client that vanishes is
 forgotten. Lifecycle: ``LiveServer(...)``, :meth:`LiveServer.start` (binds; also on
-``with``), any number of register/add calls, :meth:`LiveServer.close` (idempotent).
+``with``), any number of ``add_*`` / ``flush`` calls, :meth:`LiveServer.close`
+(idempotent).
 """
 
 from __future__ import annotations
@@ -144,7 +144,7 @@ class _Listener(ServerListener):
 
 
 class LiveServer:
-    """A Foxglove WebSocket server fed like an MCAP writer (see the module docstring).
+    """A Foxglove WebSocket server fed as a message sink (see the module docstring).
 
     Parameters
     ----------
@@ -179,7 +179,6 @@ class LiveServer:
         self._context = foxglove.Context()
         self._server = None
         self._handler: _SdkLog | None = None
-        self._schemas: dict[int, foxglove.Schema] = {}
         #: our channel id -> the SDK's channel (its ``base``: fewer Python layers per call)
         self._channels: dict[int, object] = {}
         self._keep: list[foxglove.Channel] = []
@@ -255,67 +254,53 @@ class LiveServer:
     def __exit__(self, *exc) -> None:
         self.close()
 
-    # -- the sink ----------------------------------------------------------------
+    # -- the sink (recording.sink.MessageSink) ------------------------------------
 
-    def register_schema(self, name: str, encoding: str, data: bytes) -> int:
-        """Remember a schema; return its id (1, 2, ...)."""
-        schema_id = len(self._schemas) + 1
-        self._schemas[schema_id] = foxglove.Schema(name=name, encoding=encoding,
-                                                   data=bytes(data))
-        return schema_id
+    def add_channel(self, channel_id: int, channel) -> None:
+        """Advertise ``channel`` to the clients under the logger's ``channel_id``.
 
-    def register_channel(self, topic: str, message_encoding: str, schema_id: int,
-                         metadata: Mapping[str, str] | None = None) -> int:
-        """Advertise a channel to the clients; return its id (1, 2, ...)."""
-        channel = foxglove.Channel(topic, schema=self._schemas.get(schema_id),
-                                   message_encoding=message_encoding,
-                                   context=self._context,
-                                   metadata={str(k): str(v)
-                                             for k, v in (metadata or {}).items()})
-        channel_id = len(self._channels) + 1
-        self._keep.append(channel)
-        self._channels[channel_id] = channel.base
-        if topic in self.latched_topics:
-            self._latched[channel.id()] = channel_id
+        ``channel`` has ``topic``, ``schema_name``, ``schema`` (bytes) and ``metadata``
+        (a :class:`walkassist.recording.format.Channel`); ``message_encoding`` and
+        ``schema_encoding`` when it has them, else ``"json"`` and ``"jsonschema"``.
+        """
+        schema = None
+        if channel.schema_name:
+            schema = foxglove.Schema(
+                name=channel.schema_name,
+                encoding=getattr(channel, "schema_encoding", "jsonschema"),
+                data=bytes(channel.schema))
+        sdk_channel = foxglove.Channel(
+            channel.topic, schema=schema,
+            message_encoding=getattr(channel, "message_encoding", "json"),
+            context=self._context,
+            metadata={str(k): str(v) for k, v in (channel.metadata or {}).items()})
+        self._keep.append(sdk_channel)
+        self._channels[channel_id] = sdk_channel.base
+        if channel.topic in self.latched_topics:
+            self._latched[sdk_channel.id()] = channel_id
             self._latched_ids.add(channel_id)
-        return channel_id
 
-    def add_message(self, channel_id: int, log_time: int, data: bytes,
-                    publish_time: int | None = None, sequence: int = 0) -> None:
-        """Publish one message (``log_time`` [ns]) to the clients subscribed to it."""
+    def add_messages(self, time_ns: int, messages: Iterable[tuple[int, bytes]]) -> None:
+        """Publish messages ``(channel_id, data)`` of one time [ns] (log time)."""
         if self._closed:
             return
-        if log_time > self._latest_ns:
-            self._latest_ns = log_time
-        if channel_id in self._latched_ids:
-            self._last[channel_id] = data
-        self._channels[channel_id].log(data, log_time)
-        self.stats.messages += 1
-
-    def add_messages(self, log_time: int, messages: Iterable[tuple[int, bytes]],
-                     publish_time: int | None = None, sequence: int = 0) -> None:
-        """Publish messages of one time [ns]: ``(channel_id, data)`` pairs."""
-        if self._closed:
-            return
-        if log_time > self._latest_ns:
-            self._latest_ns = log_time
+        if time_ns > self._latest_ns:
+            self._latest_ns = time_ns
         channels = self._channels
+        latched = self._latched_ids
         n = 0
         for channel_id, data in messages:
-            if channel_id in self._latched_ids:
+            if channel_id in latched:
                 self._last[channel_id] = data
-            channels[channel_id].log(data, log_time)
+            channels[channel_id].log(data, time_ns)
             n += 1
         self.stats.messages += n
 
-    def add_metadata(self, name: str, data: Mapping[str, str]) -> None:
+    def add_metadata(self, name: str, record: Mapping[str, str]) -> None:
         """Metadata records have no place in the WebSocket protocol: ignored."""
 
     def flush(self) -> None:
-        """Nothing is buffered here: a no-op (the writer's interface)."""
-
-    def finish(self) -> None:
-        """The end of the data: the server stays up until :meth:`close`."""
+        """Nothing is buffered here: a no-op."""
 
     # -- latching ----------------------------------------------------------------
 

@@ -35,7 +35,8 @@ class ReplayChannel:
     metadata : Mapping[str, str]
     schema_name, schema_encoding : str
         ``""`` for a channel without a schema.
-    schema_data : bytes
+    schema : bytes
+        The schema's data (a JSON Schema for a walkassist recording).
     messages : int
         Messages on the channel in the file.
     """
@@ -46,7 +47,7 @@ class ReplayChannel:
     metadata: Mapping[str, str]
     schema_name: str
     schema_encoding: str
-    schema_data: bytes
+    schema: bytes
     messages: int
 
 
@@ -147,7 +148,7 @@ def open_replay(path: str | os.PathLike) -> Replay:
             metadata=dict(channel.metadata),
             schema_name=schema.name if schema else "",
             schema_encoding=schema.encoding if schema else "",
-            schema_data=bytes(schema.data) if schema else b"",
+            schema=bytes(schema.data) if schema else b"",
             messages=counts.get(cid, 0))
     return Replay(path=path, channels=out, start_time=start or 0, end_time=end or 0,
                   truncated=bool(cut))

@@ -26,7 +26,7 @@ def test_serve_replays_channels_schemas_and_messages_in_order(paper_recording):
             for topic, channel in recorded.items():
                 advertised = first.channels[topic]
                 assert advertised["schemaName"] == channel.schema_name
-                assert advertised["schema"].encode() == channel.schema_data
+                assert advertised["schema"].encode() == channel.schema
                 assert advertised["encoding"] == channel.message_encoding
             first.subscribe(sorted(recorded))
             start = time.perf_counter()
@@ -59,6 +59,7 @@ def test_serve_replays_channels_schemas_and_messages_in_order(paper_recording):
     assert wall > 0.8 * simulated / FACTOR
     # the first client subscribed before the scene was published: one replay, the late one's
     assert summary["live"]["clients"] == 2 and summary["live"]["replays"] == 1
+    assert len(first.on("/scene")) == 2  # its own and the late client's replay
 
 
 def test_serve_bad_input_exit_2(tmp_path, capsys):

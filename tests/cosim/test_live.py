@@ -5,6 +5,7 @@ from __future__ import annotations
 import json
 import socket
 import time
+from dataclasses import dataclass, field
 
 import pytest
 
@@ -15,12 +16,23 @@ from walkassist.errors import ConfigurationError
 SCHEMA = json.dumps({"type": "object", "properties": {"t": {"type": "number"}}}).encode()
 
 
+@dataclass(frozen=True)
+class Channel:
+    """A channel as a logger declares it (recording.format.Channel's fields)."""
+
+    topic: str
+    schema_name: str
+    schema: bytes
+    metadata: dict = field(default_factory=dict)
+
+
+STEP, SCENE = 1, 2
+
+
 def _server(**kw) -> LiveServer:
     live = LiveServer("127.0.0.1", 0, **kw).start()
-    step_schema = live.register_schema("walkassist.a", "jsonschema", SCHEMA)
-    scene_schema = live.register_schema("foxglove.SceneUpdate", "jsonschema", b"{}")
-    live.step = live.register_channel("/a", "json", step_schema, {"component": "a"})
-    live.scene = live.register_channel("/scene", "json", scene_schema)
+    live.add_channel(STEP, Channel("/a", "walkassist.a", SCHEMA, {"component": "a"}))
+    live.add_channel(SCENE, Channel("/scene", "foxglove.SceneUpdate", b"{}"))
     return live
 
 
@@ -63,7 +75,7 @@ def test_channels_schemas_and_messages_in_order():
         client.subscribe(["/a"])
         client.pump(0.5)
         for i in range(200):
-            live.add_messages(i * 10_000_000, [(live.step, b'{"t":%.2f}' % (i * 0.01))])
+            live.add_messages(i * 10_000_000, [(STEP, b'{"t":%.2f}' % (i * 0.01))])
         assert client.pump(10, until=lambda: len(client.on("/a")) == 200)
         got = client.on("/a")
         assert [m.log_time for m in got] == [i * 10_000_000 for i in range(200)]
@@ -73,9 +85,9 @@ def test_channels_schemas_and_messages_in_order():
 
 def test_late_subscriber_gets_the_latched_topic_in_time_order():
     with _server(latched_topics={"/scene"}) as live:
-        live.add_message(live.scene, 0, b'{"entities":["terrain"]}')
+        live.add_messages(0, [(SCENE, b'{"entities":["terrain"]}')])
         for i in range(1, 50):
-            live.add_message(live.step, i * 10_000_000, b'{"t":%.2f}' % (i * 0.01))
+            live.add_messages(i * 10_000_000, [(STEP, b'{"t":%.2f}' % (i * 0.01))])
         with FoxgloveClient(live.url) as late:
             assert late.wait_channels(["/a", "/scene"])
             late.subscribe(["/scene", "/a"])
@@ -83,7 +95,7 @@ def test_late_subscriber_gets_the_latched_topic_in_time_order():
             scene = late.on("/scene")
             assert scene[0].data == {"entities": ["terrain"]}
             assert scene[0].log_time == 49 * 10_000_000  # the latest time, not 0
-            live.add_message(live.step, 50 * 10_000_000, b'{"t":0.50}')
+            live.add_messages(50 * 10_000_000, [(STEP, b'{"t":0.50}')])
             assert late.pump(5, until=lambda: late.on("/a"))
             assert late.on("/a")[0].log_time >= scene[0].log_time
         assert live.stats.replays == 1
@@ -100,7 +112,7 @@ def test_a_client_that_stops_reading_does_not_block_the_publisher():
             payload = b'{"t":0,"pad":"' + b"x" * 4000 + b'"}'
             start = time.perf_counter()
             for i in range(5000):  # 20 MB: far more than the sockets' buffers
-                live.add_message(live.step, i, payload)
+                live.add_messages(i, [(STEP, payload)])
             publish = time.perf_counter() - start
             reader.pump(5, until=lambda: reader.on("/a") and reader.on("/a")[-1].log_time == 4999)
         # the publisher never waited for the stalled client: 5000 messages well within

@@ -22,7 +22,7 @@ def test_channels_schemas_counts_and_bytes_as_the_mcap_reader_has_them(paper_rec
     for cid, channel in replay.channels.items():
         assert channel.messages == counts[cid]
         schema = summary.schemas[summary.channels[cid].schema_id]
-        assert (channel.schema_name, channel.schema_encoding, channel.schema_data) == (
+        assert (channel.schema_name, channel.schema_encoding, channel.schema) == (
             schema.name, schema.encoding, schema.data)
     got = [(m.channel_id, m.log_time, m.data) for m in replay.messages()]
     assert got == expected
