@@ -22,10 +22,11 @@ import time
 from pathlib import Path
 
 from ..cosim.algorithm import Algorithm
-from ..cosim.mcap_log import McapObserver, WallClock
+from ..cosim.mcap_log import WallClock
 from ..cosim.realtime import RealTimePacer, check_factor
 from ..errors import ConfigurationError
 from .api import run_scenario, run_walkassist
+from .visualisation import walk_assist_logger
 
 __all__ = ["add_arguments", "main", "parse_replacements", "format_summary",
            "default_recording_path"]
@@ -173,8 +174,8 @@ def main(args: argparse.Namespace) -> int:
             options["zstd_level"] = args.log_zstd_level
         if args.log_wall_clock is not None:
             options["wall_clock"] = WallClock(args.log_wall_clock)
-        observers.append(McapObserver(out, command_line=["walkassist", *sys.argv[1:]],
-                                      **options))
+        observers.append(walk_assist_logger(out, command_line=["walkassist", *sys.argv[1:]],
+                                            **options))
     if pacer is not None:  # last: its clock starts when the others are set up
         observers.append(pacer)
     progress = None

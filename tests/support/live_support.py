@@ -15,7 +15,7 @@ import pytest
 
 from walkassist.app import run_scenario
 from walkassist.fmu_build.build import ensure_built, is_up_to_date
-from walkassist.cosim.mcap_log import McapObserver
+from walkassist.app.visualisation import walk_assist_logger
 
 _URL = re.compile(r"ws://\S+")
 _MAIN = "import sys; from walkassist.cli import main; sys.exit(main())"
@@ -40,7 +40,7 @@ def paper_fmu_dir(tmp_path_factory) -> Path:
 def paper_recording(tmp_path_factory, paper_fmu_dir) -> Path:
     """A recording of the whole ``paper-flat-16`` run (9.45 s simulated)."""
     path = tmp_path_factory.mktemp("live") / "flat16.mcap"
-    run_scenario("paper-flat-16", fmu_dir=paper_fmu_dir, observers=[McapObserver(path)])
+    run_scenario("paper-flat-16", fmu_dir=paper_fmu_dir, observers=[walk_assist_logger(path)])
     return path
 
 
