@@ -3,6 +3,7 @@
     walkassist run (--scenario NAME | SYSTEM.ssp) [--fmu-dir DIR] [--stop-time S]
         [--step S] [--algorithm gauss-seidel|jacobi] [--param comp.var=value ...]
         [--replace comp=PATH.fmu ...] [--out RUN.mcap | --no-log] [--json]
+        [--realtime [FACTOR]] [--live [[HOST:]PORT]]
 
 Every run is logged to MCAP by default (``--out``, default
 ``runs/<scenario or system>-<timestamp>.mcap``).
@@ -10,6 +11,10 @@ Every run is logged to MCAP by default (``--out``, default
 A progress bar on a terminal; at the end a summary (goal error, time in each controller
 mode, wall time, real-time factor), or with ``--json`` that summary as one JSON object.
 Exit status 0 on success, 1 when the run failed, 2 for bad input.
+
+``--realtime`` paces the run to the wall clock (:mod:`walkassist.cosim.realtime`);
+``--live`` serves the logger's channels and messages to Foxglove WebSocket clients
+(:mod:`walkassist.cosim.live`), with or without a recording.
 """
 
 from __future__ import annotations
@@ -23,13 +28,18 @@ from pathlib import Path
 
 from ..cosim.algorithm import Algorithm
 from ..cosim.mcap_log import WallClock
+from ..cosim.live import DEFAULT_PORT, LiveServer, parse_address
 from ..cosim.realtime import RealTimePacer, check_factor
 from ..errors import ConfigurationError
 from .api import run_scenario, run_walkassist
 from .visualisation import walk_assist_logger
 
 __all__ = ["add_arguments", "main", "parse_replacements", "format_summary",
-           "default_recording_path"]
+           "default_recording_path", "LATCHED_TOPICS"]
+
+#: Topics written once (the scene of :mod:`.visualisation`): a live client that connects
+#: later gets their last message at once (see ``--live``).
+LATCHED_TOPICS = ("/scene",)
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -68,6 +78,11 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="pace the run to the wall clock: FACTOR simulated seconds per "
                              "second (default 1.0; 0.5 = half speed); the summary gives the "
                              "worst lag")
+    parser.add_argument("--live", nargs="?", const=str(DEFAULT_PORT), default=None,
+                        metavar="[HOST:]PORT",
+                        help="serve the run live to Foxglove/Lichtblick over WebSocket "
+                             f"(default 127.0.0.1:{DEFAULT_PORT}; the MCAP is still "
+                             "written); best with --realtime")
 
 
 def _log_digits(text: str):
@@ -139,6 +154,14 @@ def format_summary(summary: dict) -> str:
                      f"{pace['simulated_time']:.3f} s simulated, worst lag "
                      f"{pace['worst_lag'] * 1e3:.1f} ms ({pace['late_steps']} of "
                      f"{pace['steps']} steps late by > 1 ms)")
+    if summary.get("live"):
+        live = summary["live"]
+        lines.append(f"live: {live['address']}, {live['clients']} client(s), "
+                     f"{live['messages']} messages published")
+        if live["overflows"]:
+            lines.append(f"warning: live: a client's outbox was full {live['overflows']} "
+                         "time(s): it lost its oldest messages (foxglove-sdk drops them "
+                         "without a count)")
     if summary.get("recording"):
         lines.append(f"recording: {summary['recording']}")
     for w in summary["warnings"]:
@@ -163,10 +186,16 @@ def main(args: argparse.Namespace) -> int:
     pacer = None
     if args.realtime is not None:
         pacer = RealTimePacer(check_factor(args.realtime))
+    live = None
+    if args.live is not None:  # bound before the FMUs load: a port in use fails at once
+        host, port = parse_address(args.live)
+        live = LiveServer(host, port, latched_topics=LATCHED_TOPICS).start()
+        print(f"live: {live.url} (Foxglove WebSocket)", file=sys.stderr, flush=True)
     out = None
-    if not args.no_log:
-        out = args.out or default_recording_path(args.scenario or args.system)
-        options = {}
+    if not args.no_log or live is not None:
+        if not args.no_log:
+            out = args.out or default_recording_path(args.scenario or args.system)
+        options = {"sinks": () if live is None else (live,)}
         if args.log_digits is not None:
             options["significant_digits"] = (None if args.log_digits == "exact"
                                              else args.log_digits)
@@ -193,10 +222,14 @@ def main(args: argparse.Namespace) -> int:
     finally:
         if progress is not None:
             progress.done(None if result is None else result.stop_reason)
+        if live is not None:
+            live.close()
     summary = result.summary()
     summary["recording"] = None if out is None else str(out)
     if pacer is not None:
         summary["realtime"] = pacer.report.summary()
+    if live is not None:
+        summary["live"] = live.stats.summary()
     if args.json:
         print(json.dumps(summary))
     else:
