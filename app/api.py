@@ -14,6 +14,7 @@ from typing import Any, Callable, Mapping, Sequence
 
 from ..cosim.algorithm import Algorithm
 from ..cosim.api import run_system
+from ..cosim.isolation import Isolation
 from ..cosim.manipulator import Manipulator, ScheduledValues
 from ..cosim.observer import Observer
 from ..cosim.system import System
@@ -31,7 +32,8 @@ def run_walkassist(system: System | str | os.PathLike, *,
                    observers: Sequence[Observer] = (),
                    manipulators: Sequence[Manipulator] = (),
                    record: bool = False, scenario: str | None = None,
-                   progress: Callable[[int, int], None] | None = None) -> WalkAssistResult:
+                   progress: Callable[[int, int], None] | None = None,
+                   isolation: Isolation | None = None) -> WalkAssistResult:
     """Run a system through the master and add the walk-assist outcome.
 
     The keywords are those of :func:`walkassist.cosim.api.run_system`. A system without
@@ -46,7 +48,8 @@ def run_walkassist(system: System | str | os.PathLike, *,
     run = run_system(system, parameters=parameters, replacements=replacements,
                      stop_time=stop_time, step_size=step_size, algorithm=algorithm,
                      observers=(*observers, timer), manipulators=manipulators,
-                     record=record, scenario=scenario, progress=progress)
+                     record=record, scenario=scenario, progress=progress,
+                     isolation=isolation)
     return walk_assist_result(run, timer)
 
 
@@ -58,7 +61,8 @@ def run_scenario(name: str, *, fmu_dir: str | os.PathLike | None = None,
                  observers: Sequence[Observer] = (),
                  manipulators: Sequence[Manipulator] = (),
                  record: bool = False,
-                 progress: Callable[[int, int], None] | None = None) -> WalkAssistResult:
+                 progress: Callable[[int, int], None] | None = None,
+                 isolation: Isolation | None = None) -> WalkAssistResult:
     """Run a named scenario (:data:`walkassist.app.scenarios.SCENARIOS`).
 
     ``fmu_dir`` defaults to ``$WALKASSIST_FMU_DIR``, else ``./build/fmus``. The other
@@ -76,4 +80,4 @@ def run_scenario(name: str, *, fmu_dir: str | os.PathLike | None = None,
                               stop_time=stop_time, step_size=step_size,
                               algorithm=algorithm, observers=observers,
                               manipulators=manipulators, record=record, scenario=name,
-                              progress=progress)
+                              progress=progress, isolation=isolation)

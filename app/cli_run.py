@@ -3,6 +3,7 @@
     walkassist run (--scenario NAME | SYSTEM.ssp) [--fmu-dir DIR] [--stop-time S]
         [--step S] [--algorithm gauss-seidel|jacobi] [--param comp.var=value ...]
         [--replace comp=PATH.fmu ...] [--out RUN.mcap | --no-log] [--json]
+        [--isolate COMP|all ...] [--in-process COMP|all ...] [--step-timeout S|COMP=S]
 
 Every run is logged to MCAP by default (``--out``, default
 ``runs/<scenario or system>-<timestamp>.mcap``).
@@ -22,6 +23,7 @@ import time
 from pathlib import Path
 
 from ..cosim.algorithm import Algorithm
+from ..cosim.isolation import Isolation
 from ..cosim.mcap_log import McapObserver, WallClock
 from ..errors import ConfigurationError
 from .api import run_scenario, run_walkassist
@@ -58,6 +60,17 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--log-wall-clock", choices=("record", "omit"), default=None,
                         help="record the variables that measure the host's wall clock "
                              "(default), or write 0: two runs give identical messages")
+    parser.add_argument("--isolate", action="append", default=[], metavar="COMP|all",
+                        help="run a component's FMU in a worker process of its own, so "
+                             "that its crash fails the run cleanly (repeatable; replaced "
+                             "components are isolated by default)")
+    parser.add_argument("--in-process", action="append", default=[], metavar="COMP|all",
+                        help="run a component in the master's process, also a replaced "
+                             "one (repeatable)")
+    parser.add_argument("--step-timeout", action="append", default=[], metavar="S|COMP=S",
+                        help="fail the run when an FMI call takes more than S s of wall "
+                             "time: of every isolated component (all components when "
+                             "none is), or of COMP (which it isolates)")
     parser.add_argument("--json", action="store_true", help="print the summary as JSON")
     parser.add_argument("--no-progress", action="store_true", help="no progress bar")
 
@@ -164,7 +177,10 @@ def main(args: argparse.Namespace) -> int:
         progress = _Progress(sys.stderr)
     common = dict(parameters=args.param, replacements=replacements,
                   stop_time=args.stop_time, step_size=args.step, algorithm=args.algorithm,
-                  progress=progress, observers=observers)
+                  progress=progress, observers=observers,
+                  isolation=Isolation.from_options(isolate=args.isolate,
+                                                   in_process=args.in_process,
+                                                   step_timeout=args.step_timeout))
     result = None
     try:
         if args.scenario is not None:

@@ -21,6 +21,7 @@ from typing import Any, Callable, Mapping, Sequence
 from ..errors import ConfigurationError
 from .algorithm import Algorithm
 from .execution import Execution
+from .isolation import Isolation, apply_isolation
 from .manipulator import Manipulator
 from .observer import Observer, ns_to_s, s_to_ns
 from .recorder import Recorder, Recording
@@ -148,7 +149,7 @@ def apply_replacements(system: System, replacements: Mapping[str, str | os.PathL
                                      path=system.path)
         path = str(Path(path).resolve())
         d = describe_fmu(path, component=name)
-        comps[idx] = Component(name, path, (), comps[idx].step_multiple)
+        comps[idx] = replace(comps[idx], source=path, connectors=())
         fmu_name = Path(path).name
         inputs = {v.name for v in d.by_causality("input")}
         connections = _drop_unknown(connections, lambda c: c.end, name, inputs, warnings,
@@ -201,7 +202,8 @@ def run_system(system: System | str | os.PathLike, *,
                observers: Sequence[Observer] = (),
                manipulators: Sequence[Manipulator] = (),
                record: bool = False, scenario: str | None = None,
-               progress: Callable[[int, int], None] | None = None) -> RunResult:
+               progress: Callable[[int, int], None] | None = None,
+               isolation: Isolation | None = None) -> RunResult:
     """Run a system to its stop time or stop signal.
 
     Parameters
@@ -224,6 +226,10 @@ def run_system(system: System | str | os.PathLike, *,
     scenario : str, optional
         Name to report.
     progress : callable(time_ns, stop_time_ns), optional
+    isolation : Isolation, optional
+        Which components run in worker processes (see
+        :func:`~walkassist.cosim.isolation.apply_isolation`); by default those the
+        system's annotations say and the replaced ones.
 
     Returns
     -------
@@ -244,6 +250,7 @@ def run_system(system: System | str | os.PathLike, *,
         warnings: list[str] = []
         if replacements:
             system, warnings = apply_replacements(system, replacements)
+        system = apply_isolation(system, isolation, foreign=replacements or ())
         if parameters:
             system = system.with_parameters(parameter_values(system, parameters))
         recorder = Recorder() if record else None

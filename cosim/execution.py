@@ -29,6 +29,7 @@ from .algorithm import Algorithm, CouplingPlan, FixedStepAlgorithm, plan_couplin
 from .manipulator import Manipulator
 from .observer import (ComponentInfo, EventLevel, Observer, ns_to_s, s_to_ns,
                        values_reader)
+from .isolation import load_isolated_slave
 from .slave import Slave, SlaveDescription, describe_fmu, load_slave
 from .system import Connection, System, VariableId, check_system, parse_value
 
@@ -132,9 +133,14 @@ class Execution:
         self.warnings.extend(self.plan.messages())
         self.notes: list[str] = self.plan.notes()
         for comp in system.components:
-            self.slaves[comp.name] = load_slave(
-                comp.name, self.descriptions[comp.name],
-                unpack_dir=str(Path(self._tmp) / comp.name))
+            unpack_dir = str(Path(self._tmp) / comp.name)
+            if comp.isolated:  # the workers start at once; their answers come later
+                self.slaves[comp.name] = load_isolated_slave(
+                    comp.name, self.descriptions[comp.name], unpack_dir=unpack_dir,
+                    step_timeout=comp.step_timeout)
+            else:
+                self.slaves[comp.name] = load_slave(
+                    comp.name, self.descriptions[comp.name], unpack_dir=unpack_dir)
         params = system.parameter_map()
         by_comp: dict[str, dict[str, Any]] = {}
         for vid, p in params.items():

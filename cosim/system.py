@@ -152,12 +152,18 @@ class Component:
     connectors : tuple of Connector
     step_multiple : int
         The component steps every ``step_multiple`` communication steps (multirate).
+    isolated : bool
+        Its FMU runs in a worker process of its own (:mod:`.isolation`).
+    step_timeout : float or None
+        [s] of wall time an FMI call of it may take (isolated components only).
     """
 
     name: str
     source: str
     connectors: tuple[Connector, ...] = ()
     step_multiple: int = 1
+    isolated: bool = False
+    step_timeout: float | None = None
 
     def connector(self, name: str) -> Connector | None:
         """The connector called ``name``, or ``None``."""
@@ -354,6 +360,25 @@ def _annotation(elem: ET.Element, tag: str) -> ET.Element | None:
     return None
 
 
+def _read_isolation(component: ET.Element, where: str,
+                    problems: list[str]) -> tuple[bool, float | None]:
+    """``<wa:Isolation stepTimeout="2"/>`` of an ``ssd:Component``: (isolated, timeout)."""
+    iso = _annotation(component, "Isolation")
+    if iso is None:
+        return False, None
+    text = iso.get("stepTimeout")
+    if text is None:
+        return True, None
+    try:
+        timeout = float(text)
+        if not timeout > 0:
+            raise ValueError
+    except ValueError:
+        problems.append(f"{where}: step timeout {text!r} is not a positive number of seconds")
+        return True, None
+    return True, timeout
+
+
 def _bindings(elem: ET.Element, base: Path, component: str | None, where: str,
               problems: list[str]) -> list[ParameterValue]:
     out: list[ParameterValue] = []
@@ -519,8 +544,9 @@ def read_system(path: str | os.PathLike, *, ssd_name: str = "SystemStructure.ssd
                 problems.append(f"{where}: step multiple {step.get('multiple')!r} is not a "
                                 "positive integer")
                 multiple = 1
+        isolated, timeout = _read_isolation(c, where, problems)
         components.append(Component(name, str((base / src).resolve()), tuple(connectors),
-                                    multiple))
+                                    multiple, isolated, timeout))
         parameters.extend(_bindings(c, base, name, where, problems))
 
     # system-level bindings come after the components' (they override them)
@@ -813,10 +839,14 @@ def write_ssd(system: System, path: str | os.PathLike, *,
                 ke = ET.SubElement(ks, _q("ssd", "Connector"), {"name": k.name, "kind": k.kind})
                 if k.type:
                     ET.SubElement(ke, _q("ssc", k.type), {"unit": k.unit} if k.unit else {})
-        if c.step_multiple != 1:
+        if c.step_multiple != 1 or c.isolated or c.step_timeout is not None:
             an = ET.SubElement(ET.SubElement(ce, _q("ssd", "Annotations")),
                                _q("ssc", "Annotation"), {"type": ANNOTATION_TYPE})
-            ET.SubElement(an, _q("wa", "Stepping"), {"multiple": str(c.step_multiple)})
+            if c.step_multiple != 1:
+                ET.SubElement(an, _q("wa", "Stepping"), {"multiple": str(c.step_multiple)})
+            if c.isolated or c.step_timeout is not None:
+                ET.SubElement(an, _q("wa", "Isolation"), {} if c.step_timeout is None
+                              else {"stepTimeout": repr(float(c.step_timeout))})
     if system.connections:
         cs = ET.SubElement(sysel, _q("ssd", "Connections"))
         for k in system.connections:

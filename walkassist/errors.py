@@ -22,6 +22,8 @@ __all__ = [
     "FMICallError",
     "SimulationError",
     "NonFiniteValueError",
+    "ComponentCrashError",
+    "StepTimeoutError",
     "RecordingError",
     "PlanningError",
 ]
@@ -153,6 +155,52 @@ class FMICallError(SimulationError):
 
 class NonFiniteValueError(SimulationError):
     """A NaN or infinite value crossed a connection."""
+
+
+class ComponentCrashError(SimulationError):
+    """The worker process of an isolated component died during an FMI call.
+
+    The message is ``"<component>: <function> <what happened> at t = <time> s"``.
+
+    Parameters
+    ----------
+    function : str
+        The FMI function in progress, e.g. ``"fmi2DoStep"`` (``"no FMI call"`` when
+        the worker died between calls).
+    signal : str or None
+        The signal that killed the worker, e.g. ``"SIGSEGV"``.
+    exit_code : int or None
+        The worker's exit status when it exited instead (not :attr:`exit_status`, the
+        CLI's).
+    """
+
+    def __init__(self, message: str, *, function: str, signal: str | None = None,
+                 exit_code: int | None = None, **context) -> None:
+        self.function = function
+        self.signal = signal
+        self.exit_code = exit_code
+        super().__init__(message, **context)
+
+    def _format(self) -> str:
+        when = "" if self.time is None else f" at t = {self.time:.2f} s"
+        who = f"{self.component}: " if self.component else ""
+        what = f"{self.function} {self.message}" if self.function else self.message
+        return f"{who}{what}{when}"
+
+
+class StepTimeoutError(ComponentCrashError):
+    """An FMI call of an isolated component did not return within its step timeout
+    (the worker process was killed).
+
+    Parameters
+    ----------
+    timeout : float
+        The timeout [s] of wall time.
+    """
+
+    def __init__(self, message: str, *, timeout: float, **context) -> None:
+        self.timeout = timeout
+        super().__init__(message, **context)
 
 
 class PlanningError(WalkassistError, ArithmeticError):

@@ -18,7 +18,7 @@ from pathlib import Path
 
 import fmpy
 
-__all__ = ["CVar", "CModel", "build_fmu", "have_gcc"]
+__all__ = ["CVar", "CModel", "FAULTS", "with_fault", "build_fmu", "have_gcc"]
 
 HEADERS = Path(fmpy.__file__).parent / "c-code"
 
@@ -50,6 +50,25 @@ class CModel:
     can_get_set_state: bool = True
     co_simulation: bool = True
     binary: bool = True
+
+
+#: C statements that end a process the ways foreign code does, by name.
+FAULTS = {
+    "segfault": "*(volatile int *)0 = 1;",
+    "abort": "abort();",
+    "exit": "exit(3);",
+    "hang": "{ extern int pause(void); for (;;) pause(); }",  # asleep, not spinning
+}
+
+
+def with_fault(model: CModel, kind: str, at: float, *, name: str | None = None) -> CModel:
+    """``model`` whose ``doStep`` from ``t >= at`` [s] does the fault ``kind`` of
+    :data:`FAULTS` (segfault, abort, exit(3), hang) before its own step."""
+    step = f"if (t >= {float(at)!r} - 1e-9) {FAULTS[kind]}\n" + model.step
+    return CModel(name or f"{model.name}_{kind}", model.variables, step=step,
+                  calc=model.calc, init=model.init, fmi_version=model.fmi_version,
+                  dependencies=model.dependencies,
+                  can_get_set_state=model.can_get_set_state)
 
 
 def _index(model: CModel):

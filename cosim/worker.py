@@ -1,0 +1,206 @@
+"""The worker process of an isolated component: loads one FMU and serves the master's
+FMI calls over the :mod:`.channel`.
+
+Started by :mod:`.isolation`, forked from the master (which then has the modules an
+FMU imports loaded already) or, when the master runs threads, as ``python -m
+walkassist.cosim.worker REQUEST_FD REPLY_FD SHM_FD SHM_SIZE PARENT_PID``. It loads the FMU through the in-process binding
+(:func:`~walkassist.cosim.slave.load_slave`), so an isolated component makes the same
+FMI calls with the same values as an in-process one; a crash of the FMU's code ends
+only this process. The worker
+
+- dies with its parent (``PR_SET_PDEATHSIG``) and ends when the request pipe closes,
+  so it never outlives the master;
+- ignores ``SIGINT`` (a Ctrl-C in the terminal reaches the whole process group: the
+  master decides and closes its workers);
+- writes the index of the operation it is executing into the shared memory before each
+  one, which names the FMI call when it crashes or hangs;
+- answers every request with one reply, carrying the FMU's new log messages, the
+  values asked for, or the error an FMI call raised (as the in-process slave raises it).
+"""
+
+from __future__ import annotations
+
+import ctypes
+import mmap
+import os
+import pickle
+import signal
+import struct
+import sys
+
+from ..errors import SimulationError, WalkassistError
+from .channel import (OP_HEADER, REPLY_ERROR, REPLY_HEADER, REPLY_OK, REPLY_READY,
+                      STEP_ARGS, Op, read_exactly, read_length, write_all)
+from .slave import load_slave
+
+__all__ = ["serve", "run", "main"]
+
+_PR_SET_PDEATHSIG = 1
+_PROGRESS = struct.Struct("<I")
+
+
+def _die_with_parent(parent_pid: int) -> None:
+    """Ask Linux to kill this process when its parent ends (no orphans)."""
+    try:
+        libc = ctypes.CDLL(None, use_errno=True)
+        libc.prctl(_PR_SET_PDEATHSIG, signal.SIGKILL, 0, 0, 0)
+    except (OSError, AttributeError):  # pragma: no cover - not Linux
+        pass
+    if os.getppid() != parent_pid:  # the parent ended before the prctl
+        os._exit(1)
+
+
+class _Server:
+    """One FMU instance and its value blocks, driven by requests."""
+
+    def __init__(self, memory: mmap.mmap) -> None:
+        self.memory = memory
+        self.base = ctypes.addressof(ctypes.c_char.from_buffer(memory))
+        self.slave = None
+        self.blocks: dict[int, tuple] = {}     # number -> (ValueBlock, address, size)
+        self.states: dict[int, object] = {}
+
+    def execute(self, op: int, argument: int, payload: bytes, results: list) -> bool:
+        """Execute one operation; return True when the FMU asked to terminate
+        (``fmi3DoStep``'s ``terminateSimulation``)."""
+        if op == Op.SET:
+            blk, address, size = self.blocks[argument]
+            if size:
+                ctypes.memmove(blk.values, address, size)
+            else:
+                for i, text in enumerate(pickle.loads(payload)):
+                    blk.values[i] = text.encode("utf-8")
+            blk.write()
+        elif op == Op.GET:
+            blk, address, size = self.blocks[argument]
+            blk.read()
+            if size:
+                ctypes.memmove(address, blk.values, size)
+            else:
+                results.append(blk.python_values())
+        elif op == Op.STEP:
+            time_s, step_s = STEP_ARGS.unpack(payload)
+            return bool(self.slave.do_step(time_s, step_s))
+        elif op == Op.REGISTER:
+            names, type_, offset, ctype_name = pickle.loads(payload)
+            blk = self.slave.block(names, type_)
+            if type_ == "String":
+                self.blocks[argument] = (blk, 0, 0)
+            else:
+                if blk.values._type_.__name__ != ctype_name:
+                    raise SimulationError(
+                        f"isolation: the binding holds {type_} values as "
+                        f"{blk.values._type_.__name__}, the master as {ctype_name}",
+                        component=self.slave.name)
+                self.blocks[argument] = (blk, self.base + offset, ctypes.sizeof(blk.values))
+        elif op == Op.INSTANTIATE:
+            name, description, unpack_dir = pickle.loads(payload)
+            self.slave = load_slave(name, description, unpack_dir=unpack_dir)
+        elif op == Op.ENTER_INIT:
+            self.slave.enter_initialization(*pickle.loads(payload))
+        elif op == Op.EXIT_INIT:
+            self.slave.exit_initialization()
+        elif op == Op.SET_VALUES:
+            self.slave.set_values(pickle.loads(payload))
+        elif op == Op.GET_VALUES:
+            results.append(self.slave.get_values(pickle.loads(payload)))
+        elif op == Op.GET_STATE:
+            self.states[argument] = self.slave.get_state()
+        elif op == Op.SET_STATE:
+            self.slave.set_state(self.states[argument])
+        elif op == Op.FREE_STATE:
+            self.slave.free_state(self.states.pop(argument))
+        elif op == Op.TERMINATE:
+            self.slave.terminate()
+        elif op == Op.CLOSE:
+            self.close()
+            raise SystemExit(0)
+        else:  # pragma: no cover - a bug in the master
+            raise SimulationError(f"isolation: unknown operation {op}")
+        return False
+
+    def close(self) -> None:
+        if self.slave is not None:
+            self.slave.close()
+            self.slave = None
+
+    def drain_messages(self) -> list:
+        slave = self.slave
+        if slave is None or not slave.messages:
+            return []
+        messages, slave.messages = slave.messages, []
+        return messages
+
+
+def serve(request_fd: int, reply_fd: int, memory: mmap.mmap) -> None:
+    """Answer requests until the request pipe closes or a CLOSE operation."""
+    server = _Server(memory)
+    unpack_op = OP_HEADER.unpack_from
+    op_size = OP_HEADER.size
+    progress = _PROGRESS.pack_into
+    write_all(reply_fd, REPLY_HEADER.pack(REPLY_READY, 0, 0))
+    try:
+        while True:
+            n = read_length(request_fd)
+            if n is None:
+                return
+            batch = read_exactly(request_fd, n)
+            if batch is None:
+                return
+            results: list = []
+            terminate = False
+            error = None
+            pos = index = 0
+            try:
+                while pos < n:
+                    op, argument, size = unpack_op(batch, pos)
+                    pos += op_size
+                    payload = batch[pos:pos + size]
+                    pos += size
+                    progress(memory, 0, index)
+                    index += 1
+                    terminate |= server.execute(op, argument, payload, results)
+            except WalkassistError as err:
+                error = err
+            except SystemExit:
+                raise
+            except Exception as err:  # a fault of fmpy or of the binding: say what it was
+                error = SimulationError(f"isolation: {type(err).__name__}: {err}",
+                                        component=getattr(server.slave, "name", None))
+            messages = server.drain_messages()
+            kind = REPLY_OK if error is None else REPLY_ERROR
+            if error is None and not results and not messages:
+                write_all(reply_fd, REPLY_HEADER.pack(kind, terminate, 0))
+                continue
+            body = pickle.dumps({"results": results, "messages": messages, "error": error},
+                                protocol=pickle.HIGHEST_PROTOCOL)
+            write_all(reply_fd, REPLY_HEADER.pack(kind, terminate, len(body)) + body)
+    finally:
+        server.close()
+
+
+def run(request_fd: int, reply_fd: int, memory: mmap.mmap, parent_pid: int):
+    """Be the worker: serve until told to close or the master is gone, then end the
+    process (never returns)."""
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+    _die_with_parent(parent_pid)
+    try:
+        serve(request_fd, reply_fd, memory)
+    except (BrokenPipeError, SystemExit):
+        pass
+    # no interpreter teardown: the instance is freed, and an FMU's library destructors
+    # (PythonFMU's among them) must not run a second time at exit
+    os._exit(0)
+
+
+def main(argv: list[str] | None = None) -> None:
+    """Entry point of a spawned worker process (``python -m walkassist.cosim.worker``)."""
+    argv = sys.argv[1:] if argv is None else argv
+    request_fd, reply_fd, shm_fd, shm_size, parent_pid = (int(a) for a in argv)
+    memory = mmap.mmap(shm_fd, shm_size)
+    os.close(shm_fd)
+    run(request_fd, reply_fd, memory, parent_pid)
+
+
+if __name__ == "__main__":
+    main()
