@@ -47,6 +47,7 @@ from distributed import Client, LocalCluster, as_completed
 from ..analysis.metrics import compute_metrics
 from ..app.api import run_scenario, run_walkassist
 from ..app.scenarios import SYSTEMS_DIR, get_scenario, load_scenario
+from ..cosim.isolation import Isolation
 from ..cosim.mcap_log import McapObserver
 from ..cosim.slave import describe_fmu
 from ..cosim.system import read_system
@@ -193,6 +194,9 @@ class Study:
         FMUs replaced in every run, by component.
     axes : tuple of Axis
     cases : tuple of Case
+    isolation : Isolation or None
+        ``isolate``, ``in_process``, ``step_timeout`` of ``[study]``: which components
+        run in worker processes (see :func:`~walkassist.cosim.isolation.apply_isolation`).
     """
 
     name: str
@@ -207,6 +211,7 @@ class Study:
     replace: tuple[tuple[str, str], ...] = ()
     axes: tuple[Axis, ...] = ()
     cases: tuple[Case, ...] = ()
+    isolation: Isolation | None = None
 
 
 @dataclass(frozen=True)
@@ -235,6 +240,8 @@ class RunSpec:
         The axis values of this run by column name (replace axes: the FMU's file name).
     fmu_dir : str
         Where a scenario's FMUs are found (their contents are in ``system_sha256``).
+    isolation : Isolation or None
+        The study's (not part of the hash: it does not change the results).
     """
 
     study: str
@@ -249,6 +256,7 @@ class RunSpec:
     replace: tuple[tuple[str, str, str], ...]
     labels: tuple[tuple[str, Any], ...] = field(default=())
     fmu_dir: str = ""
+    isolation: Isolation | None = None
 
     def hash_inputs(self) -> dict[str, Any]:
         """The inputs that identify the run (file contents by hash, not by path)."""
@@ -282,7 +290,7 @@ def _canonical(value: Any) -> Any:
 # --------------------------------------------------------------------------------------
 
 _STUDY_KEYS = {"name", "scenario", "system", "stop_time", "step_size", "algorithm",
-               "fmu_dir"}
+               "fmu_dir", "isolate", "in_process", "step_timeout"}
 _AXIS_KEYS = {"name", "variable", "variables", "replace", "values", "range", "random",
               "fmus"}
 
@@ -411,6 +419,7 @@ def read_study(path: str | os.PathLike) -> Study:
                 for comp, p in raw.get("replace", {}).items()}
         cases.append(Case(tuple(sorted(params.items())), tuple(sorted(repl.items()))))
 
+    isolation = _read_isolation(head, problems)
     if problems:
         raise ConfigurationError("invalid study", path=str(path), problems=problems)
     return Study(
@@ -426,7 +435,35 @@ def read_study(path: str | os.PathLike) -> Study:
         replace=replace,
         axes=tuple(axes),
         cases=tuple(cases),
+        isolation=isolation,
     )
+
+
+def _read_isolation(head: dict, problems: list[str]) -> Isolation | None:
+    """``isolate = ["human"]``, ``in_process = [...]`` (or ``"all"``) and
+    ``step_timeout = S`` or ``{ human = S }`` of ``[study]``."""
+    if not {"isolate", "in_process", "step_timeout"} & set(head):
+        return None
+    lists = {}
+    for key in ("isolate", "in_process"):
+        value = head.get(key, [])
+        value = [value] if isinstance(value, str) else value
+        if not isinstance(value, list) or not all(isinstance(v, str) for v in value):
+            problems.append(f"[study] {key}: a list of component names (or \"all\")")
+            value = []
+        lists[key] = value
+    timeout = head.get("step_timeout")
+    items: list[str] = []
+    if isinstance(timeout, dict):
+        items = [f"{comp}={value}" for comp, value in timeout.items()]
+    elif timeout is not None:
+        items = [str(timeout)]
+    try:
+        return Isolation.from_options(isolate=lists["isolate"],
+                                      in_process=lists["in_process"], step_timeout=items)
+    except ConfigurationError as err:
+        problems.append(f"[study] {err.message}")
+        return None
 
 
 def _number(value, name, problems, *, positive=False):
@@ -674,7 +711,7 @@ def expand_runs(study: Study, *, system_sha256: str | None = None) -> list[RunSp
             step_size=study.step_size, algorithm=study.algorithm,
             parameters=tuple(sorted(merged.items())),
             replace=tuple((c, p, sha(p)) for c, p in sorted(replace.items())),
-            labels=tuple(labels), fmu_dir=study.fmu_dir)
+            labels=tuple(labels), fmu_dir=study.fmu_dir, isolation=study.isolation)
 
     runs: list[RunSpec] = []
     points = [axis.assignments() for axis in study.axes]
@@ -778,11 +815,12 @@ def _simulate(spec: RunSpec, mcap_path: str) -> None:
             run_scenario(spec.scenario, fmu_dir=spec.fmu_dir, parameters=parameters,
                          replacements=replacements, stop_time=spec.stop_time,
                          step_size=spec.step_size, algorithm=spec.algorithm,
-                         observers=(observer,))
+                         observers=(observer,), isolation=spec.isolation)
         else:
             run_walkassist(spec.system, parameters=parameters, replacements=replacements,
                        stop_time=spec.stop_time, step_size=spec.step_size,
-                       algorithm=spec.algorithm, observers=(observer,))
+                       algorithm=spec.algorithm, observers=(observer,),
+                       isolation=spec.isolation)
 
 
 def _metrics(mcap_path: str) -> dict[str, Any]:

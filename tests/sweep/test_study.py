@@ -8,6 +8,7 @@ FMUs through the real master on a local cluster of 2 workers and on a separately
 
 from __future__ import annotations
 
+import json
 import math
 from pathlib import Path
 
@@ -527,6 +528,7 @@ scenario = "paper-flat-16"
 fmu_dir = "{built_fmus}"
 stop_time = 0.3
 step_size = 0.05
+in_process = ["human"]         # not isolated: the crash takes the Dask worker down
 [[axes]]
 replace = "human"
 fmus = ["human_paper.fmu", "{crash}"]
@@ -541,6 +543,40 @@ fmus = ["human_paper.fmu", "{crash}"]
     assert (runs_dir / f"{good}.json").exists() and not (runs_dir / f"{bad}.json").exists()
     again = run_study(study, tmp_path / "out", workers=1, progress=False)
     assert again.executed == [bad] and again.skipped == [good]
+
+
+def test_an_isolated_fmu_that_segfaults_is_a_failed_row_and_the_worker_survives(
+        built_fmus, tmp_path):
+    from cfmu import build_fmu, with_fault
+    from mcap_cfmus import human_model
+
+    from walkassist.recording.reader import load_run
+    from walkassist.sweep.study import run_study
+
+    crash = build_fmu(with_fault(human_model(), "segfault", 0.1), tmp_path)
+    study = read_study(_write(tmp_path / "segv.toml", f"""
+[study]
+scenario = "paper-flat-16"
+fmu_dir = "{built_fmus}"
+stop_time = 0.3
+step_size = 0.05
+step_timeout = 60              # a replaced FMU is isolated anyway; this keeps the others too
+[[axes]]
+replace = "human"
+fmus = ["human_paper.fmu", "{crash}", "human_speed.fmu"]
+"""))
+    assert study.isolation.step_timeout == 60
+    good, bad, speed = (r.name for r in expand_runs(study))
+    result = run_study(study, tmp_path / "out", workers=2, progress=False)
+    rows = {r["run"]: r for r in result.rows}
+    assert rows[good]["status"] == rows[speed]["status"] == "ok"
+    assert rows[bad]["status"] == "failed"
+    assert rows[bad]["error"] == ("ComponentCrashError: human: fmi2DoStep crashed the worker "
+                                  "process (SIGSEGV: Segmentation fault) at t = 0.10 s")
+    assert "KilledWorker" not in json.dumps(result.rows)
+    # the run's recording is closed and holds the steps before the fault
+    run = load_run(rows[bad]["mcap"])
+    assert not run.truncated and run.components["walker"].time[-1] == pytest.approx(0.1)
 
 
 def test_a_study_of_an_ssp_archive(built_fmus, tmp_path):

@@ -1,0 +1,355 @@
+"""Isolated components (cosim/isolation.py, cosim/worker.py, cosim/channel.py): the real
+master with C FMUs built here and the project's FMUs, out of process.
+
+A fault of an isolated FMU (segfault, abort, exit(3), a hang with a step timeout) fails
+the run with exit 1 and one line; the recording is complete up to the last finished step
+and opens in the TypeScript reader as is; no worker survives. An isolated run is the
+same run as in process, value for value.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import os
+import re
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+import mcap_cfmus
+import mcap_npm
+from cfmu import CModel, CVar, build_fmu, have_gcc, with_fault
+from mcap.reader import make_reader
+
+from walkassist.cosim import run_system
+from walkassist.cosim.algorithm import Algorithm
+from walkassist.cosim.isolation import (Isolation, IsolatedSlave, apply_isolation,
+                                        load_isolated_slave)
+from walkassist.cosim.mcap_log import McapObserver, WallClock
+from walkassist.cosim.observer import Observer
+from walkassist.cosim.system import (Component, Connection, System, VariableId,
+                                     read_system, write_ssd, write_ssp)
+from walkassist.errors import (ComponentCrashError, ConfigurationError, FMICallError,
+                               StepTimeoutError)
+
+pytestmark = pytest.mark.skipif(not have_gcc(), reason="gcc is needed for the C FMUs")
+
+FAULT_AT = 2.0  # [s] simulation time of the faults
+
+
+@pytest.fixture(scope="module")
+def fmus(tmp_path_factory) -> dict[str, Path]:
+    return mcap_cfmus.build(tmp_path_factory.mktemp("cfmus"))
+
+
+@pytest.fixture(scope="module")
+def cwalk_ssp(fmus, tmp_path_factory) -> Path:
+    return write_ssp(mcap_cfmus.system(fmus, stop_time=4.0),
+                     tmp_path_factory.mktemp("ssp") / "cwalk.ssp")
+
+
+def _workers_alive(marker: str) -> list[int]:
+    """Processes whose command line holds ``marker`` (a forked worker has its master's)."""
+    found = []
+    for name in os.listdir("/proc"):
+        if not name.isdigit():
+            continue
+        try:
+            cmdline = Path(f"/proc/{name}/cmdline").read_bytes().decode(errors="replace")
+        except OSError:
+            continue
+        if marker in cmdline and int(name) != os.getpid():
+            found.append(int(name))
+    return found
+
+
+EXPECTED = {
+    "segfault": "human: fmi2DoStep crashed the worker process (SIGSEGV: Segmentation fault) "
+                "at t = 2.00 s",
+    "abort": "human: fmi2DoStep crashed the worker process (SIGABRT: Aborted) at t = 2.00 s",
+    "exit": "human: fmi2DoStep ended the worker process with exit status 3 at t = 2.00 s",
+    "hang": "human: fmi2DoStep did not return within 1 s at t = 2.00 s",
+}
+
+
+@pytest.mark.parametrize("kind", list(EXPECTED))
+def test_a_fault_of_an_isolated_fmu_fails_the_run_cleanly(kind, cwalk_ssp, tmp_path):
+    bad = build_fmu(with_fault(mcap_cfmus.human_model(), kind, FAULT_AT), tmp_path)
+    out = tmp_path / f"crash-{kind}.mcap"
+    # --replace isolates by default; the hang needs a timeout
+    cmd = [sys.executable, "-m", "walkassist.cli", "run", str(cwalk_ssp),
+           "--replace", f"human={bad}", "--out", str(out), "--no-progress"]
+    if kind == "hang":
+        cmd += ["--step-timeout", "1"]
+    proc = subprocess.run(cmd, capture_output=True, text=True, timeout=120)
+    assert proc.returncode == 1, proc.stderr
+    assert proc.stderr == f"walkassist run: error: {EXPECTED[kind]}\n"
+    assert proc.stdout == ""
+    assert _workers_alive(str(out)) == []
+    # closed normally: the TypeScript reader opens it indexed, every step to the fault
+    mcap_npm.install()
+    result = json.loads(mcap_npm.node("read_mcap.js", str(out)))
+    for mode in ("indexed", "streaming"):
+        topics = result[mode]["topics"]
+        for topic in ("/walker", "/human", "/controller"):
+            assert topics[topic]["count"] == 201, (mode, topic)  # t = 0, 0.01, ..., 2.00
+            assert int(topics[topic]["last"]) == 2_000_000_000, (mode, topic)
+    assert result["streaming"]["done"] is True
+    assert result["indexed"]["statistics"]["messageCount"] == result["indexed"]["messages"]
+
+
+def test_a_crash_names_the_call_in_progress_and_frees_the_others(fmus, tmp_path,
+                                                                 monkeypatch):
+    # abort inside fmi2ExitInitializationMode: the call named is that one, at t = 0
+    bad = build_fmu(dataclasses.replace(mcap_cfmus.human_model(), name="human_init_abort",
+                                        init="abort();"), tmp_path)
+    system = mcap_cfmus.system({**fmus, "human": bad})
+    system = apply_isolation(system, Isolation(isolate=("all",)))
+    pids: list[int] = []
+    original = IsolatedSlave._start_worker
+
+    def spy(self):
+        original(self)
+        pids.append(self.pid)
+
+    monkeypatch.setattr(IsolatedSlave, "_start_worker", spy)
+    with pytest.raises(ComponentCrashError) as info:
+        run_system(system)
+    err = info.value
+    assert (err.component, err.function, err.signal, err.time) == (
+        "human", "fmi2ExitInitializationMode", "SIGABRT", 0.0)
+    assert len(pids) == 3
+    for pid in pids:  # every worker ended and reaped: none is our child any more
+        with pytest.raises(ChildProcessError):
+            os.waitpid(pid, os.WNOHANG)
+
+
+def _messages(path: Path) -> list:
+    with open(path, "rb") as f:
+        return [(c.topic, m.log_time, m.data) for _, c, m in make_reader(f).iter_messages()]
+
+
+def _variants(fmus, tmp_path):
+    """Systems covering FMI 3.0, Jacobi and multirate (with the C walker/human/controller)."""
+    human3 = build_fmu(dataclasses.replace(mcap_cfmus.human_model(), name="human3",
+                                           fmi_version=3), tmp_path)
+    base = mcap_cfmus.system(fmus, stop_time=3.0)
+    fmi3 = mcap_cfmus.system({**fmus, "human": human3}, stop_time=3.0)
+    multirate = dataclasses.replace(base, components=tuple(
+        dataclasses.replace(c, step_multiple=3) if c.name == "controller" else c
+        for c in base.components))
+    return {"fmi2-gauss-seidel": (base, None), "fmi3": (fmi3, None),
+            "jacobi": (base, Algorithm.JACOBI), "multirate": (multirate, None)}
+
+
+@pytest.mark.parametrize("variant", ["fmi2-gauss-seidel", "fmi3", "jacobi", "multirate"])
+def test_isolated_run_records_the_same_messages(variant, fmus, tmp_path):
+    system, algorithm = _variants(fmus, tmp_path)[variant]
+    paths = {}
+    for how, iso in (("in", Isolation(in_process=("all",))), ("out", Isolation(isolate=("all",)))):
+        paths[how] = tmp_path / f"{how}.mcap"
+        r = run_system(system, algorithm=algorithm, isolation=iso, observers=(
+            McapObserver(paths[how], wall_clock=WallClock.OMIT),))
+        assert r.n_steps == 300
+    assert _messages(paths["in"]) == _messages(paths["out"])
+
+
+REPO = Path(__file__).resolve().parents[2]
+
+
+@pytest.fixture(scope="module")
+def paper_fmus(tmp_path_factory) -> Path:
+    """The project's FMUs: ``build/fmus`` if up to date, else a fresh build."""
+    from walkassist.fmu_build.build import ensure_built, is_up_to_date
+
+    names = ("walker", "human_paper", "controller")
+    built = REPO / "build" / "fmus"
+    if all(is_up_to_date(built / f"{n}.fmu", n) for n in names):
+        return built
+    out = tmp_path_factory.mktemp("paper_fmus")
+    ensure_built(out, list(names))
+    return out
+
+
+@pytest.mark.parametrize("scenario", ["paper-flat-6", "paper-flat-10", "paper-flat-16",
+                                      "paper-slope-16"])
+def test_paper_scenarios_isolated_give_identical_recordings(scenario, paper_fmus, tmp_path):
+    from walkassist.app import run_scenario
+
+    paths, results = {}, {}
+    for how, iso in (("in", None), ("out", Isolation(isolate=("all",)))):
+        paths[how] = tmp_path / f"{how}.mcap"
+        results[how] = run_scenario(scenario, fmu_dir=paper_fmus, isolation=iso, observers=(
+            McapObserver(paths[how], wall_clock=WallClock.OMIT),))
+    assert results["out"].reached_goal is True
+    assert results["out"].goal_error_position == results["in"].goal_error_position
+    assert paths["in"].read_bytes() == paths["out"].read_bytes()
+
+
+def _loop_models():
+    """Two FMUs with direct feedthrough both ways (an algebraic loop), logging at t = 1."""
+    a = CModel("loop_a", (CVar("u", causality="input", start=0.0),
+                          CVar("y", causality="output", start=0.0),
+                          CVar("s", causality="local", start=0.0)),
+               calc="V(y) = 0.5 * V(u) + 1.0 + V(s);",
+               step="V(s) += h * 0.1; if (t >= 1.0 - 1e-9 && t < 1.0 + 1e-9) "
+                    "logerr(c, \"loop_a: one second\");",
+               dependencies={"y": ["u"]})
+    b = CModel("loop_b", (CVar("u", causality="input", start=0.0),
+                          CVar("y", causality="output", start=0.0),
+                          CVar("n", type="Integer", causality="output", start=0),
+                          CVar("on", type="Boolean", causality="output", start=False)),
+               calc="V(y) = -0.25 * V(u);", step="V(n) += 1; V(on) = V(n) % 2;",
+               dependencies={"y": ["u"], "n": [], "on": []})
+    return a, b
+
+
+class _Log(Observer):
+    def __init__(self) -> None:
+        self.events = []
+
+    def event_logged(self, time_ns, level, source, message):
+        self.events.append((time_ns, level, source, message))
+
+
+def test_an_algebraic_loop_iterates_with_isolated_states_and_logs_reach_observers(tmp_path):
+    a, b = (build_fmu(m, tmp_path) for m in _loop_models())
+    v = VariableId
+    system = System("loop", str(tmp_path), (Component("a", str(a)), Component("b", str(b))),
+                    (Connection(v("a", "y"), v("b", "u")), Connection(v("b", "y"), v("a", "u"))),
+                    (), stop_time=2.0, step_size=0.1)
+    runs = {}
+    for how, iso in (("in", None), ("out", Isolation(isolate=("all",)))):
+        log = _Log()
+        r = run_system(system, isolation=iso, record=True, observers=(log,))
+        runs[how] = (r, [e for e in log.events if e[2] == "a"])
+    (r_in, log_in), (r_out, log_out) = runs["in"], runs["out"]
+    assert any("iterated to a fixed point" in w for w in r_out.warnings)
+    assert r_out.final == r_in.final
+    # the fixed point of y_a = 0.5 y_b + 1 + s, y_b = -0.25 y_a
+    s = r_out.final["a.s"]
+    assert r_out.final["a.y"] == pytest.approx((1.0 + s) / 1.125, rel=1e-9)
+    assert r_out.final["b.n"] == 20 and r_out.final["b.on"] is False
+    # logged in each iteration of the step at t = 1 s, the same in and out of process
+    assert log_out == log_in and {e[3] for e in log_out} == {"loop_a: one second"}
+    assert {e[0] for e in log_out} == {1_100_000_000}  # told after the step from 1 s
+
+
+def test_an_fmi_error_of_an_isolated_fmu_is_the_same_error(fmus, tmp_path):
+    bad = build_fmu(dataclasses.replace(
+        mcap_cfmus.human_model(), name="human_error",
+        step="if (t >= 1.0 - 1e-9) { logerr(c, \"too tired\"); return fmi2Error; }"),
+        tmp_path)
+    system = mcap_cfmus.system({**fmus, "human": bad})
+    errors = []
+    for iso in (Isolation(in_process=("all",)), Isolation(isolate=("human",))):
+        with pytest.raises(FMICallError) as info:
+            run_system(system, isolation=iso)
+        errors.append(info.value)
+    assert str(errors[0]) == str(errors[1])
+    assert "too tired" in str(errors[1]) and errors[1].function == "fmi2DoStep"
+    assert errors[1].time == pytest.approx(1.0)
+
+
+def test_step_timeout_in_the_api_kills_the_worker(fmus, tmp_path):
+    bad = build_fmu(with_fault(mcap_cfmus.human_model(), "hang", 0.5), tmp_path)
+    system = mcap_cfmus.system({**fmus, "human": bad})
+    with pytest.raises(StepTimeoutError) as info:
+        # a timeout for a component in process isolates it
+        run_system(system, isolation=Isolation(step_timeouts=(("human", 0.5),)))
+    err = info.value
+    assert (err.component, err.function, err.timeout) == ("human", "fmi2DoStep", 0.5)
+    assert err.time == pytest.approx(0.5)
+    assert str(err) == "human: fmi2DoStep did not return within 0.5 s at t = 0.50 s"
+
+
+def test_one_isolated_slave_by_hand(fmus, tmp_path):
+    slave = load_isolated_slave("human", fmus["human"], unpack_dir=str(tmp_path / "h"))
+    with slave:
+        slave.set_values({"f_m": 20.0})
+        v, f = slave.block(["v"], "Real"), slave.block(["F"], "Real")
+        slave.enter_initialization(0.0, 1.0)
+        slave.exit_initialization()
+        assert f.read()[0] == 20.0
+        v.values[0] = 2.0  # above 1.2 m/s: the push is halved
+        v.write()
+        assert slave.do_step(0.0, 1.0) is False
+        assert f.read()[0] == pytest.approx(20.0 * (1.0 + 0.2 * 1.0) * 0.5)
+        assert slave.get_values(["f_m", "v"]) == {"f_m": 20.0, "v": 2.0}
+        state = slave.get_state()
+        slave.do_step(1.0, 1.0)
+        slave.set_state(state)
+        slave.free_state(state)
+        assert f.read()[0] == pytest.approx(12.0)
+        slave.terminate()
+        pid = slave.pid
+    slave.close()  # twice is safe
+    with pytest.raises(ChildProcessError):
+        os.waitpid(pid, os.WNOHANG)
+
+
+# -- which components are isolated ------------------------------------------------------
+
+def _abc(tmp_path) -> System:
+    return System("s", str(tmp_path), tuple(Component(n, f"{n}.fmu") for n in "abc"), (), ())
+
+
+def _iso(system: System) -> dict:
+    return {c.name: (c.isolated, c.step_timeout) for c in system.components}
+
+
+def test_apply_isolation_rules(tmp_path):
+    s = _abc(tmp_path)
+    assert _iso(apply_isolation(s)) == {n: (False, None) for n in "abc"}
+    assert _iso(apply_isolation(s, foreign=("b",))) == {
+        "a": (False, None), "b": (True, None), "c": (False, None)}
+    assert _iso(apply_isolation(s, Isolation(in_process=("b",)), foreign=("b",)))["b"] == (
+        False, None)
+    assert _iso(apply_isolation(s, Isolation(isolate=("all",)))) == {
+        n: (True, None) for n in "abc"}
+    # a bare timeout: the isolated components', else every component's
+    assert _iso(apply_isolation(s, Isolation(isolate=("a",), step_timeout=2.0))) == {
+        "a": (True, 2.0), "b": (False, None), "c": (False, None)}
+    assert _iso(apply_isolation(s, Isolation(step_timeout=2.0))) == {
+        n: (True, 2.0) for n in "abc"}
+    assert _iso(apply_isolation(s, Isolation(step_timeouts=(("c", 0.5),)))) == {
+        "a": (False, None), "b": (False, None), "c": (True, 0.5)}
+    assert Isolation.from_options(isolate=["a"], step_timeout=["3", "b=0.5"]) == Isolation(
+        ("a",), (), 3.0, (("b", 0.5),))
+
+
+def test_bad_isolation_options_are_one_error(tmp_path):
+    with pytest.raises(ConfigurationError) as info:
+        apply_isolation(_abc(tmp_path), Isolation(
+            isolate=("a", "zz"), in_process=("a", "b"), step_timeout=-1.0,
+            step_timeouts=(("b", 1.0),)))
+    text = str(info.value)
+    for part in ("--isolate zz: no component zz", "a: both --isolate and --in-process",
+                 "b: a step timeout needs an isolated component",
+                 "--step-timeout -1.0: give a positive number"):
+        assert part in text
+    with pytest.raises(ConfigurationError, match="expected S or COMPONENT=S"):
+        Isolation.from_options(step_timeout=["human=soon"])
+
+
+def test_isolation_annotation_round_trips_through_ssp(fmus, tmp_path):
+    system = mcap_cfmus.system(fmus)
+    comps = tuple(dataclasses.replace(c, isolated=True, step_timeout=2.5) if c.name == "human"
+                  else dataclasses.replace(c, isolated=c.name == "walker")
+                  for c in system.components)
+    write_ssd(dataclasses.replace(system, components=comps), tmp_path / "SystemStructure.ssd")
+    text = (tmp_path / "SystemStructure.ssd").read_text()
+    assert text.count("Isolation") == 2 and 'stepTimeout="2.5"' in text
+    back = read_system(tmp_path / "SystemStructure.ssd")
+    assert _iso(back) == {"walker": (True, None), "human": (True, 2.5),
+                          "controller": (False, None)}
+    # and it decides the run: --in-process overrides it, a timeout goes with it
+    assert _iso(apply_isolation(back, Isolation(in_process=("human",))))["human"] == (
+        False, None)
+    bad = re.sub(r'stepTimeout="2.5"', 'stepTimeout="soon"', text)
+    (tmp_path / "SystemStructure.ssd").write_text(bad)
+    with pytest.raises(ConfigurationError, match="step timeout 'soon'"):
+        read_system(tmp_path / "SystemStructure.ssd")
