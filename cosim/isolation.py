@@ -43,7 +43,9 @@ from ..errors import (ComponentCrashError, ConfigurationError, SimulationError,
                       StepTimeoutError)
 from .channel import (HEADER_SIZE, NO_OPERATION, REPLY_ERROR, REPLY_HEADER, REPLY_READY,
                       STEP_ARGS, Op, encode, frame, read_exactly, write_all)
-from .slave import FMIVersion, SlaveDescription, describe_fmu
+from .description import FMIVersion, SlaveDescription, describe_fmu
+from .importer import BINDINGS
+from .slave import Slave, ValueBlock
 from .system import System
 from .worker import run as run_worker
 
@@ -54,22 +56,11 @@ STARTUP_TIMEOUT_S = 120.0
 #: Wall time [s] a worker may take to free its instance and exit when closed.
 CLOSE_TIMEOUT_S = 10.0
 
-#: ctypes of the values and FMI type names, by folded type (as the bindings hold them).
-_CTYPES = {
-    FMIVersion.FMI2: {"Real": (ctypes.c_double, "Real"), "Integer": (ctypes.c_int, "Integer"),
-                      "Enumeration": (ctypes.c_int, "Integer"),
-                      "Boolean": (ctypes.c_int, "Boolean"),
-                      "String": (ctypes.c_char_p, "String")},
-    FMIVersion.FMI3: {"Real": (ctypes.c_double, "Float64"), "Integer": (ctypes.c_int32, "Int32"),
-                      "Enumeration": (ctypes.c_int64, "Int64"),
-                      "Boolean": (ctypes.c_bool, "Boolean"),
-                      "String": (ctypes.c_char_p, "String")},
-}
 _FUNCTIONS = {  # FMI function of each operation, for messages; {p}: fmi2 or fmi3
     Op.INSTANTIATE: "{p}Instantiate*", Op.STEP: "{p}DoStep",
     Op.ENTER_INIT: "{p}EnterInitializationMode", Op.EXIT_INIT: "{p}ExitInitializationMode",
     Op.SET_VALUES: "{p}Set*", Op.GET_VALUES: "{p}Get*", Op.TERMINATE: "{p}Terminate",
-    Op.CLOSE: "{p}FreeInstance", Op.REGISTER: "{p}Get* (setup)",
+    Op.CLOSE: "{p}FreeInstance", Op.REGISTER: "",
 }
 
 
@@ -187,13 +178,12 @@ def apply_isolation(system: System, isolation: Isolation | None = None, *,
     return replace(system, components=comps)
 
 
-class _SharedBlock:
+class _SharedBlock(ValueBlock):
     """A value block of an isolated slave: ``values`` lives in the shared memory
-    (Strings: in this process; they travel in the messages). The interface of
-    :class:`~walkassist.cosim.slave.ValueBlock`."""
+    (Strings: in this process; they travel in the messages)."""
 
-    __slots__ = ("names", "type", "values", "epoch", "auto", "_slave", "_number",
-                 "_set_op", "_get_op", "_set_name", "_get_name")
+    __slots__ = ("epoch", "auto", "_slave", "_number", "_set_op", "_get_op", "_set_name",
+                 "_get_name")
 
     def __init__(self, slave: "IsolatedSlave", number: int, names: Sequence[str],
                  type_: str, values, set_name: str, get_name: str) -> None:
@@ -233,22 +223,14 @@ class _SharedBlock:
         else:
             self._slave._queue(self._set_op, self._set_name)
 
-    def python_values(self) -> list:
-        """The buffer as Python values (``str`` for strings, ``bool`` for Booleans)."""
-        if self.type == "String":
-            return [b.decode("utf-8") if b is not None else "" for b in self.values]
-        if self.type == "Boolean":
-            return [bool(b) for b in self.values]
-        return list(self.values)
-
     def _take_strings(self, texts: list) -> None:
         for i, text in enumerate(texts):
             self.values[i] = text.encode("utf-8")
 
 
-class IsolatedSlave:
-    """One FMU instance in a worker process. The interface of
-    :class:`~walkassist.cosim.slave.Slave`; a context manager, closing twice is safe.
+class IsolatedSlave(Slave):
+    """One FMU instance in a worker process, behind the :class:`~walkassist.cosim.slave.Slave`
+    interface; a context manager, closing twice is safe.
 
     Parameters
     ----------
@@ -262,8 +244,9 @@ class IsolatedSlave:
 
     Attributes
     ----------
-    name, description, fmi_version, unpack_dir, time_s, messages
+    name, description, fmi_version, time_s, messages, terminate_time_s
         As :class:`~walkassist.cosim.slave.Slave`'s.
+    unpack_dir : str
     pid : int
         The worker process's id. The worker is forked from this process (so the
         modules an FMU imports are loaded already) unless threads run here, then it is
@@ -272,13 +255,10 @@ class IsolatedSlave:
 
     def __init__(self, name: str, description: SlaveDescription, unpack_dir: str, *,
                  step_timeout: float | None = None) -> None:
-        self.name = name
-        self.description = description
-        self.fmi_version = description.fmi_version
+        super().__init__(name, description)
         self.unpack_dir = unpack_dir
         self.step_timeout = step_timeout
-        self.time_s = 0.0
-        self.messages: list[tuple[int, str]] = []
+        self._accessors = BINDINGS[self.fmi_version].ACCESSORS
         self._prefix = "fmi2" if self.fmi_version == FMIVersion.FMI2 else "fmi3"
         self._pending: list[bytes] = []
         self._pending_names: list[str] = []
@@ -392,7 +372,8 @@ class IsolatedSlave:
         timeout = self.step_timeout if self._loaded else STARTUP_TIMEOUT_S
         kind, terminate, n = REPLY_HEADER.unpack(self._read(REPLY_HEADER.size, timeout))
         self._loaded = True
-        self._terminate_asked = bool(terminate)
+        if terminate:
+            self._terminate_asked = True
         if not n:
             self._in_flight = None
             return []
@@ -400,6 +381,8 @@ class IsolatedSlave:
         self._in_flight = None
         if body["messages"]:
             self.messages.extend(body["messages"])
+        if body.get("terminate_time_s") is not None:
+            self.terminate_time_s = body["terminate_time_s"]
         if kind == REPLY_ERROR:
             raise body["error"]
         return body["results"]
@@ -495,7 +478,8 @@ class IsolatedSlave:
 
     def end_step(self) -> bool:
         """Wait for the step sent by :meth:`begin_step`; returns ``True`` when the FMU
-        asks to terminate."""
+        asks to terminate (:attr:`terminate_time_s` says until when it computed)."""
+        self._terminate_asked = False
         self._receive()
         epoch = self._epoch
         for blk in self._auto:
@@ -551,7 +535,7 @@ class IsolatedSlave:
     # -- values -----------------------------------------------------------------------
     def block(self, names: Sequence[str], type_: str) -> _SharedBlock:
         """A value block for ``names`` (all of type ``type_``), in shared memory."""
-        ctype, fmi_type = _CTYPES[self.fmi_version][type_]
+        ctype, get_name, set_name = self._accessors[type_]
         number = next(self._blocks)
         n = len(names)
         if type_ == "String":
@@ -568,8 +552,7 @@ class IsolatedSlave:
         payload = pickle.dumps((tuple(names), type_, offset, ctype.__name__))
         self._queue(encode(Op.REGISTER, number, payload), _FUNCTIONS[Op.REGISTER],
                     mutates=False)
-        return _SharedBlock(self, number, names, type_, values,
-                            f"{{p}}Set{fmi_type}", f"{{p}}Get{fmi_type}")
+        return _SharedBlock(self, number, names, type_, values, set_name, get_name)
 
     def set_values(self, values: Mapping[str, Any]) -> None:
         """Set variables by name (parameters, start values). Not for the hot path."""

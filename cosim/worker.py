@@ -31,7 +31,7 @@ import sys
 from ..errors import SimulationError, WalkassistError
 from .channel import (OP_HEADER, REPLY_ERROR, REPLY_HEADER, REPLY_OK, REPLY_READY,
                       STEP_ARGS, Op, read_exactly, read_length, write_all)
-from .slave import load_slave
+from .importer import load_slave
 
 __all__ = ["serve", "run", "main"]
 
@@ -169,10 +169,12 @@ def serve(request_fd: int, reply_fd: int, memory: mmap.mmap) -> None:
                                         component=getattr(server.slave, "name", None))
             messages = server.drain_messages()
             kind = REPLY_OK if error is None else REPLY_ERROR
-            if error is None and not results and not messages:
+            if error is None and not results and not messages and not terminate:
                 write_all(reply_fd, REPLY_HEADER.pack(kind, terminate, 0))
                 continue
-            body = pickle.dumps({"results": results, "messages": messages, "error": error},
+            body = pickle.dumps({"results": results, "messages": messages, "error": error,
+                                 "terminate_time_s": getattr(server.slave, "terminate_time_s",
+                                                             None)},
                                 protocol=pickle.HIGHEST_PROTOCOL)
             write_all(reply_fd, REPLY_HEADER.pack(kind, terminate, len(body)) + body)
     finally:

@@ -26,6 +26,7 @@ __all__ = [
     "StepTimeoutError",
     "RecordingError",
     "PlanningError",
+    "PlanningTimeout",
 ]
 
 #: Exit status for bad input (files, parameters, systems).
@@ -205,3 +206,7 @@ class StepTimeoutError(ComponentCrashError):
 
 class PlanningError(WalkassistError, ArithmeticError):
     """The trajectory planner could not produce a plan (used inside the controller)."""
+
+
+class PlanningTimeout(PlanningError):
+    """The trajectory planner ran out of its time budget (``.decision``: its last iterate)."""
