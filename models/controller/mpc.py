@@ -144,6 +144,11 @@ class ControllerSettings:
     safety : SafetySettings
         Speed limit (also the plans' ``v_max``), the fallback's safe speed and
         deceleration.
+    horizon : float
+        Length [m] of the receding horizon, >= 0 (0: always plan to the goal); default
+        12. Farther than 1.5 horizons from the goal a plan ends one horizon ahead on the
+        line to the goal, heading along it at the goal speed, so the cost of a re-plan
+        and the plan's quality do not depend on the distance to the goal.
     evaluation_budget : int
         Evaluations of the nonlinear programs (each a batched evaluation of the flat
         map, 0.1-0.4 ms here) a re-planning cascade may do, >= 0 (0: unlimited);
@@ -171,6 +176,7 @@ class ControllerSettings:
     retry_period: float = 0.5
     free_heading_min_time: float = 2.0
     safety: SafetySettings = SafetySettings()
+    horizon: float = 12.0
     evaluation_budget: int = 60
     time_budget: float = 0.0
     max_resumes: int = 3
@@ -201,7 +207,8 @@ class ControllerSettings:
             ("retry_period", self.retry_period, "nonnegative"),
             ("free_heading_min_time", self.free_heading_min_time, "nonnegative"),
             ("tau_max", self.params.tau_max, "positive"),
-            ("time_budget", self.time_budget, "nonnegative")])
+            ("time_budget", self.time_budget, "nonnegative"),
+            ("horizon", self.horizon, "nonnegative")])
         problems += self.safety.problems()
         if g.v > self.safety.v_max:
             problems.append(f"goal_v = {g.v!r} must not exceed the speed limit "
@@ -482,7 +489,7 @@ class MPCController:
             start = BoundaryState(*self._predict(t, meas, delay, slope))
         else:
             start = BoundaryState(meas.x, meas.y, meas.theta, meas.v, meas.omega)
-        goal = BoundaryState(g.x, g.y, g.theta, g.v, 0.0)
+        goal = self._target(start)
         warm = None
         if self._plan is not None and t0 - self._plan_t0 < self._plan.tf:
             warm = (self._plan, t0 - self._plan_t0)  # what is left of it
@@ -561,6 +568,19 @@ class MPCController:
         else:
             self._plan, self._plan_t0 = new_plan, t
             self._mode = ControllerMode(int(new_plan.mode))
+
+    def _target(self, start: BoundaryState) -> BoundaryState:
+        """What a plan from ``start`` aims at: the goal, or, farther than 1.5 horizons
+        from it, the receding horizon's target: one horizon from ``start`` towards the
+        goal, heading along that line, at the goal speed."""
+        g = self.settings.goal
+        h = self.settings.horizon
+        dx, dy = g.x - start.x, g.y - start.y
+        d = math.hypot(dx, dy)
+        if h <= 0.0 or d <= 1.5 * h:
+            return BoundaryState(g.x, g.y, g.theta, g.v, 0.0)
+        return BoundaryState(start.x + h * dx / d, start.y + h * dy / d, math.atan2(dy, dx),
+                             g.v, 0.0)
 
     def _plan_usable(self, t: float) -> bool:
         """A plan is in use (not in fallback) and has time left at ``t``."""

@@ -575,11 +575,24 @@ class Plan:
         """Initial guess for ``problem`` from this plan shifted by ``elapsed`` [s].
 
         The remainder of this plan is sampled and its deviation from the new problem's
-        boundary quintic is fitted by least squares with the mode functions.
+        boundary quintic is fitted by least squares with the mode functions. When the
+        new problem aims elsewhere (a receding horizon's target moved on with the
+        walker), the plan's shape is kept instead: the same mode coefficients in
+        normalised time and the same duration, with v-dot(0) from this plan at
+        ``elapsed``.
         """
         s = problem.settings
         old = self.decision
         pk = self._problem.k
+        if problem.goal != self._problem.goal and pk == problem.k:
+            P = np.zeros(problem.n_var)
+            P[:2 * pk] = old[:2 * pk]
+            P[2 * pk] = float(self.sample(elapsed).v_dot[0])
+            P[2 * pk + 1] = old[2 * pk + 1]
+            P[2 * pk + 2] = min(max(self.tf, s.tf_min * 1.01), problem.tf_hi * 0.99)
+            if problem.mode == PlanMode.PASSIVE_FREE_HEADING:
+                P[-1] = self.theta_final
+            return P
         tf_new = min(max(self.tf - elapsed, s.tf_min * 1.01), problem.tf_hi * 0.99)
         n = s.n_grid
         u = np.linspace(0.0, 1.0, n)

@@ -321,3 +321,42 @@ def test_speed_limit_and_goal_speed_are_checked():
     text = str(err.value)
     assert "goal_v = 2.0 must not exceed the speed limit" in text
     assert "time_budget" in text and "v_safe = 3.0 must not exceed v_max" in text
+
+
+# -- receding horizon: distance-independent planning ----------------------------------
+
+@pytest.mark.parametrize("goal_y, dt, period", [(300.0, 0.01, 0.1), (2000.0, 0.02, 0.2)])
+def test_a_long_corridor_holds_the_walking_speed(goal_y, dt, period):
+    """Issue 17: goal (6, 300) and (6, 2000) on flat ground with the 16 N user used to
+    reach 2.4 and 16 m/s. With the receding horizon the speed stays within 0.1 m/s of
+    the walking speed after the first metres, all the way, and the goal is reached.
+    (2 km at a 0.02 s step, re-planning every 0.2 s: 100 000 steps, 10 000 re-plans;
+    bench/planner.py runs it at the defaults.)"""
+    goal = Goal(6.0, goal_y, math.pi / 2, 1.0)
+    res = run_closed_loop(PAPER_CASES[2], settings=ControllerSettings(goal=goal, period=period),
+                          dt=dt, t_max=1.1 * goal_y + 20.0)
+    v, y = res.state[:, 3], res.state[:, 1]
+    dist, dtheta = res.final_error(goal)
+    print(f"corridor {goal_y:g} m: end {res.time[-1]:.1f} s, v after 5 m "
+          f"{v[y > 5.0].min():.3f}..{v[y > 5.0].max():.3f} m/s, error {dist * 100:.2f} cm")
+    assert res.done and dist < 0.05 and dtheta < math.radians(2.0)
+    assert np.max(np.abs(v[y > 5.0] - goal.v)) < 0.1
+    assert res.mode_time["fallback"] == 0.0
+    assert res.time[-1] == pytest.approx(goal_y, rel=0.01)  # at 1 m/s, no detour
+
+
+def test_the_receding_target_is_one_horizon_ahead_on_the_line_to_the_goal():
+    ctrl = MPCController(ControllerSettings(goal=Goal(6.0, 300.0, math.pi / 2, 1.0),
+                                            horizon=12.0))
+    ctrl.step(0.0, START)
+    plan = ctrl.plan
+    d = math.hypot(6.0, 300.0)
+    assert plan.goal.x == pytest.approx(12.0 * 6.0 / d, abs=1e-12)
+    assert plan.goal.y == pytest.approx(12.0 * 300.0 / d, abs=1e-12)
+    assert plan.goal.theta == pytest.approx(math.atan2(300.0, 6.0), abs=1e-12)
+    assert plan.tf < 14.0  # about 12 m at 1 m/s, not 300
+    # within 1.5 horizons: the goal itself
+    near = MPCController(ControllerSettings(goal=Goal(6.0, 16.0, math.pi / 2, 1.0),
+                                            horizon=12.0))
+    near.step(0.0, START)
+    assert (near.plan.goal.x, near.plan.goal.y) == (6.0, 16.0)
