@@ -1,23 +1,25 @@
-"""Re-planning latency of the controller over the paper's four closed loops.
+"""Re-planning latency of the controller over the paper's cases and the scenario library.
 
 Runs the in-process closed loop (controller model and walker model, no FMI) of each
-case of paper section VI and prints the wall time and the CPU time of every
-re-planning cascade (passive -> passive with free heading -> active, verification
-included): median, 95th percentile and maximum. Goal: median <= 3 ms, max <= 30 ms.
+case of paper section VI and of the scenario library (corridors of 100 m, 300 m and
+2 km, a U-turn, a weak user on a steep hill, a downhill walk, a sharp final heading, a
+start at rest: ``LIBRARY_CASES``) at the controller's defaults, and prints per case and
+over all the wall time and the CPU time of every re-planning cascade (passive ->
+passive with free heading -> active, verification included): median, 95th percentile
+and maximum, with the outcome (goal error, time in each mode, largest speed). Goal:
+median <= 2 ms and max <= 20 ms (wall) for every case.
 
 Small-matrix numerics run with one BLAS thread (set here before numpy loads). Wall
 times on a shared machine include waiting for a core; the CPU time does not.
 
-With ``--extra`` it also runs two cases that need the active mode (steep hill h = 0.5 m
-with f_m = 4 N; goal heading 2.2 rad with f_m = 2 N); they are not part of the goal.
-
-Usage: ``python bench/planner.py [--repeat N] [--extra]``
+Usage: ``python bench/planner.py [--repeat N] [--paper] [--case NAME ...]``
+(``--paper``: the paper's four cases only, a few seconds; the library's 2 km corridor
+alone is 20 000 re-plans.)
 """
 
 from __future__ import annotations
 
 import os
-import sys
 
 for _var in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
     os.environ[_var] = "1"
@@ -28,9 +30,10 @@ import time  # noqa: E402
 
 import numpy as np  # noqa: E402
 
-from walkassist.models.controller.closed_loop import (PAPER_CASES, PaperCase,  # noqa: E402
+from walkassist.models.controller.closed_loop import (LIBRARY_CASES, PAPER_CASES,  # noqa: E402
                                                       run_closed_loop)
-from walkassist.models.controller.mpc import ControllerSettings, Goal  # noqa: E402
+
+MEDIAN_GOAL, MAX_GOAL = 2e-3, 20e-3  # [s], wall, per case
 
 
 def _stats(values_s) -> str:
@@ -42,39 +45,37 @@ def _stats(values_s) -> str:
 def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--repeat", type=int, default=1, help="runs of each case (default 1)")
-    parser.add_argument("--extra", action="store_true",
-                        help="also run two cases that need the active mode")
+    parser.add_argument("--paper", action="store_true", help="the paper's four cases only")
+    parser.add_argument("--case", action="append", default=[], help="only this case (repeatable)")
     args = parser.parse_args()
-    goal = Goal()
-    all_wall, all_cpu = [], []
+    cases = PAPER_CASES if args.paper else PAPER_CASES + LIBRARY_CASES
+    if args.case:
+        cases = [c for c in PAPER_CASES + LIBRARY_CASES if c.name in args.case]
+    all_wall, all_cpu, missed = [], [], []
     t0 = time.perf_counter()
-    print(f"{'case':9s} {'re-plans':>8s}  {'error':>16s}  time in modes")
-    for case in PAPER_CASES:
+    print(f"{'case':15s} {'re-plans':>8s}  {'error':>16s}  v max   time in modes")
+    for case in cases:
+        wall, cpu = [], []
         for _ in range(args.repeat):
             res = run_closed_loop(case)
-            all_wall += res.replan_times
-            all_cpu += res.replan_cpu_times
-        dist, dth = res.final_error(goal)
+            wall += res.replan_times
+            cpu += res.replan_cpu_times
+        all_wall += wall
+        all_cpu += cpu
+        dist, dth = res.final_error(case.goal_state())
         modes = ", ".join(f"{k} {v:.2f} s" for k, v in res.mode_time.items() if v > 0.0)
-        print(f"{case.name:9s} {len(res.replan_times):8d}  {dist * 100:6.2f} cm "
-              f"{math.degrees(dth):5.2f} deg  {modes}")
-        print(f"{'':9s} wall {_stats(res.replan_times)} | cpu {_stats(res.replan_cpu_times)}")
+        print(f"{case.name:15s} {len(res.replan_times):8d}  {dist * 100:6.2f} cm "
+              f"{math.degrees(dth):5.2f} deg  {res.state[:, 3].max():.3f}  {modes}"
+              + ("" if res.done else "  (not done)"))
+        print(f"{'':15s} wall {_stats(wall)} | cpu {_stats(cpu)}")
+        if not (np.median(wall) <= MEDIAN_GOAL and max(wall) <= MAX_GOAL):
+            missed.append(case.name)
     print(f"all {len(all_wall)} re-plans: wall {_stats(all_wall)}")
     print(f"{'':{len(str(len(all_wall))) + 15}s}cpu  {_stats(all_cpu)}")
-    print(f"(total {time.perf_counter() - t0:.1f} s; OPENBLAS_NUM_THREADS=1)")
-    ok = np.median(all_wall) <= 3e-3 and max(all_wall) <= 30e-3
-    print("goal (median <= 3 ms, max <= 30 ms, wall):", "met" if ok else "NOT met")
-    if args.extra:
-        print("extra cases (not part of the goal):")
-        extra = ((PaperCase("steep-4", 4.0, hill_height=0.5), None),
-                 (PaperCase("turn-2", 2.0), ControllerSettings(goal=Goal(6.0, 6.0, 2.2, 1.0))))
-        for case, settings in extra:
-            res = run_closed_loop(case, settings=settings)
-            dist, dth = res.final_error(settings.goal if settings else goal)
-            modes = ", ".join(f"{k} {v:.2f} s" for k, v in res.mode_time.items() if v > 0.0)
-            print(f"{case.name:9s} {len(res.replan_times):8d}  {dist * 100:6.2f} cm "
-                  f"{math.degrees(dth):5.2f} deg  {modes}")
-            print(f"{'':9s} wall {_stats(res.replan_times)} | cpu {_stats(res.replan_cpu_times)}")
+    print(f"(total {time.perf_counter() - t0:.1f} s; OPENBLAS_NUM_THREADS=1; "
+          f"load average {os.getloadavg()[0]:.1f})")
+    print(f"goal (median <= {MEDIAN_GOAL * 1e3:g} ms, max <= {MAX_GOAL * 1e3:g} ms, wall, per "
+          "case):", "met" if not missed else f"NOT met for {', '.join(missed)}")
     return 0
 
 

@@ -1,6 +1,8 @@
 """In-process closed loop of the controller and the walker model (no FMI).
 
-Used by the tests and ``bench/planner.py`` to run the paper's four cases quickly: the
+Used by the tests and ``bench/planner.py`` to run the paper's four cases and the cases
+of the scenario library (the same goals, users and grounds as the shipped scenarios of
+:mod:`walkassist.app.scenarios`) quickly: the
 walker is integrated with :func:`~walkassist.models.walker.dynamics.integrate` at a fixed
 step with the controller's gains held over each step; the user force is
 F(t) = f_m (1 + ripple sin(pi t / 2)) (paper section VI, ripple 0.2).
@@ -17,12 +19,13 @@ from ..slope import FlatSlope, LogisticSlope, Slope
 from ..walker.dynamics import WalkerParameters, integrate, wheel_outputs
 from .mpc import ControllerMode, ControllerSettings, Goal, Measurement, MPCController
 
-__all__ = ["PaperCase", "PAPER_CASES", "ClosedLoopResult", "run_closed_loop"]
+__all__ = ["PaperCase", "PAPER_CASES", "LIBRARY_CASES", "ClosedLoopResult",
+           "run_closed_loop"]
 
 
 @dataclass(frozen=True)
 class PaperCase:
-    """One of the paper's simulation cases (section VI).
+    """A closed-loop case: one of the paper's (section VI) or of the scenario library.
 
     Parameters
     ----------
@@ -31,18 +34,33 @@ class PaperCase:
         Mean user force [N].
     hill_height : float
         Height h [m] of the logistic hill z = h / (1 + exp(-2 (y - 3))); 0 for flat ground
-        (the paper's hill has h = 0.2 m).
+        (the paper's hill has h = 0.2 m; negative: downhill).
+    goal : tuple of float
+        Goal (x [m], y [m], heading [rad]), at 1 m/s; default the paper's (6, 6, pi/2).
+    start : tuple of float
+        Initial (x, y, theta, v, omega); default the paper's (0, 0, pi/2, 1 m/s, 0).
+    t_max : float
+        Time limit of the run [s]; default 30.
     """
 
     name: str
     f_m: float
     hill_height: float = 0.0
+    goal: tuple = (6.0, 6.0, math.pi / 2)
+    start: tuple = (0.0, 0.0, math.pi / 2, 1.0, 0.0)
+    t_max: float = 30.0
 
     def slope(self) -> Slope:
         """The ground of the case."""
         if self.hill_height:
             return LogisticSlope(self.hill_height, 2.0, 3.0)
         return FlatSlope()
+
+    def goal_state(self) -> Goal:
+        """The goal at 1 m/s, with the ground's height and slope angle there."""
+        x, y, theta = self.goal
+        z, dz, _, _ = self.slope().derivatives(float(y))
+        return Goal(x, y, theta, 1.0, float(z), float(math.atan(dz)))
 
 
 #: The four cases: flat with 6, 10, 16 N, and 16 N on the hill.
@@ -51,6 +69,20 @@ PAPER_CASES = (
     PaperCase("flat-10", 10.0),
     PaperCase("flat-16", 16.0),
     PaperCase("hill-16", 16.0, hill_height=0.2),
+)
+
+#: The scenario library beyond the paper (``app/scenarios.py`` ships the same cases):
+#: long corridors, a U-turn, a weak user on a steep hill, a downhill walk with a strong
+#: push, a sharp final heading with a weak user, a start at rest.
+LIBRARY_CASES = (
+    PaperCase("corridor-100", 16.0, goal=(6.0, 100.0, math.pi / 2), t_max=130.0),
+    PaperCase("corridor-300", 16.0, goal=(6.0, 300.0, math.pi / 2), t_max=350.0),
+    PaperCase("corridor-2000", 16.0, goal=(6.0, 2000.0, math.pi / 2), t_max=2200.0),
+    PaperCase("u-turn", 10.0, goal=(3.0, -3.0, -math.pi / 2)),
+    PaperCase("weak-user-hill", 4.0, hill_height=0.5),
+    PaperCase("downhill", 30.0, hill_height=-0.5),
+    PaperCase("sharp-heading", 2.0, goal=(6.0, 6.0, 2.2)),
+    PaperCase("start-at-rest", 10.0, start=(0.0, 0.0, math.pi / 2, 0.0, 0.0)),
 )
 
 
@@ -103,24 +135,24 @@ class ClosedLoopResult:
 
 
 def run_closed_loop(case: PaperCase, *, settings: ControllerSettings | None = None,
-                    dt: float = 0.01, t_max: float = 30.0, ripple: float = 0.2,
-                    start=(0.0, 0.0, math.pi / 2, 1.0, 0.0)) -> ClosedLoopResult:
+                    dt: float = 0.01, t_max: float | None = None, ripple: float = 0.2,
+                    start=None) -> ClosedLoopResult:
     """Run the controller against the walker model until done or ``t_max``.
 
     Parameters
     ----------
     case : PaperCase
     settings : ControllerSettings, optional
-        Default: paper goal (6, 6, pi/2) at 1 m/s with the goal's height and slope angle
-        taken from the case's ground.
+        Default: the case's goal at 1 m/s with the goal's height and slope angle taken
+        from the case's ground (:meth:`PaperCase.goal_state`).
     dt : float
         Integration and communication step [s], default 0.01.
-    t_max : float
-        Time limit [s], default 30.
+    t_max : float, optional
+        Time limit [s], default the case's.
     ripple : float
         Relative ripple of the user force, default 0.2.
-    start : tuple of float
-        Initial (x, y, theta, v, omega).
+    start : tuple of float, optional
+        Initial (x, y, theta, v, omega), default the case's.
 
     Returns
     -------
@@ -129,9 +161,9 @@ def run_closed_loop(case: PaperCase, *, settings: ControllerSettings | None = No
     slope = case.slope()
     params = WalkerParameters()
     if settings is None:
-        z_g, dz_g, _, _ = slope.derivatives(6.0)
-        settings = ControllerSettings(goal=Goal(6.0, 6.0, math.pi / 2, 1.0, float(z_g),
-                                                float(math.atan(dz_g))), params=params)
+        settings = ControllerSettings(goal=case.goal_state(), params=params)
+    start = case.start if start is None else start
+    t_max = case.t_max if t_max is None else t_max
     ctrl = MPCController(settings)
     state = tuple(start) + (0.0, 0.0)
     n_max = int(round(t_max / dt))

@@ -82,8 +82,10 @@ class Budget:
     ----------
     evaluations : int
         Evaluations of the nonlinear program (objective and constraints at a point, or
-        their finite-difference Jacobian: one batched evaluation of the flat map each)
-        [-], 0 for no limit. Deterministic: the same run gives the same plans on any
+        their finite-difference Jacobian: one batched evaluation of the flat map each,
+        with the optimiser's step) [-], 0 for no limit. One on a grid k times as fine
+        as ``n_grid`` (the refinements) counts k times: the optimiser's step costs
+        about in proportion to the number of constraints. Deterministic: the same run gives the same plans on any
         machine.
     cpu_time : float
         CPU time of the calling thread [s] (:func:`time.thread_time`) from the
@@ -96,9 +98,10 @@ class Budget:
         self.used = 0
         self._deadline = _time.thread_time() + cpu_time if cpu_time > 0.0 else None
 
-    def charge(self) -> bool:
-        """Count one evaluation; True when the budget is exhausted (do not evaluate)."""
-        self.used += 1
+    def charge(self, weight: float = 1.0) -> bool:
+        """Count an evaluation of ``weight`` evaluations on the optimiser's grid (more
+        on a finer grid); True when the budget is exhausted (do not evaluate)."""
+        self.used += weight
         if self.evaluations and self.used > self.evaluations:
             return True
         return self._deadline is not None and _time.thread_time() > self._deadline
@@ -781,13 +784,15 @@ def _slsqp(problem: _Problem, x0: np.ndarray, G: int, margin: float, max_iter: i
     cache = {"x": None, "xj": None, "count": 0}
     max_evaluations = settings.max_evaluations
 
+    weight = G / settings.n_grid
+
     def value(z):
         if cache["x"] is None or not np.array_equal(cache["x"], z):
             cache["count"] += 1
             if max_evaluations and cache["count"] > max_evaluations:
                 raise _BudgetExhausted(max_evaluations)
-            if budget is not None and budget.charge():
-                raise _BudgetExhausted(budget.used - 1, z * D, timed_out=True)
+            if budget is not None and budget.charge(weight):
+                raise _BudgetExhausted(round(budget.used - weight), z * D, timed_out=True)
             x = (z * D)[None, :]
             tr = problem.trajectory(x, G)
             cache["x"] = z.copy()
@@ -797,8 +802,8 @@ def _slsqp(problem: _Problem, x0: np.ndarray, G: int, margin: float, max_iter: i
 
     def jac(z):
         if cache["xj"] is None or not np.array_equal(cache["xj"], z):
-            if budget is not None and budget.charge():
-                raise _BudgetExhausted(budget.used - 1, z * D, timed_out=True)
+            if budget is not None and budget.charge(weight):
+                raise _BudgetExhausted(round(budget.used - weight), z * D, timed_out=True)
             h = 1e-7 * np.maximum(1.0, np.abs(z))
             Z = np.repeat(z[None, :], n + 1, axis=0)
             Z[1:] += np.diag(h)
