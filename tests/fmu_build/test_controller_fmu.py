@@ -179,3 +179,24 @@ def test_every_mode_infeasible_brakes_in_the_recording(fmu_paths, tmp_path):
     logs = [r["message"] for r in rows["/log"]]
     assert any("fallback: " in m and ("no feasible plan" in m or "out of budget" in m)
                for m in logs), logs
+
+
+def test_a_300_m_corridor_through_the_master_holds_the_walking_speed(fmu_paths):
+    """Goal 300 m ahead with the 16 N user, the three FMUs in the real master: speed
+    within 0.1 m/s of 1 m/s after the first metres, goal reached (issue 17: 2.4 m/s)."""
+    from pathlib import Path
+
+    import numpy as np
+
+    from walkassist.app import run_scenario
+
+    res = run_scenario("paper-flat-16", fmu_dir=Path(fmu_paths["controller"]).parent,
+                       parameters={"controller.goal_y": 300.0}, stop_time=340.0, record=True)
+    v = res.recording.signal("walker.v")
+    y = res.recording.signal("walker.y")
+    print(f"corridor 300 m through the master: {res.end_time:.1f} s, v after 5 m "
+          f"{v[y > 5].min():.3f}..{v[y > 5].max():.3f} m/s, "
+          f"error {res.goal_error_position * 100:.2f} cm")
+    assert res.stop_reason == "stop_signal" and res.reached_goal
+    assert np.max(np.abs(v[y > 5.0] - 1.0)) < 0.1
+    assert res.mode_time["fallback"] == 0.0
