@@ -34,9 +34,7 @@ LAZY_IMPORTS_ALLOWED = {"walkassist/cli.py"}
 
 #: Violations being removed by work in progress (file -> why). An entry that no longer
 #: matches a violation fails the test: remove it with the fix.
-KNOWN_VIOLATIONS = {
-    "cosim/mcap_log.py": "the walker's Foxglove topics move from the logger into app/",
-}
+KNOWN_VIOLATIONS: dict[str, str] = {}
 
 
 def _modules():
