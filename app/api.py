@@ -14,6 +14,7 @@ from typing import Any, Callable, Mapping, Sequence
 
 from ..cosim.algorithm import Algorithm
 from ..cosim.api import run_system
+from ..cosim.isolation import Isolation
 from ..cosim.manipulator import Manipulator
 from ..cosim.observer import Observer
 from ..cosim.scenario import Scenario, read_scenario
@@ -33,6 +34,7 @@ def run_walkassist(system: System | str | os.PathLike, *,
                    manipulators: Sequence[Manipulator] = (),
                    record: bool = False, scenario: str | None = None,
                    progress: Callable[[int, int], None] | None = None,
+                   isolation: Isolation | None = None,
                    events: Scenario | str | os.PathLike | None = None) -> WalkAssistResult:
     """Run a system through the master and add the walk-assist outcome.
 
@@ -48,7 +50,8 @@ def run_walkassist(system: System | str | os.PathLike, *,
     run = run_system(system, parameters=parameters, replacements=replacements,
                      stop_time=stop_time, step_size=step_size, algorithm=algorithm,
                      observers=(*observers, timer), manipulators=manipulators,
-                     record=record, scenario=scenario, progress=progress, events=events)
+                     record=record, scenario=scenario, progress=progress,
+                     isolation=isolation, events=events)
     return walk_assist_result(run, timer)
 
 
@@ -61,6 +64,7 @@ def run_scenario(name: str, *, fmu_dir: str | os.PathLike | None = None,
                  manipulators: Sequence[Manipulator] = (),
                  record: bool = False,
                  progress: Callable[[int, int], None] | None = None,
+                 isolation: Isolation | None = None,
                  events: Scenario | str | os.PathLike | None = None) -> WalkAssistResult:
     """Run a named scenario (:data:`walkassist.app.scenarios.SCENARIOS`).
 
@@ -79,4 +83,4 @@ def run_scenario(name: str, *, fmu_dir: str | os.PathLike | None = None,
                               stop_time=stop_time, step_size=step_size,
                               algorithm=algorithm, observers=observers,
                               manipulators=manipulators, record=record, scenario=name,
-                              progress=progress, events=script or None)
+                              progress=progress, isolation=isolation, events=script or None)

@@ -21,6 +21,7 @@ from typing import Any, Callable, Mapping, Sequence
 from ..errors import ConfigurationError
 from .algorithm import Algorithm
 from .execution import Execution
+from .isolation import Isolation, apply_isolation
 from .manipulator import Manipulator
 from .observer import Observer, ns_to_s, s_to_ns
 from .recorder import Recorder, Recording
@@ -149,7 +150,7 @@ def apply_replacements(system: System, replacements: Mapping[str, str | os.PathL
                                      path=system.path)
         path = str(Path(path).resolve())
         d = describe_fmu(path, component=name)
-        comps[idx] = Component(name, path, (), comps[idx].step_multiple)
+        comps[idx] = replace(comps[idx], source=path, connectors=())
         fmu_name = Path(path).name
         inputs = {v.name for v in d.by_causality("input")}
         connections = _drop_unknown(connections, lambda c: c.end, name, inputs, warnings,
@@ -203,6 +204,7 @@ def run_system(system: System | str | os.PathLike, *,
                manipulators: Sequence[Manipulator] = (),
                record: bool = False, scenario: str | None = None,
                progress: Callable[[int, int], None] | None = None,
+               isolation: Isolation | None = None,
                events: Scenario | str | os.PathLike | None = None) -> RunResult:
     """Run a system to its stop time or stop signal.
 
@@ -226,6 +228,10 @@ def run_system(system: System | str | os.PathLike, *,
     scenario : str, optional
         Name to report.
     progress : callable(time_ns, stop_time_ns), optional
+    isolation : Isolation, optional
+        Which components run in worker processes (see
+        :func:`~walkassist.cosim.isolation.apply_isolation`); by default those the
+        system's annotations say and the replaced ones.
     events : Scenario or path-like, optional
         Signal manipulators and timed events (:mod:`.scenario`), or a TOML scenario
         file; applied after those the system carries (its SSP annotation).
@@ -249,6 +255,7 @@ def run_system(system: System | str | os.PathLike, *,
         warnings: list[str] = []
         if replacements:
             system, warnings = apply_replacements(system, replacements)
+        system = apply_isolation(system, isolation, foreign=replacements or ())
         if parameters:
             system = system.with_parameters(parameter_values(system, parameters))
         script = Scenario()

@@ -50,6 +50,7 @@ from ..analysis.metrics import compute_metrics
 from ..app.api import run_walkassist
 from ..app.scenarios import SYSTEMS_DIR, get_scenario, load_scenario, scenario_events
 from ..app.visualisation import walk_assist_logger
+from ..cosim.isolation import Isolation
 from ..cosim.description import describe_fmu
 from ..cosim.scenario import Scenario, parse_scenario
 from ..cosim.system import read_system
@@ -202,6 +203,9 @@ class Study:
     events : str
         The study's ``[[manipulator]]`` and ``[[event]]`` tables as a scenario file's TOML
         (``""``: none); axes over ``manipulator = "name.setting"`` change their settings.
+    isolation : Isolation or None
+        ``isolate``, ``in_process``, ``step_timeout`` of ``[study]``: which components
+        run in worker processes (see :func:`~walkassist.cosim.isolation.apply_isolation`).
     """
 
     name: str
@@ -217,6 +221,7 @@ class Study:
     axes: tuple[Axis, ...] = ()
     cases: tuple[Case, ...] = ()
     events: str = ""
+    isolation: Isolation | None = None
 
 
 @dataclass(frozen=True)
@@ -248,6 +253,8 @@ class RunSpec:
         Where a scenario's FMUs are found (their contents are in ``system_sha256``).
     events : str
         The study's manipulators and events (TOML, :attr:`Study.events`).
+    isolation : Isolation or None
+        The study's (not part of the hash: it does not change the results).
     """
 
     study: str
@@ -263,6 +270,7 @@ class RunSpec:
     labels: tuple[tuple[str, Any], ...] = field(default=())
     fmu_dir: str = ""
     events: str = ""
+    isolation: Isolation | None = None
 
     def hash_inputs(self) -> dict[str, Any]:
         """The inputs that identify the run (file contents by hash, not by path; the
@@ -299,7 +307,7 @@ def _canonical(value: Any) -> Any:
 # --------------------------------------------------------------------------------------
 
 _STUDY_KEYS = {"name", "scenario", "system", "stop_time", "step_size", "algorithm",
-               "fmu_dir"}
+               "fmu_dir", "isolate", "in_process", "step_timeout"}
 _AXIS_KEYS = {"name", "variable", "variables", "replace", "values", "range", "random",
               "fmus", "manipulator"}
 
@@ -432,6 +440,7 @@ def read_study(path: str | os.PathLike) -> Study:
                 for comp, p in raw.get("replace", {}).items()}
         cases.append(Case(tuple(sorted(params.items())), tuple(sorted(repl.items()))))
 
+    isolation = _read_isolation(head, problems)
     if problems:
         raise ConfigurationError("invalid study", path=str(path), problems=problems)
     return Study(
@@ -448,7 +457,35 @@ def read_study(path: str | os.PathLike) -> Study:
         axes=tuple(axes),
         cases=tuple(cases),
         events=events.to_toml() if events else "",
+        isolation=isolation,
     )
+
+
+def _read_isolation(head: dict, problems: list[str]) -> Isolation | None:
+    """``isolate = ["human"]``, ``in_process = [...]`` (or ``"all"``) and
+    ``step_timeout = S`` or ``{ human = S }`` of ``[study]``."""
+    if not {"isolate", "in_process", "step_timeout"} & set(head):
+        return None
+    lists = {}
+    for key in ("isolate", "in_process"):
+        value = head.get(key, [])
+        value = [value] if isinstance(value, str) else value
+        if not isinstance(value, list) or not all(isinstance(v, str) for v in value):
+            problems.append(f"[study] {key}: a list of component names (or \"all\")")
+            value = []
+        lists[key] = value
+    timeout = head.get("step_timeout")
+    items: list[str] = []
+    if isinstance(timeout, dict):
+        items = [f"{comp}={value}" for comp, value in timeout.items()]
+    elif timeout is not None:
+        items = [str(timeout)]
+    try:
+        return Isolation.from_options(isolate=lists["isolate"],
+                                      in_process=lists["in_process"], step_timeout=items)
+    except ConfigurationError as err:
+        problems.append(f"[study] {err.message}")
+        return None
 
 
 def _number(value, name, problems, *, positive=False):
@@ -705,7 +742,8 @@ def expand_runs(study: Study, *, system_sha256: str | None = None) -> list[RunSp
             step_size=study.step_size, algorithm=study.algorithm,
             parameters=tuple(sorted(merged.items())),
             replace=tuple((c, p, sha(p)) for c, p in sorted(replace.items())),
-            labels=tuple(labels), fmu_dir=study.fmu_dir, events=study.events)
+            labels=tuple(labels), fmu_dir=study.fmu_dir, events=study.events,
+            isolation=study.isolation)
 
     runs: list[RunSpec] = []
     points = [axis.assignments() for axis in study.axes]
@@ -820,7 +858,7 @@ def _simulate(spec: RunSpec, mcap_path: str) -> None:
         run_walkassist(system, parameters=parameters, replacements=replacements,
                        stop_time=spec.stop_time, step_size=spec.step_size,
                        algorithm=spec.algorithm, observers=(observer,),
-                       scenario=spec.scenario, events=events)
+                       scenario=spec.scenario, isolation=spec.isolation, events=events)
 
 
 def _run_events(spec: RunSpec) -> Scenario | None:
