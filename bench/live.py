@@ -6,7 +6,10 @@ client connected (a child process on 127.0.0.1 that subscribes to every channel 
 reads everything), ``--repeat`` pairs, and prints
 
 - the time spent in the live sink's calls as a share of the run's wall time (measured
-  within one run: the figure to trust on a shared machine; the goal is <= 10 %);
+  within one run; the goal is <= 10 %), and the master thread's CPU time in them as a
+  share of its CPU time in the run (the calls' own cost: on a busy 2-core machine the
+  wall-clock share also holds the time the thread waited for a core while
+  foxglove-sdk's threads and the client ran);
 - the wall time of the runs without and with the live view (medians; noisy here);
 - the messages the client received of those published (at full speed a client may
   fall behind; foxglove-sdk then drops its oldest messages).
@@ -58,13 +61,16 @@ class _TimedSink:
     def __init__(self, inner) -> None:
         self.inner = inner
         self.seconds = 0.0
+        #: CPU time of the calling (master) thread in the calls [s]
+        self.cpu_seconds = 0.0
 
     def _timed(self, name, *args):
-        t0 = time.perf_counter()
+        t0, c0 = time.perf_counter(), time.thread_time()
         try:
             return getattr(self.inner, name)(*args)
         finally:
             self.seconds += time.perf_counter() - t0
+            self.cpu_seconds += time.thread_time() - c0
 
     def add_channel(self, *args):
         self._timed("add_channel", *args)
@@ -88,23 +94,25 @@ class _Clock(Observer):
     def __init__(self, live: LiveServer | None = None) -> None:
         self.live = live
         self.start = self.end = 0.0
+        self.cpu_start = self.cpu_end = 0.0
 
     def simulation_initialized(self, view, time_ns):
         if self.live is not None and self.live.wait_for_subscriber(60):
             time.sleep(0.3)  # the rest of the client's subscriptions
-        self.start = time.perf_counter()
+        self.start, self.cpu_start = time.perf_counter(), time.thread_time()
 
     def simulation_ended(self, view, time_ns, error):
-        self.end = time.perf_counter()
+        self.end, self.cpu_end = time.perf_counter(), time.thread_time()
 
 
 def _run(scenario: str, fmu_dir, out: Path, *, live: bool):
-    """One run; (wall [s], seconds in the live sink, published, received)."""
+    """One run; (wall [s], share of it in the live sink, share of the master thread's
+    CPU time in it, published, received)."""
     if not live:
         clock = _Clock()
         run_scenario(scenario, fmu_dir=fmu_dir,
                      observers=[walk_assist_logger(out), clock])
-        return clock.end - clock.start, 0.0, 0, 0
+        return clock.end - clock.start, 0.0, 0.0, 0, 0
     server = LiveServer("127.0.0.1", 0, latched_topics=LATCHED_TOPICS).start()
     client = subprocess.Popen([sys.executable, "-c", _CLIENT, server.url],
                               stdout=subprocess.PIPE, text=True)
@@ -120,7 +128,9 @@ def _run(scenario: str, fmu_dir, out: Path, *, live: bool):
         if client.poll() is None:
             client.kill()
             client.communicate()
-    return clock.end - clock.start, sink.seconds, server.stats.messages, received
+    wall = clock.end - clock.start
+    return (wall, sink.seconds / wall, sink.cpu_seconds / (clock.cpu_end - clock.cpu_start),
+            server.stats.messages, received)
 
 
 def main(argv=None) -> int:
@@ -129,22 +139,25 @@ def main(argv=None) -> int:
     parser.add_argument("--repeat", type=int, default=5)
     parser.add_argument("--fmu-dir", default=None)
     args = parser.parse_args(argv)
-    bare, with_live, shares, delivered = [], [], [], []
+    bare, with_live, shares, cpu_shares, delivered = [], [], [], [], []
     with tempfile.TemporaryDirectory() as tmp:
         out = Path(tmp) / "run.mcap"
         _run(args.scenario, args.fmu_dir, out, live=False)  # warm-up
         for _ in range(args.repeat):
-            wall, _, _, _ = _run(args.scenario, args.fmu_dir, out, live=False)
-            bare.append(wall)
-            wall, seconds, published, received = _run(args.scenario, args.fmu_dir, out,
-                                                       live=True)
+            bare.append(_run(args.scenario, args.fmu_dir, out, live=False)[0])
+            wall, share, cpu_share, published, received = _run(args.scenario, args.fmu_dir,
+                                                               out, live=True)
             with_live.append(wall)
-            shares.append(seconds / wall)
+            shares.append(share)
+            cpu_shares.append(cpu_share)
             delivered.append(received / published if published else 0.0)
     print(f"{args.scenario}, MCAP logger, full speed, {args.repeat} pairs")
     print(f"time in the live sink (1 client): median {statistics.median(shares):.1%} "
           f"of the run's wall time (min {min(shares):.1%}, max {max(shares):.1%}); "
           "goal <= 10 %")
+    print(f"CPU time of the master thread in the live sink: median "
+          f"{statistics.median(cpu_shares):.1%} of its CPU time in the run (the calls' own "
+          "cost, without the time the thread waited for a core)")
     print(f"wall time without / with --live: median {statistics.median(bare):.3f} / "
           f"{statistics.median(with_live):.3f} s "
           f"({statistics.median(with_live) / statistics.median(bare) - 1:+.1%})")

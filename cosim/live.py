@@ -199,6 +199,7 @@ class LiveServer:
             return self
         self._handler = _SdkLog(self.stats)
         sdk_log = logging.getLogger(_SDK_LOGGER)
+        self._log_state = (sdk_log.propagate, sdk_log.level)
         sdk_log.addHandler(self._handler)
         sdk_log.propagate = False  # counted here, not printed
         if sdk_log.level == logging.NOTSET or sdk_log.level > logging.INFO:
@@ -245,7 +246,10 @@ class LiveServer:
 
     def _detach_log(self) -> None:
         if self._handler is not None:
-            logging.getLogger(_SDK_LOGGER).removeHandler(self._handler)
+            sdk_log = logging.getLogger(_SDK_LOGGER)
+            sdk_log.removeHandler(self._handler)
+            sdk_log.propagate, level = self._log_state
+            sdk_log.setLevel(level)
             self._handler = None
 
     def __enter__(self) -> "LiveServer":
