@@ -4,8 +4,11 @@ from __future__ import annotations
 
 import json
 import socket
+import subprocess
+import sys
 import time
 from dataclasses import dataclass, field
+from pathlib import Path
 
 import pytest
 
@@ -121,3 +124,35 @@ def test_a_client_that_stops_reading_does_not_block_the_publisher():
         assert not stalled.received
         assert reader.on("/a")[-1].log_time == 4999
         assert live.stats.messages == 5000
+
+
+def test_a_client_that_vanishes_mid_stream_breaks_nothing():
+    support = str(Path(__file__).resolve().parents[1] / "support")
+    script = ("import sys; sys.path.insert(0, %r)\n"
+              "from foxglove_ws import FoxgloveClient\n"
+              "with FoxgloveClient(sys.argv[1]) as c:\n"
+              "    c.wait_channels(['/a']); c.subscribe(['/a']); print('in', flush=True)\n"
+              "    c.pump(60)\n" % support)
+    with _server() as live, FoxgloveClient(live.url) as reader:
+        assert reader.wait_channels(["/a"])
+        reader.subscribe(["/a"])
+        doomed = subprocess.Popen([sys.executable, "-c", script, live.url],
+                                  stdout=subprocess.PIPE, text=True)
+        try:
+            assert doomed.stdout.readline().strip() == "in"
+            for i in range(3000):
+                if i == 1000:
+                    doomed.kill()  # gone without closing: no close frame, a reset socket
+                    doomed.wait(10)
+                live.add_messages(i, [(STEP, b'{"t":%d}' % i)])
+                if i % 100 == 0:
+                    reader.pump(0.01)
+            assert reader.pump(10, until=lambda: reader.on("/a") and
+                               reader.on("/a")[-1].log_time == 2999)
+        finally:
+            if doomed.poll() is None:
+                doomed.kill()
+                doomed.wait(10)
+    got = [m.log_time for m in reader.on("/a")]
+    assert got == sorted(got) and len(got) >= 2700
+    assert live.stats.messages == 3000 and live.stats.clients == 2
