@@ -6,16 +6,17 @@ for its own copy of the model (which a study may set differently on purpose).
 
 from __future__ import annotations
 
-from ...models.walker.dynamics import WalkerParameters
-from .base import Check, parameter
+from ...models.walker.dynamics import WalkerModel, WalkerParameters
+from .base import Check, VarType, parameter
 
-__all__ = ["walker_parameter_variables"]
+__all__ = ["walker_parameter_variables", "walker_model"]
 
 _P = WalkerParameters()
 
 
 def walker_parameter_variables(whose: str = "") -> tuple:
-    """Declarations of ``m``, ``I11``, ``I22``, ``I33``, ``I13``, ``r``, ``b``, ``g``.
+    """Declarations of ``m``, ``I11``, ``I22``, ``I33``, ``I13``, ``r``, ``b``, ``g`` and
+    ``model`` (String: ``"corrected"``, the default, or ``"paper"``).
 
     Parameters
     ----------
@@ -34,4 +35,16 @@ def walker_parameter_variables(whose: str = "") -> tuple:
         parameter("b", _P.b, "m", f"Half the distance between the wheels{q} [m]",
                   check=Check.POSITIVE),
         parameter("g", _P.g, "m/s2", f"Gravity{q} [m/s2]"),
+        parameter("model", _P.model.value, None,
+                  f"Equations of motion{q}: 'corrected' (Lagrange, energy-conserving) or "
+                  "'paper' (eq. 11-12 as printed)", type=VarType.STRING),
     )
+
+
+def walker_model(value: str):
+    """The :class:`WalkerModel` named ``value``; an unknown name is returned as it is,
+    for :meth:`WalkerParameters.validate` to report with the other problems."""
+    try:
+        return WalkerModel(str(value).strip().lower())
+    except ValueError:
+        return value

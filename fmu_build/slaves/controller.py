@@ -23,7 +23,7 @@ from ...models.controller.mpc import (N_PREVIEW, ControllerMode, ControllerSetti
 from ...models.controller.planner import Objective, PlannerSettings
 from ...models.controller.safety import SafetySettings
 from ...models.walker.dynamics import WalkerParameters
-from ._walker_parameters import walker_parameter_variables
+from ._walker_parameters import walker_model, walker_parameter_variables
 from .base import Causality, Check, SlaveBase, VarType, input_, output, parameter
 
 __all__ = ["ControllerSlave"]
@@ -142,7 +142,7 @@ class ControllerSlave(SlaveBase):
             period=self.period,
             params=WalkerParameters(m=self.m, I11=self.I11, I22=self.I22, I33=self.I33,
                                     I13=self.I13, r=self.r, b=self.b, g=self.g,
-                                    tau_max=self.tau_max),
+                                    tau_max=self.tau_max, model=walker_model(self.model)),
             planner=PlannerSettings(n_modes=int(self.n_modes), n_grid=int(self.n_grid),
                                     n_check=max(200, 4 * int(self.n_grid)),
                                     K_max=self.K_max, objective=objective),

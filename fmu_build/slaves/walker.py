@@ -15,7 +15,7 @@ from ...models.walker import dynamics
 from ...models.walker.dynamics import WalkerParameters
 from ...models.slope import FlatSlope, LogisticSlope, PiecewiseCubicSlope
 from ...errors import ParameterError
-from ._walker_parameters import walker_parameter_variables
+from ._walker_parameters import walker_model, walker_parameter_variables
 from .base import Check, SlaveBase, VarType, input_, output, parameter
 
 __all__ = ["WalkerSlave", "make_slope"]
@@ -39,9 +39,10 @@ class WalkerSlave(SlaveBase):
     """The two-wheeled walker on a slope under the braking law tau = -K w (paper eq. 12-16)."""
 
     model_name = "walker"
-    model_description = ("Walk-assist robot on a slope z(y), paper eq. 12-16, braking law "
-                         "tau = -K * wheel speed saturated at tau_max; RK4 with sub-steps "
-                         "<= 2 ms")
+    model_description = ("Walk-assist robot on a slope z(y), paper eq. 12-16 (parameter model: "
+                         "'corrected' Lagrange equations, default, or 'paper' as printed), "
+                         "braking law tau = -K * wheel speed saturated at tau_max; RK4 with "
+                         "sub-steps <= 2 ms")
     can_get_and_set_fmu_state = True
 
     variables = (
@@ -108,7 +109,8 @@ class WalkerSlave(SlaveBase):
     def initialize(self) -> None:
         self._params = WalkerParameters(
             m=self.m, I11=self.I11, I22=self.I22, I33=self.I33, I13=self.I13,
-            r=self.r, b=self.b, g=self.g, tau_max=self.tau_max).validate()
+            r=self.r, b=self.b, g=self.g, tau_max=self.tau_max,
+            model=walker_model(self.model)).validate()
         self._slope = make_slope(self.slope_type, self.slope_h, self.slope_k,
                                  self.slope_y0, self.slope_table)
         self._state = (float(self.x_start), float(self.y_start), float(self.theta_start),

@@ -136,7 +136,7 @@ class ClosedLoopResult:
 
 def run_closed_loop(case: PaperCase, *, settings: ControllerSettings | None = None,
                     dt: float = 0.01, t_max: float | None = None, ripple: float = 0.2,
-                    start=None) -> ClosedLoopResult:
+                    start=None, plant: WalkerParameters | None = None) -> ClosedLoopResult:
     """Run the controller against the walker model until done or ``t_max``.
 
     Parameters
@@ -153,13 +153,16 @@ def run_closed_loop(case: PaperCase, *, settings: ControllerSettings | None = No
         Relative ripple of the user force, default 0.2.
     start : tuple of float, optional
         Initial (x, y, theta, v, omega), default the case's.
+    plant : WalkerParameters, optional
+        The walker's parameters and model (default: the defaults); the controller's copy
+        is ``settings.params``, default the same.
 
     Returns
     -------
     ClosedLoopResult
     """
     slope = case.slope()
-    params = WalkerParameters()
+    params = WalkerParameters() if plant is None else plant
     if settings is None:
         settings = ControllerSettings(goal=case.goal_state(), params=params)
     start = case.start if start is None else start

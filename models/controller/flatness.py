@@ -17,11 +17,19 @@ slope in the direction of y,
     omega' = (y1' s''' - y1''' s') / v^2 - 2 omega v' / v
     alpha' = z'' / (1 + z'^2) y2'
 
-and from eq. 12 the torque sum and difference
+and from eq. 12 the torque sum and difference (``params.model`` PAPER)
 
     tau_r + tau_l = r (m v' - F + m g sin(theta) sin(alpha))
     tau_r - tau_l = (r / b) (I33 omega' + alpha'^2 cos sin (I11 - I22)
-                             + alpha' sin(theta) omega I13).
+                             + alpha' sin(theta) omega I13),
+
+or, with the corrected model (default, docs/plant.md), with alpha'' = (z''' y2'^2 +
+z'' y2'') / (1 + z'^2) - 2 z' z''^2 y2'^2 / (1 + z'^2)^2 (eq. 17), kappa = alpha' / v,
+J = I11 cos^2 + I22 sin^2 and dp/dt = J alpha'' + 2 (I22 - I11) sin cos omega alpha'
++ I13 (omega' cos - omega^2 sin),
+
+    tau_r + tau_l = r (m v' + kappa dp/dt - F + m g sin(theta) sin(alpha))
+    tau_r - tau_l = (r / b) (I33 omega' + I13 cos(theta) alpha'' + alpha'^2 cos sin (I11 - I22)).
 
 The trajectory is parameterised in normalised time u = t / tf in [0, 1] (eq. 22-25
 rescaled): a quintic that meets the boundary conditions plus ``n_modes`` mode functions
@@ -37,6 +45,8 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.polynomial import legendre as _leg
 from numpy.polynomial import polynomial as _poly
+
+from ..walker.dynamics import WalkerModel
 
 __all__ = [
     "FlatBasis",
@@ -273,10 +283,21 @@ def flat_to_state(Y1, Y2, slope, params, F) -> FlatTrajectory:
     omega_dot = (y1d * s3 - y1ddd * s1) / v2 - 2.0 * omega * v_dot * inv_v
     alpha_dot = d2z / sec2 * y2d
     sin_a = dz * inv_sigma
-    tau_sum = p.r * (p.m * v_dot - F + p.m * p.g * s * sin_a)
-    tau_diff = (p.r / p.b) * (p.I33 * omega_dot
-                              + alpha_dot * alpha_dot * c * s * (p.I11 - p.I22)
-                              + alpha_dot * s * omega * p.I13)
+    if p.model is WalkerModel.PAPER:
+        tau_sum = p.r * (p.m * v_dot - F + p.m * p.g * s * sin_a)
+        tau_diff = (p.r / p.b) * (p.I33 * omega_dot
+                                  + alpha_dot * alpha_dot * c * s * (p.I11 - p.I22)
+                                  + alpha_dot * s * omega * p.I13)
+    else:  # the Lagrange equations (docs/plant.md)
+        alpha_ddot = ((d3z * y2d2 + d2z * y2dd) / sec2
+                      - 2.0 * dz * d2z * d2z * y2d2 / (sec2 * sec2))
+        kappa = d2z / sec2 * s * inv_sigma  # alpha' / v
+        J = p.I11 * c * c + p.I22 * s * s
+        p_dot = (J * alpha_ddot + 2.0 * (p.I22 - p.I11) * s * c * omega * alpha_dot
+                 + p.I13 * (omega_dot * c - omega * omega * s))
+        tau_sum = p.r * (p.m * v_dot + kappa * p_dot - F + p.m * p.g * s * sin_a)
+        tau_diff = (p.r / p.b) * (p.I33 * omega_dot + p.I13 * c * alpha_ddot
+                                  + alpha_dot * alpha_dot * c * s * (p.I11 - p.I22))
     tau_r = 0.5 * (tau_sum + tau_diff)
     tau_l = 0.5 * (tau_sum - tau_diff)
     bw = p.b * omega

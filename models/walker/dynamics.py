@@ -3,8 +3,20 @@
 State ``(x, y, theta, v, omega, e_dissipated, e_injected)``; the height z and the slope
 angle alpha are functions of y and are not integrated (they cannot drift). The braking
 law tau = -K * wheel speed (eq. 13-14) acts inside the plant, saturated at the motor
-torque limit. All terms of eq. 12 are kept: gravity along the heading and the
-alpha-dot terms of omega-dot with I11, I22 and I13.
+torque limit.
+
+Two models (:class:`WalkerModel`, ``WalkerParameters.model``):
+
+- ``PAPER``: eq. 12 as printed, all its terms (gravity along the heading, the
+  alpha-dot terms of omega-dot with I11, I22 and I13);
+- ``CORRECTED`` (default): the Lagrange equations of the same rigid body under the same
+  no-slip constraint (``docs/plant.md`` derives them). The yaw equation is eq. 11 with
+  ``I13 cos(theta) alpha''`` where the paper prints ``- I13 alpha' sin(theta) omega``,
+  and the speed equation gains ``kappa dp/dt`` (p = dT/d(alpha') the momentum of the
+  slope rotation, kappa = alpha' / v), which couples v' and omega' through a symmetric
+  mass matrix. With F = tau = 0 this model conserves :func:`mechanical_energy`; the
+  paper's does not on a curved slope while turning. On flat ground and on a slope of
+  constant angle (z'' = z''' = 0) both are the same equations.
 
 Integration: classical fourth-order Runge-Kutta with equal sub-steps no longer than
 ``max_substep`` (default 2 ms), so that a communication step of any length up to
@@ -14,7 +26,8 @@ Integration: classical fourth-order Runge-Kutta with equal sub-steps no longer t
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass
+from enum import Enum
 from typing import NamedTuple
 
 from .._checks import value_problems
@@ -22,6 +35,7 @@ from ..slope import FlatSlope, Slope
 from ...errors import ParameterError
 
 __all__ = [
+    "WalkerModel",
     "WalkerParameters",
     "WalkerState",
     "WheelOutputs",
@@ -29,11 +43,21 @@ __all__ = [
     "wheel_outputs",
     "brake_torque",
     "integrate",
+    "mechanical_energy",
     "STATE_NAMES",
 ]
 
 #: Names of the integrated state, in order.
 STATE_NAMES = ("x", "y", "theta", "v", "omega", "e_dissipated", "e_injected")
+
+
+class WalkerModel(Enum):
+    """Which equations of motion (FMU parameter ``model``, by value)."""
+
+    #: Eq. 11-12 as printed in the paper (kept for the reproduction).
+    PAPER = "paper"
+    #: The Lagrange equations with the no-slip constraint (docs/plant.md): energy-conserving.
+    CORRECTED = "corrected"
 
 
 @dataclass(frozen=True)
@@ -54,6 +78,8 @@ class WalkerParameters:
         Gravity [m/s^2].
     tau_max : float
         Motor torque limit per wheel [N m]; the braking law saturates there.
+    model : WalkerModel
+        Equations of motion; default :attr:`WalkerModel.CORRECTED`.
     """
 
     m: float = 25.0
@@ -65,6 +91,7 @@ class WalkerParameters:
     b: float = 0.4
     g: float = 9.81
     tau_max: float = 5.0
+    model: WalkerModel = WalkerModel.CORRECTED
 
     def validate(self) -> "WalkerParameters":
         """Raise :class:`~walkassist.errors.ParameterError` naming every bad value."""
@@ -73,6 +100,9 @@ class WalkerParameters:
             + [(n, getattr(self, n), "finite") for n in ("I11", "I22", "I13", "g")])
         if not (self.tau_max >= 0.0):  # also catches NaN
             problems.append(f"tau_max = {self.tau_max!r} must be >= 0")
+        if not isinstance(self.model, WalkerModel):
+            problems.append(f"model = {self.model!r} must be one of "
+                            f"{', '.join(repr(m.value) for m in WalkerModel)}")
         if problems:
             raise ParameterError("non-physical walker parameters", problems=problems,
                                  variable=problems[0].split(" ")[0])
@@ -201,7 +231,7 @@ def derivatives(state: tuple, F: float, K_r: float, K_l: float,
     """
     _, y, theta, v, omega = state[:5]
     p = params
-    _, dz, d2z, _ = slope.derivatives(y)
+    _, dz, d2z, d3z = slope.derivatives(y)
     sec2 = 1.0 + dz * dz
     cos_a = 1.0 / math.sqrt(sec2)
     sin_a = dz * cos_a
@@ -213,15 +243,72 @@ def derivatives(state: tuple, F: float, K_r: float, K_l: float,
     w_l = (v - p.b * omega) / p.r
     tau_r = _clip(-K_r * w_r, p.tau_max)
     tau_l = _clip(-K_l * w_l, p.tau_max)
-    v_dot = (tau_r + tau_l) / (p.m * p.r) + F / p.m - p.g * sin_t * sin_a
-    omega_dot = (p.b * (tau_r - tau_l) / (p.I33 * p.r)
-                 - alpha_dot * alpha_dot * cos_t * sin_t * (p.I11 - p.I22) / p.I33
-                 - alpha_dot * sin_t * omega * p.I13 / p.I33)
+    if p.model is WalkerModel.PAPER:
+        v_dot = (tau_r + tau_l) / (p.m * p.r) + F / p.m - p.g * sin_t * sin_a
+        omega_dot = (p.b * (tau_r - tau_l) / (p.I33 * p.r)
+                     - alpha_dot * alpha_dot * cos_t * sin_t * (p.I11 - p.I22) / p.I33
+                     - alpha_dot * sin_t * omega * p.I13 / p.I33)
+    else:
+        v_dot, omega_dot = _lagrange_accelerations(
+            v, omega, sin_t, cos_t, dz, d2z, d3z, cos_a, sin_a,
+            F + (tau_r + tau_l) / p.r, p.b * (tau_r - tau_l) / p.r, p)
     power_r = tau_r * w_r
     power_l = tau_l * w_l
     e_diss_dot = max(-power_r, 0.0) + max(-power_l, 0.0)
     e_inj_dot = max(power_r, 0.0) + max(power_l, 0.0)
     return (v * cos_t, y_dot, omega, v_dot, omega_dot, e_diss_dot, e_inj_dot)
+
+
+def _lagrange_accelerations(v, omega, sin_t, cos_t, dz, d2z, d3z, cos_a, sin_a,
+                            force, moment, p: WalkerParameters) -> tuple:
+    """(v', omega') of the corrected model: the mass matrix solved in closed form.
+
+    ``force`` = F + (tau_r + tau_l) / r [N] along the heading, ``moment`` =
+    b (tau_r - tau_l) / r [N m] about the body z' axis. With a = z'' / (1 + z'^2)
+    (d alpha / dy), kappa = a sin(theta) cos(alpha) (alpha' = kappa v), J = I11 cos^2 +
+    I22 sin^2 and alpha'' = A0 + kappa v':
+
+        (m + J kappa^2) v' + I13 cos kappa omega' = force - m g sin sin(alpha)
+            - kappa (J A0 + 2 (I22 - I11) sin cos omega alpha' - I13 omega^2 sin)
+        I13 cos kappa v' + I33 omega' = moment - (I11 - I22) cos sin alpha'^2 - I13 cos A0
+    """
+    sec2 = 1.0 + dz * dz
+    a = d2z / sec2
+    a_y = d3z / sec2 - 2.0 * dz * d2z * d2z / (sec2 * sec2)
+    y_dot = v * sin_t * cos_a
+    kappa = a * sin_t * cos_a
+    alpha_dot = kappa * v
+    A0 = a_y * y_dot * y_dot + a * v * cos_a * (cos_t * omega - sin_t * dz * alpha_dot)
+    J = p.I11 * cos_t * cos_t + p.I22 * sin_t * sin_t
+    M11 = p.m + J * kappa * kappa
+    M12 = p.I13 * cos_t * kappa
+    R1 = (force - p.m * p.g * sin_t * sin_a
+          - kappa * (J * A0 + 2.0 * (p.I22 - p.I11) * sin_t * cos_t * omega * alpha_dot
+                     - p.I13 * omega * omega * sin_t))
+    R2 = moment - (p.I11 - p.I22) * cos_t * sin_t * alpha_dot * alpha_dot - p.I13 * cos_t * A0
+    det = M11 * p.I33 - M12 * M12  # > 0: the kinetic energy is positive definite
+    return (p.I33 * R1 - M12 * R2) / det, (M11 * R2 - M12 * R1) / det
+
+
+def mechanical_energy(state: tuple, params: WalkerParameters, slope: Slope) -> float:
+    """Kinetic plus potential energy of the rigid body [J].
+
+    ``m v^2 / 2 + (J alpha'^2 + I33 omega^2 + 2 I13 cos(theta) alpha' omega) / 2 + m g z``
+    with J = I11 cos^2(theta) + I22 sin^2(theta): the body's angular velocity in its
+    own axes is (alpha' cos(theta), -alpha' sin(theta), omega) (eq. 5). The corrected
+    model conserves it with F = tau = 0; what the brakes take is ``e_dissipated``.
+    """
+    _, y, theta, v, omega = state[:5]
+    p = params
+    z, dz, d2z, _ = slope.derivatives(y)
+    sec2 = 1.0 + dz * dz
+    sin_t, cos_t = math.sin(theta), math.cos(theta)
+    alpha_dot = d2z / sec2 * v * sin_t / math.sqrt(sec2)
+    J = p.I11 * cos_t * cos_t + p.I22 * sin_t * sin_t
+    return (0.5 * p.m * v * v
+            + 0.5 * (J * alpha_dot * alpha_dot + p.I33 * omega * omega
+                     + 2.0 * p.I13 * cos_t * alpha_dot * omega)
+            + p.m * p.g * z)
 
 
 def _step_rhs(F: float, K_r: float, K_l: float, p: WalkerParameters, slope: Slope):
@@ -234,6 +321,7 @@ def _step_rhs(F: float, K_r: float, K_l: float, p: WalkerParameters, slope: Slop
     a_F, inv_mr = F / p.m, 1.0 / (p.m * p.r)
     k_w, k_11, k_13 = p.b / (p.I33 * p.r), (p.I11 - p.I22) / p.I33, p.I13 / p.I33
     flat = isinstance(slope, FlatSlope)
+    paper = p.model is WalkerModel.PAPER
     slope_at = slope.derivatives
     sin, cos, sqrt = math.sin, math.cos, math.sqrt
 
@@ -250,13 +338,19 @@ def _step_rhs(F: float, K_r: float, K_l: float, p: WalkerParameters, slope: Slop
             v_dot = (tr + tl) * inv_mr + a_F
             om_dot = k_w * (tr - tl)
         else:
-            _, dz, d2z, _ = slope_at(y)
+            _, dz, d2z, d3z = slope_at(y)
             sec2 = 1.0 + dz * dz
             cos_a = 1.0 / sqrt(sec2)
             y_dot = v * sin_t * cos_a
-            ad = d2z / sec2 * y_dot
-            v_dot = (tr + tl) * inv_mr + a_F - g * sin_t * dz * cos_a
-            om_dot = k_w * (tr - tl) - ad * ad * cos_t * sin_t * k_11 - ad * sin_t * omega * k_13
+            if paper:
+                ad = d2z / sec2 * y_dot
+                v_dot = (tr + tl) * inv_mr + a_F - g * sin_t * dz * cos_a
+                om_dot = (k_w * (tr - tl) - ad * ad * cos_t * sin_t * k_11
+                          - ad * sin_t * omega * k_13)
+            else:
+                v_dot, om_dot = _lagrange_accelerations(
+                    v, omega, sin_t, cos_t, dz, d2z, d3z, cos_a, dz * cos_a,
+                    F + (tr + tl) * inv_r, b * (tr - tl) * inv_r, p)
         pr, pl = tr * w_r, tl * w_l
         e_diss = (-pr if pr < 0.0 else 0.0) + (-pl if pl < 0.0 else 0.0)
         e_inj = (pr if pr > 0.0 else 0.0) + (pl if pl > 0.0 else 0.0)

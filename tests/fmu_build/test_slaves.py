@@ -12,7 +12,7 @@ from fmpy.fmi1 import FMICallException
 from walkassist.models.human import paper, speed
 from walkassist.models.slope import LogisticSlope
 from walkassist.models.walker import dynamics
-from walkassist.models.walker.dynamics import WalkerParameters
+from walkassist.models.walker.dynamics import WalkerModel, WalkerParameters
 
 WALKER_OUT = ("x", "y", "theta", "v", "omega", "E_dissipated", "E_injected")
 
@@ -23,10 +23,12 @@ def _inputs(t):
             0.03 - 0.05 * math.cos(0.7 * t))
 
 
+@pytest.mark.parametrize("model", list(WalkerModel))
 @pytest.mark.parametrize("h", [0.01, 0.1])
-def test_walker_fmu_matches_plain_model(fmu_paths, fmu_run, h):
-    run = fmu_run(fmu_paths["walker"]).init(slope_type=1, tau_max=2.0, v_start=0.8)
-    params = WalkerParameters(tau_max=2.0)
+def test_walker_fmu_matches_plain_model(fmu_paths, fmu_run, h, model):
+    run = fmu_run(fmu_paths["walker"]).init(slope_type=1, tau_max=2.0, v_start=0.8,
+                                            model=model.value)
+    params = WalkerParameters(tau_max=2.0, model=model)
     slope = LogisticSlope(0.2, 2.0, 3.0)
     state = (0.0, 0.0, math.pi / 2, 0.8, 0.0, 0.0, 0.0)
     for k in range(int(round(3.0 / h))):
@@ -177,3 +179,11 @@ def test_a_step_that_would_overflow_fails_and_keeps_the_last_good_outputs(fmu_pa
     assert any("NonFiniteValueError('walker." in msg and "became" in msg
                for _, msg in run.log), run.log
     assert run.get(*WALKER_OUT) == good
+
+
+@pytest.mark.parametrize("fmu", ["walker", "controller"])
+def test_an_unknown_walker_model_is_an_error_naming_it(fmu_paths, fmu_run, fmu):
+    run = fmu_run(fmu_paths[fmu])
+    with pytest.raises(FMICallException):
+        run.init(model="newton")
+    assert any("model = 'newton'" in msg for _, msg in run.log), run.log

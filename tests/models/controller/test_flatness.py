@@ -9,7 +9,7 @@ from numpy.testing import assert_allclose
 from walkassist.models.controller.flatness import FlatBasis, boundary_derivatives
 from walkassist.models.controller.planner import BoundaryState, PlanMode, plan_trajectory
 from walkassist.models.slope import LogisticSlope
-from walkassist.models.walker.dynamics import WalkerParameters, derivatives
+from walkassist.models.walker.dynamics import WalkerModel, WalkerParameters, derivatives
 
 PARAMS = WalkerParameters()
 
@@ -24,9 +24,12 @@ def test_basis_boundary_values():
     assert np.all(np.abs(M[3]) > 1.0)  # third derivatives free at the ends
 
 
+@pytest.mark.parametrize("model", list(WalkerModel))
 @pytest.mark.parametrize("mode", [PlanMode.PASSIVE, PlanMode.ACTIVE])
-def test_flat_map_matches_plant_on_slope(mode):
-    """States from the flat map obey eq. 12 with the planned gains (finite differences)."""
+def test_flat_map_matches_plant_on_slope(mode, model):
+    """States from the flat map obey the plant's equations (eq. 12, or the corrected
+    model) with the planned gains (finite differences)."""
+    PARAMS = WalkerParameters(model=model)
     slope = LogisticSlope(0.2, 2.0, 3.0)
     _, dz_goal, _, _ = slope.derivatives(6.0)
     start = BoundaryState(0.0, 0.0, math.pi / 2, 1.0, 0.0)

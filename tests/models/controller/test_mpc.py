@@ -14,7 +14,7 @@ from walkassist.models.controller.mpc import (N_PREVIEW, ControllerMode, Control
 from walkassist.models.controller.planner import PlanMode
 from walkassist.models.controller.safety import SafetySettings
 from walkassist.models.slope import FlatSlope, LogisticSlope
-from walkassist.models.walker.dynamics import WalkerParameters, integrate
+from walkassist.models.walker.dynamics import WalkerModel, WalkerParameters, integrate
 
 GOAL = Goal(6.0, 6.0, math.pi / 2, 1.0)
 START = Measurement(0.0, 0.0, math.pi / 2, 1.0, 0.0, 0.0, 0.0, 10.0)
@@ -360,3 +360,26 @@ def test_the_receding_target_is_one_horizon_ahead_on_the_line_to_the_goal():
                                             horizon=12.0))
     near.step(0.0, START)
     assert (near.plan.goal.x, near.plan.goal.y) == (6.0, 16.0)
+
+
+# -- the walker model: the paper's printed equations or the corrected ones --------------
+
+def test_the_paper_model_reproduces_the_closed_loop_on_the_hill():
+    """walker and controller with WalkerModel.PAPER: the hill-16 closed loop of before the
+    erratum, to rounding (final state recorded with the code before it)."""
+    paper = WalkerParameters(model=WalkerModel.PAPER)
+    case = PAPER_CASES[3]
+    res = run_closed_loop(case, plant=paper,
+                          settings=ControllerSettings(goal=case.goal_state(), params=paper))
+    assert res.time[-1] == pytest.approx(9.46, abs=1e-9)
+    assert_allclose(res.state[-1], [5.999877909743989, 6.00559092506138, 1.5715916180805418,
+                                    0.9986727393071274, -0.0012715134081272726,
+                                    106.09686402800268, 0.0], rtol=1e-9, atol=1e-9)
+
+
+def test_the_corrected_model_on_the_hill_reaches_the_goal_passively():
+    res = run_closed_loop(PAPER_CASES[3])  # corrected walker and controller (defaults)
+    dist, dtheta = res.final_error(PAPER_CASES[3].goal_state())
+    print(f"hill-16, corrected model: {dist * 100:.2f} cm {math.degrees(dtheta):.2f} deg")
+    assert res.done and dist < 0.01 and dtheta < math.radians(0.1)
+    assert res.mode_time["passive"] == pytest.approx(res.time[-1], abs=1e-9)

@@ -10,7 +10,7 @@ import pytest
 from walkassist.errors import ParameterError
 from walkassist.models.slope import FlatSlope, LogisticSlope, PiecewiseCubicSlope
 from walkassist.models.walker import dynamics
-from walkassist.models.walker.dynamics import WalkerParameters
+from walkassist.models.walker.dynamics import WalkerModel, WalkerParameters
 
 P = WalkerParameters()
 FLAT = FlatSlope()
@@ -29,9 +29,8 @@ def _run(state, inputs, t_end, h, params=P, slope=FLAT, **kw):
 
 
 def _energy(s, params=P, slope=HILL):
-    """Kinetic (translation + yaw) plus potential energy [J]; s: (n, 7)."""
-    z = np.array([slope.derivatives(float(y))[0] for y in s[:, 1]])
-    return 0.5 * params.m * s[:, 3] ** 2 + 0.5 * params.I33 * s[:, 4] ** 2 + params.m * params.g * z
+    """Kinetic plus potential energy of the rigid body [J]; s: (n, 7)."""
+    return np.array([dynamics.mechanical_energy(tuple(row), params, slope) for row in s])
 
 
 @pytest.mark.parametrize("F, v", [(10.0, 1.0), (16.0, 1.2), (6.0, 0.5)])
@@ -108,19 +107,28 @@ def test_braking_torque_saturates_at_tau_max():
     assert dynamics.brake_torque(0.01, 10.0, 2.0) == pytest.approx(-0.1)
 
 
-@pytest.mark.parametrize("slope", [FLAT, HILL, PiecewiseCubicSlope.from_text(
-    "0 0; 1 0.05; 2 0.2; 3 0.25; 5 0.1")])
-def test_a_communication_step_of_0_1_s_agrees_with_a_fine_reference(slope):
+@pytest.mark.parametrize("slope, model, tol", [
+    (FLAT, WalkerModel.CORRECTED, 1e-8), (HILL, WalkerModel.CORRECTED, 1e-8),
+    (HILL, WalkerModel.PAPER, 1e-8),
+    (PiecewiseCubicSlope.from_text("0 0; 1 0.05; 2 0.2; 3 0.25; 5 0.1"), WalkerModel.PAPER,
+     1e-8),
+    # the corrected model needs d3z (z third derivative), piecewise constant in a C2 spline: RK4 loses its
+    # order at every knot the walker crosses
+    (PiecewiseCubicSlope.from_text("0 0; 1 0.05; 2 0.2; 3 0.25; 5 0.1"),
+     WalkerModel.CORRECTED, 1e-3),
+], ids=["flat", "hill", "hill-paper", "table-paper", "table"])
+def test_a_communication_step_of_0_1_s_agrees_with_a_fine_reference(slope, model, tol):
     """RK4 with sub-steps <= 2 ms: a 0.1 s step is as good as 1e-4 s sub-steps."""
+    params = WalkerParameters(model=model)
     def inputs(t):
         return (12.0 + 4.0 * math.sin(2.0 * t), 0.03 + 0.02 * math.sin(0.7 * t),
                 0.02 + 0.02 * math.cos(0.9 * t) - 0.01)
     start = (0.0, 0.5, 1.2, 1.0, 0.1, 0.0, 0.0)
-    coarse = _run(start, inputs, 10.0, 0.1, slope=slope)
-    fine = _run(start, inputs, 10.0, 0.1, slope=slope, max_substep=1e-4)
+    coarse = _run(start, inputs, 10.0, 0.1, params=params, slope=slope)
+    fine = _run(start, inputs, 10.0, 0.1, params=params, slope=slope, max_substep=1e-4)
     err = np.max(np.abs(coarse[:, :2] - fine[:, :2]))
-    assert err < 1e-8, err  # far below 1e-6 m
-    assert np.max(np.abs(coarse[:, 2:5] - fine[:, 2:5])) < 1e-8
+    assert err < tol, err  # far below 1e-6 m (but for the table's knots)
+    assert np.max(np.abs(coarse[:, 2:5] - fine[:, 2:5])) < tol
 
 
 def test_the_integrator_is_fourth_order():
@@ -143,13 +151,86 @@ def test_non_physical_parameters_are_refused_naming_them():
 
 
 @pytest.mark.parametrize("slope", [FLAT, HILL, PiecewiseCubicSlope.from_text("0 0; 2 0.3; 4 0.1")])
-def test_the_fast_step_rhs_is_eq_12(slope):
+@pytest.mark.parametrize("model", list(WalkerModel))
+def test_the_fast_step_rhs_is_eq_12(slope, model):
     """integrate() uses a constant-folded copy of derivatives(): the same numbers."""
     rng = np.random.default_rng(7)
-    params = WalkerParameters(tau_max=1.5)
+    params = WalkerParameters(tau_max=1.5, model=model)
     for _ in range(200):
         x, y, th, v, om = rng.uniform([-5, -2, -4, -2, -2], [5, 6, 4, 2, 2])
         F, K_r, K_l = rng.uniform([-5, -0.2, -0.2], [30, 0.3, 0.3])
         ref = dynamics.derivatives((x, y, th, v, om, 0.0, 0.0), F, K_r, K_l, params, slope)
         fast = dynamics._step_rhs(F, K_r, K_l, params, slope)(float(y), th, v, om)
         np.testing.assert_allclose(fast, ref, rtol=1e-12, atol=1e-12)
+
+
+# -- the corrected model (eq. 11 erratum, docs/plant.md) ------------------------------
+
+CURVED = LogisticSlope(0.4, 2.0, 3.0)
+
+
+@pytest.mark.parametrize("theta, omega", [(1.2, 0.4), (0.5, -0.6), (2.6, 0.3)])
+def test_the_corrected_model_conserves_energy_turning_on_a_curved_slope(theta, omega):
+    """F = tau = 0, turning across the hill: the energy of the rigid body is constant to
+    1e-9 J with the corrected model; the paper's printed eq. 11 drifts by millijoules."""
+    start = (0.0, 1.5, theta, 1.5, omega, 0.0, 0.0)
+    free = lambda t: (0.0, 0.0, 0.0)  # noqa: E731
+    s = _run(start, free, 6.0, 0.01, slope=CURVED, max_substep=1e-3)
+    assert np.ptp(s[:, 1]) > 1.0 and np.ptp(s[:, 2]) > 0.5  # across the curve, turning
+    E = _energy(s, slope=CURVED)
+    assert np.max(np.abs(E - E[0])) < 1e-9, np.max(np.abs(E - E[0]))
+    paper = _run(start, free, 6.0, 0.01, params=WalkerParameters(model=WalkerModel.PAPER),
+                 slope=CURVED, max_substep=1e-3)
+    assert np.max(np.abs(_energy(paper, slope=CURVED) - E[0])) > 1e-4
+
+
+def test_the_corrected_model_satisfies_the_lagrange_equations():
+    """Finite differences of the Lagrangian along a trajectory: with q = (x, y, theta),
+    d/dt dT/dtheta' - dT/dtheta = b (tau_r - tau_l) / r (the issue's eq. 11) and the
+    power balance dE/dt = (F + (tau_r + tau_l) / r) v + b (tau_r - tau_l) / r omega."""
+    params = P
+    start = (0.0, 2.0, 1.1, 1.2, 0.5, 0.0, 0.0)
+    F, K_r, K_l = 9.0, 0.03, 0.012
+    h = 1e-4
+    s = _run(start, lambda t: (F, K_r, K_l), 0.2, h, slope=CURVED)
+    E = _energy(s, slope=CURVED)
+    w = [dynamics.wheel_outputs(tuple(row), K_r, K_l, params, CURVED) for row in s]
+    tau_r = np.array([o.tau_r for o in w])
+    tau_l = np.array([o.tau_l for o in w])
+    power = ((F + (tau_r + tau_l) / params.r) * s[:, 3]
+             + params.b * (tau_r - tau_l) / params.r * s[:, 4])
+    np.testing.assert_allclose(np.gradient(E, h)[2:-2], power[2:-2], rtol=0.0, atol=1e-6)
+    # eq. 11 corrected: I33 omega' + I13 cos(theta) alpha'' + alpha'^2 cos sin (I11 - I22)
+    alpha_dot = np.array([o.alpha_dot for o in w])
+    alpha_ddot = np.gradient(alpha_dot, h)
+    omega_dot = np.gradient(s[:, 4], h)
+    c, sn = np.cos(s[:, 2]), np.sin(s[:, 2])
+    lhs = (params.I33 * omega_dot + params.I13 * c * alpha_ddot
+           + alpha_dot ** 2 * c * sn * (params.I11 - params.I22))
+    np.testing.assert_allclose(lhs[2:-2], (params.b * (tau_r - tau_l) / params.r)[2:-2],
+                               rtol=0.0, atol=1e-6)
+
+
+def test_the_paper_model_reproduces_the_numbers_before_the_erratum():
+    """WalkerModel.PAPER is the printed eq. 12 of before, to the last digit: the state
+    after 10 s across the hill with varying push, recorded with the code before the
+    corrected model existed."""
+    params = WalkerParameters(model=WalkerModel.PAPER)
+    s = _run((0.0, 1.5, 1.3, 1.2, 0.2, 0.0, 0.0),
+             lambda t: (14.0 + 2.0 * math.sin(t), 0.03, 0.02), 10.0, 0.1, params=params,
+             slope=HILL)
+    np.testing.assert_allclose(s[-1], [2.3175209742936116, 4.43315641739212,
+                                       0.20964328758847903, 0.8836336515783756,
+                                       -0.2568676422013182, 25.343086071235955, 0.0],
+                               rtol=1e-13, atol=1e-13)
+    corrected = _run((0.0, 1.5, 1.3, 1.2, 0.2, 0.0, 0.0),
+                     lambda t: (14.0 + 2.0 * math.sin(t), 0.03, 0.02), 10.0, 0.1, slope=HILL)
+    shift = np.hypot(*(corrected[-1, :2] - s[-1, :2]))
+    print(f"corrected vs paper model after 10 s on the hill: {shift * 100:.2f} cm")
+    assert 1e-4 < shift < 0.05
+
+
+def test_an_unknown_model_is_refused():
+    with pytest.raises(ParameterError) as info:
+        WalkerParameters(model="newton").validate()
+    assert info.value.variable == "model" and "'paper', 'corrected'" in str(info.value)
