@@ -2,7 +2,9 @@
 
 The archive holds SystemStructure.ssd, the FMUs under ``resources/`` and the scenario's
 effective parameter values as ``resources/<NAME>.ssv``; any SSP 1.0 tool, and
-``walkassist run OUT.ssp``, can load it.
+``walkassist run OUT.ssp``, can load it. ``--isolate COMP`` and ``--step-timeout``
+write the components' isolation annotation (``<wa:Isolation/>``), which ``walkassist
+run`` then follows.
 """
 
 from __future__ import annotations
@@ -10,6 +12,7 @@ from __future__ import annotations
 import argparse
 
 from ..cosim.description import describe_fmu
+from ..cosim.isolation import Isolation, apply_isolation
 from ..cosim.system import check_system, write_ssp
 from .scenarios import load_scenario
 
@@ -22,6 +25,10 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--fmu-dir", metavar="DIR",
                         help="where the FMUs are (default $WALKASSIST_FMU_DIR, else "
                              "./build/fmus)")
+    parser.add_argument("--isolate", action="append", default=[], metavar="COMP|all",
+                        help="annotate a component to run in a worker process (repeatable)")
+    parser.add_argument("--step-timeout", action="append", default=[], metavar="S|COMP=S",
+                        help="annotate a step timeout [s] (see `walkassist run --help`)")
     parser.add_argument("out", metavar="OUT.ssp")
 
 
@@ -31,6 +38,8 @@ def main(args: argparse.Namespace) -> int:
     descriptions = {c.name: describe_fmu(c.source, component=c.name)
                     for c in system.components}
     check_system(system, descriptions)
+    system = apply_isolation(system, Isolation.from_options(
+        isolate=args.isolate, step_timeout=args.step_timeout))
     out = write_ssp(system, args.out, name=args.scenario)
     print(out)
     return 0

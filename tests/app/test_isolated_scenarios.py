@@ -7,7 +7,7 @@ from pathlib import Path
 
 import pytest
 
-from walkassist.app import run_scenario
+from walkassist.app import run_scenario, run_walkassist
 from walkassist.app.visualisation import walk_assist_logger
 from walkassist.cosim.isolation import Isolation
 from walkassist.cosim.mcap_log import WallClock
@@ -41,3 +41,25 @@ def test_paper_scenarios_isolated_give_identical_recordings(scenario, paper_fmus
     assert results["out"].goal_error_position == results["in"].goal_error_position
     assert results["out"].n_steps == results["in"].n_steps > 500
     assert paths["in"].read_bytes() == paths["out"].read_bytes()
+
+
+def test_export_ssp_writes_the_isolation_annotation_that_run_follows(paper_fmus, tmp_path):
+    from walkassist.cli import main
+    from walkassist.cosim.isolation import apply_isolation
+    from walkassist.cosim.system import read_system, write_ssp
+
+    out = tmp_path / "iso.ssp"
+    assert main(["export-ssp", "--scenario", "paper-flat-16", "--fmu-dir", str(paper_fmus),
+                 "--isolate", "human", "--step-timeout", "controller=30", str(out)]) == 0
+    system = read_system(out)
+    flags = {c.name: (c.isolated, c.step_timeout) for c in system.components}
+    assert flags == {"walker": (False, None), "human": (True, None),
+                     "controller": (True, 30.0)}
+    # exported again, it stays; and it is what a run of the archive does
+    again = tmp_path / "again.ssp"
+    write_ssp(system, again)
+    assert {c.name: (c.isolated, c.step_timeout) for c in read_system(again).components} == flags
+    assert {c.name: c.isolated for c in apply_isolation(system).components} == {
+        "walker": False, "human": True, "controller": True}
+    r = run_walkassist(out)
+    assert r.reached_goal is True

@@ -321,3 +321,12 @@ def test_isolation_annotation_round_trips_through_ssp(fmus, tmp_path):
     (tmp_path / "SystemStructure.ssd").write_text(bad)
     with pytest.raises(ConfigurationError, match="step timeout 'soon'"):
         read_system(tmp_path / "SystemStructure.ssd")
+
+
+def test_in_process_opts_a_replaced_fmu_out_of_isolation(cwalk_ssp, tmp_path):
+    # the same segfault in process takes the whole master down: what isolation prevents
+    bad = build_fmu(with_fault(mcap_cfmus.human_model(), "segfault", 0.5), tmp_path)
+    proc = subprocess.run([sys.executable, "-m", "walkassist.cli", "run", str(cwalk_ssp),
+                           "--replace", f"human={bad}", "--in-process", "human", "--no-log",
+                           "--no-progress"], capture_output=True, text=True, timeout=120)
+    assert proc.returncode == -11, proc.stderr
