@@ -480,10 +480,12 @@ class IsolatedSlave(Slave):
         """Wait for the step sent by :meth:`begin_step`; returns ``True`` when the FMU
         asks to terminate (:attr:`terminate_time_s` says until when it computed)."""
         self._terminate_asked = False
-        self._receive()
+        texts = iter(self._receive())  # the Strings blocks' values, in their order
         epoch = self._epoch
         for blk in self._auto:
             blk.epoch = epoch
+            if blk.type == "String":
+                blk._take_strings(next(texts))
         return self._terminate_asked
 
     def terminate(self) -> None:

@@ -28,6 +28,7 @@ from walkassist.cosim import run_system
 from walkassist.cosim.algorithm import Algorithm
 from walkassist.cosim.isolation import (Isolation, IsolatedSlave, apply_isolation,
                                         load_isolated_slave)
+from walkassist.cosim.importer import load_slave
 from walkassist.cosim.mcap_log import McapObserver, WallClock
 from walkassist.cosim.observer import Observer
 from walkassist.cosim.system import (Component, Connection, System, VariableId,
@@ -330,3 +331,33 @@ def test_in_process_opts_a_replaced_fmu_out_of_isolation(cwalk_ssp, tmp_path):
                            "--replace", f"human={bad}", "--in-process", "human", "--no-log",
                            "--no-progress"], capture_output=True, text=True, timeout=120)
     assert proc.returncode == -11, proc.stderr
+
+
+def test_string_values_cross_to_an_isolated_slave_and_back(paper_walker, tmp_path):
+    table = "0 0; 5 0.2; 10 0.5"
+    seen = {}
+    for label, loader in (("in", load_slave), ("out", load_isolated_slave)):
+        with loader("walker", paper_walker, unpack_dir=str(tmp_path / label)) as slave:
+            blk = slave.block(["slope_table"], "String")
+            blk.values[0] = table.encode()
+            blk.write()
+            slave.enter_initialization(0.0, 1.0)
+            slave.exit_initialization()
+            blk.values[0] = b"stale"
+            assert blk.python_values() == ["stale"]
+            assert list(blk.read()) == [table.encode()]
+            blk.values[0] = b"stale"
+            slave.do_step(0.0, 0.01)
+            seen[label] = blk.read()[0]  # isolated: got with the step
+            assert slave.get_values(["slope_table"]) == {"slope_table": table}
+    assert seen == {"in": table.encode(), "out": table.encode()}
+
+
+@pytest.fixture(scope="module")
+def paper_walker(tmp_path_factory) -> Path:
+    from walkassist.fmu_build.build import ensure_built, is_up_to_date
+
+    built = Path(__file__).resolve().parents[2] / "build" / "fmus" / "walker.fmu"
+    if is_up_to_date(built, "walker"):
+        return built
+    return ensure_built(tmp_path_factory.mktemp("walker"), ["walker"])["walker"]
