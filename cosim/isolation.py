@@ -290,14 +290,16 @@ class IsolatedSlave(Slave):
             os.ftruncate(shm, self._size)
             self._memory = mmap.mmap(shm, self._size)
             self._progress = ctypes.c_uint32.from_buffer(self._memory, 0)
+            self._popen = None
             if threading.active_count() == 1:
                 self.pid = self._fork(request_r, reply_w)
             else:  # forking a threaded process (a Dask worker) is not safe: spawn
-                self.pid = subprocess.Popen(
+                self._popen = subprocess.Popen(  # kept: subprocess must not reap it
                     [sys.executable, "-m", "walkassist.cosim.worker", str(request_r),
                      str(reply_w), str(shm), str(self._size), str(os.getpid())],
                     pass_fds=(request_r, reply_w, shm), stdin=subprocess.DEVNULL,
-                    stdout=2).pid  # an FMU's printing must not mix with the master's output
+                    stdout=2)  # an FMU's printing must not mix with the master's output
+                self.pid = self._popen.pid
         finally:
             for fd in (request_r, reply_w, shm):
                 os.close(fd)
@@ -337,6 +339,8 @@ class IsolatedSlave(Slave):
                 return 0
             if pid:
                 self._status = os.waitstatus_to_exitcode(status)
+                if self._popen is not None:
+                    self._popen.returncode = self._status
                 return self._status
             if time.monotonic() >= deadline:
                 return None
