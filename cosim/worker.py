@@ -21,6 +21,7 @@ only this process. The worker
 from __future__ import annotations
 
 import ctypes
+import gc
 import mmap
 import os
 import pickle
@@ -186,6 +187,9 @@ def run(request_fd: int, reply_fd: int, memory: mmap.mmap, parent_pid: int):
     process (never returns)."""
     signal.signal(signal.SIGINT, signal.SIG_IGN)
     _die_with_parent(parent_pid)
+    # a forked worker holds its master's objects: the collector need not walk them
+    # (nor copy their pages by touching them)
+    gc.freeze()
     try:
         serve(request_fd, reply_fd, memory)
     except (BrokenPipeError, SystemExit):
