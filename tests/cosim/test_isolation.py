@@ -361,3 +361,47 @@ def paper_walker(tmp_path_factory) -> Path:
     if is_up_to_date(built, "walker"):
         return built
     return ensure_built(tmp_path_factory.mktemp("walker"), ["walker"])["walker"]
+
+
+def _rendezvous(name: str, other: str, folder: Path) -> CModel:
+    """A component whose doStep k marks ``folder/<name>-k`` and waits (up to 2 s) for
+    ``folder/<other>-k``: it can finish only if ``other`` steps at the same time."""
+    step = f"""
+    extern void *fopen(const char *, const char *); extern int fclose(void *);
+    extern int access(const char *, int); extern int usleep(unsigned int);
+    extern int snprintf(char *, unsigned long, const char *, ...);
+    char mine[600], theirs[600]; int k = (int)(t / h + 0.5);
+    snprintf(mine, 600, "{folder}/{name}-%d", k);
+    snprintf(theirs, 600, "{folder}/{other}-%d", k);
+    fclose(fopen(mine, "w"));
+    for (int i = 0; i < 2000 && access(theirs, 0) != 0; ++i) usleep(1000);
+    if (access(theirs, 0) != 0) {{ logerr(c, "{name}: alone at step"); return fmi2Error; }}
+    V(y) = V(u) + 1.0;
+    """
+    return CModel(f"meet_{name}", (CVar("u", causality="input", start=0.0),
+                                   CVar("y", causality="output", start=0.0)),
+                  step=step, dependencies={"y": []})
+
+
+def test_jacobi_steps_isolated_components_at_once_gauss_seidel_in_order(tmp_path):
+    v = VariableId
+    results = {}
+    for algorithm in (Algorithm.JACOBI, Algorithm.GAUSS_SEIDEL):
+        folder = tmp_path / algorithm.value
+        folder.mkdir()
+        a = build_fmu(_rendezvous("a", "b", folder), folder)
+        b = build_fmu(_rendezvous("b", "a", folder), folder)
+        system = System("meet", str(folder), (Component("a", str(a)), Component("b", str(b))),
+                        (Connection(v("a", "y"), v("b", "u")),
+                         Connection(v("b", "y"), v("a", "u"))),
+                        (), stop_time=0.3, step_size=0.1)
+        try:
+            results[algorithm] = run_system(system, algorithm=algorithm,
+                                            isolation=Isolation(isolate=("all",)))
+        except FMICallError as err:
+            results[algorithm] = err
+    jacobi, gauss_seidel = results[Algorithm.JACOBI], results[Algorithm.GAUSS_SEIDEL]
+    assert jacobi.n_steps == 3  # both stepped together, each from the other's outputs
+    assert jacobi.final["a.y"] == jacobi.final["b.y"] == 3.0
+    assert isinstance(gauss_seidel, FMICallError)  # one after the other: a waits alone
+    assert "a: alone at step" in str(gauss_seidel) and gauss_seidel.component == "a"
