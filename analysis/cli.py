@@ -11,7 +11,7 @@ from __future__ import annotations
 import argparse
 import os
 
-from ..recording.reader import load_run
+from .metrics import load_walk_assist_run
 
 __all__ = ["add_arguments", "main", "default_out_dir"]
 
@@ -32,8 +32,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 def main(args: argparse.Namespace) -> int:
     # Read the inputs first: bad input fails fast, before the plotting stack is imported.
-    run = load_run(args.run)
-    others = [load_run(p) for p in args.compare]
+    run = load_walk_assist_run(args.run)
+    others = [load_walk_assist_run(p) for p in args.compare]
     from .report import analyze
 
     out = args.out or default_out_dir(args.run)

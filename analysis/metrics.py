@@ -17,21 +17,39 @@ Conventions, so that every number can be checked by hand:
 from __future__ import annotations
 
 import math
+import os
 from typing import Any
 
 import numpy as np
 
 from ..models.controller.mpc import ControllerMode
 from ..models.goal import goal_errors, within_tolerance
-from ..recording.reader import Run
+from ..recording.reader import Run, load_run
 
-__all__ = ["MODE_NAMES", "compute_metrics", "mode_intervals"]
+__all__ = ["MODE_NAMES", "WALK_ASSIST_COMPONENTS", "compute_metrics", "load_walk_assist_run",
+           "mode_intervals"]
+
+#: The components whose channels a walk-assist run is analysed from; the walker's is
+#: required.
+WALK_ASSIST_COMPONENTS = ("walker", "human", "controller")
 
 #: Controller mode codes (:class:`~walkassist.models.controller.mpc.ControllerMode`)
 #: and their names in metric keys and summaries (``passive``, ``active``, ...).
 MODE_NAMES: dict[int, str] = {int(m): m.name.lower() for m in ControllerMode}
 
 _NAN = math.nan
+
+
+def load_walk_assist_run(path: str | os.PathLike) -> Run:
+    """The walk-assist components of a recorded run (:data:`WALK_ASSIST_COMPONENTS`).
+
+    Raises
+    ------
+    RecordingError
+        The file is missing, not MCAP, or has no ``/walker`` channel with messages
+        ("not a walkassist recording").
+    """
+    return load_run(path, components=WALK_ASSIST_COMPONENTS, required=("walker",))
 
 
 def _goal_time(run: Run) -> float:

@@ -25,8 +25,8 @@ import numpy as np
 
 from ..errors import WalkassistError
 from . import figures
-from .metrics import compute_metrics
-from ..recording.reader import Run, load_run
+from .metrics import compute_metrics, load_walk_assist_run
+from ..recording.reader import Run
 from .report import METRIC_UNITS, analyze, format_value, json_ready
 
 __all__ = ["SCENARIOS", "Claim", "ClaimResult", "CLAIMS", "check_claims", "write_paper",
@@ -355,7 +355,7 @@ def write_paper(runs_dir: str | os.PathLike, out_dir: str | os.PathLike) -> str:
         if not os.path.exists(path):
             continue
         report = analyze(path, os.path.join(out_dir, name))
-        runs[name] = load_run(path)
+        runs[name] = load_walk_assist_run(path)
         metrics[name] = report.metrics
     flat = [n for n in ("paper-flat-6", "paper-flat-10", "paper-flat-16") if n in runs]
     if flat:

@@ -18,8 +18,8 @@ import numpy as np
 from ..errors import RecordingError, WalkassistError
 from . import figures, stability
 from .fmu_check import fmu_cross_check
-from .metrics import MODE_NAMES, compute_metrics
-from ..recording.reader import Run, load_run
+from .metrics import MODE_NAMES, compute_metrics, load_walk_assist_run
+from ..recording.reader import Run
 
 __all__ = ["Report", "analyze", "stability_summary", "METRIC_UNITS", "format_value",
            "json_ready"]
@@ -252,8 +252,8 @@ def analyze(run_path: str | os.PathLike | Run, out_dir: str | os.PathLike, *,
     RecordingError
         A file is missing, not MCAP, or not a walkassist recording.
     """
-    run = run_path if isinstance(run_path, Run) else load_run(run_path)
-    others = [p if isinstance(p, Run) else load_run(p) for p in compare]
+    run = run_path if isinstance(run_path, Run) else load_walk_assist_run(run_path)
+    others = [p if isinstance(p, Run) else load_walk_assist_run(p) for p in compare]
     out_dir = os.fspath(out_dir)
     try:
         os.makedirs(out_dir, exist_ok=True)

@@ -400,6 +400,8 @@ class McapObserver(Observer):
             path, library=f"walkassist/{_WALKASSIST_VERSION}", zstd_level=zstd_level,
             chunk_size=chunk_size),)
         self._sinks: tuple[MessageSink, ...] = (*own, *sinks)
+        #: the sinks' add_messages, looked up once (one call per step and sink)
+        self._emitters = tuple(sink.add_messages for sink in self._sinks)
         self._closed = False
         self._initialized = False
         self._topics: dict[str, int] = {}
@@ -517,8 +519,8 @@ class McapObserver(Observer):
     def _add(self, channel_id: int, time_ns: int, data: bytes) -> None:
         t = self._last_time_ns = max(time_ns, self._last_time_ns)  # monotonic
         batch = ((channel_id, data),)
-        for sink in self._sinks:
-            sink.add_messages(t, batch)
+        for emit in self._emitters:
+            emit(t, batch)
         self.messages_written += 1
 
     def _publish(self, topic: str, time_ns: int, message: Mapping[str, Any] | bytes) -> None:
@@ -536,8 +538,8 @@ class McapObserver(Observer):
         # one log time for the step's messages, monotonic in the file
         log_time = self._last_time_ns = max(time_ns, self._last_time_ns)
         batch = [(ch.channel_id, ch.encode(time_text)) for ch in self._channels]
-        for sink in self._sinks:
-            sink.add_messages(log_time, batch)
+        for emit in self._emitters:
+            emit(log_time, batch)
         self.messages_written += len(batch)
         for extension in self.extensions:
             extension.sampled(view, time_ns, self._publisher)

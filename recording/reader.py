@@ -28,16 +28,12 @@ from .format import VariableMeta
 from .writer import MAGIC
 
 __all__ = [
-    "COMPONENTS",
     "VariableMeta",
     "ComponentSeries",
     "Run",
     "load_run",
 ]
 
-#: The components whose channels a run is made of; ``walker`` is required.
-COMPONENTS = ("walker", "human", "controller")
-_REQUIRED = ("walker",)
 _MCAP_MAGIC = MAGIC
 
 
@@ -79,7 +75,8 @@ class Run:
     path : str
         The file it was read from.
     components : Mapping[str, ComponentSeries]
-        The components found, by name (a subset of :data:`COMPONENTS`, walker always).
+        The components loaded, by name, in the order asked for (every component
+        channel: in the order of the file, i.e. of the system).
     metadata : Mapping[str, Mapping[str, str]]
         MCAP metadata records by name (``walkassist.provenance``, ...).
     truncated : bool
@@ -124,8 +121,11 @@ class Run:
         """True if every ``"component.variable"`` in ``keys`` was recorded."""
         return all(k in self for k in keys)
 
-    def time(self, component: str = "walker") -> np.ndarray:
-        """Sample times of ``component`` [s], shape (n_samples,)."""
+    def time(self, component: str | None = None) -> np.ndarray:
+        """Sample times of ``component`` [s] (default the first component loaded),
+        shape (n_samples,)."""
+        if component is None:
+            component = next(iter(self.components))
         return self.components[component].time
 
     def unit(self, key: str) -> str | None:
@@ -223,7 +223,7 @@ class Run:
     @property
     def step_size(self) -> float:
         """The communication step [s]: from the metadata if recorded, else the median
-        spacing of the walker's samples (NaN with fewer than two samples)."""
+        spacing of the first component's samples (NaN with fewer than two)."""
         for record in (fmt.PROVENANCE, fmt.PARAMETERS):
             md = self.metadata.get(record, {})
             for name in ("step_size", "step_size_s", "step_size_ns"):
@@ -233,7 +233,7 @@ class Run:
                     except (TypeError, ValueError):
                         continue
                     return value * 1e-9 if name.endswith("_ns") else value
-        t = self.time("walker")
+        t = self.time()
         if t.size < 2:
             return math.nan
         return float(np.median(np.diff(t)))
@@ -247,11 +247,12 @@ class Run:
                 return name
         return None
 
-    def to_pandas(self, component: str = "walker"):
-        """One component's signals as a ``pandas.DataFrame`` indexed by time [s]."""
+    def to_pandas(self, component: str | None = None):
+        """One component's signals (default the first component loaded) as a
+        ``pandas.DataFrame`` indexed by time [s]."""
         import pandas as pd  # optional dependency
 
-        series = self.components[component]
+        series = self.components[component or next(iter(self.components))]
         return pd.DataFrame(dict(series.signals), index=pd.Index(series.time, name="t"))
 
 
@@ -307,20 +308,21 @@ def _check_path(path: str) -> None:
                              path=path)
 
 
-def load_run(path: str | os.PathLike, *, components: Iterable[str] | None = COMPONENTS,
-             required: Iterable[str] = _REQUIRED) -> Run:
+def load_run(path: str | os.PathLike, *, components: Iterable[str] | None = None,
+             required: Iterable[str] = ()) -> Run:
     """Read a recorded run.
 
     Parameters
     ----------
     path : str or path-like
         An MCAP file written by walkassist (finished, recovered or truncated).
-    components : iterable of str or None, default :data:`COMPONENTS`
-        The component channels to load (topics ``/<name>``); None: every component
+    components : iterable of str, optional
+        The component channels to load (topics ``/<name>``); default every component
         channel (topic ``/<name>`` with schema ``walkassist.<name>``).
-    required : iterable of str, default ``("walker",)``
-        Components whose channel must have messages; ``()`` for a recording of any
-        system (which then needs at least one component channel with messages).
+    required : iterable of str, default ()
+        Components whose channel must have messages (an application's, e.g. the
+        walk-assist analysis's walker); with none, at least one component channel
+        must have messages.
 
     Returns
     -------

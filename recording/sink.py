@@ -80,6 +80,8 @@ class McapSink:
         self._writer = ChunkedWriter(self._file, zstd_level=int(zstd_level),
                                      chunk_size=chunk_size)
         self._writer.start(profile=PROFILE, library=library)
+        #: the writer's own method: no call in between on the per-step path
+        self.add_messages = self._writer.add_messages
         self._schema_ids: dict[str, int] = {}
         self._closed = False
 

@@ -44,14 +44,13 @@ from typing import Any, Iterable, Mapping, Sequence
 import dask
 from distributed import Client, LocalCluster, as_completed
 
-from ..analysis.metrics import compute_metrics
+from ..analysis.metrics import compute_metrics, load_walk_assist_run
 from ..app.api import run_scenario, run_walkassist
 from ..app.scenarios import SYSTEMS_DIR, get_scenario, load_scenario
 from ..app.visualisation import walk_assist_logger
 from ..cosim.description import describe_fmu
 from ..cosim.system import read_system
 from ..errors import ConfigurationError, WalkassistError
-from ..recording.reader import load_run
 
 __all__ = [
     "Axis",
@@ -787,7 +786,7 @@ def _simulate(spec: RunSpec, mcap_path: str) -> None:
 
 def _metrics(mcap_path: str) -> dict[str, Any]:
     """The analysis metrics of a recorded run (flat dict of scalars)."""
-    return compute_metrics(load_run(mcap_path))
+    return compute_metrics(load_walk_assist_run(mcap_path))
 
 
 # --------------------------------------------------------------------------------------

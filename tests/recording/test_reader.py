@@ -88,6 +88,9 @@ def test_mcap_of_another_tool(tmp_path):
         w.add_message(cid, log_time=1, publish_time=1, data=b'{"ax": 1}')
         w.finish()
     with pytest.raises(RecordingError, match=r"no messages on /walker \(topics found: /imu\)"):
+        load_run(path, required=("walker",))
+    with pytest.raises(RecordingError, match=r"no messages on component channels "
+                                             r"\(topics found: /imu\)"):
         load_run(path)
 
 
