@@ -9,7 +9,9 @@ same channels and messages.
 
 Lifecycle, in this order: ``add_channel`` / ``add_metadata`` / ``add_messages`` /
 ``flush`` any number of times (a channel before its first message), then ``close``
-once; ``close`` again is a no-op.
+once; ``close`` again is a no-op. The calls come from the master's thread, once per
+communication step: a sink keeps them cheap, and one that can fail without harm to the
+run (a viewer that went away) does not raise, since an exception ends the run.
 """
 
 from __future__ import annotations

@@ -8,7 +8,6 @@ import json
 from collections import Counter
 
 import pytest
-from mcap.reader import make_reader
 
 from walkassist.app.visualisation import (DIGITS_OVERRIDES, TOPICS, VIZ_DIGITS,
                                           WALL_CLOCK_VARIABLES, WalkerVisualisation,
@@ -16,7 +15,8 @@ from walkassist.app.visualisation import (DIGITS_OVERRIDES, TOPICS, VIZ_DIGITS,
 from walkassist.cosim.mcap_log import McapObserver
 from walkassist.cosim.observer import ComponentInfo, EventLevel
 
-from mcap_fake_view import FakeView, drive
+from mcap_checks import read_recording
+from mcap_fake_view import FakeView, drive, fake_run
 
 STEPS = 500  # 5 s of simulation at 10 ms
 
@@ -24,27 +24,14 @@ STEPS = 500  # 5 s of simulation at 10 ms
 @pytest.fixture(scope="module")
 def run(tmp_path_factory):
     tmp = tmp_path_factory.mktemp("viz")
-    view = FakeView(tmp / "fmus")
     path = tmp / "run.mcap"
     obs = walk_assist_logger(path, command_line=["walkassist", "run", "fake"])
-    drive(obs, view, STEPS, events=[(250, EventLevel.WARNING, "master",
-                                     "algebraic loop: 3 iterations")])
-    return path, view, obs
-
-
-def _read(path):
-    with open(path, "rb") as f:
-        reader = make_reader(f)
-        summary = reader.get_summary()
-        meta = {m.name: dict(m.metadata) for m in reader.iter_metadata()}
-        msgs = [(c.topic, m.log_time, m.publish_time, m.data, s)
-                for s, c, m in reader.iter_messages(log_time_order=False)]
-    return summary, meta, msgs
+    return path, fake_run(obs, tmp, STEPS), obs
 
 
 def test_every_topic_of_the_walker_and_the_components(run):
     path, view, obs = run
-    summary, meta, msgs = _read(path)
+    summary, meta, msgs = read_recording(path)
     topics = {c.topic: summary.schemas[c.schema_id].name
               for c in summary.channels.values()}
     assert topics == {**TOPICS, "/log": "foxglove.Log",
@@ -61,7 +48,7 @@ def test_only_the_topics_whose_components_exist(tmp_path):
     del view.components["walker"]
     path = tmp_path / "nowalker.mcap"
     drive(walk_assist_logger(path), view, 60)
-    counts = Counter(t for t, *_ in _read(path)[2])
+    counts = Counter(t for t, *_ in read_recording(path)[2])
     assert set(counts) == {"/human", "/controller", "/log", "/walker/user_force",
                            "/controller/plan"}
     # and without any of them: nothing of the walker at all
@@ -71,7 +58,7 @@ def test_only_the_topics_whose_components_exist(tmp_path):
     view._values["other"] = view._values["human"]
     path = tmp_path / "other.mcap"
     drive(walk_assist_logger(path), view, 60)
-    assert set(t for t, *_ in _read(path)[2]) == {"/other", "/log"}
+    assert set(t for t, *_ in read_recording(path)[2]) == {"/other", "/log"}
 
 
 def test_extension_period_is_its_own(tmp_path):
@@ -79,7 +66,7 @@ def test_extension_period_is_its_own(tmp_path):
     path = tmp_path / "p.mcap"
     drive(McapObserver(path, extensions=(WalkerVisualisation(viz_period_ns=50_000_000),)),
           view, 100)
-    counts = Counter(t for t, *_ in _read(path)[2])
+    counts = Counter(t for t, *_ in read_recording(path)[2])
     assert counts["/tf"] == counts["/walker/pose"] == 100 // 5 + 1
     with pytest.raises(ValueError):
         WalkerVisualisation(viz_period_ns=0)
@@ -88,7 +75,7 @@ def test_extension_period_is_its_own(tmp_path):
 def test_preview_rounded_by_default(tmp_path):
     view = FakeView(tmp_path / "fmus")
     drive(walk_assist_logger(tmp_path / "d.mcap"), view, 20)
-    rows = [json.loads(d) for t, _, _, d, _ in _read(tmp_path / "d.mcap")[2]
+    rows = [json.loads(d) for t, _, _, d, _ in read_recording(tmp_path / "d.mcap")[2]
             if t == "/controller"]
     assert all(float(f"{r['plan_y_1']:.6g}") == r["plan_y_1"] for r in rows)
     view.set_time(20 * view.step_size_ns)
@@ -98,7 +85,7 @@ def test_preview_rounded_by_default(tmp_path):
 
 def test_log_has_mode_changes_fallbacks_and_master_events(run):
     path, _, _ = run
-    _, _, msgs = _read(path)
+    _, _, msgs = read_recording(path)
     logs = [(lt, json.loads(d)) for t, lt, _, d, _ in msgs if t == "/log"]
     text = [(m["name"], m["level"], m["message"]) for _, m in logs]
     assert ("controller", EventLevel.INFO, "mode passive -> active") in text
@@ -113,7 +100,7 @@ def test_log_has_mode_changes_fallbacks_and_master_events(run):
 
 def test_plan_only_when_it_changes_and_static_scene_once(run):
     path, view, obs = run
-    _, _, msgs = _read(path)
+    _, _, msgs = read_recording(path)
     counts = Counter(t for t, *_ in msgs)
     assert counts["/scene"] == 1
     assert counts["/controller/plan"] == 11  # t = 0, 0.5, ..., 5.0 s
@@ -127,7 +114,7 @@ def test_foxglove_messages_are_rounded(tmp_path):
     view = FakeView(tmp_path / "fmus")
     path = tmp_path / "v.mcap"
     drive(walk_assist_logger(path), view, 60)
-    tfs = [json.loads(d) for t, _, _, d, _ in _read(path)[2] if t == "/tf"]
+    tfs = [json.loads(d) for t, _, _, d, _ in read_recording(path)[2] if t == "/tf"]
     values = [v for m in tfs for part in ("translation", "rotation")
               for v in m[part].values()]
     assert len(values) == 7 * len(tfs) > 7

@@ -15,7 +15,6 @@ from collections import Counter, defaultdict
 
 import jsonschema
 import pytest
-from mcap.reader import make_reader
 from mcap.stream_reader import StreamReader
 from mcap.records import Chunk
 
@@ -25,7 +24,8 @@ from walkassist.recording.format import component_schema, logged_variables
 from walkassist.cosim.observer import EventLevel
 from walkassist.errors import RecordingError
 
-from mcap_fake_view import FakeView, drive
+from mcap_checks import read_recording
+from mcap_fake_view import FakeView, drive, fake_run
 
 STEPS = 500  # 5 s of simulation at 10 ms
 WALL_CLOCK_VARIABLES = ("controller.solve_time",)  # the fake controller's clock reading
@@ -34,27 +34,14 @@ WALL_CLOCK_VARIABLES = ("controller.solve_time",)  # the fake controller's clock
 @pytest.fixture(scope="module")
 def run(tmp_path_factory):
     tmp = tmp_path_factory.mktemp("mcap")
-    view = FakeView(tmp / "fmus")
     path = tmp / "run.mcap"
     obs = McapObserver(path, command_line=["walkassist", "run", "fake"])
-    drive(obs, view, STEPS, events=[(250, EventLevel.WARNING, "master",
-                                     "algebraic loop: 3 iterations")])
-    return path, view, obs
-
-
-def _read(path):
-    with open(path, "rb") as f:
-        reader = make_reader(f)
-        summary = reader.get_summary()
-        meta = {m.name: dict(m.metadata) for m in reader.iter_metadata()}
-        msgs = [(c.topic, m.log_time, m.publish_time, m.data, s)
-                for s, c, m in reader.iter_messages(log_time_order=False)]
-    return summary, meta, msgs
+    return path, fake_run(obs, tmp, STEPS), obs
 
 
 def test_one_message_per_component_and_step(run):
     path, view, obs = run
-    summary, _, msgs = _read(path)
+    summary, _, msgs = read_recording(path)
     counts = Counter(topic for topic, *_ in msgs)
     for name in view.components:
         assert counts[f"/{name}"] == STEPS + 1
@@ -66,7 +53,7 @@ def test_one_message_per_component_and_step(run):
 
 def test_every_variable_is_logged_and_validates(run):
     path, view, _ = run
-    _, _, msgs = _read(path)
+    _, _, msgs = read_recording(path)
     schemas = {}
     for topic, _, _, data, schema in msgs:
         if schema.name.startswith("walkassist."):
@@ -92,7 +79,7 @@ def test_exact_values_without_rounding(tmp_path):
     view = FakeView(tmp_path / "fmus")
     drive(McapObserver(tmp_path / "exact.mcap", significant_digits=None,
                        digits_overrides={}), view, 20)
-    _, _, msgs = _read(tmp_path / "exact.mcap")
+    _, _, msgs = read_recording(tmp_path / "exact.mcap")
     last = json.loads(next(d for t, _, _, d, _ in reversed(msgs) if t == "/walker"))
     info = view.components["walker"]
     for v, value in zip(info.variables, view.values("walker")):
@@ -106,7 +93,7 @@ def test_exact_values_without_rounding(tmp_path):
 def test_rounded_values_have_at_most_the_digits_asked(tmp_path):
     view = FakeView(tmp_path / "fmus")
     drive(McapObserver(tmp_path / "r.mcap", significant_digits=6), view, 20)
-    _, _, msgs = _read(tmp_path / "r.mcap")
+    _, _, msgs = read_recording(tmp_path / "r.mcap")
     for t, _, _, d, _ in msgs:
         if t in ("/walker", "/controller"):
             text = d.decode()
@@ -131,7 +118,7 @@ def test_schema_has_units_and_causality(run):
 
 def test_times_are_simulation_time_and_monotonic(run):
     path, view, _ = run
-    _, _, msgs = _read(path)
+    _, _, msgs = read_recording(path)
     times = [lt for _, lt, _, _, _ in msgs]
     assert times == sorted(times)
     for topic, lt, pt, data, _ in msgs:
@@ -154,7 +141,7 @@ def test_chunks_close_every_simulated_second(run):
 
 def test_provenance_and_parameters(run):
     path, view, _ = run
-    _, meta, _ = _read(path)
+    _, meta, _ = read_recording(path)
     prov = meta["walkassist.provenance"]
     for name, comp in view.components.items():
         with open(comp.fmu_path, "rb") as f:
@@ -178,14 +165,14 @@ def test_provenance_and_parameters(run):
 def _record(path, wall_clock):
     drive(McapObserver(path, wall_clock=wall_clock, wall_clock_variables=WALL_CLOCK_VARIABLES),
           FakeView(path.parent / "fmus"), 120)
-    return [(t, lt, d) for t, lt, _, d, _ in _read(path)[2]]
+    return [(t, lt, d) for t, lt, _, d, _ in read_recording(path)[2]]
 
 
 def test_identical_message_data_for_identical_runs(tmp_path):
     first = _record(tmp_path / "a.mcap", WallClock.OMIT)
     second = _record(tmp_path / "b.mcap", WallClock.OMIT)
     assert first == second and len(first) > 360
-    assert json.loads(_read(tmp_path / "a.mcap")[1]["walkassist.provenance"][
+    assert json.loads(read_recording(tmp_path / "a.mcap")[1]["walkassist.provenance"][
         "wall_clock_variables"]) == list(WALL_CLOCK_VARIABLES)
     rows = [json.loads(d) for t, _, d in first if t == "/controller"]
     assert {r["solve_time"] for r in rows} == {0.0}
@@ -212,7 +199,7 @@ def test_failed_run_is_closed_with_summary_and_error(tmp_path):
     obs.simulation_ended(view, 10_000_000, RuntimeError("walker diverged"))
     obs.close()
     obs.close()  # idempotent
-    summary, _, msgs = _read(tmp_path / "failed.mcap")
+    summary, _, msgs = read_recording(tmp_path / "failed.mcap")
     assert summary is not None and summary.statistics.message_count == len(msgs)
     last = json.loads(msgs[-1][3])
     assert msgs[-1][0] == "/log" and last["level"] == EventLevel.ERROR
@@ -226,7 +213,7 @@ def test_non_finite_values_are_written_as_null(tmp_path):
     view._values["walker"][6] = math.nan  # y
     obs.step_complete(view, 10_000_000, 10_000_000)
     obs.close()
-    _, _, msgs = _read(tmp_path / "nan.mcap")
+    _, _, msgs = read_recording(tmp_path / "nan.mcap")
     walker = [json.loads(d) for t, _, _, d, _ in msgs if t == "/walker"]
     assert walker[-1]["y"] is None and math.isfinite(walker[-1]["x"])
 
@@ -244,7 +231,7 @@ def test_events_before_initialisation_are_kept(tmp_path):
     obs.event_logged(0, EventLevel.INFO, "master", "loading")
     obs.simulation_initialized(view, 0)
     obs.close()
-    _, _, msgs = _read(tmp_path / "early.mcap")
+    _, _, msgs = read_recording(tmp_path / "early.mcap")
     by_topic = defaultdict(list)
     for t, _, _, d, _ in msgs:
         by_topic[t].append(json.loads(d))
@@ -256,7 +243,7 @@ def test_plan_preview_has_fewer_digits(tmp_path):
     view = FakeView(tmp_path / "fmus")
     path = tmp_path / "p.mcap"
     drive(McapObserver(path, digits_overrides={"controller.plan_[xyt]*_[0-9]*": 3}), view, 60)
-    rows = [json.loads(d) for t, _, _, d, _ in _read(path)[2] if t == "/controller"]
+    rows = [json.loads(d) for t, _, _, d, _ in read_recording(path)[2] if t == "/controller"]
     preview = [r[k] for r in rows for k in r if k.startswith("plan_")]
     assert preview and all(float(f"{v:.3g}") == v for v in preview)
     # other Reals stay exact: x has more than 3 digits
@@ -352,7 +339,7 @@ def test_extension_channels_messages_and_log_lines(tmp_path):
     extension = _Speedometer()
     drive(McapObserver(path, extensions=(extension,)), FakeView(tmp_path / "fmus"), 200)
     assert extension.calls == ["channels", "initialized"]
-    summary, _, msgs = _read(path)
+    summary, _, msgs = read_recording(path)
     speeds = [(lt, json.loads(d)) for t, lt, _, d, _ in msgs if t == "/speed"]
     # the initial message, then one at every 0.1 s from t = 0 (the initial values) on
     assert [lt for lt, _ in speeds] == [0, *range(0, 2_000_000_001, 100_000_000)]
@@ -370,7 +357,7 @@ def test_extension_without_its_components_adds_nothing(tmp_path):
     extension = _Speedometer()
     drive(McapObserver(path, extensions=(extension,)), view, 20)
     assert extension.calls == ["channels", "initialized"]
-    assert {t for t, *_ in _read(path)[2]} == {"/human", "/controller", "/log"}
+    assert {t for t, *_ in read_recording(path)[2]} == {"/human", "/controller", "/log"}
 
 
 def test_publishing_to_an_undeclared_topic_is_an_error(tmp_path):
@@ -408,7 +395,7 @@ def test_a_second_sink_gets_what_the_file_gets(tmp_path):
     obs = McapObserver(path, sinks=(sink,), extensions=(_Speedometer(),))
     drive(obs, FakeView(tmp_path / "fmus"), 250,
           events=[(100, EventLevel.WARNING, "master", "a warning")])
-    summary, meta, msgs = _read(path)
+    summary, meta, msgs = read_recording(path)
     assert [(t, lt, d) for t, lt, _, d, _ in msgs] == sink.messages
     assert meta == sink.metadata
     assert {c.id: c.topic for c in summary.channels.values()} == \

@@ -16,6 +16,19 @@ import mcap_npm
 LAYOUT = mcap_npm.ROOT / "docs" / "foxglove" / "walkassist-layout.json"
 
 
+def read_recording(path: Path):
+    """``(summary, metadata, messages)`` of ``path`` through the ``mcap`` package's
+    indexed reader: metadata records by name, and the messages in file order as
+    ``(topic, log_time, publish_time, data, schema)``."""
+    with open(path, "rb") as f:
+        reader = make_reader(f)
+        summary = reader.get_summary()
+        meta = {m.name: dict(m.metadata) for m in reader.iter_metadata()}
+        msgs = [(c.topic, m.log_time, m.publish_time, m.data, s)
+                for s, c, m in reader.iter_messages(log_time_order=False)]
+    return summary, meta, msgs
+
+
 def validate_recording(path: Path) -> Counter:
     """Validate every message of ``path``: component channels against their own schema,
     Foxglove topics against Foxglove's published schema (``mcap_npm.install()`` first).

@@ -126,6 +126,14 @@ class FakeView:
         return self._values[component]
 
 
+def fake_run(observer, folder: Path, n_steps: int) -> FakeView:
+    """Drive ``observer`` through ``n_steps`` of a :class:`FakeView` made in ``folder``,
+    with one master event (a warning at step 250); return the view."""
+    view = FakeView(folder / "fmus")
+    drive(observer, view, n_steps, events=[(250, 3, "master", "algebraic loop: 3 iterations")])
+    return view
+
+
 def drive(observer, view: FakeView, n_steps: int, *, sleep_s: float = 0.0,
           events=()) -> None:
     """Run ``n_steps`` steps through ``observer`` as the master would.
