@@ -9,7 +9,8 @@ walker's Foxglove topics), alternately
   fastest run of each kind and of the medians),
 - the time spent in the observer (its construction and its callbacks) as a share of the
   logged run's wall time (measured within one run, so it does not suffer from the noise
-  between runs),
+  between runs), and the CPU time of the master's thread in it (which a loaded machine,
+  which stretches wall times, disturbs less),
 - the file size per simulated minute, and that of the step data alone (chunks and their
   message indexes: what grows with the run; the schemas, channels and metadata, written
   once per file, are the rest, so a longer run comes nearer to this figure).
@@ -41,18 +42,21 @@ from walkassist.cosim.observer import Observer  # noqa: E402
 
 
 class _Timed(Observer):
-    """Forwards every event to ``inner`` and adds up the wall time spent in it [s]."""
+    """Forwards every event to ``inner`` and adds up the wall time spent in it [s], and
+    the CPU time of this thread in it [s] (which a loaded machine disturbs less)."""
 
     def __init__(self, inner: Observer) -> None:
         self.inner = inner
         self.seconds = 0.0
+        self.cpu_seconds = 0.0
 
     def _call(self, name, *args):
-        t0 = time.perf_counter()
+        t0, c0 = time.perf_counter(), time.thread_time()
         try:
             return getattr(self.inner, name)(*args)
         finally:
             self.seconds += time.perf_counter() - t0
+            self.cpu_seconds += time.thread_time() - c0
 
     def simulation_initialized(self, view, time_ns):
         self._call("simulation_initialized", view, time_ns)
@@ -90,7 +94,7 @@ def main(argv=None) -> int:
     args = parser.parse_args(argv)
 
     bare, logged, shares, sizes, data_sizes = [], [], [], [], []
-    bare_cpu, logged_cpu = [], []
+    bare_cpu, logged_cpu, inside_cpu = [], [], []
     options = {}
     if args.zstd_level is not None:
         options["zstd_level"] = args.zstd_level
@@ -105,15 +109,17 @@ def main(argv=None) -> int:
 
     def run_logged(path):
         # the observer's construction counts, in it and in all
-        t0, c0 = time.perf_counter(), time.process_time()
+        t0, c0, tc0 = time.perf_counter(), time.process_time(), time.thread_time()
         timed = _Timed(walk_assist_logger(path, command_line=["bench/recording.py"],
                                           **options))
         timed.seconds = time.perf_counter() - t0
+        timed.cpu_seconds = time.thread_time() - tc0
         result = run_scenario(args.scenario, fmu_dir=args.fmu_dir,
                               stop_time=args.stop_time, observers=(timed,))
         logged.append(time.perf_counter() - t0)
         logged_cpu.append(time.process_time() - c0)
         shares.append(timed.seconds / logged[-1])
+        inside_cpu.append(timed.cpu_seconds)
         sizes.append(path.stat().st_size / (result.end_time / 60.0))
         data_sizes.append(_step_data_bytes(path) / (result.end_time / 60.0))
         return result, timed.seconds
@@ -128,7 +134,8 @@ def main(argv=None) -> int:
                 run_bare()
                 result, inside = run_logged(path)
             print(f"pair {k + 1}: bare {bare[-1]:.2f} s, logged {logged[-1]:.2f} s, "
-                  f"in observer {inside:.3f} s ({100 * shares[-1]:.1f} %), "
+                  f"in observer {inside:.3f} s ({100 * shares[-1]:.1f} %; "
+                  f"CPU {1e3 * inside_cpu[-1]:.1f} ms), "
                   f"{path.stat().st_size / 1e6:.3f} MB for {result.end_time:.2f} s simulated, "
                   f"{result.n_steps} steps", flush=True)
 
@@ -141,7 +148,8 @@ def main(argv=None) -> int:
           f"and {100 * overhead:+.1f} % (medians) slower than bare ones over {args.repeat} "
           f"pairs ({100 * overhead_cpu:+.1f} % in CPU time, fastest of each); "
           f"{100 * share:.1f} % of the logged run's wall time inside the observer "
-          f"(median); {size:.3f} MB per simulated minute "
+          f"(median; its CPU time: {1e3 * statistics.median(inside_cpu):.1f} ms median, "
+          f"{1e3 * min(inside_cpu):.1f} ms least); {size:.3f} MB per simulated minute "
           f"({statistics.median(data_sizes) / 1e6:.3f} of step data)")
     ok = share <= 0.10 and size < 2.0
     print("goals (<= 10 % in the observer, < 2 MB/min):", "met" if ok else "NOT met")

@@ -396,6 +396,8 @@ class McapObserver(Observer):
                                    else int(significant_digits))
         self.digits_overrides = dict(digits_overrides or {})
         self.extensions = tuple(extensions)
+        #: the extensions' sampled, looked up once (one call per step and extension)
+        self._sampled = tuple(extension.sampled for extension in self.extensions)
         own = () if path is None else (McapSink(
             path, library=f"walkassist/{_WALKASSIST_VERSION}", zstd_level=zstd_level,
             chunk_size=chunk_size),)
@@ -541,8 +543,10 @@ class McapObserver(Observer):
         for emit in self._emitters:
             emit(log_time, batch)
         self.messages_written += len(batch)
-        for extension in self.extensions:
-            extension.sampled(view, time_ns, self._publisher)
+        if self._sampled:
+            publisher = self._publisher
+            for sampled in self._sampled:
+                sampled(view, time_ns, publisher)
 
     def _write_log(self, time_ns: int, level: int, source: str, message: str) -> None:
         self._add(self._log_id, time_ns,
