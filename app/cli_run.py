@@ -3,6 +3,8 @@
     walkassist run (--scenario NAME | SYSTEM.ssp) [--fmu-dir DIR] [--stop-time S]
         [--step S] [--algorithm gauss-seidel|jacobi] [--param comp.var=value ...]
         [--replace comp=PATH.fmu ...] [--out RUN.mcap | --no-log] [--json]
+        [--isolate COMP|all ...] [--in-process COMP|all ...] [--step-timeout S|COMP=S]
+        [--realtime [FACTOR]] [--live [[HOST:]PORT]]
 
 Every run is logged to MCAP by default (``--out``, default
 ``runs/<scenario or system>-<timestamp>.mcap``).
@@ -10,6 +12,10 @@ Every run is logged to MCAP by default (``--out``, default
 A progress bar on a terminal; at the end a summary (goal error, time in each controller
 mode, wall time, real-time factor), or with ``--json`` that summary as one JSON object.
 Exit status 0 on success, 1 when the run failed, 2 for bad input.
+
+``--realtime`` paces the run to the wall clock (:mod:`walkassist.cosim.realtime`);
+``--live`` serves the logger's channels and messages to Foxglove WebSocket clients
+(:mod:`walkassist.cosim.live`), with or without a recording.
 """
 
 from __future__ import annotations
@@ -22,13 +28,20 @@ import time
 from pathlib import Path
 
 from ..cosim.algorithm import Algorithm
+from ..cosim.isolation import Isolation
 from ..cosim.mcap_log import WallClock
+from ..cosim.live import DEFAULT_PORT, LiveServer, parse_address
+from ..cosim.realtime import RealTimePacer, check_factor
 from ..errors import ConfigurationError
 from .api import run_scenario, run_walkassist
 from .visualisation import walk_assist_logger
 
 __all__ = ["add_arguments", "main", "parse_replacements", "format_summary",
-           "default_recording_path"]
+           "default_recording_path", "LATCHED_TOPICS"]
+
+#: Topics written once (the scene of :mod:`.visualisation`): a live client that connects
+#: later gets their last message at once (see ``--live``).
+LATCHED_TOPICS = ("/scene",)
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -59,8 +72,30 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--log-wall-clock", choices=("record", "omit"), default=None,
                         help="record the variables that measure the host's wall clock "
                              "(default), or write 0: two runs give identical messages")
+    parser.add_argument("--isolate", action="append", default=[], metavar="COMP|all",
+                        help="run a component's FMU in a worker process of its own, so "
+                             "that its crash fails the run cleanly (repeatable; replaced "
+                             "components are isolated by default)")
+    parser.add_argument("--in-process", action="append", default=[], metavar="COMP|all",
+                        help="run a component in the master's process, also a replaced "
+                             "one (repeatable)")
+    parser.add_argument("--step-timeout", action="append", default=[], metavar="S|COMP=S",
+                        help="fail the run when an FMI call takes more than S s of wall "
+                             "time: of every isolated component (all components when "
+                             "none is), or of COMP (which it isolates)")
     parser.add_argument("--json", action="store_true", help="print the summary as JSON")
     parser.add_argument("--no-progress", action="store_true", help="no progress bar")
+    # -- pacing and the live view (issue 16) --
+    parser.add_argument("--realtime", type=float, nargs="?", const=1.0, default=None,
+                        metavar="FACTOR",
+                        help="pace the run to the wall clock: FACTOR simulated seconds per "
+                             "second (default 1.0; 0.5 = half speed); the summary gives the "
+                             "worst lag")
+    parser.add_argument("--live", nargs="?", const=str(DEFAULT_PORT), default=None,
+                        metavar="[HOST:]PORT",
+                        help="serve the run live to Foxglove/Lichtblick over WebSocket "
+                             f"(default 127.0.0.1:{DEFAULT_PORT}; the MCAP is still "
+                             "written); best with --realtime")
 
 
 def _log_digits(text: str):
@@ -126,6 +161,20 @@ def format_summary(summary: dict) -> str:
     rtf = summary["real_time_factor"]
     lines.append(f"wall time {summary['wall_time']:.2f} s, real-time factor "
                  f"{rtf:.1f}" if math.isfinite(rtf) else "real-time factor inf")
+    if summary.get("realtime"):
+        pace = summary["realtime"]
+        lines.append(f"paced x{pace['factor']:g}: {pace['wall_time']:.3f} s wall for "
+                     f"{pace['simulated_time']:.3f} s simulated, worst lag "
+                     f"{pace['worst_lag'] * 1e3:.1f} ms ({pace['late_steps']} of "
+                     f"{pace['steps']} steps late by > 1 ms)")
+    if summary.get("live"):
+        live = summary["live"]
+        lines.append(f"live: {live['address']}, {live['clients']} client(s), "
+                     f"{live['messages']} messages published")
+        if live["overflows"]:
+            lines.append(f"warning: live: a client's outbox was full {live['overflows']} "
+                         "time(s): it lost its oldest messages (foxglove-sdk drops them "
+                         "without a count)")
     if summary.get("recording"):
         lines.append(f"recording: {summary['recording']}")
     for w in summary["warnings"]:
@@ -147,10 +196,19 @@ def main(args: argparse.Namespace) -> int:
                                  "or neither")
     replacements = parse_replacements(args.replace)
     observers = []
+    pacer = None
+    if args.realtime is not None:
+        pacer = RealTimePacer(check_factor(args.realtime))
+    live = None
+    if args.live is not None:  # bound before the FMUs load: a port in use fails at once
+        host, port = parse_address(args.live)
+        live = LiveServer(host, port, latched_topics=LATCHED_TOPICS).start()
+        print(f"live: {live.url} (Foxglove WebSocket)", file=sys.stderr, flush=True)
     out = None
-    if not args.no_log:
-        out = args.out or default_recording_path(args.scenario or args.system)
-        options = {}
+    if not args.no_log or live is not None:
+        if not args.no_log:
+            out = args.out or default_recording_path(args.scenario or args.system)
+        options = {"sinks": () if live is None else (live,)}
         if args.log_digits is not None:
             options["significant_digits"] = (None if args.log_digits == "exact"
                                              else args.log_digits)
@@ -160,12 +218,17 @@ def main(args: argparse.Namespace) -> int:
             options["wall_clock"] = WallClock(args.log_wall_clock)
         observers.append(walk_assist_logger(out, command_line=["walkassist", *sys.argv[1:]],
                                             **options))
+    if pacer is not None:  # last: its clock starts when the others are set up
+        observers.append(pacer)
     progress = None
     if not args.no_progress and not args.json and sys.stderr.isatty():
         progress = _Progress(sys.stderr)
     common = dict(parameters=args.param, replacements=replacements,
                   stop_time=args.stop_time, step_size=args.step, algorithm=args.algorithm,
-                  progress=progress, observers=observers)
+                  progress=progress, observers=observers,
+                  isolation=Isolation.from_options(isolate=args.isolate,
+                                                   in_process=args.in_process,
+                                                   step_timeout=args.step_timeout))
     result = None
     try:
         if args.scenario is not None:
@@ -175,8 +238,14 @@ def main(args: argparse.Namespace) -> int:
     finally:
         if progress is not None:
             progress.done(None if result is None else result.stop_reason)
+        if live is not None:
+            live.close()
     summary = result.summary()
     summary["recording"] = None if out is None else str(out)
+    if pacer is not None:
+        summary["realtime"] = pacer.report.summary()
+    if live is not None:
+        summary["live"] = live.stats.summary()
     if args.json:
         print(json.dumps(summary))
     else:

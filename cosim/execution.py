@@ -31,6 +31,7 @@ from .observer import (ComponentInfo, EventLevel, Observer, ns_to_s, s_to_ns,
                        values_reader)
 from .description import SlaveDescription, describe_fmu
 from .importer import load_slave
+from .isolation import load_isolated_slave
 from .slave import Slave
 from .system import Connection, System, VariableId, check_system, parse_value
 
@@ -134,9 +135,14 @@ class Execution:
         self.warnings.extend(self.plan.messages())
         self.notes: list[str] = self.plan.notes()
         for comp in system.components:
-            self.slaves[comp.name] = load_slave(
-                comp.name, self.descriptions[comp.name],
-                unpack_dir=str(Path(self._tmp) / comp.name))
+            unpack_dir = str(Path(self._tmp) / comp.name)
+            if comp.isolated:  # the workers start at once; their answers come later
+                self.slaves[comp.name] = load_isolated_slave(
+                    comp.name, self.descriptions[comp.name], unpack_dir=unpack_dir,
+                    step_timeout=comp.step_timeout)
+            else:
+                self.slaves[comp.name] = load_slave(
+                    comp.name, self.descriptions[comp.name], unpack_dir=unpack_dir)
         params = system.parameter_map()
         by_comp: dict[str, dict[str, Any]] = {}
         for vid, p in params.items():
