@@ -9,7 +9,9 @@ same channels and messages.
 
 Lifecycle, in this order: ``add_channel`` / ``add_metadata`` / ``add_messages`` /
 ``flush`` any number of times (a channel before its first message), then ``close``
-once; ``close`` again is a no-op.
+once; ``close`` again is a no-op. The calls come from the master's thread, once per
+communication step: a sink keeps them cheap, and one that can fail without harm to the
+run (a viewer that went away) does not raise, since an exception ends the run.
 """
 
 from __future__ import annotations
@@ -80,6 +82,8 @@ class McapSink:
         self._writer = ChunkedWriter(self._file, zstd_level=int(zstd_level),
                                      chunk_size=chunk_size)
         self._writer.start(profile=PROFILE, library=library)
+        #: the writer's own method: no call in between on the per-step path
+        self.add_messages = self._writer.add_messages
         self._schema_ids: dict[str, int] = {}
         self._closed = False
 
