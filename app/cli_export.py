@@ -5,6 +5,9 @@ effective parameter values as ``resources/<NAME>.ssv``; any SSP 1.0 tool, and
 ``walkassist run OUT.ssp``, can load it. The scenario's manipulators and timed events (and
 those of ``--events FILE.toml``) travel as TOML in the annotation ``<wa:Scenario>`` of
 ``ssd:DefaultExperiment`` (docs/scenarios.md); ``walkassist run OUT.ssp`` applies them.
+``--isolate COMP`` and ``--step-timeout``
+write the components' isolation annotation (``<wa:Isolation/>``), which ``walkassist
+run`` then follows.
 """
 
 from __future__ import annotations
@@ -15,6 +18,7 @@ from dataclasses import replace
 from ..cosim.description import describe_fmu
 from ..cosim.observer import s_to_ns
 from ..cosim.scenario import check_scenario, read_scenario
+from ..cosim.isolation import Isolation, apply_isolation
 from ..cosim.system import check_system, write_ssp
 from .scenarios import load_scenario, scenario_events
 
@@ -30,6 +34,10 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--events", action="append", default=[], metavar="FILE.toml",
                         help="manipulators and timed events to keep in the archive "
                              "(after the scenario's own; repeatable)")
+    parser.add_argument("--isolate", action="append", default=[], metavar="COMP|all",
+                        help="annotate a component to run in a worker process (repeatable)")
+    parser.add_argument("--step-timeout", action="append", default=[], metavar="S|COMP=S",
+                        help="annotate a step timeout [s] (see `walkassist run --help`)")
     parser.add_argument("out", metavar="OUT.ssp")
 
 
@@ -52,6 +60,8 @@ def main(args: argparse.Namespace) -> int:
                        variables={n: {v.name: v for v in d.variables}
                                   for n, d in descriptions.items()})
         system = replace(system, scenario_text=script.to_toml())
+    system = apply_isolation(system, Isolation.from_options(
+        isolate=args.isolate, step_timeout=args.step_timeout))
     out = write_ssp(system, args.out, name=args.scenario)
     print(out)
     return 0

@@ -28,6 +28,7 @@ from walkassist.cosim import run_system
 from walkassist.cosim.algorithm import Algorithm
 from walkassist.cosim.isolation import (Isolation, IsolatedSlave, apply_isolation,
                                         load_isolated_slave)
+from walkassist.cosim.importer import load_slave
 from walkassist.cosim.mcap_log import McapObserver, WallClock
 from walkassist.cosim.observer import Observer
 from walkassist.cosim.system import (Component, Connection, System, VariableId,
@@ -321,3 +322,86 @@ def test_isolation_annotation_round_trips_through_ssp(fmus, tmp_path):
     (tmp_path / "SystemStructure.ssd").write_text(bad)
     with pytest.raises(ConfigurationError, match="step timeout 'soon'"):
         read_system(tmp_path / "SystemStructure.ssd")
+
+
+def test_in_process_opts_a_replaced_fmu_out_of_isolation(cwalk_ssp, tmp_path):
+    # the same segfault in process takes the whole master down: what isolation prevents
+    bad = build_fmu(with_fault(mcap_cfmus.human_model(), "segfault", 0.5), tmp_path)
+    proc = subprocess.run([sys.executable, "-m", "walkassist.cli", "run", str(cwalk_ssp),
+                           "--replace", f"human={bad}", "--in-process", "human", "--no-log",
+                           "--no-progress"], capture_output=True, text=True, timeout=120)
+    assert proc.returncode == -11, proc.stderr
+
+
+def test_string_values_cross_to_an_isolated_slave_and_back(paper_walker, tmp_path):
+    table = "0 0; 5 0.2; 10 0.5"
+    seen = {}
+    for label, loader in (("in", load_slave), ("out", load_isolated_slave)):
+        with loader("walker", paper_walker, unpack_dir=str(tmp_path / label)) as slave:
+            blk = slave.block(["slope_table"], "String")
+            blk.values[0] = table.encode()
+            blk.write()
+            slave.enter_initialization(0.0, 1.0)
+            slave.exit_initialization()
+            blk.values[0] = b"stale"
+            assert blk.python_values() == ["stale"]
+            assert list(blk.read()) == [table.encode()]
+            blk.values[0] = b"stale"
+            slave.do_step(0.0, 0.01)
+            seen[label] = blk.read()[0]  # isolated: got with the step
+            assert slave.get_values(["slope_table"]) == {"slope_table": table}
+    assert seen == {"in": table.encode(), "out": table.encode()}
+
+
+@pytest.fixture(scope="module")
+def paper_walker(tmp_path_factory) -> Path:
+    from walkassist.fmu_build.build import ensure_built, is_up_to_date
+
+    built = Path(__file__).resolve().parents[2] / "build" / "fmus" / "walker.fmu"
+    if is_up_to_date(built, "walker"):
+        return built
+    return ensure_built(tmp_path_factory.mktemp("walker"), ["walker"])["walker"]
+
+
+def _rendezvous(name: str, other: str, folder: Path) -> CModel:
+    """A component whose doStep k marks ``folder/<name>-k`` and waits (up to 2 s) for
+    ``folder/<other>-k``: it can finish only if ``other`` steps at the same time."""
+    step = f"""
+    extern void *fopen(const char *, const char *); extern int fclose(void *);
+    extern int access(const char *, int); extern int usleep(unsigned int);
+    extern int snprintf(char *, unsigned long, const char *, ...);
+    char mine[600], theirs[600]; int k = (int)(t / h + 0.5);
+    snprintf(mine, 600, "{folder}/{name}-%d", k);
+    snprintf(theirs, 600, "{folder}/{other}-%d", k);
+    fclose(fopen(mine, "w"));
+    for (int i = 0; i < 2000 && access(theirs, 0) != 0; ++i) usleep(1000);
+    if (access(theirs, 0) != 0) {{ logerr(c, "{name}: alone at step"); return fmi2Error; }}
+    V(y) = V(u) + 1.0;
+    """
+    return CModel(f"meet_{name}", (CVar("u", causality="input", start=0.0),
+                                   CVar("y", causality="output", start=0.0)),
+                  step=step, dependencies={"y": []})
+
+
+def test_jacobi_steps_isolated_components_at_once_gauss_seidel_in_order(tmp_path):
+    v = VariableId
+    results = {}
+    for algorithm in (Algorithm.JACOBI, Algorithm.GAUSS_SEIDEL):
+        folder = tmp_path / algorithm.value
+        folder.mkdir()
+        a = build_fmu(_rendezvous("a", "b", folder), folder)
+        b = build_fmu(_rendezvous("b", "a", folder), folder)
+        system = System("meet", str(folder), (Component("a", str(a)), Component("b", str(b))),
+                        (Connection(v("a", "y"), v("b", "u")),
+                         Connection(v("b", "y"), v("a", "u"))),
+                        (), stop_time=0.3, step_size=0.1)
+        try:
+            results[algorithm] = run_system(system, algorithm=algorithm,
+                                            isolation=Isolation(isolate=("all",)))
+        except FMICallError as err:
+            results[algorithm] = err
+    jacobi, gauss_seidel = results[Algorithm.JACOBI], results[Algorithm.GAUSS_SEIDEL]
+    assert jacobi.n_steps == 3  # both stepped together, each from the other's outputs
+    assert jacobi.final["a.y"] == jacobi.final["b.y"] == 3.0
+    assert isinstance(gauss_seidel, FMICallError)  # one after the other: a waits alone
+    assert "a: alone at step" in str(gauss_seidel) and gauss_seidel.component == "a"
