@@ -89,8 +89,13 @@ def test_run_logs_to_mcap_by_default(capsys, ssd, tmp_path, monkeypatch):
     recs = list((tmp_path / "runs").glob("SystemStructure-*.mcap"))
     assert len(recs) == 1 and f"recording: runs/{recs[0].name}" in out
     with open(recs[0], "rb") as f:
-        topics = {c.topic for c in make_reader(f).get_summary().channels.values()}
-    assert {"/A", "/B"} <= topics
+        reader = make_reader(f)
+        topics = {c.topic for c in reader.get_summary().channels.values()}
+        records = {m.name for m in reader.iter_metadata()}
+    # a system without the walker's components: its own channels, /log and the metadata
+    assert topics == {"/A", "/B", "/log"}
+    assert records == {"walkassist.provenance", "walkassist.parameters",
+                       "walkassist.components"}
 
 
 def test_replace_with_fmi3_fmu(capsys, ssd, fmu_dir, tmp_path):
