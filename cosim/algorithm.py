@@ -26,7 +26,14 @@ from .system import System, VariableId
 
 __all__ = ["Algorithm", "CouplingPlan", "plan_coupling", "FixedStepAlgorithm"]
 
-_TYPES = ("Real", "Integer", "Enumeration", "Boolean", "String")
+#: The order of the observed blocks: by the type's kind (Real, Integer, Enumeration,
+#: Boolean, String, Binary), FMI 3.0's types of a kind in this order.
+_TYPES = ("Real", "Float64", "Float32", "Integer", "Int8", "UInt8", "Int16", "UInt16",
+          "Int32", "UInt32", "Int64", "UInt64", "Enumeration", "Boolean", "String", "Binary")
+#: Types whose values are floating-point numbers (checked for NaN/Inf on connections).
+_FLOATS = frozenset(("Real", "Float64", "Float32"))
+#: Types whose buffers hold pointers (no fingerprints, no tuple readers).
+_POINTERS = frozenset(("String", "Binary"))
 
 
 class Algorithm(str, Enum):
@@ -194,9 +201,9 @@ class _Port:
         self.observed_names: list[str] = []
         by_type: dict[str, list[str]] = {}
         for v in d.variables:
-            if v.type == "String" and v.causality not in ("output", "local"):
+            if v.fmi_type in _POINTERS and v.causality not in ("output", "local"):
                 continue
-            by_type.setdefault(v.type, []).append(v.name)
+            by_type.setdefault(v.fmi_type, []).append(v.name)
         for t in _TYPES:
             if t in by_type:
                 blk = slave.block(by_type[t], t)
@@ -205,11 +212,11 @@ class _Port:
                     self.strings = blk
         self.inputs: list = []
         self.links: list = []         # (input block, [(i, src values, j), ...])
-        self.real_links: list = []    # (i, src values, j, src slave, src var name) for NaN checks
+        self.real_links: list = []    # (dst values, i, start, end, src port) for NaN checks
         self.static_values = None
         self.value_time = 0.0         # simulation time of the values in ``observed`` [s]
         self.copies: list = []        # flat (dst values, i, src values, j)
-        self.real_inputs = None       # the Real input buffer (NaN/Inf check in one sum)
+        self.real_inputs: list = []   # the float input buffers (NaN/Inf check in one sum each)
         self.reads: list = []         # bound ValueBlock.read of the observed blocks
         self.writes: list = []        # bound ValueBlock.write of the input blocks
 
@@ -244,33 +251,36 @@ class FixedStepAlgorithm:
         self.ports: dict[str, _Port] = {n: _Port(slaves[n], mult[n]) for n in order}
         self._order = [self.ports[n] for n in order]
         self._index = 0
-        # locate every variable's slot in its component's observed blocks
+        # locate every variable's slot (block, first value, number of values)
         slot: dict[VariableId, tuple] = {}
         for port in self._order:
             for blk in port.observed:
-                for j, nm in enumerate(blk.names):
-                    slot[VariableId(port.name, nm)] = (blk, j)
+                for nm, off, size in zip(blk.names, blk.offsets, blk.sizes):
+                    slot[VariableId(port.name, nm)] = (blk, off, size)
         self._slot = slot
         by_end: dict[str, dict[str, list]] = {}
         for c in system.connections:
-            t = slaves[c.end.component].description.variable(c.end.variable).type
+            t = slaves[c.end.component].description.variable(c.end.variable).fmi_type
             by_end.setdefault(c.end.component, {}).setdefault(t, []).append(c)
         for port in self._order:
             for t, conns in by_end.get(port.name, {}).items():
                 blk = port.slave.block([c.end.variable for c in conns], t)
                 links = []
-                for i, c in enumerate(conns):
-                    src_blk, j = slot[c.start]
-                    links.append((i, src_blk.values, j))
-                    if t == "Real":
-                        port.real_links.append((blk.values, i, c.start, c.end,
-                                                self.ports[c.start.component]))
+                for c, off in zip(conns, blk.offsets):
+                    src_blk, j, size = slot[c.start]
+                    for k in range(size):  # an array connected whole, value by value
+                        links.append((off + k, src_blk.values, j + k))
+                        if blk.lengths is not None:
+                            port.copies.append((blk.lengths, off + k, src_blk.lengths, j + k))
+                        if t in _FLOATS:
+                            port.real_links.append((blk.values, off + k, c.start, c.end,
+                                                    self.ports[c.start.component]))
                 port.inputs.append(blk)
                 port.links.append((blk, links))
                 port.copies.extend((blk.values, i, src, j) for i, src, j in links)
                 port.writes.append(blk.write)
-                if t == "Real":
-                    port.real_inputs = blk.values
+                if t in _FLOATS:
+                    port.real_inputs.append(blk.values)
         for port in self._order:
             port.reads = [blk.read for blk in port.observed]
         self._gauss_seidel = self.algorithm is Algorithm.GAUSS_SEIDEL
@@ -363,7 +373,7 @@ class FixedStepAlgorithm:
                     for blk in port.observed:
                         blk.read()
                     port.value_time = (time_ns + self.step_size_ns * port.multiple) * 1e-9
-                current = [v for p in active for blk in p.inputs if blk.type == "Real"
+                current = [v for p in active for blk in p.inputs if blk.type in _FLOATS
                            for v in blk.values]
                 self.iterations += 1
                 if previous is not None and all(
@@ -389,25 +399,27 @@ class FixedStepAlgorithm:
     def _transfer(port: _Port, t: float, check: bool = True) -> None:
         for dst, i, src, j in port.copies:
             dst[i] = src[j]
-        if check and port.real_inputs is not None:
-            total = sum(port.real_inputs)  # NaN and Inf survive the sum: one check
-            if total - total != 0.0:
-                for dst, i, start, end, src in port.real_links:
-                    x = dst[i]
-                    if x - x != 0.0:
-                        raise NonFiniteValueError(
-                            f"non-finite value {x} on connection {start} -> {end}",
-                            component=start.component, variable=start.variable,
-                            time=src.value_time)
+        if check:
+            for buffer in port.real_inputs:
+                total = sum(buffer)  # NaN and Inf survive the sum: one check
+                if total - total != 0.0:
+                    for dst, i, start, end, src in port.real_links:
+                        x = dst[i]
+                        if x - x != 0.0:
+                            raise NonFiniteValueError(
+                                f"non-finite value {x} on connection {start} -> {end}",
+                                component=start.component, variable=start.variable,
+                                time=src.value_time)
         for write in port.writes:
             write()
 
     def values(self, component: str) -> list:
-        """Observed values of ``component`` (aligned with :meth:`observed_names`)."""
+        """Observed values of ``component`` (aligned with :meth:`observed_names`; an
+        array's as a list, Binary as ``bytes``)."""
         port = self.ports[component]
         out: list = []
         for blk in port.observed:
-            if blk.type in ("String", "Boolean"):
+            if blk.arrays or blk.type in ("String", "Boolean", "Binary"):
                 out.extend(blk.python_values())
             else:
                 out += blk.values[:]  # a ctypes slice is a list at once, not per item
@@ -416,16 +428,18 @@ class FixedStepAlgorithm:
     def reader(self, component: str, names: Sequence[str]) -> Callable[[], tuple] | None:
         """A function of no arguments that returns the current values of ``names``
         (observed variables of ``component``) as a tuple, as :meth:`values` has them,
-        straight from their buffer (by one C-level call for Reals and Integers); None
-        unless the names are all in one block, or for Strings."""
+        straight from their buffer (by one C-level call for numbers); None unless the
+        names are all scalars in one block, or for Strings and Binaries."""
         slots = [self._slot[VariableId(component, n)] for n in names]
-        if len({id(blk) for blk, _ in slots}) != 1 or slots[0][0].type == "String":
+        blk = slots[0][0]
+        if (any(b is not blk for b, _, _ in slots) or blk.type in _POINTERS
+                or any(blk.names.index(n) in blk.arrays for n in names)):
             return None
-        buffer = slots[0][0].values
-        positions = [j for _, j in slots]
+        buffer = blk.values
+        positions = [j for _, j, _ in slots]
         pick = (functools.partial(_single, buffer, positions[0]) if len(positions) == 1
                 else functools.partial(itemgetter(*positions), buffer))
-        if slots[0][0].type == "Boolean":  # fmi2Boolean is an int
+        if blk.type == "Boolean":  # fmi2Boolean is an int
             return lambda: tuple(map(bool, pick()))
         return pick
 
@@ -433,16 +447,19 @@ class FixedStepAlgorithm:
         """A function of no arguments returning the bytes of the buffer that holds
         ``names``: equal between two calls exactly when no value changed (a NaN
         included). None unless the names are one consecutive run of one buffer (in
-        order), or for Strings (a buffer of pointers)."""
+        order), or for Strings and Binaries (buffers of pointers)."""
         slots = [self._slot[VariableId(component, n)] for n in names]
-        blk = slots[0][0]
-        start = slots[0][1]
-        if (blk.type == "String" or any(b is not blk for b, _ in slots)
-                or [j for _, j in slots] != list(range(start, start + len(slots)))):
+        blk, start, _ = slots[0]
+        end = start
+        for b, j, size in slots:
+            if b is not blk or j != end:
+                return None
+            end = j + size
+        if blk.type in _POINTERS:
             return None
         raw = memoryview(blk.values).cast("B")
         size = raw.nbytes // len(blk.values)
-        region = slice(start * size, (start + len(slots)) * size)
+        region = slice(start * size, end * size)
         return lambda: raw[region].tobytes()
 
     def observed_names(self, component: str) -> list[str]:
@@ -450,6 +467,7 @@ class FixedStepAlgorithm:
         return [n for blk in self.ports[component].observed for n in blk.names]
 
     def value_slot(self, vid: VariableId):
-        """``(ctypes array, index)`` holding ``vid``'s current value."""
-        blk, j = self._slot[vid]
+        """``(ctypes array, index)`` holding ``vid``'s current value (its first, for an
+        array)."""
+        blk, j, _ = self._slot[vid]
         return blk.values, j

@@ -8,6 +8,7 @@ dataclasses, :class:`SlaveDescription` and :class:`SlaveVariable`. The bindings
 
 from __future__ import annotations
 
+import math
 import os
 import platform
 import sys
@@ -22,19 +23,32 @@ from .observer import VariableInfo
 
 __all__ = [
     "FMIVersion",
+    "INTEGER_RANGES",
     "SlaveVariable",
     "SlaveDescription",
     "describe_fmu",
     "platform_binary",
 ]
 
-#: FMI 3.0 variable types folded onto the FMI 2.0 names the rest of the master uses.
+#: Each variable type's kind: the FMI 2.0 name the observers and the SSP use ("Real" for
+#: FMI 3.0's ``Float32`` and ``Float64``, "Integer" for ``Int8`` ... ``UInt64``).
 _TYPE_FOLD = {
     "Real": "Real", "Float64": "Real", "Float32": "Real",
     "Integer": "Integer", "Int8": "Integer", "UInt8": "Integer", "Int16": "Integer",
     "UInt16": "Integer", "Int32": "Integer", "UInt32": "Integer", "Int64": "Integer",
     "UInt64": "Integer",
     "Boolean": "Boolean", "String": "String", "Enumeration": "Enumeration",
+    "Binary": "Binary",
+}
+
+#: The range of each integer type (FMI 2.0 ``Integer`` and ``Enumeration`` are 32 bits,
+#: FMI 3.0 ``Enumeration`` 64 bits).
+INTEGER_RANGES = {
+    "Int8": (-2**7, 2**7 - 1), "UInt8": (0, 2**8 - 1),
+    "Int16": (-2**15, 2**15 - 1), "UInt16": (0, 2**16 - 1),
+    "Int32": (-2**31, 2**31 - 1), "UInt32": (0, 2**32 - 1),
+    "Int64": (-2**63, 2**63 - 1), "UInt64": (0, 2**64 - 1),
+    "Integer": (-2**31, 2**31 - 1),
 }
 
 
@@ -54,10 +68,12 @@ class SlaveVariable:
     name : str
     value_reference : int
     type : str
-        Folded type: ``"Real"``, ``"Integer"``, ``"Boolean"``, ``"String"``,
-        ``"Enumeration"``.
+        The type's kind: ``"Real"``, ``"Integer"``, ``"Boolean"``, ``"String"``,
+        ``"Enumeration"``, ``"Binary"`` (FMI 3.0 ``Float32``/``Float64`` are
+        ``"Real"``, ``Int8`` ... ``UInt64`` ``"Integer"``).
     fmi_type : str
-        Type as declared (e.g. ``"Float64"`` in FMI 3.0).
+        Type as declared (e.g. ``"Float32"`` in FMI 3.0); the binding reads and writes
+        the variable with this type's own calls.
     causality, variability : str
     unit : str or None
     description : str or None
@@ -67,6 +83,11 @@ class SlaveVariable:
         For outputs: the names of the variables the output depends on directly
         (ModelStructure). ``None`` when the FMU does not declare them, which FMI reads
         as "depends on every input".
+    shape : tuple of int
+        FMI 3.0 arrays: the size of each dimension (``<Dimension start>``, or the
+        start value of the structural parameter it names); ``()`` for a scalar.
+    min, max : str or None
+        The declared bounds (of the variable, else of its declared type), as written.
     """
 
     name: str
@@ -79,12 +100,21 @@ class SlaveVariable:
     description: str | None = None
     start: str | None = None
     dependencies: tuple[str, ...] | None = None
+    shape: tuple[int, ...] = ()
+    min: str | None = None
+    max: str | None = None
+
+    @property
+    def size(self) -> int:
+        """Number of values (1 for a scalar, the product of :attr:`shape` for an array)."""
+        return math.prod(self.shape)
 
     def info(self) -> VariableInfo:
         """The observer-facing :class:`~walkassist.cosim.observer.VariableInfo`."""
         return VariableInfo(name=self.name, type=self.type, causality=self.causality,
                             variability=self.variability, unit=self.unit,
-                            description=self.description, start=self.start)
+                            description=self.description, start=self.start,
+                            fmi_type=self.fmi_type, shape=self.shape)
 
 
 @dataclass(frozen=True)
@@ -99,7 +129,7 @@ class SlaveDescription:
     model_name, guid, generation_tool, model_identifier : str
     can_get_and_set_state : bool
     variables : tuple of SlaveVariable
-        In modelDescription order (scalar variables only).
+        In modelDescription order.
     """
 
     path: str
@@ -218,17 +248,24 @@ def describe_fmu(path: str | os.PathLike, *, component: str | None = None) -> Sl
             continue
         d = unknown.dependencies
         deps[id(unknown.variable)] = None if d is None else tuple(x.name for x in d)
+    clocked = [v.name for v in md.modelVariables if v.type == "Clock" or v.clocks]
+    if clocked:
+        raise FMUError("clocks are not supported (the master steps co-simulation FMUs "
+                       "without clocks or scheduled execution); clocked variables: "
+                       + ", ".join(clocked[:5]) + (" ..." if len(clocked) > 5 else ""), **ctx)
     for v in md.modelVariables:
-        if getattr(v, "dimensions", None):
-            continue  # arrays: not connectable in this master
+        declared = v.declaredType
         variables.append(SlaveVariable(
             name=v.name, value_reference=int(v.valueReference),
             type=_TYPE_FOLD.get(v.type, v.type), fmi_type=v.type,
             causality=v.causality or "local", variability=v.variability or "continuous",
-            unit=v.unit or (v.declaredType.unit if v.declaredType is not None
-                            and getattr(v.declaredType, "unit", None) else None),
+            unit=v.unit or (declared.unit if declared is not None
+                            and getattr(declared, "unit", None) else None),
             description=v.description, start=v.start,
             dependencies=deps.get(id(v), None) if v.causality == "output" else None,
+            shape=tuple(getattr(v, "shape", None) or ()),
+            min=v.min if v.min is not None else getattr(declared, "min", None),
+            max=v.max if v.max is not None else getattr(declared, "max", None),
         ))
     return SlaveDescription(
         path=path, fmi_version=version, model_name=md.modelName or ident,

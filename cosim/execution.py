@@ -141,7 +141,8 @@ class Execution:
         by_comp: dict[str, dict[str, Any]] = {}
         for vid, p in params.items():
             v = self.descriptions[vid.component].variable(vid.variable)
-            by_comp.setdefault(vid.component, {})[vid.variable] = parse_value(v.type, p.value)
+            by_comp.setdefault(vid.component, {})[vid.variable] = parse_value(
+                v.fmi_type, p.value, shape=v.shape)
             self.parameters[str(vid)] = by_comp[vid.component][vid.variable]
         for name, values in by_comp.items():
             self.slaves[name].set_values(values)
@@ -209,7 +210,8 @@ class Execution:
         if v is None:
             raise ConfigurationError("unknown variable", component=variable.component,
                                      variable=variable.variable)
-        self.slaves[variable.component].set_values({variable.variable: parse_value(v.type, value)})
+        self.slaves[variable.component].set_values(
+            {variable.variable: parse_value(v.fmi_type, value, shape=v.shape)})
 
     # -- running --------------------------------------------------------------------
     def _emit(self, level: int, source: str, message: str) -> None:

@@ -78,8 +78,8 @@ class FMI2Slave(FMUSlave):
     def _bind_step(self) -> None:
         self._do_step = self._fmu._functions["fmi2DoStep"]
 
-    def _block_args(self, vr_arr, n: int, values) -> tuple:
-        return (self._fmu.component, vr_arr, n, values)
+    def _block_args(self, vr_arr, block) -> tuple:
+        return (self._fmu.component, vr_arr, len(vr_arr), block.values)
 
     def _forget_logger(self) -> None:
         _LOG_TARGETS.pop(self._env, None)

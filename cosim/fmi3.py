@@ -33,11 +33,15 @@ class FMI3Slave(FMUSlave):
     PREFIX = "fmi3"
     VR_TYPE = ctypes.c_uint32
     ACCESSORS = {
-        "Real": (ctypes.c_double, "fmi3GetFloat64", "fmi3SetFloat64"),
-        "Integer": (ctypes.c_int32, "fmi3GetInt32", "fmi3SetInt32"),
+        **{t: (c, f"fmi3Get{t}", f"fmi3Set{t}") for t, c in (
+            ("Float32", ctypes.c_float), ("Float64", ctypes.c_double),
+            ("Int8", ctypes.c_int8), ("UInt8", ctypes.c_uint8),
+            ("Int16", ctypes.c_int16), ("UInt16", ctypes.c_uint16),
+            ("Int32", ctypes.c_int32), ("UInt32", ctypes.c_uint32),
+            ("Int64", ctypes.c_int64), ("UInt64", ctypes.c_uint64),
+            ("Boolean", ctypes.c_bool), ("String", ctypes.c_char_p),
+            ("Binary", ctypes.POINTER(ctypes.c_uint8)))},
         "Enumeration": (ctypes.c_int64, "fmi3GetInt64", "fmi3SetInt64"),
-        "Boolean": (ctypes.c_bool, "fmi3GetBoolean", "fmi3SetBoolean"),
-        "String": (ctypes.c_char_p, "fmi3GetString", "fmi3SetString"),
     }
 
     def __init__(self, name: str, description: SlaveDescription, unpack_dir: str) -> None:
@@ -66,8 +70,11 @@ class FMI3Slave(FMUSlave):
         self._last_successful_time = last
         self._step_outputs = (event, early)  # alive as long as their references
 
-    def _block_args(self, vr_arr, n: int, values) -> tuple:
-        return (self._fmu.component, vr_arr, n, values, n)
+    def _block_args(self, vr_arr, block) -> tuple:
+        if block.lengths is not None:  # Binary: the lengths before the values
+            return (self._fmu.component, vr_arr, len(vr_arr), block.lengths, block.values,
+                    len(block.values))
+        return (self._fmu.component, vr_arr, len(vr_arr), block.values, len(block.values))
 
     def enter_initialization(self, start_time_s: float, stop_time_s: float | None = None) -> None:
         """``fmi3EnterInitializationMode`` with the experiment's times."""

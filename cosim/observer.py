@@ -57,8 +57,9 @@ class VariableInfo:
     ----------
     name : str
     type : str
-        ``"Real"``, ``"Integer"``, ``"Boolean"``, ``"String"`` or ``"Enumeration"``
-        (FMI 3.0 ``Float64`` is reported as ``"Real"``, ``Int32`` as ``"Integer"``).
+        ``"Real"``, ``"Integer"``, ``"Boolean"``, ``"String"``, ``"Enumeration"`` or
+        ``"Binary"``, the kind of the type (FMI 3.0 ``Float32``/``Float64`` are
+        ``"Real"``, ``Int8`` ... ``UInt64`` ``"Integer"``; the type itself is ``fmi_type``).
     causality : str
         ``"parameter"``, ``"calculatedParameter"``, ``"input"``, ``"output"``,
         ``"local"`` or ``"independent"``.
@@ -68,6 +69,12 @@ class VariableInfo:
     description : str or None
     start : object or None
         Start value from the modelDescription.
+    fmi_type : str or None
+        The type as declared (FMI 3.0 ``"Float32"``, ``"UInt64"``, ``"Binary"`` ...;
+        FMI 2.0 the same as ``type``); ``None``: the same as ``type``.
+    shape : tuple of int
+        FMI 3.0 arrays: the size of each dimension (the value is then a flat list of
+        ``prod(shape)`` values, row-major); ``()`` for a scalar.
     """
 
     name: str
@@ -77,6 +84,8 @@ class VariableInfo:
     unit: str | None = None
     description: str | None = None
     start: Any = None
+    fmi_type: str | None = None
+    shape: tuple[int, ...] = ()
 
 
 @dataclass(frozen=True)

@@ -31,6 +31,8 @@ function, the status and the simulation time, with the FMU's last log messages i
 from __future__ import annotations
 
 import abc
+import ctypes
+import itertools
 import logging
 import os
 from typing import Any, ClassVar, Sequence
@@ -38,7 +40,7 @@ from typing import Any, ClassVar, Sequence
 from fmpy import extract
 from fmpy.fmi1 import FMICallException
 
-from ..errors import FMICallError, FMUError
+from ..errors import ConfigurationError, FMICallError, FMUError
 from .description import SlaveDescription
 from .observer import EventLevel
 
@@ -60,14 +62,37 @@ class ValueBlock(abc.ABC):
     ----------
     names : tuple of str
     type : str
-        The variables' (folded) type, e.g. ``"Real"``.
-    values : ctypes array, shape (len(names),)
-        The values: :meth:`read` fills it, :meth:`write` sends it. The algorithm copies
-        between the blocks' arrays and reads their bytes (fingerprints), so it is a ctypes
-        array of the type's C type (``c_double`` for Reals).
+        The variables' type as declared (``"Real"`` in FMI 2.0, ``"Float32"`` in
+        FMI 3.0, ...): one get/set call family.
+    values : ctypes array, shape (sum(sizes),)
+        The values, an array variable's (row-major) in consecutive elements:
+        :meth:`read` fills it, :meth:`write` sends it. The algorithm copies between the
+        blocks' arrays and reads their bytes (fingerprints), so it is a ctypes array of
+        the type's C type (``c_double`` for ``Float64``, ``POINTER(c_uint8)`` for
+        ``Binary``).
+    sizes : tuple of int
+        Number of values of each variable (1 for a scalar).
+    offsets : tuple of int
+        Position of each variable's first value in :attr:`values`.
+    lengths : ctypes array of c_size_t or None
+        ``Binary``: the length of each value [bytes]; else ``None``.
     """
 
-    __slots__ = ("names", "type", "values")
+    __slots__ = ("names", "type", "values", "sizes", "offsets", "lengths", "arrays", "_keep")
+
+    def _layout(self, names: Sequence[str], type_: str, sizes: Sequence[int], ctype, *,
+                arrays: Sequence[int] = ()) -> None:
+        """Set the attributes of a block of ``names`` of ``sizes`` values of ``ctype``,
+        the variables at the positions ``arrays`` being arrays."""
+        self.names = tuple(names)
+        self.arrays = frozenset(arrays)
+        self.type = type_
+        self.sizes = tuple(sizes)
+        self.offsets = tuple(itertools.accumulate((0,) + self.sizes[:-1]))
+        n = sum(self.sizes)
+        self.values = (ctype * n)()
+        self.lengths = (ctypes.c_size_t * n)() if type_ == "Binary" else None
+        self._keep: dict[int, Any] = {}  # Binary values written: alive until replaced
 
     @abc.abstractmethod
     def read(self):
@@ -77,13 +102,50 @@ class ValueBlock(abc.ABC):
     def write(self) -> None:
         """Write :attr:`values` to the slave."""
 
+    def assign(self, position: int, value: Any) -> None:
+        """Put the Python ``value`` of the variable at ``position`` (of :attr:`names`)
+        into :attr:`values`: a number, ``bool``, ``str``, ``bytes`` (Binary), or for an
+        array a sequence of :attr:`sizes` ``[position]`` of them (row-major).
+
+        Raises
+        ------
+        ConfigurationError
+            An array value of another length.
+        """
+        size, off = self.sizes[position], self.offsets[position]
+        if position not in self.arrays:
+            items = (value,)
+        else:
+            items = tuple(value)
+            if len(items) != size:
+                raise ConfigurationError(f"{len(items)} values for an array of {size}",
+                                         variable=self.names[position])
+        for k, item in enumerate(items, start=off):
+            if self.lengths is not None:
+                data = _to_c("Binary", item)
+                buf = ctypes.create_string_buffer(data, len(data))
+                self._keep[k] = buf
+                self.values[k] = ctypes.cast(buf, ctypes.POINTER(ctypes.c_uint8))
+                self.lengths[k] = len(data)
+            else:
+                self.values[k] = _to_c(self.type, item)
+
     def python_values(self) -> list:
-        """The buffer as Python values (``str`` for strings, ``bool`` for Booleans)."""
+        """One Python value per variable: ``float``, ``int``, ``bool``, ``str``, ``bytes``
+        (Binary), or for an array a list of them (row-major)."""
+        vals = self.values
         if self.type == "String":
-            return [b.decode("utf-8") if b is not None else "" for b in self.values]
-        if self.type == "Boolean":
-            return [bool(b) for b in self.values]
-        return list(self.values)
+            flat = [b.decode("utf-8") if b is not None else "" for b in vals]
+        elif self.type == "Boolean":
+            flat = [bool(b) for b in vals]
+        elif self.lengths is not None:
+            flat = [ctypes.string_at(p, n) if p else b"" for p, n in zip(vals, self.lengths)]
+        else:
+            flat = vals[:]
+        if not self.arrays:
+            return flat
+        return [flat[o:o + n] if i in self.arrays else flat[o]
+                for i, (o, n) in enumerate(zip(self.offsets, self.sizes))]
 
 
 class Slave(abc.ABC):
@@ -161,26 +223,28 @@ class Slave(abc.ABC):
     # -- values -------------------------------------------------------------------
     @abc.abstractmethod
     def block(self, names: Sequence[str], type_: str) -> ValueBlock:
-        """A :class:`ValueBlock` for ``names`` (all of type ``type_``)."""
+        """A :class:`ValueBlock` for ``names`` (all of the declared type ``type_``, the
+        variables' ``fmi_type``)."""
 
     def set_values(self, values: dict[str, Any]) -> None:
-        """Set variables by name (parameters, start values); one write per type.
-        Not for the hot path."""
+        """Set variables by name (parameters, start values; Python values as
+        :meth:`ValueBlock.assign` takes them); one write per type. Not for the hot path."""
         by_type: dict[str, list[tuple[str, Any]]] = {}
         for name, value in values.items():
             v = self.description.variable(name)
-            by_type.setdefault(v.type, []).append((name, value))
+            by_type.setdefault(v.fmi_type, []).append((name, value))
         for type_, items in by_type.items():
             blk = self.block([n for n, _ in items], type_)
             for i, (_, value) in enumerate(items):
-                blk.values[i] = _to_c(type_, value)
+                blk.assign(i, value)
             blk.write()
 
     def get_values(self, names: Sequence[str]) -> dict[str, Any]:
-        """Read variables by name; one read per type. Not for the hot path."""
+        """Read variables by name (as :meth:`ValueBlock.python_values` gives them); one
+        read per type. Not for the hot path."""
         by_type: dict[str, list[str]] = {}
         for name in names:
-            by_type.setdefault(self.description.variable(name).type, []).append(name)
+            by_type.setdefault(self.description.variable(name).fmi_type, []).append(name)
         out: dict[str, Any] = {}
         for type_, ns in by_type.items():
             blk = self.block(ns, type_)
@@ -203,15 +267,20 @@ class Slave(abc.ABC):
 
 
 def _to_c(type_: str, value: Any):
+    """The ctypes-ready value of a Python ``value`` for a variable of ``type_``."""
     if type_ == "String":
         return str(value).encode("utf-8")
+    if type_ == "Binary":
+        if isinstance(value, str):
+            return bytes.fromhex(value)
+        return bytes(value)
     if type_ == "Boolean":
         if isinstance(value, str):
             return value.strip().lower() in ("true", "1")
         return bool(value)
-    if type_ in ("Integer", "Enumeration"):
-        return int(value)
-    return float(value)
+    if type_ in ("Float32", "Float64", "Real"):
+        return float(value)
+    return int(value)
 
 
 class FMUBlock(ValueBlock):
@@ -223,18 +292,16 @@ class FMUBlock(ValueBlock):
 
     def __init__(self, slave: "FMUSlave", names: Sequence[str], type_: str) -> None:
         self._slave = slave
-        self.names = tuple(names)
-        self.type = type_
-        n = len(self.names)
-        vrs = [slave.description.variable(nm).value_reference for nm in self.names]
+        variables = [slave.description.variable(nm) for nm in names]
         ctype, fget, fset = slave.ACCESSORS[type_]
-        vr_arr = (slave.VR_TYPE * n)(*vrs)
-        self.values = (ctype * n)()
+        self._layout(names, type_, [v.size for v in variables], ctype,
+                     arrays=[i for i, v in enumerate(variables) if v.shape])
+        vr_arr = (slave.VR_TYPE * len(variables))(*(v.value_reference for v in variables))
         fns = slave._fmu._functions
         self._fname_get, self._fname_set = fget, fset
         self._get = fns[fget]
         self._set = fns[fset]
-        self._args = slave._block_args(vr_arr, n, self.values)
+        self._args = slave._block_args(vr_arr, self)
 
     def read(self):
         """Read the variables from the FMU; return :attr:`values`."""
@@ -320,8 +387,9 @@ class FMUSlave(Slave):
         """Precompute the hot ``doStep`` call after instantiation."""
 
     @abc.abstractmethod
-    def _block_args(self, vr_arr, n: int, values) -> tuple:
-        """The arguments of the get/set functions for a block of ``n`` values."""
+    def _block_args(self, vr_arr, block: FMUBlock) -> tuple:
+        """The arguments of the get/set functions for ``block`` (value references
+        ``vr_arr``)."""
 
     def exit_initialization(self) -> None:
         """Leave initialisation mode (FMI 3.0: enter step mode)."""

@@ -16,6 +16,7 @@ in ``org.walkassist.cosim`` annotations that other SSP tools ignore (see
 from __future__ import annotations
 
 import atexit
+import math
 import os
 import shutil
 import tempfile
@@ -43,6 +44,7 @@ __all__ = [
     "write_parameter_set",
     "write_ssp",
     "parse_value",
+    "connection_problem",
     "units_compatible",
 ]
 
@@ -229,20 +231,51 @@ class System:
 # reading
 # ---------------------------------------------------------------------------------
 
-def parse_value(type_: str, text: Any, *, where: str = "") -> Any:
+_FLOAT_TYPES = frozenset(("Real", "Float32", "Float64"))
+_INTEGER_TYPES = frozenset(("Integer", "Enumeration", "Int8", "UInt8", "Int16", "UInt16",
+                            "Int32", "UInt32", "Int64", "UInt64"))
+
+
+def parse_value(type_: str, text: Any, *, where: str = "", shape: tuple[int, ...] = ()) -> Any:
     """Convert ``text`` to the Python value of SSP/FMI type ``type_``.
+
+    Parameters
+    ----------
+    type_ : str
+        An SSP/FMI 2.0 type (``"Real"``, ``"Integer"``, ...) or an FMI 3.0 one
+        (``"Float32"``, ``"UInt64"``, ``"Binary"``, ...).
+    text : str or value
+        Binary values as hexadecimal text (or ``bytes``).
+    shape : tuple of int, optional
+        An array's: ``text`` is then its values separated by blanks or commas (or a
+        sequence), row-major; the result a list.
 
     Raises
     ------
     ConfigurationError
-        When ``text`` is not a value of that type.
+        When ``text`` is not a value of that type (or not as many as the shape holds).
     """
+    if shape:
+        items = text.replace(",", " ").split() if isinstance(text, str) else list(text)
+        n = math.prod(shape)
+        if len(items) != n:
+            raise ConfigurationError(f"{where}{len(items)} values for an array of shape "
+                                     f"{'x'.join(map(str, shape))} ({n} values)")
+        return [parse_value(type_, x, where=where) for x in items]
+    if type_ == "Binary":
+        if isinstance(text, (bytes, bytearray)):
+            return bytes(text)
+        try:
+            return bytes.fromhex(str(text).strip())
+        except ValueError:
+            raise ConfigurationError(f"{where}{text!r} is not a Binary value "
+                                     "(hexadecimal digits)") from None
     if not isinstance(text, str):
-        if type_ == "Real" and isinstance(text, (int, float)) and not isinstance(text, bool):
+        if type_ in _FLOAT_TYPES and isinstance(text, (int, float)) and not isinstance(text, bool):
             return float(text)
-        if type_ in ("Integer", "Enumeration") and isinstance(text, int) and not isinstance(text, bool):
+        if type_ in _INTEGER_TYPES and isinstance(text, int) and not isinstance(text, bool):
             return int(text)
-        if type_ == "Integer" and isinstance(text, float) and text.is_integer():
+        if type_ in _INTEGER_TYPES and isinstance(text, float) and text.is_integer():
             return int(text)
         if type_ == "Boolean" and isinstance(text, (bool, int)):
             return bool(text)
@@ -251,9 +284,9 @@ def parse_value(type_: str, text: Any, *, where: str = "") -> Any:
         raise ConfigurationError(f"{where}{text!r} is not a {type_} value")
     s = text.strip()
     try:
-        if type_ == "Real":
+        if type_ in _FLOAT_TYPES:
             return float(s)
-        if type_ in ("Integer", "Enumeration"):
+        if type_ in _INTEGER_TYPES:
             return int(s)
     except ValueError:
         raise ConfigurationError(f"{where}{text!r} is not a {type_} value") from None
@@ -264,6 +297,30 @@ def parse_value(type_: str, text: Any, *, where: str = "") -> Any:
             return False
         raise ConfigurationError(f"{where}{text!r} is not a Boolean value (true/false)")
     return text
+
+
+#: FMI 2.0 type names as the FMI 3.0 type that holds the same values.
+_AS_FMI3 = {"Real": "Float64", "Integer": "Int32"}
+
+
+def connection_problem(start: Any, end: Any, *, labels: tuple[str, str] | None = None
+                       ) -> str | None:
+    """Why the variable ``start`` cannot drive ``end`` (both ``SlaveVariable``), or
+    None; the text names them by ``labels`` (default: their names).
+
+    The types must match (FMI 2.0 ``Real`` is FMI 3.0 ``Float64``, ``Integer`` is
+    ``Int32``), except that ``Float32`` and ``Float64`` connect both ways (converted:
+    a ``Float64`` value rounded to the nearest ``Float32``); arrays connect whole, to an
+    array of the same shape."""
+    a, b = labels or (start.name, end.name)
+    ts, te = _AS_FMI3.get(start.fmi_type, start.fmi_type), _AS_FMI3.get(end.fmi_type, end.fmi_type)
+    if ts != te and not {ts, te} <= {"Float32", "Float64"}:
+        return f"type mismatch: {a} is {start.fmi_type}, {b} is {end.fmi_type}"
+    if tuple(start.shape) != tuple(end.shape):
+        def shape(v):
+            return "a scalar" if not v.shape else "of shape " + "x".join(map(str, v.shape))
+        return f"shape mismatch: {a} is {shape(start)}, {b} is {shape(end)}"
+    return None
 
 
 def _parse_xml(path: Path, problems: list[str]) -> ET.Element | None:
@@ -688,9 +745,9 @@ def check_system(system: System, descriptions: Mapping[str, Any]) -> None:
         elif e.causality != "input":
             problems.append(f"{c.end}: is {e.causality}, not an input (connection {c})")
         if s is not None and e is not None:
-            if s.type != e.type:
-                problems.append(f"{c.end}: type mismatch: {c.start} is {s.type}, "
-                                f"{c.end} is {e.type}")
+            why = connection_problem(s, e, labels=(str(c.start), str(c.end)))
+            if why is not None:
+                problems.append(f"{c.end}: {why}")
             elif not units_compatible(s.unit, e.unit, units):
                 problems.append(f"{c.end}: unit mismatch: {c.start} is in {s.unit}, "
                                 f"{c.end} expects {e.unit}")
@@ -710,9 +767,10 @@ def check_system(system: System, descriptions: Mapping[str, Any]) -> None:
             problems.append(f"{p.target}: is {v.variability} {v.causality}, it cannot be set")
             continue
         try:
-            parse_value(v.type, p.value)
-        except ConfigurationError:
-            problems.append(f"{p.target}: {p.value!r} is not a {v.type} value")
+            parse_value(v.fmi_type, p.value, shape=v.shape)
+        except ConfigurationError as err:
+            problems.append(f"{p.target}: {err.message}" if v.shape else
+                            f"{p.target}: {p.value!r} is not a {v.fmi_type} value")
         if v.type == "Real" and p.unit and not units_compatible(p.unit, v.unit, units):
             problems.append(f"{p.target}: parameter in {p.unit}, the FMU expects {v.unit}")
     for comp in system.components:

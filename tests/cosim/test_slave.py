@@ -38,7 +38,7 @@ def test_slave_lifecycle_values_and_state(version, fmu_dir, tmp_path, linear_fmu
         s.set_values({"a": -2.0, "x0": 1.0, "u": 0.5})
         s.enter_initialization(0.0, 1.0)
         s.exit_initialization()
-        blk = s.block(["y", "u"], "Real")
+        blk = s.block(["y", "u"], s.description.variable("y").fmi_type)
         assert isinstance(blk, ValueBlock)
         assert list(blk.read()) == [1.0, 0.5]
         state = s.get_state()

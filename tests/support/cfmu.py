@@ -5,6 +5,10 @@ tool". A model is a list of scalar variables and a few lines of C for the step
 (``t`` start of the step [s], ``h`` step [s], variables as ``V(name)``) and, for direct
 feedthrough, for the outputs (``calc``, run before every get).
 
+FMI 3.0 models may use every variable type (``Float32`` ... ``Binary``; ``V(name)`` is a
+``char[256]`` for a String, a byte array for a Binary with its length ``N(name)``, a
+pointer to the first value for an array) and arrays (``CVar.shape``).
+
 FMI 2.0 termination: a step may set ``c->terminated = 1`` and ``c->time`` (the last
 successful time) and ``return fmi2Discard;``; ``fmi2GetBooleanStatus(fmi2Terminated)``
 and ``fmi2GetRealStatus(fmi2LastSuccessfulTime)`` report them.
@@ -12,6 +16,7 @@ and ``fmi2GetRealStatus(fmi2LastSuccessfulTime)`` report them.
 
 from __future__ import annotations
 
+import re
 import shutil
 import subprocess
 import sysconfig
@@ -34,11 +39,18 @@ def have_gcc() -> bool:
 @dataclass(frozen=True)
 class CVar:
     name: str
-    type: str = "Real"            # Real | Integer | Boolean
-    causality: str = "local"      # parameter | input | output | local
-    start: float | int | bool | None = None
+    #: Real | Integer | Boolean; FMI 3.0 also Float32, Float64, Int8 ... UInt64, String,
+    #: Binary (start: hex), Enumeration (``declared_type``), Clock (declared only)
+    type: str = "Real"
+    causality: str = "local"      # parameter | input | output | local | structuralParameter
+    start: float | int | bool | str | tuple | None = None
     unit: str | None = None
     variability: str | None = None
+    min: float | int | None = None
+    max: float | int | None = None
+    #: FMI 3.0 arrays: one entry per dimension, a size or a structural parameter's name
+    shape: tuple = ()
+    declared_type: str | None = None
 
 
 @dataclass(frozen=True)
@@ -54,6 +66,8 @@ class CModel:
     can_get_set_state: bool = True
     co_simulation: bool = True
     binary: bool = True
+    #: FMI 3.0 enumeration types: name -> ((item, value), ...)
+    enumerations: dict = field(default_factory=dict)
 
 
 def _index(model: CModel):
@@ -217,16 +231,160 @@ fmi2Status fmi2GetBooleanStatus(fmi2Component x, const fmi2StatusKind s, fmi2Boo
 fmi2Status fmi2GetStringStatus(fmi2Component c, const fmi2StatusKind s, fmi2String* v) { return fmi2Error; }
 """
 
+#: FMI 3.0 variable types: the C type and the get/set function family each one uses
+#: (Enumeration goes through the Int64 calls). "Real"/"Integer" are FMI 2.0 names, mapped.
+FMI3_TYPES = {
+    "Float32": "Float32", "Float64": "Float64", "Int8": "Int8", "UInt8": "UInt8",
+    "Int16": "Int16", "UInt16": "UInt16", "Int32": "Int32", "UInt32": "UInt32",
+    "Int64": "Int64", "UInt64": "UInt64", "Boolean": "Boolean", "String": "String",
+    "Binary": "Binary", "Enumeration": "Int64",
+}
+_FMI3_NAME = {"Real": "Float64", "Integer": "Int32"}
+
+
+def fmi3_type(v: CVar) -> str:
+    """The FMI 3.0 type of ``v`` ("Real" -> "Float64", "Integer" -> "Int32")."""
+    return _FMI3_NAME.get(v.type, v.type)
+
+
+def _shape3(model: CModel, v: CVar) -> tuple[int, ...]:
+    out = []
+    for d in v.shape:
+        if isinstance(d, str):  # a structural parameter: its start value
+            out.append(int(next(x for x in model.variables if x.name == d).start))
+        else:
+            out.append(int(d))
+    return tuple(out)
+
+
+def _layout3(model: CModel):
+    """name -> (call family, offset, size, is_array); and the count per family."""
+    count: dict[str, int] = {}
+    lay = {}
+    for v in model.variables:
+        if v.type == "Clock":
+            continue
+        fam = FMI3_TYPES[fmi3_type(v)]
+        size = 1
+        for d in _shape3(model, v):
+            size *= d
+        lay[v.name] = (fam, count.get(fam, 0), size, bool(v.shape))
+        count[fam] = count.get(fam, 0) + size
+    return lay, count
+
+
+def _c_literal3(fam: str, value) -> str:
+    if fam == "Boolean":
+        return "1" if value in (True, "true", "1", 1) else "0"
+    if fam in ("Float32", "Float64"):
+        return repr(float(value))
+    if fam == "UInt64":
+        return f"{int(value)}ULL"
+    if fam == "Int64":
+        return f"{int(value)}LL" if int(value) != -2**63 else "(-9223372036854775807LL - 1)"
+    return str(int(value))
+
+
+def _start_values3(model: CModel) -> str:
+    lay, _ = _layout3(model)
+    lines = []
+    for v in model.variables:
+        if v.type == "Clock" or v.start is None:
+            continue
+        fam, off, size, _arr = lay[v.name]
+        if fam == "String":
+            lines.append(f'strncpy(c->s_String[{off}], "{v.start}", 255);')
+            continue
+        if fam == "Binary":
+            data = bytes.fromhex(v.start)
+            lit = "".join(f"\\x{b:02x}" for b in data)
+            lines.append(f'memcpy(c->s_Binary[{off}], "{lit}", {len(data)}); '
+                         f'c->n_Binary[{off}] = {len(data)};')
+            continue
+        values = v.start if isinstance(v.start, (list, tuple)) else [v.start] * size
+        for e, x in enumerate(values):
+            lines.append(f"c->s_{fam}[{off + e}] = {_c_literal3(fam, x)};")
+    return "\n    ".join(lines)
+
+
+def _accessors3(model: CModel) -> str:
+    lay, count = _layout3(model)
+    vrs = {v.name: _vr(model, v.name) for v in model.variables}
+    out = []
+    for fam in dict.fromkeys(FMI3_TYPES.values()):
+        get_cases, set_cases = [], []
+        if fam == "Float64":
+            get_cases.append("case 0: v[k++] = c->time; break;")
+        for name, (f, off, size, _arr) in lay.items():
+            if f != fam:
+                continue
+            loop = f"for (size_t e = {off}; e < {off + size}; e++) "
+            if fam == "String":
+                get_cases.append(f"case {vrs[name]}: {loop}v[k++] = c->s_String[e]; break;")
+                set_cases.append(f"case {vrs[name]}: {loop}strncpy(c->s_String[e], v[k++], 255); break;")
+            elif fam == "Binary":
+                get_cases.append(f"case {vrs[name]}: {loop}{{ sz[k] = c->n_Binary[e]; "
+                                 f"v[k++] = c->s_Binary[e]; }} break;")
+                set_cases.append(f"case {vrs[name]}: {loop}{{ c->n_Binary[e] = sz[k] < 256 ? sz[k] : 256; "
+                                 f"memcpy(c->s_Binary[e], v[k], c->n_Binary[e]); k++; }} break;")
+            else:
+                conv = "(v[k++] != 0)" if fam == "Boolean" else "v[k++]"
+                get_cases.append(f"case {vrs[name]}: {loop}v[k++] = c->s_{fam}[e]; break;")
+                set_cases.append(f"case {vrs[name]}: {loop}c->s_{fam}[e] = {conv}; break;")
+        ctype = "fmi3Binary" if fam == "Binary" else f"fmi3{fam}"
+        cctype = "fmi3Binary" if fam == "Binary" else f"fmi3{fam}"
+        sizes_get = "size_t sz[], " if fam == "Binary" else ""
+        sizes_set = "const size_t sz[], " if fam == "Binary" else ""
+        get_decl = (f"fmi3Status fmi3Get{fam}(fmi3Instance x, const fmi3ValueReference vr[], "
+                    f"size_t nvr, {sizes_get}{ctype} v[], size_t nv)")
+        set_decl = (f"fmi3Status fmi3Set{fam}(fmi3Instance x, const fmi3ValueReference vr[], "
+                    f"size_t nvr, {sizes_set}const {cctype} v[], size_t nv)")
+        for decl, cases, calc in ((get_decl, get_cases, "calc(c); "), (set_decl, set_cases, "")):
+            body = "\n            ".join(cases)
+            out.append(f"{decl} {{\n    Comp *c = (Comp*)x; {calc}size_t k = 0;\n"
+                       f"    for (size_t j = 0; j < nvr; j++) switch (vr[j]) {{\n"
+                       f"            {body}\n            default: return fmi3Error; }}\n"
+                       f"    return k == nv ? fmi3OK : fmi3Error;\n}}")
+    return "\n".join(out)
+
+
+def _defines3(model: CModel) -> str:
+    lay, count = _layout3(model)
+    out = []
+    for name, (fam, off, size, arr) in lay.items():
+        out.append(f"#define V_{name} (c->s_{fam}" + (f" + {off})" if arr else f"[{off}])"))
+        if fam == "Binary":  # N(name): the length of a Binary value [bytes]
+            out.append(f"#define N_{name} (c->n_Binary[{off}])")
+    out.append("#define V(n) V_##n")
+    out.append("#define N(n) N_##n")
+    return "\n".join(out)
+
+
+def _storage3(model: CModel) -> str:
+    _, count = _layout3(model)
+    out = []
+    for fam in dict.fromkeys(FMI3_TYPES.values()):
+        n = count.get(fam, 0) + 1
+        if fam == "String":
+            out.append(f"char s_String[{n}][256];")
+        elif fam == "Binary":
+            out.append(f"fmi3Byte s_Binary[{n}][256]; size_t n_Binary[{n}];")
+        else:
+            out.append(f"fmi3{fam} s_{fam}[{n}];")
+    return "\n    ".join(out)
+
+
 _FMI3_C = r"""
 #include <stdlib.h>
 #include <string.h>
 #include <math.h>
+#include <stdint.h>
 #include "fmi3Functions.h"
 
 DEFINES
 
 typedef struct {
-    double r[NR + 1]; int i[NI + 1]; int b[NB + 1];
+    STORAGE
     double time;
     fmi3LogMessageCallback log; fmi3InstanceEnvironment env;
 } Comp;
@@ -252,49 +410,7 @@ fmi3Status fmi3EnterInitializationMode(fmi3Instance x, fmi3Boolean tolDef, fmi3F
 fmi3Status fmi3ExitInitializationMode(fmi3Instance x) { Comp *c = (Comp*)x; INIT return fmi3OK; }
 fmi3Status fmi3Terminate(fmi3Instance c) { return fmi3OK; }
 fmi3Status fmi3Reset(fmi3Instance c) { return fmi3OK; }
-fmi3Status fmi3GetFloat64(fmi3Instance x, const fmi3ValueReference vr[], size_t n, fmi3Float64 v[], size_t nv) {
-    Comp *c = (Comp*)x; calc(c);
-    for (size_t j = 0; j < n; j++) switch (vr[j]) {
-            case 0: v[j] = c->time; break;
-            GET_REAL
-            default: return fmi3Error; }
-    return fmi3OK;
-}
-fmi3Status fmi3GetInt32(fmi3Instance x, const fmi3ValueReference vr[], size_t n, fmi3Int32 v[], size_t nv) {
-    Comp *c = (Comp*)x; calc(c);
-    for (size_t j = 0; j < n; j++) switch (vr[j]) {
-            GET_INT
-            default: return fmi3Error; }
-    return fmi3OK;
-}
-fmi3Status fmi3GetBoolean(fmi3Instance x, const fmi3ValueReference vr[], size_t n, fmi3Boolean v[], size_t nv) {
-    Comp *c = (Comp*)x; calc(c);
-    for (size_t j = 0; j < n; j++) switch (vr[j]) {
-            GET_BOOL
-            default: return fmi3Error; }
-    return fmi3OK;
-}
-fmi3Status fmi3SetFloat64(fmi3Instance x, const fmi3ValueReference vr[], size_t n, const fmi3Float64 v[], size_t nv) {
-    Comp *c = (Comp*)x;
-    for (size_t j = 0; j < n; j++) switch (vr[j]) {
-            SET_REAL
-            default: return fmi3Error; }
-    return fmi3OK;
-}
-fmi3Status fmi3SetInt32(fmi3Instance x, const fmi3ValueReference vr[], size_t n, const fmi3Int32 v[], size_t nv) {
-    Comp *c = (Comp*)x;
-    for (size_t j = 0; j < n; j++) switch (vr[j]) {
-            SET_INT
-            default: return fmi3Error; }
-    return fmi3OK;
-}
-fmi3Status fmi3SetBoolean(fmi3Instance x, const fmi3ValueReference vr[], size_t n, const fmi3Boolean v[], size_t nv) {
-    Comp *c = (Comp*)x;
-    for (size_t j = 0; j < n; j++) switch (vr[j]) {
-            SET_BOOL
-            default: return fmi3Error; }
-    return fmi3OK;
-}
+ACCESSORS
 fmi3Status fmi3GetFMUState(fmi3Instance x, fmi3FMUState* s) {
     Comp *copy = (Comp*)malloc(sizeof(Comp)); memcpy(copy, x, sizeof(Comp)); *s = copy; return fmi3OK; }
 fmi3Status fmi3SetFMUState(fmi3Instance x, fmi3FMUState s) { memcpy(x, s, sizeof(Comp)); return fmi3OK; }
@@ -310,16 +426,21 @@ fmi3Status fmi3DoStep(fmi3Instance x, fmi3Float64 t, fmi3Float64 h, fmi3Boolean 
 }
 """
 
-_IMPLEMENTED3 = {"fmi3GetVersion", "fmi3SetDebugLogging", "fmi3InstantiateCoSimulation",
-                 "fmi3FreeInstance", "fmi3EnterInitializationMode",
-                 "fmi3ExitInitializationMode", "fmi3Terminate", "fmi3Reset", "fmi3GetFloat64",
-                 "fmi3GetInt32", "fmi3GetBoolean", "fmi3SetFloat64", "fmi3SetInt32",
-                 "fmi3SetBoolean", "fmi3GetFMUState", "fmi3SetFMUState", "fmi3FreeFMUState",
-                 "fmi3EnterStepMode", "fmi3DoStep"}
+
+def _c_source3(model: CModel) -> str:
+    rep = {"DEFINES": _defines3(model), "STORAGE": _storage3(model),
+           "ACCESSORS": _accessors3(model), "START": _start_values3(model),
+           "CALC": model.calc, "INIT": model.init, "STEP": model.step}
+    src = _FMI3_C
+    for k in ("DEFINES", "STORAGE", "ACCESSORS", "START", "CALC", "INIT", "STEP"):
+        src = src.replace(k, rep[k])
+    return src
 
 
 def _c_source(model: CModel) -> str:
-    src = _FMI2_C if model.fmi_version == 2 else _FMI3_C
+    if model.fmi_version == 3:
+        return _c_source3(model)
+    src = _FMI2_C
     _, n = _index(model)
     b = "(v[j] != 0)"
     rep = {
@@ -344,7 +465,8 @@ def _c_source(model: CModel) -> str:
 
 def _stubs3(model: CModel) -> str:
     from fmpy.fmi3 import FMU3Slave
-    names = sorted(n for n in dir(FMU3Slave) if n.startswith("fmi3") and n not in _IMPLEMENTED3)
+    implemented = set(re.findall(r"^\S[^(]*?\b(fmi3\w+)\(", _c_source3(model), re.M))
+    names = sorted(n for n in dir(FMU3Slave) if n.startswith("fmi3") and n not in implemented)
     return "\n".join(f"int {n}(void) {{ return 3; }}" for n in names)
 
 
@@ -365,6 +487,10 @@ def _xml2(model: CModel) -> str:
             t_attrs += f' start="{val}"'
         if v.unit:
             t_attrs += f' unit="{v.unit}"'
+        if v.min is not None:
+            t_attrs += f' min="{v.min}"'
+        if v.max is not None:
+            t_attrs += f' max="{v.max}"'
         vars_xml.append(f'    <ScalarVariable {attrs}><{v.type}{t_attrs}/></ScalarVariable>')
         if v.causality == "output":
             if model.dependencies is None:
@@ -387,34 +513,67 @@ def _xml2(model: CModel) -> str:
             f"</fmiModelDescription>\n")
 
 
+def _xml_start3(v: CVar) -> str:
+    if isinstance(v.start, (list, tuple)):
+        return " ".join(("true" if x else "false") if v.type == "Boolean" else str(x)
+                        for x in v.start)
+    if v.type == "Boolean":
+        return "true" if v.start else "false"
+    return str(v.start)
+
+
 def _xml3(model: CModel) -> str:
-    tmap = {"Real": "Float64", "Integer": "Int32", "Boolean": "Boolean"}
     vars_xml = ['    <Float64 name="time" valueReference="0" causality="independent" '
                 'variability="continuous"/>']
     outputs = []
     for k, v in enumerate(model.variables, start=1):
-        variability = v.variability or ("fixed" if v.causality == "parameter" else
-                                        ("discrete" if v.type != "Real" else "continuous"))
+        t = fmi3_type(v)
+        discrete = t not in ("Float32", "Float64")
+        variability = v.variability or ("fixed" if v.causality in ("parameter",
+                                                                   "structuralParameter")
+                                        else ("discrete" if discrete else "continuous"))
         attrs = f'name="{v.name}" valueReference="{k}" causality="{v.causality}" ' \
                 f'variability="{variability}"'
-        if v.start is not None:
-            val = ("true" if v.start else "false") if v.type == "Boolean" else v.start
-            attrs += f' start="{val}"'
+        inner = []
+        if t == "Clock":
+            attrs += ' intervalVariability="constant" intervalDecimal="0.1"'
+        elif v.start is not None and t in ("String", "Binary"):
+            inner.append(f'<Start value="{v.start}"/>')
+        elif v.start is not None:
+            attrs += f' start="{_xml_start3(v)}"'
         if v.unit:
             attrs += f' unit="{v.unit}"'
-        vars_xml.append(f"    <{tmap[v.type]} {attrs}/>")
+        if v.declared_type:
+            attrs += f' declaredType="{v.declared_type}"'
+        if v.min is not None:
+            attrs += f' min="{v.min}"'
+        if v.max is not None:
+            attrs += f' max="{v.max}"'
+        for d in v.shape:
+            inner.append(f'<Dimension valueReference="{_vr(model, d)}"/>' if isinstance(d, str)
+                         else f'<Dimension start="{d}"/>')
+        vars_xml.append(f"    <{t} {attrs}>{''.join(inner)}</{t}>" if inner
+                        else f"    <{t} {attrs}/>")
         if v.causality == "output":
             if model.dependencies is None:
                 outputs.append(f'    <Output valueReference="{k}"/>')
             else:
                 deps = " ".join(str(_vr(model, d)) for d in model.dependencies.get(v.name, ()))
                 outputs.append(f'    <Output valueReference="{k}" dependencies="{deps}"/>')
+    types = ""
+    if model.enumerations:
+        items = []
+        for name, members in model.enumerations.items():
+            its = "".join(f'<Item name="{n}" value="{val}"/>' for n, val in members)
+            items.append(f'    <EnumerationType name="{name}">{its}</EnumerationType>')
+        types = "  <TypeDefinitions>\n" + "\n".join(items) + "\n  </TypeDefinitions>\n"
     return (f'<?xml version="1.0" encoding="UTF-8"?>\n'
             f'<fmiModelDescription fmiVersion="3.0" modelName="{model.name}" '
             f'instantiationToken="GUID" generationTool="walkassist tests (C, FMI 3)">\n'
             f'  <CoSimulation modelIdentifier="{model.name}" '
             f'canHandleVariableCommunicationStepSize="true" '
             f'canGetAndSetFMUState="{str(model.can_get_set_state).lower()}"/>\n'
+            f"{types}"
             f"  <ModelVariables>\n" + "\n".join(vars_xml) + "\n  </ModelVariables>\n"
             f"  <ModelStructure>\n" + "\n".join(outputs) + "\n  </ModelStructure>\n"
             f"</fmiModelDescription>\n")
