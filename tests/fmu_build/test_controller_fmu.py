@@ -55,11 +55,12 @@ def test_fmu_gives_the_model_gains(fmu_paths, fmu_run):
         run.set(**{n: getattr(meas, n) for n in INPUTS})
         run.step(h)
         ref = model.step(t, meas, output_time=t + 0.5 * h, stop_time=t + h)
-        got = run.get("K_r", "K_l", "mode", "replan_count", "plan_tf")
+        got = run.get("K_r", "K_l", "mode", "replan_count", "plan_tf", "feasibility_margin")
         assert got[0] == pytest.approx(ref.K_r, abs=1e-12)
         assert got[1] == pytest.approx(ref.K_l, abs=1e-12)
         assert got[2] == int(ref.mode) and got[3] == ref.replan_count
         assert got[4] == pytest.approx(ref.plan_tf, abs=1e-12)
+        assert got[5] == pytest.approx(ref.feasibility_margin, abs=1e-12)
         # the preview: the whole plan from its start, changing only at re-plans
         preview = run.get(*(f"plan_y_{i}" for i in range(N_PREVIEW)))
         assert_allclose(preview, ref.preview_y, rtol=0.0, atol=1e-12)
@@ -69,7 +70,6 @@ def test_fmu_gives_the_model_gains(fmu_paths, fmu_run):
     assert run.get("replan_count") == 15
     assert len(previews) == 15  # one preview per plan
     assert run.get("mode") == int(ControllerMode.PASSIVE)
-    assert run.get("feasibility_margin") >= 0.0
     assert run.get("plan_y_9") == pytest.approx(6.0, abs=1e-9)
 
 
@@ -179,3 +179,24 @@ def test_every_mode_infeasible_brakes_in_the_recording(fmu_paths, tmp_path):
     logs = [r["message"] for r in rows["/log"]]
     assert any("fallback: " in m and ("no feasible plan" in m or "out of budget" in m)
                for m in logs), logs
+
+
+def test_a_300_m_corridor_through_the_master_holds_the_walking_speed(fmu_paths):
+    """Goal 300 m ahead with the 16 N user, the three FMUs in the real master: speed
+    within 0.1 m/s of 1 m/s after the first metres, goal reached (issue 17: 2.4 m/s)."""
+    from pathlib import Path
+
+    import numpy as np
+
+    from walkassist.app import run_scenario
+
+    res = run_scenario("paper-flat-16", fmu_dir=Path(fmu_paths["controller"]).parent,
+                       parameters={"controller.goal_y": 300.0}, stop_time=340.0, record=True)
+    v = res.recording.signal("walker.v")
+    y = res.recording.signal("walker.y")
+    print(f"corridor 300 m through the master: {res.end_time:.1f} s, v after 5 m "
+          f"{v[y > 5].min():.3f}..{v[y > 5].max():.3f} m/s, "
+          f"error {res.goal_error_position * 100:.2f} cm")
+    assert res.stop_reason == "stop_signal" and res.reached_goal
+    assert np.max(np.abs(v[y > 5.0] - 1.0)) < 0.1
+    assert res.mode_time["fallback"] == 0.0

@@ -41,8 +41,9 @@ def _schema(component: str, row: dict) -> bytes:
 
 
 def write_recording(path, components: dict, *, metadata=None, chunk_size=4096,
-                    finish=True, foxglove=True):
-    """Write ``components`` (name -> list of row dicts with ``t``) as a walkassist MCAP."""
+                    finish=True, foxglove=True, in_time_order=True):
+    """Write ``components`` (name -> list of row dicts with ``t``) as a walkassist MCAP
+    (the messages in time order, else component by component in the rows' order)."""
     from mcap.writer import Writer
 
     f = open(path, "wb")
@@ -58,7 +59,9 @@ def write_recording(path, components: dict, *, metadata=None, chunk_size=4096,
         sid = writer.register_schema(name="foxglove.Log", encoding="jsonschema", data=b"{}")
         log = writer.register_channel(topic="/log", message_encoding="json", schema_id=sid)
         writer.add_message(log, log_time=0, publish_time=0, data=b'{"message": "hi"}')
-    events = sorted((row["t"], name, row) for name, rows in components.items() for row in rows)
+    events = [(row["t"], name, row) for name, rows in components.items() for row in rows]
+    if in_time_order:
+        events.sort(key=lambda event: event[:2])
     for t, name, row in events:
         ns = int(round(t * 1e9))
         writer.add_message(ids[name], log_time=ns, publish_time=ns,
@@ -161,6 +164,24 @@ def active_segment_run():
         e_inj += max(power, 0.0) * dt
     return {"walker": logged_inputs(walker), "human": human, "controller": controller}
 
+
+#: The speed-keeping user's parameters (walkassist.models.human.speed) in
+#: :func:`speed_user_run`.
+SPEED_USER = dict(v_ref=1.0, K_p=60.0, K_i=30.0, T_m=0.2, F_max=40.0, F_start=10.0)
+
+
+def speed_user_run(*, dt=0.1, order=("walker", "human", "controller")):
+    """The straight walk (F = 10 N, v = 1 m/s, the gains holding the speed) pushed by
+    the speed-keeping user at its steady state (v = v_ref, q = F / K_i), as a
+    Gauss-Seidel run stepped in ``order``; returns (components, metadata)."""
+    rows = straight_run(dt=dt)
+    rows["human"] = [dict(t=r["t"], F=10.0, q=10.0 / SPEED_USER["K_i"], v=1.0, **SPEED_USER)
+                     for r in rows["human"]]
+    declared = {"human": json.dumps({"fmu_path": "human_speed.fmu", "variables": [
+        {"name": "v", "causality": "input", "start": 0.0}]})}
+    provenance = {"algorithm": "gauss-seidel", "coupling_order": json.dumps(list(order)),
+                  "step_size_ns": str(int(round(dt * 1e9)))}
+    return rows, {"walkassist.components": declared, "walkassist.provenance": provenance}
 
 @pytest.fixture
 def straight_mcap(tmp_path):
