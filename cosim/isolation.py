@@ -178,6 +178,10 @@ def apply_isolation(system: System, isolation: Isolation | None = None, *,
     return replace(system, components=comps)
 
 
+#: Types whose values are pointers: they travel in the messages, not the shared memory.
+_IN_MESSAGES = frozenset(("String", "Binary"))
+
+
 class _SharedBlock(ValueBlock):
     """A value block of an isolated slave: ``values`` lives in the shared memory
     (Strings: in this process; they travel in the messages)."""
@@ -187,9 +191,9 @@ class _SharedBlock(ValueBlock):
 
     def __init__(self, slave: "IsolatedSlave", number: int, names: Sequence[str],
                  type_: str, values, set_name: str, get_name: str) -> None:
-        self.names = tuple(names)
-        self.type = type_
-        self.values = values
+        variables = [slave.description.variable(n) for n in names]
+        self._layout(names, type_, [v.size for v in variables], values._type_,
+                     arrays=[i for i, v in enumerate(variables) if v.shape], values=values)
         self.epoch = -1          # the slave's epoch when ``values`` were last got
         self.auto = False        # got after every step (it has been read once)
         self._slave = slave
@@ -209,23 +213,22 @@ class _SharedBlock(ValueBlock):
                 slave._auto_names.append(self._get_name)
             slave._queue(self._get_op, self._get_name, mutates=False)
             results = slave._flush()
-            if self.type == "String":
+            if self.type in _IN_MESSAGES:
                 self._take_strings(results[-1])
             self.epoch = slave._epoch
         return self.values
 
     def write(self) -> None:
         """Send :attr:`values` to the FMU (with the slave's next request)."""
-        if self.type == "String":
-            payload = pickle.dumps([b.decode("utf-8") if b is not None else ""
-                                    for b in self.values])
+        if self.type in _IN_MESSAGES:
+            payload = pickle.dumps(self.python_values())
             self._slave._queue(encode(Op.SET, self._number, payload), self._set_name)
         else:
             self._slave._queue(self._set_op, self._set_name)
 
     def _take_strings(self, texts: list) -> None:
         for i, text in enumerate(texts):
-            self.values[i] = text.encode("utf-8")
+            self.assign(i, text)
 
 
 class IsolatedSlave(Slave):
@@ -537,8 +540,8 @@ class IsolatedSlave(Slave):
         """A value block for ``names`` (all of type ``type_``), in shared memory."""
         ctype, get_name, set_name = self._accessors[type_]
         number = next(self._blocks)
-        n = len(names)
-        if type_ == "String":
+        n = sum(self.description.variable(nm).size for nm in names)
+        if type_ in _IN_MESSAGES:
             values = (ctype * n)()
             offset = 0
         else:

@@ -81,16 +81,17 @@ class ValueBlock(abc.ABC):
     __slots__ = ("names", "type", "values", "sizes", "offsets", "lengths", "arrays", "_keep")
 
     def _layout(self, names: Sequence[str], type_: str, sizes: Sequence[int], ctype, *,
-                arrays: Sequence[int] = ()) -> None:
+                arrays: Sequence[int] = (), values=None) -> None:
         """Set the attributes of a block of ``names`` of ``sizes`` values of ``ctype``,
-        the variables at the positions ``arrays`` being arrays."""
+        the variables at the positions ``arrays`` being arrays; ``values``: a ctypes
+        array of ``sum(sizes)`` of them to use (default: a new one)."""
         self.names = tuple(names)
         self.arrays = frozenset(arrays)
         self.type = type_
         self.sizes = tuple(sizes)
         self.offsets = tuple(itertools.accumulate((0,) + self.sizes[:-1]))
         n = sum(self.sizes)
-        self.values = (ctype * n)()
+        self.values = (ctype * n)() if values is None else values
         self.lengths = (ctypes.c_size_t * n)() if type_ == "Binary" else None
         self._keep: dict[int, Any] = {}  # Binary values written: alive until replaced
 

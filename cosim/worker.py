@@ -68,8 +68,8 @@ class _Server:
             if size:
                 ctypes.memmove(blk.values, address, size)
             else:
-                for i, text in enumerate(pickle.loads(payload)):
-                    blk.values[i] = text.encode("utf-8")
+                for i, value in enumerate(pickle.loads(payload)):
+                    blk.assign(i, value)
             blk.write()
         elif op == Op.GET:
             blk, address, size = self.blocks[argument]
@@ -84,7 +84,7 @@ class _Server:
         elif op == Op.REGISTER:
             names, type_, offset, ctype_name = pickle.loads(payload)
             blk = self.slave.block(names, type_)
-            if type_ == "String":
+            if type_ in ("String", "Binary"):
                 self.blocks[argument] = (blk, 0, 0)
             else:
                 if blk.values._type_.__name__ != ctype_name:

@@ -18,6 +18,7 @@ from cosim_fixtures import fmu_dir  # noqa: F401 (fixture)
 from walkassist import cli
 from walkassist.cosim import run_system
 from walkassist.cosim.description import describe_fmu
+from walkassist.cosim.isolation import Isolation
 from walkassist.cosim.system import Component, Connection, System, VariableId
 from walkassist.errors import FMUError, SystemStructureError
 
@@ -82,8 +83,10 @@ def family_pair(family: str, out_dir):
     return build_fmu(src, out_dir), build_fmu(sink, out_dir)
 
 
+@pytest.mark.parametrize("isolated", [False, True], ids=["in-process", "isolated"])
 @pytest.mark.parametrize("family", list(FAMILIES))
-def test_every_type_family_is_read_written_and_connected_with_its_own_call(family, fmu_dir):
+def test_every_type_family_is_read_written_and_connected_with_its_own_call(family, isolated,
+                                                                           fmu_dir):
     src, sink = family_pair(family, fmu_dir)
     items = FAMILIES[family]
     d = describe_fmu(sink)
@@ -92,7 +95,7 @@ def test_every_type_family_is_read_written_and_connected_with_its_own_call(famil
                     tuple(Connection(v("S", f"y_{n}"), v("K", f"u_{n}")) for n, _, _ in items),
                     (), stop_time=0.03, step_size=0.01)
     result = run_system(system, parameters={f"S.p_{n}": value for n, _, value in items},
-                        record=True)
+                        record=True, isolation=Isolation(isolate=("all",)) if isolated else None)
     for n, t, value in items:
         got = result.final[f"K.z_{n}"]
         assert got == value and type(got) is type(value), (n, got, value)
@@ -194,6 +197,10 @@ def test_state_space_arrays_match_a_bare_fmpy_loop(fmu_dir, tmp_path):
                     stop_time=h * n_steps, step_size=h, algorithm="jacobi")
     params = {"P.A": _flat(A), "P.B": _flat(B), "P.C": _flat(C), "P.D": _flat(D), "P.x0": X0}
     result = run_system(system, parameters=params, record=True)
+    isolated = run_system(system, parameters=params, record=True,
+                          isolation=Isolation(isolate=("all",)))
+    assert np.array_equal(np.array([list(y) for y in isolated.recording.signal("P.y")]),
+                          np.array([list(y) for y in result.recording.signal("P.y")]))
     got = np.array([list(y) for y in result.recording.signal("P.y")])
 
     # the bare loop: the same FMU through fmpy, u(t) = [sin t, cos 2t] held over each step
