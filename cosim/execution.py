@@ -23,8 +23,8 @@ import tempfile
 from pathlib import Path
 from typing import Any, Callable, Sequence
 
-from ..errors import (ConfigurationError, FMUError, SimulationError,
-                      WalkassistError)
+from ..errors import (ConfigurationError, FMICallError, FMUError, ParameterError,
+                      SimulationError, WalkassistError)
 from .algorithm import Algorithm, CouplingPlan, FixedStepAlgorithm, plan_coupling
 from .manipulator import Manipulator
 from .observer import (ComponentInfo, EventLevel, Observer, ns_to_s, s_to_ns,
@@ -33,7 +33,8 @@ from .description import SlaveDescription, describe_fmu
 from .importer import load_slave
 from .isolation import load_isolated_slave
 from .slave import Slave
-from .system import Connection, System, VariableId, check_system, parse_value
+from .system import (Connection, System, VariableId, check_bounds, check_system,
+                     parse_value)
 
 __all__ = ["StopReason", "Execution"]
 
@@ -131,6 +132,7 @@ class Execution:
             raise FMUError(f"{len(problems)} FMUs cannot be used", path=system.path,
                            problems=[str(p) for p in problems])
         check_system(system, self.descriptions)
+        check_bounds(system, self.descriptions)  # before instantiating
         self.plan = plan_coupling(system, self.descriptions)
         self.warnings.extend(self.plan.messages())
         self.notes: list[str] = self.plan.notes()
@@ -151,7 +153,13 @@ class Execution:
                 v.fmi_type, p.value, shape=v.shape)
             self.parameters[str(vid)] = by_comp[vid.component][vid.variable]
         for name, values in by_comp.items():
-            self.slaves[name].set_values(values)
+            try:
+                self.slaves[name].set_values(values)
+            except FMICallError as err:  # the FMU rejected a value: bad input
+                raise ParameterError(
+                    f"the FMU rejected a parameter value: {err.message}",
+                    path=self.descriptions[name].path, component=name,
+                    variable=next(iter(values)) if len(values) == 1 else None) from err
         self.algorithm = FixedStepAlgorithm(system, self.slaves, self.plan,
                                             algorithm=self.algorithm_kind,
                                             step_size_ns=self.step_size_ns)

@@ -26,7 +26,8 @@ from pathlib import Path
 from typing import Any, Iterable, Mapping
 from xml.etree import ElementTree as ET
 
-from ..errors import ConfigurationError, FMUError, SystemStructureError
+from ..errors import ConfigurationError, FMUError, ParameterError, SystemStructureError
+from .description import INTEGER_RANGES
 
 __all__ = [
     "NS",
@@ -45,6 +46,8 @@ __all__ = [
     "write_ssp",
     "parse_value",
     "connection_problem",
+    "bounds_problems",
+    "check_bounds",
     "units_compatible",
 ]
 
@@ -716,6 +719,87 @@ def units_compatible(a: str | None, b: str | None,
     if isinstance(ka, tuple) and isinstance(kb, tuple):
         return ka[1:] == kb[1:] and abs(ka[0] - kb[0]) <= 1e-12 * abs(kb[0])
     return False
+
+
+def _bound(text: str | None, integer: bool) -> float | int | None:
+    if text is None:
+        return None
+    try:
+        return int(text) if integer else float(text)
+    except ValueError:
+        return float(text)
+
+
+def bounds_problems(system: System, descriptions: Mapping[str, Any]
+                    ) -> list[tuple[VariableId, str]]:
+    """Every parameter and start value outside the ``min``/``max`` its modelDescription
+    declares, or the range of its integer type (``Int8``: -128 .. 127, ...).
+
+    The values are the system's parameters (``.ssv``, ``--param``) and, for the
+    variables they do not set, the FMUs' own start values.
+
+    Returns
+    -------
+    list of (VariableId, str)
+        The variable and what is wrong, e.g. ``"value -25 is below the minimum 0"``.
+    """
+    problems: list[tuple[VariableId, str]] = []
+    params = system.parameter_map()
+    for comp in system.components:
+        d = descriptions[comp.name]
+        fmi3 = d.fmi_version.startswith("3")
+        for v in d.variables:
+            vid = VariableId(comp.name, v.name)
+            given = params.get(vid)
+            text = given.value if given is not None else v.start
+            if text is None or v.type not in ("Real", "Integer", "Enumeration"):
+                continue
+            try:
+                value = parse_value(v.fmi_type, text, shape=v.shape)
+            except ConfigurationError:
+                continue  # not a value of its type: check_system reports it
+            integer = v.type != "Real"
+            lo, hi = _bound(v.min, integer), _bound(v.max, integer)
+            typed = "Int64" if v.fmi_type == "Enumeration" and fmi3 else v.fmi_type
+            lo_type, hi_type = INTEGER_RANGES.get(typed, (None, None))
+            shown = text.strip() if isinstance(text, str) else repr(text)
+            for x in (value if v.shape else (value,)):
+                if x != x:  # NaN: within no bounds
+                    why = "is not a number"
+                elif lo is not None and x < lo:
+                    why = f"is below the minimum {v.min}"
+                elif hi is not None and x > hi:
+                    why = f"is above the maximum {v.max}"
+                elif lo_type is not None and not lo_type <= x <= hi_type:
+                    why = f"is outside the range of {typed} ({lo_type} .. {hi_type})"
+                else:
+                    continue
+                bounds = f" (bounds {v.min if v.min is not None else '-inf'} .. " \
+                         f"{v.max if v.max is not None else 'inf'})" \
+                    if why == "is not a number" else ""
+                problems.append((vid, f"value {shown} {why}{bounds}"))
+                break
+    return problems
+
+
+def check_bounds(system: System, descriptions: Mapping[str, Any]) -> None:
+    """Check every parameter and start value against the declared bounds
+    (:func:`bounds_problems`); the execution does it before instantiating the FMUs.
+
+    Raises
+    ------
+    ParameterError
+        Naming every value out of bounds, its variable and the bound (exit status 2).
+    """
+    problems = bounds_problems(system, descriptions)
+    if len(problems) == 1:
+        (vid, why), = problems
+        raise ParameterError(why, path=system.path, component=vid.component,
+                             variable=vid.variable)
+    if problems:
+        raise ParameterError(f"{len(problems)} values out of their declared bounds",
+                             path=system.path,
+                             problems=[f"{vid}: {why}" for vid, why in problems])
 
 
 def check_system(system: System, descriptions: Mapping[str, Any]) -> None:

@@ -220,6 +220,11 @@ def _start_fits(v) -> bool:
     from .slaves.base import Check, VarType
 
     s = v.start
+    lo, hi = v.bounds()
+    if v.type in (VarType.REAL, VarType.INTEGER) and not isinstance(s, bool) and \
+            isinstance(s, (int, float)) and ((lo is not None and s < lo)
+                                             or (hi is not None and s > hi)):
+        return False
     if v.type is VarType.REAL:
         if isinstance(s, bool) or not isinstance(s, (int, float)) or not math.isfinite(s):
             return False
@@ -330,6 +335,11 @@ def model_description(cls: type, name: str, guid: str) -> bytes:
             type_attrs += f" start={quoteattr(_fmt(v))}"
         if v.unit is not None:
             type_attrs += f' unit="{v.unit}"'
+        lo, hi = v.bounds()
+        if lo is not None:
+            type_attrs += f' min="{lo!r}"'
+        if hi is not None:
+            type_attrs += f' max="{hi!r}"'
         out.append(f"    <!-- index {i + 1} -->")
         out.append(f"    <ScalarVariable {attrs}><{v.type.value}{type_attrs}/></ScalarVariable>")
     out.append("  </ModelVariables>")

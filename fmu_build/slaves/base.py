@@ -105,6 +105,11 @@ class Variable:
     depends_on : tuple of str, optional
         Outputs only: the inputs this output depends on *directly* (within the same
         communication point, without a step). ``()`` means none.
+    min, max : float or int, optional
+        Bounds (inclusive, FMI's ``min``/``max``) of a Real or Integer parameter or
+        input, written to the modelDescription and enforced by the setter. A Real's
+        ``check`` also declares one: ``min="0"`` for ``POSITIVE`` and ``NONNEGATIVE``
+        (FMI has no exclusive bound; ``POSITIVE`` still rejects 0 itself).
     """
 
     name: str
@@ -116,25 +121,39 @@ class Variable:
     description: str = ""
     check: Check | None = None
     depends_on: tuple[str, ...] = ()
+    min: float | int | None = None
+    max: float | int | None = None
+
+    def bounds(self) -> tuple[float | int | None, float | int | None]:
+        """``(min, max)`` as declared in the modelDescription (``None``: unbounded)."""
+        lo = self.min
+        if lo is None and self.check in (Check.POSITIVE, Check.NONNEGATIVE):
+            lo = 0.0
+        return lo, self.max
 
 
 def parameter(name: str, start, unit: str | None, description: str, *,
               type: VarType = VarType.REAL, check: Check | None = Check.FINITE,
-              variability: Variability = Variability.FIXED) -> Variable:
-    """Declare a parameter (set before initialization; ``fixed`` by default)."""
+              variability: Variability = Variability.FIXED,
+              min: float | int | None = None, max: float | int | None = None) -> Variable:
+    """Declare a parameter (set before initialization; ``fixed`` by default), with
+    optional inclusive bounds ``min``/``max`` (Real and Integer)."""
     if type is not VarType.REAL:
         check = None
     return Variable(name, type, Causality.PARAMETER, variability, start, unit,
-                    description, check)
+                    description, check, min=min, max=max)
 
 
 def input_(name: str, start, unit: str | None, description: str, *,
-           type: VarType = VarType.REAL, check: Check | None = Check.FINITE) -> Variable:
-    """Declare an input (continuous if Real, discrete otherwise)."""
+           type: VarType = VarType.REAL, check: Check | None = Check.FINITE,
+           min: float | int | None = None, max: float | int | None = None) -> Variable:
+    """Declare an input (continuous if Real, discrete otherwise), with optional
+    inclusive bounds ``min``/``max`` (Real and Integer)."""
     variability = Variability.CONTINUOUS if type is VarType.REAL else Variability.DISCRETE
     if type is not VarType.REAL:
         check = None
-    return Variable(name, type, Causality.INPUT, variability, start, unit, description, check)
+    return Variable(name, type, Causality.INPUT, variability, start, unit, description, check,
+                    min=min, max=max)
 
 
 def output(name: str, unit: str | None, description: str, *,
@@ -355,10 +374,20 @@ class SlaveBase(Fmi2Slave):
         if var.causality is Causality.OUTPUT:
             return None
         convert = _CONVERT[var.type]
+        is_param = var.causality is Causality.PARAMETER
+        lo, hi = var.min, var.max
+        if var.type is VarType.INTEGER and (lo is not None or hi is not None):
+            def set_integer(value):
+                value = convert(value)
+                if (lo is not None and value < lo) or (hi is not None and value > hi):
+                    raise ParameterError(f"{name} = {value!r} must be in [{lo}, {hi}]; "
+                                         "value rejected", component=self.modelName,
+                                         variable=name)
+                setattr(self, name, value)
+            return set_integer
         if var.type is not VarType.REAL:
             return lambda value: setattr(self, name, convert(value))
         check = var.check or Check.FINITE
-        is_param = var.causality is Causality.PARAMETER
 
         def set_real(value):
             value = float(value)
@@ -369,6 +398,10 @@ class SlaveBase(Fmi2Slave):
                 problem = f"= {value!r} must be > 0"
             elif check is Check.NONNEGATIVE and not value >= 0.0:
                 problem = f"= {value!r} must be >= 0"
+            elif lo is not None and value < lo:
+                problem = f"= {value!r} must be >= {lo}"
+            elif hi is not None and value > hi:
+                problem = f"= {value!r} must be <= {hi}"
             if problem is not None:
                 kind = ParameterError if is_param else NonFiniteValueError
                 raise kind(f"{name} {problem}; value rejected",

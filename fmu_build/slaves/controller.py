@@ -73,7 +73,7 @@ class ControllerSlave(SlaveBase):
                   type=VarType.INTEGER),
         parameter("objective", int(_PL.objective), None,
                   "Objective: 0 walking speed, 1 minimum time, 2 minimum active energy",
-                  type=VarType.INTEGER),
+                  type=VarType.INTEGER, min=0, max=2),
         parameter("compute_latency", _S.compute_latency, "s",
                   "Delay before a new plan is applied [s], >= 0", check=Check.NONNEGATIVE),
         parameter("v_max", _SF.v_max, "m/s",

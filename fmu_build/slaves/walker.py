@@ -49,7 +49,7 @@ class WalkerSlave(SlaveBase):
         parameter("tau_max", _P.tau_max, "N.m", "Motor torque limit per wheel [N m]",
                   check=Check.NONNEGATIVE),
         parameter("slope_type", 0, None, "Slope profile: 0 flat, 1 logistic, 2 table",
-                  type=VarType.INTEGER),
+                  type=VarType.INTEGER, min=0, max=2),
         parameter("slope_h", 0.2, "m", "Logistic slope: height h [m]"),
         parameter("slope_k", 2.0, "1/m", "Logistic slope: steepness k [1/m]"),
         parameter("slope_y0", 3.0, "m", "Logistic slope: position of the steepest point [m]"),

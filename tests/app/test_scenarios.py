@@ -16,6 +16,7 @@ import pytest
 
 from cfmu import build_fmu
 from cosim_fixtures import human_model
+from walkassist import cli
 from walkassist.app import run_scenario, run_walkassist
 from walkassist.cosim import run_system
 from walkassist.app.scenarios import SCENARIOS
@@ -178,3 +179,30 @@ def test_a_run_in_a_thread_leaves_a_clean_exit(paper_fmus, tmp_path):
         errors = err.read_text()
         assert out.read_text().strip() == "ran", errors
         assert done.returncode == 0 and "corrupted" not in errors, errors[-500:]
+
+
+def test_a_value_out_of_its_declared_bounds_is_bad_input(paper_fmus, capsys):
+    """issue 11: the master checks the declared min/max before instantiating (exit 2,
+    naming the variable, the value and the bound); every violation at once."""
+    status = cli.main(["run", "--scenario", "paper-flat-10", "--fmu-dir", str(paper_fmus),
+                       "--no-log", "--param", "walker.m=-25"])
+    err = capsys.readouterr().err
+    assert status == 2
+    assert "walker.m: value -25 is below the minimum 0.0" in err
+    status = cli.main(["run", "--scenario", "paper-flat-10", "--fmu-dir", str(paper_fmus),
+                       "--no-log", "--param", "walker.m=-25", "--param", "walker.slope_type=7",
+                       "--param", "controller.objective=-1"])
+    err = capsys.readouterr().err
+    assert status == 2 and "3 values out of their declared bounds" in err
+    assert "walker.slope_type: value 7 is above the maximum 2" in err
+    assert "controller.objective: value -1 is below the minimum 0" in err
+
+
+def test_a_value_the_fmu_rejects_at_setup_is_bad_input_with_its_message(paper_fmus, capsys):
+    """walker.m = 0 is within the declared min 0, but the walker wants m > 0."""
+    status = cli.main(["run", "--scenario", "paper-flat-10", "--fmu-dir", str(paper_fmus),
+                       "--no-log", "--param", "walker.m=0"])
+    err = capsys.readouterr().err
+    assert status == 2
+    assert "walker: the FMU rejected a parameter value" in err
+    assert "m = 0.0 must be > 0" in err

@@ -148,3 +148,21 @@ def test_readers_and_fingerprints_follow_the_values(linear_fmus):
     assert len(set(ys)) == len(ys) > 2  # y moves at every step
     assert len({r[3] for r in watch.rows}) == len(ys)  # and so does its fingerprint
     assert len({r[4] for r in watch.rows}) == 1  # a parameter: one fingerprint
+
+
+def test_a_value_the_fmu_rejects_at_setup_is_bad_input_with_its_message(fmu_dir):
+    """No bounds declared, but the FMU itself refuses the value in fmi2SetReal."""
+    from walkassist.errors import ParameterError
+    picky = build_fmu(CModel("picky", (CVar("k", causality="parameter", start=1.0),
+                                       CVar("y", causality="output", start=0.0)),
+                             set_check='if (V(k) < 0) { logerr(c, "k must not be negative"); '
+                                       "return fmi2Error; }",
+                             dependencies={"y": []}), fmu_dir)
+    system = System("p", "p", (Component("P", str(picky)),), (), (), stop_time=0.02,
+                    step_size=0.01)
+    assert run_system(system, parameters={"P.k": 2.0}).stop_reason == "stop_time"
+    with pytest.raises(ParameterError) as info:
+        run_system(system, parameters={"P.k": -1.0})
+    assert info.value.exit_status == 2 and info.value.component == "P"
+    assert "the FMU rejected a parameter value: fmi2SetReal returned error: " \
+           "k must not be negative" in str(info.value)

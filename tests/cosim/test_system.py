@@ -168,3 +168,59 @@ def test_an_archive_is_unpacked_once_per_version(tmp_path, linear_fmus):
     assert a.components[0].source == b.components[0].source
     os.utime(out, ns=(1, 1))  # a new version of the file: unpacked afresh
     assert read_system(out).components[0].source != a.components[0].source
+
+
+# -- declared bounds (check_bounds) ----------------------------------------------------------
+
+def _bounded_pair(fmu_dir, fmi_version):
+    from cfmu import CModel, CVar, build_fmu
+    vs = (CVar("gain", causality="parameter", start=1.0, min=0.5, max=2.0),
+          CVar("count", type="Integer", causality="parameter", start=3, min=1),
+          CVar("u", causality="input", start=-5.0, min=-10.0),
+          CVar("y", causality="output"))
+    if fmi_version == 3:
+        vs += (CVar("small", type="Int8", causality="parameter", start=0),
+               CVar("big", type="UInt64", causality="parameter", start=0))
+    return build_fmu(CModel(f"bounded{fmi_version}", vs, calc="V(y) = V(gain) * V(u);",
+                            dependencies={"y": ["u"]}, fmi_version=fmi_version), fmu_dir)
+
+
+@pytest.mark.parametrize("fmi_version", [2, 3])
+def test_values_out_of_their_declared_bounds_are_all_reported(fmu_dir, fmi_version):
+    from walkassist.cosim.system import Component, System
+    from walkassist.errors import ParameterError
+    fmu = _bounded_pair(fmu_dir, fmi_version)
+    system = System("b", "b", (Component("B", str(fmu)),), (), (), stop_time=0.02,
+                    step_size=0.01)
+    assert run_system(system, parameters={"B.gain": 2.0, "B.u": -10.0}).final["B.y"] == -20.0
+    bad = {"B.gain": 2.5, "B.count": 0, "B.u": "-10.5"}
+    if fmi_version == 3:
+        bad |= {"B.small": 128, "B.big": -1}
+    with pytest.raises(ParameterError) as info:
+        run_system(system, parameters=bad)
+    err = info.value
+    assert err.exit_status == 2
+    expected = ["B.gain: value 2.5 is above the maximum 2.0",
+                "B.count: value 0 is below the minimum 1",
+                "B.u: value -10.5 is below the minimum -10.0"]
+    if fmi_version == 3:
+        expected += ["B.small: value 128 is outside the range of Int8 (-128 .. 127)",
+                     "B.big: value -1 is outside the range of UInt64 (0 .. 18446744073709551615)"]
+    assert list(err.problems) == expected
+    with pytest.raises(ParameterError) as info:  # one: named in the error's fields
+        run_system(system, parameters={"B.gain": 0.25})
+    assert (info.value.component, info.value.variable) == ("B", "gain")
+    assert "value 0.25 is below the minimum 0.5" in str(info.value)
+
+
+def test_an_fmu_start_value_out_of_its_own_bounds_is_reported(fmu_dir):
+    from cfmu import CModel, CVar, build_fmu
+    from walkassist.cosim.system import Component, System
+    from walkassist.errors import ParameterError
+    fmu = build_fmu(CModel("badstart", (CVar("k", causality="parameter", start=5.0, max=1.0),
+                                        CVar("y", causality="output", start=0.0)),
+                           dependencies={"y": []}), fmu_dir)
+    system = System("b", "b", (Component("B", str(fmu)),), (), (), stop_time=0.02,
+                    step_size=0.01)
+    with pytest.raises(ParameterError, match=r"B\.k: value 5\.0 is above the maximum 1\.0"):
+        run_system(system)

@@ -166,3 +166,31 @@ def test_a_slave_module_that_does_not_import_is_a_build_error_naming_it(tmp_path
     assert "empty: slave module wa_test_slaves.empty must define exactly one SlaveBase" in text
     for name in ("wa_test_slaves", "wa_test_slaves.broken", "wa_test_slaves.empty"):
         sys.modules.pop(name, None)
+
+
+def test_bounds_are_declared_in_the_model_description(fmu_paths):
+    md = read_model_description(str(fmu_paths["walker"]))
+    var = {v.name: v for v in md.modelVariables}
+    assert (var["m"].min, var["m"].max) == ("0.0", None)        # Check.POSITIVE
+    assert (var["tau_max"].min, var["tau_max"].max) == ("0.0", None)  # Check.NONNEGATIVE
+    assert (var["slope_type"].min, var["slope_type"].max) == ("0", "2")
+    assert var["x_start"].min is None and var["x_start"].max is None
+    md = read_model_description(str(fmu_paths["controller"]))
+    var = {v.name: v for v in md.modelVariables}
+    assert (var["objective"].min, var["objective"].max) == ("0", "2")
+
+
+def test_the_fmu_enforces_its_declared_bounds(fmu_paths, fmu_run):
+    run = fmu_run(fmu_paths["walker"])
+    with pytest.raises(Exception):
+        run.set(slope_type=3)
+    assert any("slope_type = 3 must be in [0, 2]" in text for _, text in run.log)
+
+
+def test_a_start_value_out_of_its_bounds_is_refused():
+    class Bad(SlaveBase):
+        model_name = "bad"
+        variables = (parameter("k", 5, None, "k", type=VarType.INTEGER, min=0, max=2),
+                     output("y", None, "y"))
+    with pytest.raises(ModelBuildError, match="k"):
+        build.check_slave_class(Bad, "bad")

@@ -66,6 +66,8 @@ class CModel:
     can_get_set_state: bool = True
     co_simulation: bool = True
     binary: bool = True
+    #: FMI 2.0: C run at the end of fmi2SetReal (may log with ``logerr`` and return an error)
+    set_check: str = ""
     #: FMI 3.0 enumeration types: name -> ((item, value), ...)
     enumerations: dict = field(default_factory=dict)
 
@@ -204,6 +206,7 @@ fmi2Status fmi2SetReal(fmi2Component x, const fmi2ValueReference vr[], size_t n,
     for (size_t j = 0; j < n; j++) switch (vr[j]) {
             SET_REAL
             default: return fmi2Error; }
+    SET_CHECK
     return fmi2OK;
 }
 fmi2Status fmi2SetInteger(fmi2Component x, const fmi2ValueReference vr[], size_t n, const fmi2Integer v[]) {
@@ -469,6 +472,7 @@ def _c_source(model: CModel) -> str:
         "CALC": model.calc,
         "INIT": model.init,
         "STEP": model.step,
+        "SET_CHECK": model.set_check,
         "GET_REAL": _switch(model, "Real", "v[j] = c->{arr}[{k}];"),
         "GET_INT": _switch(model, "Integer", "v[j] = c->{arr}[{k}];"),
         "GET_BOOL": _switch(model, "Boolean", "v[j] = c->{arr}[{k}];"),
@@ -477,7 +481,7 @@ def _c_source(model: CModel) -> str:
         "SET_BOOL": _switch(model, "Boolean", "c->{arr}[{k}] = " + b + ";"),
     }
     for k in ("DEFINES", "GET_REAL", "GET_INT", "GET_BOOL", "SET_REAL", "SET_INT", "SET_BOOL",
-              "START", "CALC", "INIT", "STEP"):
+              "START", "CALC", "INIT", "SET_CHECK", "STEP"):
         src = src.replace(k, rep[k])
     return src
 
