@@ -107,7 +107,8 @@ class Variable:
         communication point, without a step). ``()`` means none.
     min, max : float or int, optional
         Bounds (inclusive, FMI's ``min``/``max``) of a Real or Integer parameter or
-        input, written to the modelDescription and enforced by the setter. A Real's
+        input, written to the modelDescription for importers (the master checks them
+        before instantiating; the model's own checks stay where they are). A Real's
         ``check`` also declares one: ``min="0"`` for ``POSITIVE`` and ``NONNEGATIVE``
         (FMI has no exclusive bound; ``POSITIVE`` still rejects 0 itself).
     """
@@ -375,16 +376,6 @@ class SlaveBase(Fmi2Slave):
             return None
         convert = _CONVERT[var.type]
         is_param = var.causality is Causality.PARAMETER
-        lo, hi = var.min, var.max
-        if var.type is VarType.INTEGER and (lo is not None or hi is not None):
-            def set_integer(value):
-                value = convert(value)
-                if (lo is not None and value < lo) or (hi is not None and value > hi):
-                    raise ParameterError(f"{name} = {value!r} must be in [{lo}, {hi}]; "
-                                         "value rejected", component=self.modelName,
-                                         variable=name)
-                setattr(self, name, value)
-            return set_integer
         if var.type is not VarType.REAL:
             return lambda value: setattr(self, name, convert(value))
         check = var.check or Check.FINITE
@@ -398,10 +389,6 @@ class SlaveBase(Fmi2Slave):
                 problem = f"= {value!r} must be > 0"
             elif check is Check.NONNEGATIVE and not value >= 0.0:
                 problem = f"= {value!r} must be >= 0"
-            elif lo is not None and value < lo:
-                problem = f"= {value!r} must be >= {lo}"
-            elif hi is not None and value > hi:
-                problem = f"= {value!r} must be <= {hi}"
             if problem is not None:
                 kind = ParameterError if is_param else NonFiniteValueError
                 raise kind(f"{name} {problem}; value rejected",

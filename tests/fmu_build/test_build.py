@@ -180,13 +180,6 @@ def test_bounds_are_declared_in_the_model_description(fmu_paths):
     assert (var["objective"].min, var["objective"].max) == ("0", "2")
 
 
-def test_the_fmu_enforces_its_declared_bounds(fmu_paths, fmu_run):
-    run = fmu_run(fmu_paths["walker"])
-    with pytest.raises(Exception):
-        run.set(slope_type=3)
-    assert any("slope_type = 3 must be in [0, 2]" in text for _, text in run.log)
-
-
 def test_a_start_value_out_of_its_bounds_is_refused():
     class Bad(SlaveBase):
         model_name = "bad"
