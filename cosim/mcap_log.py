@@ -284,7 +284,7 @@ class _Channel:
         for i in fmt.logged_variables(component):
             v = component.variables[i]
             key = f"{component.name}.{v.name}"
-            real = fmt.real_format(key, digits, overrides) if v.type == "Real" else None
+            real = fmt.value_format(v, key, digits, overrides)
             fields.append((v.name, (v.type, real, key in zeroed)))
         fingerprint = getattr(view, "fingerprint", None)
         segments: list[fmt.Segment] = []

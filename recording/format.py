@@ -13,7 +13,8 @@ This module is the one place that knows how a recording is laid out
   :func:`decode_parameter`) and :data:`COMPONENTS` (lean records:
   :func:`encode_component` / :func:`decode_component`; old full records decode alike).
 - **Values.** Compact JSON (:func:`dumps`: NaN and infinities as ``null``, numpy
-  scalars as numbers), Reals rounded to :data:`SIGNIFICANT_DIGITS` (:func:`real_format`,
+  scalars as numbers, Binary as base64 text, arrays as JSON arrays, integers exact to
+  64 bits, Float32 exact), Reals rounded to :data:`SIGNIFICANT_DIGITS` (:func:`real_format`,
   :class:`Segment`, the encoder of a step message's fields).
 
 The component and variable arguments are anything with the attributes of
@@ -23,6 +24,7 @@ The component and variable arguments are anything with the attributes of
 
 from __future__ import annotations
 
+import base64
 import fnmatch
 import functools
 import json
@@ -73,6 +75,8 @@ __all__ = [
     "json_value",
     "real_format",
     "rounded_value",
+    "value_format",
+    "integer_range",
     "Segment",
 ]
 
@@ -102,7 +106,7 @@ RECOVERY = "walkassist.recovery"
 LOGGED_CAUSALITIES = ("input", "output", "local")
 #: JSON Schema ``type`` of a variable by its FMI type (others: ``"number"``).
 JSON_TYPES = {"Real": "number", "Integer": "integer", "Boolean": "boolean",
-              "String": "string", "Enumeration": "integer"}
+              "String": "string", "Enumeration": "integer", "Binary": "string"}
 #: Default significant digits of the Real values of the component channels: a relative
 #: error <= 5e-12, and a file an eighth smaller than with every double exact (None;
 #: ``bench/recording.py``).
@@ -122,7 +126,8 @@ SCHEMA_FIELDS = {"causality": "x-causality", "unit": "x-unit", "description": "d
 
 
 class VariableLike(Protocol):
-    """What the format reads of a variable (``cosim.observer.VariableInfo``)."""
+    """What the format reads of a variable (``cosim.observer.VariableInfo``; also its
+    ``fmi_type`` and ``shape`` when it has them)."""
 
     name: str
     type: str
@@ -227,8 +232,7 @@ def component_schema(component: ComponentLike) -> dict:
                                    "x-unit": "s", "x-causality": "independent"}}
     for i in logged_variables(component):
         v = component.variables[i]
-        props[v.name] = {"type": JSON_TYPES.get(v.type, "number"),
-                         "description": v.description or v.name,
+        props[v.name] = {**_value_schema(v), "description": v.description or v.name,
                          "x-unit": v.unit or "1", "x-causality": v.causality}
     return {"$schema": "https://json-schema.org/draft/2020-12/schema",
             "title": component_schema_name(component.name),
@@ -236,6 +240,41 @@ def component_schema(component: ComponentLike) -> dict:
                             f"({component.model_name}, FMI {component.fmi_version}) "
                             "at one communication step"),
             "type": "object", "properties": props, "required": list(props)}
+
+
+def integer_range(fmi_type: str) -> tuple[int, int] | None:
+    """The values of an FMI 3.0 integer type (``"Int8"``: -128 .. 127, ``"UInt64"``:
+    0 .. 2**64 - 1); None for other types."""
+    for prefix, signed in (("UInt", False), ("Int", True)):
+        if fmi_type.startswith(prefix) and fmi_type[len(prefix):] in ("8", "16", "32", "64"):
+            bits = int(fmi_type[len(prefix):])
+            return (-2**(bits - 1), 2**(bits - 1) - 1) if signed else (0, 2**bits - 1)
+    return None
+
+
+def _value_schema(v: VariableLike) -> dict:
+    """JSON Schema of one variable's value: its JSON type; an FMI 3.0 integer type's
+    range (``minimum``/``maximum``, exact: 64-bit integers are written exactly);
+    ``Binary`` as base64 text (``contentEncoding``); an array (``x-shape``, row-major)
+    as a JSON array of its ``prod(shape)`` values; ``x-fmi-type`` when the declared type
+    is not the kind (``"Float32"``, ``"UInt64"``, ...)."""
+    fmi_type = getattr(v, "fmi_type", None) or v.type
+    item: dict[str, Any] = {"type": JSON_TYPES.get(v.type, "number")}
+    bounds = integer_range(fmi_type)
+    if bounds is not None:
+        item["minimum"], item["maximum"] = bounds
+    if v.type == "Binary":
+        item["contentEncoding"] = "base64"
+    shape = tuple(getattr(v, "shape", None) or ())
+    if shape:
+        n = math.prod(shape)
+        out: dict[str, Any] = {"type": "array", "items": item, "minItems": n, "maxItems": n,
+                               "x-shape": list(shape)}
+    else:
+        out = item
+    if fmi_type != v.type:
+        out["x-fmi-type"] = fmi_type
+    return out
 
 
 def component_channel(component: ComponentLike) -> Channel:
@@ -409,10 +448,12 @@ def log_message(time_ns: int, level: int, name: str, message: str) -> dict:
 # -- values -----------------------------------------------------------------------
 
 def plain(value: Any) -> Any:
-    """A JSON-safe copy: numpy scalars to Python, non-finite floats to None, any other
-    object to its ``str``."""
+    """A JSON-safe copy: numpy scalars to Python, non-finite floats to None, ``bytes``
+    (FMI 3.0 Binary) to base64 text, any other object to its ``str``."""
     if isinstance(value, (list, tuple)):
         return [plain(v) for v in value]
+    if isinstance(value, (bytes, bytearray)):  # FMI 3.0 Binary
+        return base64.b64encode(value).decode("ascii")
     if hasattr(value, "item"):
         value = value.item()
     if isinstance(value, float) and not math.isfinite(value):
@@ -452,10 +493,24 @@ def real_format(key: str, digits: int | None,
 
 
 def rounded_value(fmt: str, value: Any) -> Any:
-    """``value`` to the digits of ``fmt`` (``"%.Ng"``) when it is a finite float."""
+    """``value`` to the digits of ``fmt`` (``"%.Ng"``) when it is a finite float (an
+    array's values each)."""
     if type(value) is float and value - value == 0.0:
         return float(fmt % value)
+    if type(value) is list:
+        return [rounded_value(fmt, x) for x in value]
     return value
+
+
+def value_format(v: VariableLike, key: str, digits: int | None,
+                 overrides: Mapping[str, int] | None = None) -> str | None:
+    """The ``%``-format of the values of variable ``v`` (``"component.variable"``
+    ``key``) in the step messages: :func:`real_format` for a Real, None (exact: the
+    shortest text that reads back as the same double) for anything else and for a
+    ``Float32``, whose every value is then written exactly."""
+    if v.type != "Real" or getattr(v, "fmi_type", None) == "Float32":
+        return None
+    return real_format(key, digits, overrides)
 
 
 class Segment:

@@ -258,9 +258,29 @@ class Run:
 # -- reading ---------------------------------------------------------------------
 
 def _to_array(values: list) -> np.ndarray:
+    """A column: floats (None: NaN); integers beyond a double's 53 bits exact (int64,
+    uint64 or Python ints); arrays' values as rows of floats; else objects."""
     if all(v is None or isinstance(v, (bool, int, float)) for v in values):
+        if any(type(v) is int and abs(v) > _EXACT_IN_DOUBLE for v in values):
+            if all(type(v) is int for v in values):
+                for dtype in (np.int64, np.uint64):
+                    try:
+                        return np.array(values, dtype=dtype)
+                    except OverflowError:
+                        pass
+            return np.array(values, dtype=object)
         return np.array([math.nan if v is None else float(v) for v in values], dtype=float)
+    if values and all(isinstance(v, list) for v in values) and len({len(v) for v in values}) == 1:
+        try:
+            return np.array([[math.nan if x is None else x for x in v] for v in values],
+                            dtype=float)
+        except (TypeError, ValueError):
+            pass
     return np.array(values, dtype=object)
+
+
+#: Integers up to this magnitude are exact as doubles.
+_EXACT_IN_DOUBLE = 2**53
 
 
 def _columns(rows: list[dict], log_times: list[int]) -> tuple[np.ndarray, dict[str, np.ndarray]]:

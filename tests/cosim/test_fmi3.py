@@ -269,3 +269,74 @@ def test_clocked_fmus_are_refused_with_a_clear_error(fmu_dir, tmp_path, capsys):
         describe_fmu(clocked, component="Q")
     assert "clocks are not supported" in str(info.value) and "tick" in str(info.value)
     assert info.value.exit_status == 2 and info.value.component == "Q"
+
+
+# -- the recording of every type ------------------------------------------------------------
+
+def test_extremes_round_trip_exactly_through_connection_and_recording(fmu_dir, tmp_path):
+    """Float32 and 64-bit integer extremes, Binary (base64) and arrays (JSON arrays), at
+    the default rounding of Reals (12 digits, which Float32 values are exempt from)."""
+    import base64
+    import json
+
+    from mcap.reader import make_reader
+
+    from walkassist.cosim.mcap_log import McapObserver
+    from walkassist.recording.format import parse_schema
+    from walkassist.recording.reader import load_run
+
+    families = ("float", "signed", "unsigned", "binary")
+    pairs = {f: family_pair(f, fmu_dir) for f in families}
+    comps, conns, params = [], [], {}
+    for f, (src, sink) in pairs.items():
+        comps += [Component(f"S{f}", str(src)), Component(f"K{f}", str(sink))]
+        for n, _, value in FAMILIES[f]:
+            conns.append(Connection(v(f"S{f}", f"y_{n}"), v(f"K{f}", f"u_{n}")))
+            params[f"S{f}.p_{n}"] = value
+    ss, wave = state_space_fmu(fmu_dir), wave_fmu(fmu_dir)
+    comps += [Component("W", str(wave)), Component("P", str(ss))]
+    conns.append(Connection(v("W", "w"), v("P", "u")))
+    params |= {"P.A": _flat(A), "P.B": _flat(B), "P.C": _flat(C), "P.D": _flat(D), "P.x0": X0}
+    system = System("x", "x", tuple(comps), tuple(conns), (), stop_time=0.05, step_size=0.01)
+    out = tmp_path / "extremes.mcap"
+    result = run_system(system, parameters=params, observers=[McapObserver(out)], record=True)
+
+    run = load_run(out, components=None, required=())
+    for f in families:
+        for n, t, value in FAMILIES[f]:
+            col = run[f"K{f}.z_{n}"]
+            if t == "Binary":
+                assert [base64.b64decode(x) for x in col] == [value] * len(col)
+            elif t == "Float64":  # Reals at 12 significant digits (the default)
+                assert_allclose(col, value, rtol=5e-12, atol=0)
+            else:  # Float32 and every integer exact
+                assert all(x == value for x in col), (n, col)
+                assert type(col[-1].item())(value) == value
+    assert run["Kunsigned.z_u64"].dtype == np.uint64
+    assert run["Ksigned.z_i64_lo"].dtype == np.int64
+    recorded_y = run["P.y"]
+    assert recorded_y.shape == (6, 2)
+    assert_allclose(recorded_y, np.array([list(y) for y in result.recording.signal("P.y")]),
+                    rtol=5e-12)
+
+    with open(out, "rb") as fh:
+        summary = make_reader(fh).get_summary()
+        by_id = {s.id: s for s in summary.schemas.values()}
+        schemas = {c.topic: parse_schema(by_id[c.schema_id].data)
+                   for c in summary.channels.values()}
+    props = schemas["/Kunsigned"]["properties"]
+    assert props["z_u64"] == {**props["z_u64"], "type": "integer", "minimum": 0,
+                              "maximum": 2**64 - 1, "x-fmi-type": "UInt64"}
+    assert schemas["/Ksigned"]["properties"]["z_i64_lo"]["minimum"] == -2**63
+    assert schemas["/Kbinary"]["properties"]["z_bin"]["contentEncoding"] == "base64"
+    y = schemas["/P"]["properties"]["y"]
+    assert (y["type"], y["items"]["type"], y["minItems"], y["maxItems"], y["x-shape"]) == \
+        ("array", "number", 2, 2, [2])
+    # the text itself: a Float32 and a UInt64 extreme written exactly
+    with open(out, "rb") as fh:
+        last = {}
+        for _s, channel, message in make_reader(fh).iter_messages(topics=["/Kfloat",
+                                                                         "/Kunsigned"]):
+            last[channel.topic] = json.loads(message.data)
+    assert last["/Kfloat"]["z_f32_third"] == f32(1 / 3)
+    assert last["/Kunsigned"]["z_u64"] == 2**64 - 1
