@@ -10,7 +10,8 @@ Prints three figures:
    the stepping alone (``RunResult.wall_time``), median of ``--repeat`` alternating
    pairs. Goal: <= 1.3x.
 3. a Jacobi system of two C FMUs that each burn ~1 ms of CPU per step: wall time in
-   process vs both isolated (which step at once). Goal: >= 1.7x faster isolated.
+   process vs both isolated (which step at once), and the workers' CPU time per second
+   of wall time (how much they overlapped). Goal: >= 1.7x faster isolated.
 
     .venv/bin/python bench/isolation.py [--fmu-dir build/fmus] [--repeat 5]
                                         [--calls 20000] [--jacobi-steps 400]
@@ -120,16 +121,52 @@ def jacobi(folder: Path, steps: int, repeat: int) -> tuple[int, dict[str, list[f
     system = System("burners", str(folder), (Component("a", str(a)), Component("b", str(b))),
                     (Connection(v("a", "y"), v("b", "u")), Connection(v("b", "y"), v("a", "u"))),
                     (), stop_time=steps * 0.01, step_size=0.01, algorithm="jacobi")
-    out: dict[str, list] = {"in process": [], "isolated": []}
+    out: dict[str, list] = {"in process": [], "isolated": [], "overlap": []}
     finals = {}
     for _ in range(repeat):
         for label, iso in (("in process", NONE), ("isolated", ALL)):
+            c0 = os.times()
             t0 = time.perf_counter()
             r = run_system(system, isolation=iso)
-            out[label].append(time.perf_counter() - t0)
+            wall = time.perf_counter() - t0
+            c1 = os.times()
+            out[label].append(wall)
             finals[label] = r.final
+            if iso is ALL:  # CPU time of the (reaped) workers per second of wall time
+                out["overlap"].append((c1.children_user - c0.children_user
+                                       + c1.children_system - c0.children_system) / wall)
     assert finals["in process"] == finals["isolated"]
     return iterations, out
+
+
+def _print_round_trip(rt: dict, calls: int) -> None:
+    for label, (med, p90) in rt.items():
+        print(f"one step (set input, doStep, get output), {label}: median {med:.1f} us, "
+              f"p90 {p90:.1f} us ({calls} steps)")
+    print(f"  isolated round trip median {rt['isolated'][0]:.1f} us (goal <= 30 us)")
+
+
+def _print_paper(runs: dict, repeat: int) -> None:
+    whole = {k: statistics.median(x[0] for x in v) for k, v in runs.items()}
+    stepping = {k: statistics.median(x[1] for x in v) for k, v in runs.items()}
+    for label in runs:
+        print(f"paper-flat-16, {label}: whole run {whole[label]:.3f} s, stepping "
+              f"{stepping[label]:.3f} s (median of {repeat})")
+    print(f"  all isolated / in process: whole run "
+          f"{whole['isolated'] / whole['in process']:.2f}x, stepping "
+          f"{stepping['isolated'] / stepping['in process']:.2f}x (goal <= 1.3x)")
+
+
+def _print_jacobi(iterations: int, times: dict, args) -> None:
+    med = {k: statistics.median(v) for k, v in times.items()}
+    for label in ("in process", "isolated"):
+        print(f"Jacobi, two components of ~1 ms per step ({iterations} iterations), "
+              f"{args.jacobi_steps} steps, {label}: {med[label]:.3f} s "
+              f"(median of {args.repeat})")
+    print(f"  isolated speed-up: {med['in process'] / med['isolated']:.2f}x "
+          "(goal >= 1.7x); the workers used "
+          f"{med['overlap']:.2f} CPU-seconds per second (2.0: both stepped at once all the "
+          "time; below: the cores were busy with other work)")
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -138,34 +175,19 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--repeat", type=int, default=5)
     parser.add_argument("--calls", type=int, default=20000)
     parser.add_argument("--jacobi-steps", type=int, default=400)
+    parser.add_argument("--part", choices=("all", "round-trip", "paper", "jacobi"),
+                        default="all", help="run one of the three figures only")
     args = parser.parse_args(argv)
+    parts = {"round-trip", "paper", "jacobi"} if args.part == "all" else {args.part}
     print(f"load average at start: {os.getloadavg()[0]:.2f} (2 cores, shared machine)")
     with tempfile.TemporaryDirectory() as tmp:
         folder = Path(tmp)
-        rt = round_trip(folder, args.calls)
-        for label, (med, p90) in rt.items():
-            print(f"one step (set input, doStep, get output), {label}: median {med:.1f} us, "
-                  f"p90 {p90:.1f} us ({args.calls} steps)")
-        print(f"  isolated round trip median {rt['isolated'][0]:.1f} us (goal <= 30 us)")
-
-        runs = paper(args.fmu_dir, args.repeat)
-        whole = {k: statistics.median(x[0] for x in v) for k, v in runs.items()}
-        stepping = {k: statistics.median(x[1] for x in v) for k, v in runs.items()}
-        for label in runs:
-            print(f"paper-flat-16, {label}: whole run {whole[label]:.3f} s, stepping "
-                  f"{stepping[label]:.3f} s (median of {args.repeat})")
-        print(f"  all isolated / in process: whole run "
-              f"{whole['isolated'] / whole['in process']:.2f}x, stepping "
-              f"{stepping['isolated'] / stepping['in process']:.2f}x (goal <= 1.3x)")
-
-        iterations, times = jacobi(folder, args.jacobi_steps, args.repeat)
-        med = {k: statistics.median(v) for k, v in times.items()}
-        for label in times:
-            print(f"Jacobi, two components of ~1 ms per step ({iterations} iterations), "
-                  f"{args.jacobi_steps} steps, {label}: {med[label]:.3f} s "
-                  f"(median of {args.repeat})")
-        print(f"  isolated speed-up: {med['in process'] / med['isolated']:.2f}x "
-              "(goal >= 1.7x)")
+        if "round-trip" in parts:
+            _print_round_trip(round_trip(folder, args.calls), args.calls)
+        if "paper" in parts:
+            _print_paper(paper(args.fmu_dir, args.repeat), args.repeat)
+        if "jacobi" in parts:
+            _print_jacobi(*jacobi(folder, args.jacobi_steps, args.repeat), args)
     print(f"load average at end: {os.getloadavg()[0]:.2f}")
     return 0
 
