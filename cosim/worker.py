@@ -21,6 +21,7 @@ only this process. The worker
 from __future__ import annotations
 
 import ctypes
+import faulthandler
 import gc
 import mmap
 import os
@@ -186,6 +187,7 @@ def run(request_fd: int, reply_fd: int, memory: mmap.mmap, parent_pid: int):
     """Be the worker: serve until told to close or the master is gone, then end the
     process (never returns)."""
     signal.signal(signal.SIGINT, signal.SIG_IGN)
+    faulthandler.disable()  # a crash of the FMU is the master's to report, in one line
     _die_with_parent(parent_pid)
     # a forked worker holds its master's objects: the collector need not walk them
     # (nor copy their pages by touching them)
