@@ -769,6 +769,11 @@ def check_scenario(scenario: Scenario, *, variables: Mapping[str, Mapping[str, A
             if ok and into.get(s.target.end) != s.target:
                 problems.append(f"{at}.target: no connection {s.target} in the system")
             elif ok:
+                v = variables[s.target.end.component][s.target.end.variable]
+                if v.type != "Real" or getattr(v, "shape", ()):
+                    problems.append(f"{at}.target: {s.target.end} is not a scalar Real; "
+                                    "manipulators act on scalar Real signals")
+                    continue
                 ends.append((s.target.end, s.target.start))
         else:
             v = variable(s.target, f"{at}.target")
@@ -786,9 +791,10 @@ def check_scenario(scenario: Scenario, *, variables: Mapping[str, Mapping[str, A
                 problems.append(f"{at}.target: {s.target} is a {v.causality}; manipulators act "
                                 "on inputs, outputs and connections")
                 continue
-            if v.type != "Real":
-                problems.append(f"{at}.target: {s.target} is {v.type}; manipulators act on "
-                                "Real signals")
+            if v.type != "Real" or getattr(v, "shape", ()):
+                problems.append(f"{at}.target: {s.target} is "
+                                f"{'an array' if getattr(v, 'shape', ()) else v.type}; "
+                                "manipulators act on scalar Real signals")
                 continue
         for end, src in ends:
             sample_ns = step_size_ns * int(multiples.get(end.component, 1))
