@@ -24,7 +24,7 @@ def default_out_dir(run_path: str) -> str:
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("run", metavar="RUN.mcap", help="the recorded run")
-    parser.add_argument("--out", metavar="DIR", default=None,
+    parser.add_argument("-o", "--out", metavar="DIR", default=None,
                         help="output folder (default: RUN-report next to the run)")
     parser.add_argument("--compare", metavar="OTHER.mcap", nargs="+", action="extend",
                         default=[], help="further runs to overlay and table beside it")

@@ -377,7 +377,7 @@ def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(prog="python -m walkassist.analysis.paper",
                                      description=__doc__.split("\n\n")[0])
     parser.add_argument("runs_dir", metavar="RUNS_DIR")
-    parser.add_argument("--out", metavar="DIR", default=None,
+    parser.add_argument("-o", "--out", metavar="DIR", default=None,
                         help="default: RUNS_DIR/report")
     args = parser.parse_args(argv)
     try:

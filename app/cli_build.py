@@ -13,7 +13,7 @@ __all__ = ["add_arguments", "main"]
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     """Options of ``walkassist build``."""
-    parser.add_argument("--out", default="build/fmus",
+    parser.add_argument("-o", "--out", default="build/fmus",
                         help="output folder (default: build/fmus)")
     parser.add_argument("names", nargs="*", metavar="NAME",
                         help="build only these FMUs (default: every slave module)")

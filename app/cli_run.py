@@ -38,16 +38,17 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="a named scenario (see `walkassist scenarios`)")
     parser.add_argument("--fmu-dir", metavar="DIR",
                         help="where scenarios find their FMUs (default $WALKASSIST_FMU_DIR, "
-                             "else ./build/fmus)")
+                             "else ./build/fmus, else the user cache, built on first use)")
     parser.add_argument("--stop-time", type=float, metavar="S", help="stop time [s]")
-    parser.add_argument("--step", type=float, metavar="S", help="communication step [s]")
+    parser.add_argument("--step", "--step-size", dest="step", type=float, metavar="S",
+                        help="communication step [s] (--step-size: fmpy's spelling)")
     parser.add_argument("--algorithm", choices=[a.value for a in Algorithm],
                         help="co-simulation algorithm (default: the system's)")
     parser.add_argument("--param", action="append", default=[], metavar="COMP.VAR=VALUE",
                         help="set a parameter (repeatable)")
     parser.add_argument("--replace", action="append", default=[], metavar="COMP=PATH.fmu",
                         help="swap a component's FMU (repeatable)")
-    parser.add_argument("--out", metavar="RUN.mcap",
+    parser.add_argument("-o", "--out", metavar="RUN.mcap",
                         help="MCAP recording (default runs/<scenario>-<timestamp>.mcap)")
     parser.add_argument("--no-log", action="store_true", help="do not record the run")
     parser.add_argument("--log-digits", type=_log_digits, default=None, metavar="N|exact",

@@ -306,7 +306,7 @@ def analyze_study(study_dir: str | os.PathLike, *, out: str | os.PathLike | None
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     """Arguments of ``walkassist analyze-study``."""
     parser.add_argument("study_dir", metavar="DIR", help="output folder of 'walkassist sweep'")
-    parser.add_argument("--out", metavar="DIR", help="where to write (default DIR/figures)")
+    parser.add_argument("-o", "--out", metavar="DIR", help="where to write (default DIR/figures)")
 
 
 def main(args: argparse.Namespace) -> int:

@@ -4,17 +4,25 @@ Each subcommand lives in the module of its concern and exposes two functions:
 ``add_arguments(parser)`` and ``main(args) -> int``. This module only dispatches,
 imports the subcommand lazily (so ``walkassist --help`` stays fast), and turns every
 :class:`~walkassist.errors.WalkassistError` into one line on stderr and its exit status.
+
+Options of every command: ``--version``; ``-v``/``--verbose`` and ``-q``/``--quiet``
+(repeatable, before or after the command name) set the level of the ``walkassist`` logger,
+whose records go to stderr as ``walkassist: message``: INFO by default (notes such as
+the first build of the FMUs into the cache), ``-v`` DEBUG, ``-q`` WARNING, ``-qq`` ERROR.
+``python -m walkassist`` is the same command.
 """
 
 from __future__ import annotations
 
 import argparse
 import importlib
+import logging
 import sys
 
+from . import __version__
 from .errors import WalkassistError
 
-__all__ = ["main", "SUBCOMMANDS"]
+__all__ = ["main", "SUBCOMMANDS", "configure_logging"]
 
 #: name -> (module, one-line help). Modules are imported only when their command runs.
 SUBCOMMANDS: dict[str, tuple[str, str]] = {
@@ -23,20 +31,75 @@ SUBCOMMANDS: dict[str, tuple[str, str]] = {
     "scenarios": ("walkassist.app.cli_scenarios", "list the named scenarios"),
     "export-ssp": ("walkassist.app.cli_export", "write a scenario as a self-contained .ssp"),
     "recover": ("walkassist.recording.recover", "rewrite a truncated MCAP run with indexes"),
+    "export": ("walkassist.recording.export", "write a run's signals as CSV or Parquet"),
+    "info": ("walkassist.recording.info",
+             "what a run is: provenance, components, duration, how it ended"),
     "analyze": ("walkassist.analysis.cli", "analyse a run: metrics, figures, stability"),
     "sweep": ("walkassist.sweep.study", "run a parameter study on Dask"),
     "analyze-study": ("walkassist.sweep.summary", "summary figures of a study"),
 }
 
 
+#: Log level by verbosity (count of -v minus count of -q).
+_LEVELS = {-2: logging.ERROR, -1: logging.WARNING, 0: logging.INFO, 1: logging.DEBUG}
+_handler: logging.Handler | None = None
+
+
+def _verbosity_options(*, top: bool) -> argparse.ArgumentParser:
+    """``-v``/``-q``; on the subcommands without defaults, so that the top-level ones
+    count when the command has none of its own (given after the command, they win)."""
+    parent = argparse.ArgumentParser(add_help=False)
+    default = 0 if top else argparse.SUPPRESS
+    parent.add_argument("-v", "--verbose", action="count", default=default,
+                        help="more log messages (DEBUG)")
+    parent.add_argument("-q", "--quiet", action="count", default=default,
+                        help="fewer log messages (-q warnings and errors, -qq errors)")
+    return parent
+
+
+class _StderrHandler(logging.StreamHandler):
+    """A handler writing to the ``sys.stderr`` of the moment (replaced by tests and tools
+    that capture it), not to the one it was made with."""
+
+    @property
+    def stream(self):
+        return sys.stderr
+
+    @stream.setter
+    def stream(self, value) -> None:
+        pass
+
+
+class _Formatter(logging.Formatter):
+    def format(self, record: logging.LogRecord) -> str:
+        level = "" if record.levelno == logging.INFO else f"{record.levelname.lower()}: "
+        return f"walkassist: {level}{record.getMessage()}"
+
+
+def configure_logging(verbosity: int) -> None:
+    """Send the ``walkassist`` logger's records to stderr at the level of ``verbosity``
+    (``-v`` count minus ``-q`` count); calling it again replaces the previous setting."""
+    global _handler
+    logger = logging.getLogger("walkassist")
+    if _handler is not None:
+        logger.removeHandler(_handler)
+    _handler = _StderrHandler()
+    _handler.setFormatter(_Formatter())
+    logger.addHandler(_handler)
+    logger.setLevel(_LEVELS[max(-2, min(1, verbosity))])
+
+
 def _build_parser(command: str | None) -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
         prog="walkassist",
         description="Co-simulation of a walk-assist robot (walker, human, controller FMUs).",
+        parents=[_verbosity_options(top=True)],
     )
+    parser.add_argument("--version", action="version", version=f"walkassist {__version__}")
     sub = parser.add_subparsers(dest="command", metavar="COMMAND")
+    verbosity = _verbosity_options(top=False)
     for name, (module_name, help_text) in SUBCOMMANDS.items():
-        sp = sub.add_parser(name, help=help_text, description=help_text)
+        sp = sub.add_parser(name, help=help_text, description=help_text, parents=[verbosity])
         if name == command:
             module = importlib.import_module(module_name)
             module.add_arguments(sp)
@@ -55,6 +118,7 @@ def main(argv: list[str] | None = None) -> int:
     if getattr(args, "_main", None) is None:
         parser.print_help()
         return 0 if not argv or argv[0] in ("-h", "--help") else 2
+    configure_logging(args.verbose - args.quiet)
     try:
         return int(args._main(args) or 0)
     except WalkassistError as err:
