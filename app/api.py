@@ -61,7 +61,8 @@ def run_scenario(name: str, *, fmu_dir: str | os.PathLike | None = None,
                  progress: Callable[[int, int], None] | None = None) -> WalkAssistResult:
     """Run a named scenario (:data:`walkassist.app.scenarios.SCENARIOS`).
 
-    ``fmu_dir`` defaults to ``$WALKASSIST_FMU_DIR``, else ``./build/fmus``. The other
+    ``fmu_dir`` defaults to ``$WALKASSIST_FMU_DIR``, else ``./build/fmus``, else the
+    per-user FMU cache (:func:`~walkassist.app.scenarios.default_fmu_dir`). The other
     keywords are those of :func:`run_walkassist`.
     """
     with contextlib.ExitStack() as stack:

@@ -21,7 +21,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--scenario", required=True, metavar="NAME")
     parser.add_argument("--fmu-dir", metavar="DIR",
                         help="where the FMUs are (default $WALKASSIST_FMU_DIR, else "
-                             "./build/fmus)")
+                             "./build/fmus, else the user cache, built on first use)")
     parser.add_argument("out", metavar="OUT.ssp")
 
 

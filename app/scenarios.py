@@ -3,7 +3,9 @@ timed events (:class:`~walkassist.cosim.scenario.ValueEvent`).
 
 The paper's system ships as SSP sources in ``app/systems/paper/``; each scenario
 adds one ``.ssv`` parameter set to it. The FMUs are looked up by file name in the
-FMU folder: ``fmu_dir``, else ``$WALKASSIST_FMU_DIR``, else ``./build/fmus``.
+FMU folder: ``fmu_dir``, else ``$WALKASSIST_FMU_DIR``, else ``./build/fmus`` if it exists
+(a checkout after ``make fmus``), else the per-user cache of
+:mod:`walkassist.fmu_build.cache` (built on first use).
 """
 
 from __future__ import annotations
@@ -16,8 +18,9 @@ from pathlib import Path
 from ..cosim.scenario import ValueEvent
 from ..cosim.system import System, read_parameter_set, read_system
 from ..errors import ConfigurationError
+from ..fmu_build.cache import cached_fmu_dir
 
-__all__ = ["Scenario", "SCENARIOS", "SYSTEMS_DIR", "default_fmu_dir",
+__all__ = ["Scenario", "SCENARIOS", "SYSTEMS_DIR", "LOCAL_FMU_DIR", "default_fmu_dir",
            "load_scenario", "get_scenario", "write_system_archives"]
 
 #: Folder of the shipped SSP sources.
@@ -59,9 +62,20 @@ SCENARIOS: dict[str, Scenario] = {s.name: s for s in (
 )}
 
 
+#: The FMU folder of a checkout (``walkassist build``'s default, ``make fmus``).
+LOCAL_FMU_DIR = Path("build", "fmus")
+
+
 def default_fmu_dir() -> Path:
-    """``$WALKASSIST_FMU_DIR`` if set, else ``./build/fmus``."""
-    return Path(os.environ.get("WALKASSIST_FMU_DIR") or "build/fmus")
+    """``$WALKASSIST_FMU_DIR`` if set, else ``./build/fmus`` if it is a folder, else the
+    per-user cache (:func:`~walkassist.fmu_build.cache.cached_fmu_dir`), whose FMUs are
+    built on the first call that needs them."""
+    env = os.environ.get("WALKASSIST_FMU_DIR")
+    if env:
+        return Path(env)
+    if LOCAL_FMU_DIR.is_dir():
+        return LOCAL_FMU_DIR
+    return cached_fmu_dir()
 
 
 def get_scenario(name: str) -> Scenario:

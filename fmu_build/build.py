@@ -55,6 +55,7 @@ __all__ = [
     "build_all",
     "is_up_to_date",
     "ensure_built",
+    "sources_digest",
 ]
 
 #: Units the FMUs may use: name -> (exponents of kg, m, s, rad, factor). FMI 2.0 notation.
@@ -479,3 +480,18 @@ def ensure_built(out_dir: str | Path, names: list[str] | None = None) -> dict[st
     if stale:
         build_all(out_dir, stale)
     return {n: out_dir / f"{n}.fmu" for n in names}
+
+
+def sources_digest(names: list[str] | None = None) -> str:
+    """One hash of what the FMUs of ``names`` (default: every slave) are built from.
+
+    Two checkouts or installations with the same digest build the same bytes: it covers
+    each FMU's content hash (the vendored sources, this build module, pythonfmu's
+    version). 16 hex digits; the FMU cache (:mod:`.cache`) is keyed by it.
+    """
+    names = discover_slaves() if names is None else sorted(names)
+    sources = vendored_sources()
+    h = hashlib.sha256()
+    for name in names:
+        h.update(f"{name}\0{_content_hash(name, sources)}\0".encode())
+    return h.hexdigest()[:16]

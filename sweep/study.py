@@ -46,7 +46,8 @@ from distributed import Client, LocalCluster, as_completed
 
 from ..analysis.metrics import compute_metrics
 from ..app.api import run_scenario, run_walkassist
-from ..app.scenarios import SYSTEMS_DIR, get_scenario, load_scenario
+from ..app.scenarios import (LOCAL_FMU_DIR, SYSTEMS_DIR, default_fmu_dir, get_scenario,
+                             load_scenario)
 from ..cosim.mcap_log import McapObserver
 from ..cosim.slave import describe_fmu
 from ..cosim.system import read_system
@@ -186,7 +187,7 @@ class Study:
     fmu_dir : str
         Absolute folder where a scenario's FMUs and relatively named replacing FMUs are
         found: ``fmu_dir`` of the study file, else ``$WALKASSIST_FMU_DIR``, else
-        ``./build/fmus``.
+        ``./build/fmus``, else (a scenario study) the per-user FMU cache.
     parameters : tuple of (str, object)
         Values set in every run, by ``comp.var``.
     replace : tuple of (str, str)
@@ -338,10 +339,10 @@ def read_study(path: str | os.PathLike) -> Study:
 
     if "fmu_dir" in head:
         fmu_dir = base / str(head["fmu_dir"])
-    elif os.environ.get("WALKASSIST_FMU_DIR"):
-        fmu_dir = Path(os.environ["WALKASSIST_FMU_DIR"])
+    elif scenario is not None:
+        fmu_dir = default_fmu_dir()
     else:
-        fmu_dir = Path("build", "fmus")
+        fmu_dir = Path(os.environ.get("WALKASSIST_FMU_DIR") or LOCAL_FMU_DIR)
     fmu_dir = fmu_dir.resolve()
     if scenario is not None and not fmu_dir.is_dir():
         problems.append(f"FMU folder {str(fmu_dir)!r} not found (set fmu_dir in [study], "
@@ -1172,7 +1173,7 @@ class _Progress:
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     """Arguments of ``walkassist sweep``."""
     parser.add_argument("study", help="study file (TOML, see docs/studies.md)")
-    parser.add_argument("--out", metavar="DIR",
+    parser.add_argument("-o", "--out", metavar="DIR",
                         help="output folder (default: runs/<study name>)")
     parser.add_argument("--workers", type=int, default=2, metavar="N",
                         help="worker processes of the local Dask cluster (default 2)")

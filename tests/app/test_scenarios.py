@@ -176,3 +176,23 @@ def test_a_run_in_a_thread_leaves_a_clean_exit(paper_fmus, tmp_path):
         errors = err.read_text()
         assert out.read_text().strip() == "ran", errors
         assert done.returncode == 0 and "corrupted" not in errors, errors[-500:]
+
+
+def test_default_fmu_dir_order(tmp_path, monkeypatch, paper_fmus):
+    from walkassist.app.scenarios import default_fmu_dir, load_scenario
+    from walkassist.fmu_build.cache import cache_key, cache_root
+
+    # an empty folder, no $WALKASSIST_FMU_DIR: the user cache (here already filled)
+    monkeypatch.chdir(tmp_path)
+    monkeypatch.delenv("WALKASSIST_FMU_DIR", raising=False)
+    monkeypatch.setenv("XDG_CACHE_HOME", str(tmp_path / "cache"))
+    cache_root().mkdir(parents=True)
+    (cache_root() / cache_key()).symlink_to(paper_fmus, target_is_directory=True)
+    assert default_fmu_dir() == cache_root() / cache_key()
+    walker = next(c for c in load_scenario("paper-flat-16").components if c.name == "walker")
+    assert walker.source == str((cache_root() / cache_key() / "walker.fmu").resolve())
+    # a checkout's ./build/fmus comes before the cache, $WALKASSIST_FMU_DIR before both
+    (tmp_path / "build" / "fmus").mkdir(parents=True)
+    assert default_fmu_dir() == Path("build", "fmus")
+    monkeypatch.setenv("WALKASSIST_FMU_DIR", str(tmp_path / "elsewhere"))
+    assert default_fmu_dir() == tmp_path / "elsewhere"
