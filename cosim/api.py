@@ -24,7 +24,7 @@ from .execution import Execution
 from .manipulator import Manipulator
 from .observer import Observer, ns_to_s, s_to_ns
 from .recorder import Recorder, Recording
-from .slave import describe_fmu
+from .description import describe_fmu
 from .system import (Component, Connection, ParameterValue, System, VariableId,
                      read_system)
 
@@ -128,7 +128,7 @@ def apply_replacements(system: System, replacements: Mapping[str, str | os.PathL
 
     Connections into inputs the new FMU lacks are dropped; the new FMU's unconnected
     inputs are connected by name to the one other component with an output of that
-    name (e.g. a human model's ``x``, ``v``, ... from the walker); parameters it
+    name (e.g. a replacement plant model's ``u`` from the one ``u`` output); parameters it
     lacks are dropped. Connections
     from outputs it lacks are an error (checked later with the rest of the system).
 

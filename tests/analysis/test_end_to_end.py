@@ -23,7 +23,7 @@ from numpy.testing import assert_allclose
 from walkassist.analysis import stability as st
 from walkassist.analysis.metrics import compute_metrics
 from walkassist.recording.reader import load_run
-from walkassist.cosim.mcap_log import SIGNIFICANT_DIGITS
+from walkassist.recording.format import SIGNIFICANT_DIGITS
 
 _SSD = """<?xml version="1.0" encoding="UTF-8"?>
 <ssd:SystemStructureDescription xmlns:ssd="http://ssp-standard.org/SSP1/SystemStructureDescription"
@@ -173,7 +173,7 @@ def test_paper_flat_10_metrics_agree_with_the_master(paper_flat_10):
     path, result = paper_flat_10
     run = load_run(path)
     m = compute_metrics(run)
-    assert m["reached_goal"] is (result.stop_reason == "stop_signal")
+    assert m["reached_goal"] is result.reached_goal is True
     # the recording keeps SIGNIFICANT_DIGITS of each Real: x, y (< 10 m) and theta
     # (~1.6 rad) to within 5e-12 relative, a few 1e-11 absolute
     atol = 10.0 ** (2 - SIGNIFICANT_DIGITS)
@@ -201,7 +201,9 @@ def test_paper_flat_10_report(paper_flat_10, tmp_path):
     text = (tmp_path / "report.md").read_text()
     assert f"| `final_position_error` | m | {data['final_position_error']:.4g} |" in text
     assert data["stability_plant_ok"] is True  # passive all the way: dissipative
-    assert data["stability_coupling_ok"] is True
+    # the paper's user is open-loop: nothing couples at the communication step (the
+    # user-walker runs above judge a coupling that can fail)
+    assert data["stability_coupling_rho"] == 0.0 and "the coupled map is empty" in text
     assert "walker (`walker.fmu`" in text and ": agree" in text
     for name in ("path", "states", "inputs", "poles"):
         assert matplotlib.image.imread(tmp_path / f"{name}.png").shape[0] > 300
