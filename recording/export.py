@@ -82,12 +82,8 @@ class Table:
 
 def load_all_components(path: str | os.PathLike) -> Run:
     """:func:`~.reader.load_run` of every component channel of the file (``/<name>``
-    with schema ``walkassist.<name>``), not only the default ones."""
-    run = load_run(path)
-    names = list(dict.fromkeys([*run.schemas, *run.components]))
-    if set(names) - set(run.components):
-        run = load_run(path, components=names)
-    return run
+    with schema ``walkassist.<name>``), of any system (no channel required)."""
+    return load_run(path, components=None, required=())
 
 
 def run_table(run: Run, *, topics: Sequence[str] | None = None) -> Table:

@@ -29,11 +29,13 @@ from mcap.records import Channel, Footer, Message
 from mcap.stream_reader import StreamReader
 
 from .export import load_all_components
+from .format import LOG_TOPIC
 from .reader import Run
 
 __all__ = ["Ending", "RunInfo", "run_info", "format_info", "add_arguments", "main"]
 
-#: The master's messages on ``/log`` that end a run (see ``cosim/mcap_log.py``).
+#: The master's messages on :data:`~.format.LOG_TOPIC` that end a run (written by
+#: ``cosim/mcap_log.py``).
 _ENDED = "simulation ended"
 _FAILED = "simulation failed: "
 
@@ -94,7 +96,7 @@ def _last_master_log(path: str) -> tuple[tuple[int, str] | None, bool]:
     with open(path, "rb") as stream:
         try:
             for record in StreamReader(stream, record_size_limit=1 << 30).records:
-                if isinstance(record, Channel) and record.topic == "/log":
+                if isinstance(record, Channel) and record.topic == LOG_TOPIC:
                     log_channels.add(record.id)
                 elif isinstance(record, Message) and record.channel_id in log_channels:
                     try:
