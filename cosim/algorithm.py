@@ -182,7 +182,7 @@ class _Port:
 
     __slots__ = ("slave", "name", "multiple", "observed", "observed_names", "inputs",
                  "links", "real_links", "strings", "static_values", "value_time", "copies",
-                 "real_inputs", "reads", "writes")
+                 "real_inputs", "reads", "writes", "concurrent")
 
     def __init__(self, slave: Slave, multiple: int) -> None:
         self.slave = slave
@@ -212,6 +212,8 @@ class _Port:
         self.real_inputs = None       # the Real input buffer (NaN/Inf check in one sum)
         self.reads: list = []         # bound ValueBlock.read of the observed blocks
         self.writes: list = []        # bound ValueBlock.write of the input blocks
+        # steps split in begin_step/end_step (an isolated slave): Jacobi overlaps them
+        self.concurrent = hasattr(slave, "begin_step")
 
 
 class FixedStepAlgorithm:
@@ -340,8 +342,16 @@ class FixedStepAlgorithm:
             active = [p for p in self._order if not k % p.multiple]
             for port in active:
                 transfer(port, t)
+            # slaves that can step concurrently (isolated ones) start, the others step,
+            # then the started ones are waited for
+            started = [p for p in active if p.concurrent]
+            for port in started:
+                port.slave.begin_step(t, (h_ns * port.multiple) * 1e-9)
             for port in active:
-                terminate |= port.slave.do_step(t, (h_ns * port.multiple) * 1e-9)
+                if not port.concurrent:
+                    terminate |= port.slave.do_step(t, (h_ns * port.multiple) * 1e-9)
+            for port in started:
+                terminate |= port.slave.end_step()
             for port in active:
                 for read in port.reads:
                     read()

@@ -2,7 +2,7 @@
 
     python tools/lowest_constraints.py [pyproject.toml] [--extra test ...] > lowest.txt
 
-Each ``name>=X`` of ``[build-system].requires``, ``[project].dependencies`` and the named
+Each ``name>=X`` (or ``name>=X,<Y``) of ``[build-system].requires``, ``[project].dependencies`` and the named
 extras becomes ``name==X`` (extras such as ``dask[distributed]`` dropped from the name: a
 constraint names a distribution). ``make test-lowest`` installs the project with these
 constraints into ``.venv-lowest`` and runs the fast tests: the floors in
@@ -18,7 +18,8 @@ import tomllib
 
 __all__ = ["lowest_constraints", "main"]
 
-_REQUIREMENT = re.compile(r"^\s*([A-Za-z0-9_.-]+)(\[[^\]]*\])?\s*>=\s*([0-9][^,;\s]*)\s*$")
+_REQUIREMENT = re.compile(
+    r"^\s*([A-Za-z0-9_.-]+)(\[[^\]]*\])?\s*>=\s*([0-9][^,;\s]*)\s*(,\s*<[^,;]*)?\s*$")
 
 
 def lowest_constraints(pyproject: dict, extras: list[str]) -> list[str]:
