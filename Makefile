@@ -35,15 +35,15 @@ lock:
 	rm -rf build/lock-venv
 
 # The floors of pyproject.toml: every declared requirement at its lowest version
-# (tools/lowest_constraints.py), in .venv-lowest, against the fast tests. Not in `make test`.
+# (tools/lowest_constraints.py), in build/venv-lowest, against the fast tests. Not in `make test`.
 test-lowest:
-	rm -rf .venv-lowest
-	$(PYTHON) -m venv .venv-lowest
-	$(PYTHON) tools/lowest_constraints.py --extra test > .venv-lowest/lowest.txt
-	@echo "installing the lowest declared versions: $$(tr '\n' ' ' < .venv-lowest/lowest.txt)"
-	.venv-lowest/bin/python -m pip install --quiet -c .venv-lowest/lowest.txt setuptools wheel
-	.venv-lowest/bin/python -m pip install --quiet --no-build-isolation -c .venv-lowest/lowest.txt -e ".[test]"
-	.venv-lowest/bin/python -m pytest -m "not slow" -p no:cacheprovider
+	rm -rf build/venv-lowest
+	$(PYTHON) -m venv build/venv-lowest
+	$(PYTHON) tools/lowest_constraints.py --extra test > build/venv-lowest/lowest.txt
+	@echo "installing the lowest declared versions: $$(tr '\n' ' ' < build/venv-lowest/lowest.txt)"
+	build/venv-lowest/bin/python -m pip install --quiet -c build/venv-lowest/lowest.txt setuptools wheel
+	build/venv-lowest/bin/python -m pip install --quiet --no-build-isolation -c build/venv-lowest/lowest.txt -e ".[test]"
+	build/venv-lowest/bin/python -m pytest -m "not slow" -p no:cacheprovider
 
 # Every slave module of fmu_build/slaves/ becomes build/fmus/<name>.fmu (reproducible).
 fmus: $(STAMP)

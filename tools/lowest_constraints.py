@@ -5,7 +5,7 @@
 Each ``name>=X`` (or ``name>=X,<Y``) of ``[build-system].requires``, ``[project].dependencies`` and the named
 extras becomes ``name==X`` (extras such as ``dask[distributed]`` dropped from the name: a
 constraint names a distribution). ``make test-lowest`` installs the project with these
-constraints into ``.venv-lowest`` and runs the fast tests: the floors in
+constraints into ``build/venv-lowest`` and runs the fast tests: the floors in
 ``pyproject.toml`` are the versions that pass them.
 """
 
