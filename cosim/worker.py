@@ -21,6 +21,7 @@ only this process. The worker
 from __future__ import annotations
 
 import ctypes
+import faulthandler
 import gc
 import mmap
 import os
@@ -69,8 +70,8 @@ class _Server:
             if size:
                 ctypes.memmove(blk.values, address, size)
             else:
-                for i, text in enumerate(pickle.loads(payload)):
-                    blk.values[i] = text.encode("utf-8")
+                for i, value in enumerate(pickle.loads(payload)):
+                    blk.assign(i, value)
             blk.write()
         elif op == Op.GET:
             blk, address, size = self.blocks[argument]
@@ -85,7 +86,7 @@ class _Server:
         elif op == Op.REGISTER:
             names, type_, offset, ctype_name = pickle.loads(payload)
             blk = self.slave.block(names, type_)
-            if type_ == "String":
+            if type_ in ("String", "Binary"):
                 self.blocks[argument] = (blk, 0, 0)
             else:
                 if blk.values._type_.__name__ != ctype_name:
@@ -186,6 +187,7 @@ def run(request_fd: int, reply_fd: int, memory: mmap.mmap, parent_pid: int):
     """Be the worker: serve until told to close or the master is gone, then end the
     process (never returns)."""
     signal.signal(signal.SIGINT, signal.SIG_IGN)
+    faulthandler.disable()  # a crash of the FMU is the master's to report, in one line
     _die_with_parent(parent_pid)
     # a forked worker holds its master's objects: the collector need not walk them
     # (nor copy their pages by touching them)
