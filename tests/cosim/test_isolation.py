@@ -405,3 +405,35 @@ def test_jacobi_steps_isolated_components_at_once_gauss_seidel_in_order(tmp_path
     assert jacobi.final["a.y"] == jacobi.final["b.y"] == 3.0
     assert isinstance(gauss_seidel, FMICallError)  # one after the other: a waits alone
     assert "a: alone at step" in str(gauss_seidel) and gauss_seidel.component == "a"
+
+
+def test_workers_die_with_a_killed_master(fmus, tmp_path):
+    # the master blocked on a hung worker (no timeout) is killed: no worker outlives it
+    import time
+
+    bad = build_fmu(with_fault(mcap_cfmus.human_model(), "hang", 0.1), tmp_path)
+    marker = f"master-{tmp_path.name}"
+    script = f"""
+import sys
+sys.path.insert(0, {str(Path(mcap_cfmus.__file__).parent)!r})
+import mcap_cfmus
+from pathlib import Path
+from walkassist.cosim import run_system
+from walkassist.cosim.isolation import Isolation
+fmus = {{k: Path(v) for k, v in {({k: str(p) for k, p in fmus.items()})!r}.items()}}
+fmus["human"] = Path({str(bad)!r})
+run_system(mcap_cfmus.system(fmus), isolation=Isolation(isolate=("all",)))  # {marker}
+"""
+    master = subprocess.Popen([sys.executable, "-c", script])
+    deadline = time.monotonic() + 60
+    while len(_workers_alive(marker)) < 4 and time.monotonic() < deadline:
+        assert master.poll() is None
+        time.sleep(0.05)
+    assert len(_workers_alive(marker)) == 4  # the master and its three workers
+    time.sleep(0.5)  # the human's worker is asleep in its doStep at t = 0.1 s by now
+    master.kill()
+    master.wait()
+    deadline = time.monotonic() + 10
+    while _workers_alive(marker) and time.monotonic() < deadline:
+        time.sleep(0.05)
+    assert _workers_alive(marker) == []
