@@ -103,3 +103,17 @@ def test_realtime_factor_not_positive_exit_2(paper_fmu_dir, capsys, factor):
     assert cli.main(["run", "--scenario", "paper-flat-16", "--fmu-dir", str(paper_fmu_dir),
                      "--no-log", "--realtime", factor]) == 2
     assert "real-time factor" in capsys.readouterr().err
+
+
+def test_live_without_a_recording(paper_fmu_dir, capsys, tmp_path, monkeypatch):
+    monkeypatch.chdir(tmp_path)
+    assert cli.main(["run", "--scenario", "paper-flat-16", "--fmu-dir", str(paper_fmu_dir),
+                     "--stop-time", "0.5", "--no-log", "--live", "127.0.0.1:0",
+                     "--json"]) == 0
+    captured = capsys.readouterr()
+    summary = json.loads(captured.out)
+    assert summary["recording"] is None and not list(tmp_path.rglob("*.mcap"))
+    # 51 steps of 3 component messages, the Foxglove topics, the scene and the log
+    assert summary["live"]["messages"] > 3 * 51
+    assert summary["live"]["address"].startswith("ws://127.0.0.1:")
+    assert "live: ws://127.0.0.1:" in captured.err
