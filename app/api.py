@@ -68,7 +68,8 @@ def run_scenario(name: str, *, fmu_dir: str | os.PathLike | None = None,
                  events: Scenario | str | os.PathLike | None = None) -> WalkAssistResult:
     """Run a named scenario (:data:`walkassist.app.scenarios.SCENARIOS`).
 
-    ``fmu_dir`` defaults to ``$WALKASSIST_FMU_DIR``, else ``./build/fmus``. ``events``
+    ``fmu_dir`` defaults to ``$WALKASSIST_FMU_DIR``, else ``./build/fmus``, else the
+    per-user FMU cache (:func:`~walkassist.app.scenarios.default_fmu_dir`). ``events``
     (manipulators and timed events, or a scenario file) apply after the scenario's own.
     The other keywords are those of :func:`run_walkassist`.
     """
