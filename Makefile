@@ -9,7 +9,7 @@ export OPENBLAS_NUM_THREADS ?= 1
 export OMP_NUM_THREADS ?= 1
 export MKL_NUM_THREADS ?= 1
 
-.PHONY: venv fmus demo test paper bench clean
+.PHONY: venv fmus demo test paper bench mutants clean
 
 venv: $(STAMP)
 
@@ -29,6 +29,11 @@ demo: fmus
 
 test: fmus
 	$(BIN)/python -m pytest
+
+# The mutation check (not part of `make test`, a few minutes): plants chosen bugs in the
+# core modules one at a time and runs the matching test modules against each.
+mutants: $(STAMP)
+	$(BIN)/python tests/mutants/run.py
 
 bench: fmus
 	for b in bench/*.py; do $(BIN)/python $$b || exit 1; done

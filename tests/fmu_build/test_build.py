@@ -12,6 +12,8 @@ from fmpy import read_model_description
 from fmpy.validation import validate_fmu
 
 from walkassist.errors import ModelBuildError
+
+from needs import missing
 from walkassist.fmu_build import build
 from walkassist.fmu_build.slaves.base import (SlaveBase, VarType, input_, output,
                                               parameter)
@@ -37,7 +39,7 @@ def test_validate_fmu_on_build_fmus():
     """The files `make fmus` wrote (make test builds them first)."""
     fmus = sorted((REPO / "build" / "fmus").glob("*.fmu"))
     if not fmus:
-        pytest.skip("build/fmus is empty: run `make fmus`")
+        missing("the FMUs of build/fmus (run `make fmus`)")
     for path in fmus:
         assert validate_fmu(str(path)) == [], path.name
 

@@ -12,7 +12,6 @@ and ``fmi2GetRealStatus(fmi2LastSuccessfulTime)`` report them.
 
 from __future__ import annotations
 
-import shutil
 import subprocess
 import sysconfig
 import uuid
@@ -22,13 +21,11 @@ from pathlib import Path
 
 import fmpy
 
-__all__ = ["CVar", "CModel", "build_fmu", "have_gcc"]
+from needs import require_tool
+
+__all__ = ["CVar", "CModel", "build_fmu"]
 
 HEADERS = Path(fmpy.__file__).parent / "c-code"
-
-
-def have_gcc() -> bool:
-    return shutil.which("gcc") is not None
 
 
 @dataclass(frozen=True)
@@ -421,7 +418,8 @@ def _xml3(model: CModel) -> str:
 
 
 def build_fmu(model: CModel, out_dir: Path) -> Path:
-    """Compile ``model`` and pack it as ``out_dir/<name>.fmu``."""
+    """Compile ``model`` and pack it as ``out_dir/<name>.fmu`` (gcc: see ``needs.py``)."""
+    gcc = require_tool("gcc", "to compile the C test FMUs")
     out_dir = Path(out_dir)
     work = out_dir / f"{model.name}-{uuid.uuid4().hex[:6]}"
     work.mkdir(parents=True)
@@ -431,7 +429,7 @@ def build_fmu(model: CModel, out_dir: Path) -> Path:
         (work / "stubs.c").write_text(_stubs3(model))
         sources.append(str(work / "stubs.c"))
     lib = work / f"{model.name}.so"
-    subprocess.run(["gcc", "-shared", "-fPIC", "-O1", "-w", f"-I{HEADERS}", "-o", str(lib),
+    subprocess.run([gcc, "-shared", "-fPIC", "-O1", "-w", f"-I{HEADERS}", "-o", str(lib),
                     *sources, "-lm"], check=True, capture_output=True, text=True)
     plat = "linux64" if model.fmi_version == 2 else "x86_64-linux"
     fmu = out_dir / f"{model.name}.fmu"

@@ -10,13 +10,11 @@ from pathlib import Path
 
 import pytest
 
-from cfmu import CModel, CVar, build_fmu, have_gcc  # noqa: E402
+from cfmu import CModel, CVar, build_fmu  # noqa: E402
 
 from walkassist.cosim.system import (Component, Connection, ParameterValue, System,  # noqa: E402
                                      VariableId)
 
-if not have_gcc():  # pragma: no cover
-    pytest.skip("gcc is needed to build the test FMUs", allow_module_level=True)
 
 
 def linear_model(name: str, *, fmi_version: int = 2, dependencies=(("y", ()),), **kw) -> CModel:

@@ -14,6 +14,8 @@ import shutil
 import subprocess
 from pathlib import Path
 
+from needs import require_tool
+
 ROOT = Path(__file__).resolve().parents[2]
 JS_SRC = ROOT / "tests" / "js"
 JS_BUILD = ROOT / "build" / "js"
@@ -31,8 +33,7 @@ def _lock_digest() -> str:
 def install() -> Path:
     """Install (if needed) and return the ``node_modules`` folder; dump the schemas."""
     for tool in ("node", "npm"):
-        if shutil.which(tool) is None:
-            raise RuntimeError(f"{tool} is required by the MCAP tests (node 20 and npm)")
+        require_tool(tool, "for the MCAP reader tests: Node.js 20 and npm")
     stamp = JS_BUILD / ".installed"
     digest = _lock_digest()
     modules = JS_BUILD / "node_modules"

@@ -16,6 +16,8 @@ import pytest
 from walkassist.sweep.study import expand_runs, file_sha256, read_study
 from walkassist.errors import ConfigurationError
 
+from needs import require_module
+
 
 def _write(path: Path, text: str) -> Path:
     path.write_text(text, encoding="utf-8")
@@ -354,7 +356,7 @@ def test_local_sweep_table_and_failure_row(local_sweep, small_study):
 
 
 def test_parquet_table_matches_the_csv(local_sweep):
-    pq = pytest.importorskip("pyarrow.parquet", reason="Parquet is written only with pyarrow")
+    pq = require_module("pyarrow.parquet", "to write results.parquet: pip's test extra")
     assert local_sweep.results_parquet is not None
     rows = pq.read_table(local_sweep.results_parquet).to_pylist()
     table = _table(Path(local_sweep.results_csv))
