@@ -432,3 +432,28 @@ def test_sinks_without_a_file(tmp_path):
     assert not list(tmp_path.glob("*.mcap"))
     with pytest.raises(RecordingError, match="nothing to write to"):
         McapObserver(None)
+
+
+def test_a_late_event_and_the_flushed_time(tmp_path):
+    """An event stamped before the last step goes into the file at the step's log time
+    (log times never go back), its own time in the message; ``flushed_until_ns`` is the
+    last step handed to the operating system (the chunk closes once a second)."""
+    view = FakeView(tmp_path / "fmus")
+    path = tmp_path / "r.mcap"
+    obs = McapObserver(path)
+    obs.simulation_initialized(view, 0)
+    assert obs.flushed_until_ns == 0
+    for k in range(1, 151):
+        view.set_time(k * view.step_size_ns)
+        obs.step_complete(view, view.step_size_ns, k * view.step_size_ns)
+    assert obs.flushed_until_ns == 1_000_000_000
+    obs.event_logged(500_000_000, EventLevel.WARNING, "master", "late")
+    obs.close()
+    _, _, msgs = _read(path)
+    times = [lt for _, lt, _, _, _ in msgs]
+    assert times == sorted(times)
+    late = [(lt, json.loads(d)) for t, lt, _, d, _ in msgs
+            if t == "/log" and json.loads(d)["message"] == "late"]
+    assert late == [(1_500_000_000, {"timestamp": {"sec": 0, "nsec": 500_000_000},
+                                     "level": int(EventLevel.WARNING), "message": "late",
+                                     "name": "master", "file": "", "line": 0})]

@@ -137,6 +137,16 @@ MUTANTS = (
     _m(LOG, "no flush after initialisation", """\
         self._flush()  # channels and the first step are on disk at once""", """\
         pass"""),
+    _m(LOG, "a late event's log time goes back in time",
+       "t = self._last_time_ns = max(time_ns, self._last_time_ns)  # monotonic",
+       "t = self._last_time_ns = time_ns  # monotonic"),
+    _m(LOG, "the run's end is not logged", """\
+        if error is None:
+            self._write_log(int(time_ns), EventLevel.INFO, "master", "simulation ended")""", """\
+        if error is None:
+            pass"""),
+    _m(LOG, "flushed_until_ns not advanced",
+       "        self.flushed_until_ns = self._last_time_ns\n", "        pass\n"),
     _m(WRI, "ChunkedWriter.flush leaves the stream's buffer", """\
         self._close_chunk()
         self._stream.flush()
