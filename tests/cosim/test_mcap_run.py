@@ -7,12 +7,7 @@ The paper's own FMUs through ``walkassist run`` are in test_mcap_paper.py.
 from __future__ import annotations
 
 import json
-import os
-import signal
-import subprocess
-import sys
 from collections import Counter
-from pathlib import Path
 
 import pytest
 from mcap.reader import make_reader
@@ -25,11 +20,11 @@ from walkassist.recording.format import SIGNIFICANT_DIGITS
 from walkassist.errors import SimulationError
 
 import mcap_cfmus
+from crash import kill_after
 from cfmu import build_fmu
 import mcap_npm
 from mcap_checks import check_layout_resolves, validate_recording
 
-SUPPORT = Path(__file__).resolve().parents[1] / "support"
 COMPONENT_TOPICS = ("/walker", "/human", "/controller")
 
 
@@ -139,24 +134,8 @@ def test_sigkill_mid_run_then_recover(fmus, recorded, tmp_path):
     survives, and ``walkassist recover`` makes a complete file of them."""
     fmu_dir = next(iter(fmus.values())).parent
     broken = tmp_path / "killed.mcap"
-    proc = subprocess.Popen([sys.executable, str(SUPPORT / "mcap_cfmus.py"), str(fmu_dir),
-                             str(broken)], stdout=subprocess.PIPE, text=True,
-                            env={**os.environ, "PYTHONPATH": os.pathsep.join(
-                                p for p in (str(SUPPORT), os.environ.get("PYTHONPATH")) if p)})
-    flushed = []
-    try:
-        while len(flushed) < 4:  # initialisation, then 1 s, 2 s, 3 s
-            line = proc.stdout.readline()
-            assert line, "the run ended before it was killed"
-            flushed.append(int(line))
-        os.kill(proc.pid, signal.SIGKILL)
-        proc.wait(timeout=30)
-    finally:
-        if proc.poll() is None:
-            proc.kill()
-            proc.wait()
-    assert proc.returncode == -signal.SIGKILL
-    last = flushed[-1]
+    # initialisation, then 1 s, 2 s, 3 s
+    last = kill_after("mcap_cfmus.py", 4, str(fmu_dir), str(broken))[-1]
     assert last >= 3_000_000_000
     fixed = tmp_path / "fixed.mcap"
     assert cli.main(["recover", str(broken), str(fixed)]) == 0

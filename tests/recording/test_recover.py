@@ -7,13 +7,7 @@ a complete, indexed file. The end-to-end kill of a real run is in test_mcap_run.
 
 from __future__ import annotations
 
-import json
-import os
-import signal
-import subprocess
-import sys
 from collections import Counter
-from pathlib import Path
 
 import numpy as np
 import pytest
@@ -27,9 +21,9 @@ from walkassist.cosim.mcap_log import WallClock
 from walkassist.recording.reader import load_run
 from walkassist.recording.recover import recover, scan
 
+from crash import kill_after
 from mcap_fake_view import FakeView, drive
 
-SUPPORT = Path(__file__).resolve().parents[1] / "support"
 
 
 def _messages(path):
@@ -44,24 +38,9 @@ def _kill_writer(tmp_path, seconds_before_kill, *driver_args):
     """Start the crash driver, wait until it reports ``seconds_before_kill`` flushed
     simulated seconds, SIGKILL it; return (file, last reported time [ns])."""
     out = tmp_path / "killed.mcap"
-    path = os.pathsep.join(p for p in (str(SUPPORT), os.environ.get("PYTHONPATH")) if p)
-    proc = subprocess.Popen([sys.executable, str(SUPPORT / "mcap_fake_view.py"), str(out),
-                             str(tmp_path / "fmus"), *driver_args], stdout=subprocess.PIPE,
-                            text=True, env={**os.environ, "PYTHONPATH": path})
-    last = None
-    try:
-        for _ in range(seconds_before_kill):
-            line = proc.stdout.readline()
-            assert line, "the driver ended before it was killed"
-            last = int(line)
-        os.kill(proc.pid, signal.SIGKILL)
-        proc.wait(timeout=30)
-    finally:
-        if proc.poll() is None:
-            proc.kill()
-            proc.wait()
-    assert proc.returncode == -signal.SIGKILL
-    return out, last
+    printed = kill_after("mcap_fake_view.py", seconds_before_kill, str(out),
+                         str(tmp_path / "fmus"), *driver_args)
+    return out, printed[-1]
 
 
 def test_sigkill_loses_nothing_before_the_last_flushed_second(tmp_path):
