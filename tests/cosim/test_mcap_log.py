@@ -436,7 +436,7 @@ def test_a_late_event_and_the_flushed_time(tmp_path):
     assert obs.flushed_until_ns == 1_000_000_000
     obs.event_logged(500_000_000, EventLevel.WARNING, "master", "late")
     obs.close()
-    _, _, msgs = _read(path)
+    _, _, msgs = read_recording(path)
     times = [lt for _, lt, _, _, _ in msgs]
     assert times == sorted(times)
     late = [(lt, json.loads(d)) for t, lt, _, d, _ in msgs

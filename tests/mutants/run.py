@@ -90,21 +90,18 @@ MUTANTS = (
                     for read in port.reads:
                         read()
 """, planted=True),
-    _m(ALG, "Jacobi hands each slave its inputs just before its step (Gauss-Seidel)", """\
+    _m(ALG, "Jacobi hands each slave the outputs of those stepped before it", """\
             for port in active:
-                transfer(port, t)
-            for port in active:
-                terminate |= port.slave.do_step(t, (h_ns * port.multiple) * 1e-9)
-            for port in active:
-                for read in port.reads:
-                    read()
+                if not port.concurrent:
+                    terminate |= port.slave.do_step(t, (h_ns * port.multiple) * 1e-9)
 """, """\
             for port in active:
-                transfer(port, t)
-                terminate |= port.slave.do_step(t, (h_ns * port.multiple) * 1e-9)
-                for read in port.reads:
-                    read()
-            for port in active:
+                if not port.concurrent:
+                    terminate |= port.slave.do_step(t, (h_ns * port.multiple) * 1e-9)
+                    for read in port.reads:
+                        read()
+                    for other in active:
+                        transfer(other, t)
 """),
     _m(ALG, "a step multiple's slave steps one base step", """\
                 terminate |= port.slave.do_step(t, (h_ns * m) * 1e-9)""", """\
@@ -209,10 +206,10 @@ MUTANTS = (
     _m(DYN, "braking law sign flipped (derivatives)", """\
     tau_r = _clip(-K_r * w_r, p.tau_max)
     tau_l = _clip(-K_l * w_l, p.tau_max)
-    v_dot""", """\
+    if p.model""", """\
     tau_r = _clip(K_r * w_r, p.tau_max)
     tau_l = _clip(K_l * w_l, p.tau_max)
-    v_dot"""),
+    if p.model"""),
     _m(DYN, "brake_torque sign flipped", "return _clip(-K * wheel_speed, tau_max)",
        "return _clip(K * wheel_speed, tau_max)"),
     _m(DYN, "the integrator's torque not saturated", """\
