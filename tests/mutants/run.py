@@ -112,7 +112,7 @@ MUTANTS = (
                 if previous is not None and all(""", """\
                 if all("""),
     _m(ALG, "a non-finite input is passed on unchecked",
-       "if check and port.real_inputs is not None:", "if False:"),
+       "                if total - total != 0.0:", "                if False:"),
     # -- manipulators -----------------------------------------------------------------
     _m(MAN, "an event is applied one step late (<= to <)",
        "self._events[self._next][0] <= time_ns", "self._events[self._next][0] < time_ns"),
