@@ -24,7 +24,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--scenario", required=True, metavar="NAME")
     parser.add_argument("--fmu-dir", metavar="DIR",
                         help="where the FMUs are (default $WALKASSIST_FMU_DIR, else "
-                             "./build/fmus)")
+                             "./build/fmus, else the user cache, built on first use)")
     parser.add_argument("--isolate", action="append", default=[], metavar="COMP|all",
                         help="annotate a component to run in a worker process (repeatable)")
     parser.add_argument("--step-timeout", action="append", default=[], metavar="S|COMP=S",
