@@ -10,6 +10,7 @@ from pathlib import Path
 import pytest
 
 from fmu_support import fmu_paths  # noqa: F401 (fixture)
+from needs import require_module
 from walkassist import cli
 from walkassist.recording.reader import load_run
 
@@ -17,7 +18,7 @@ EXAMPLES = Path(__file__).resolve().parents[2] / "docs" / "examples"
 
 
 def test_compare_runs(tmp_path, fmu_paths):  # noqa: F811
-    pytest.importorskip("pandas", reason="the example needs the pandas extra (test extra)")
+    require_module("pandas", "by the example: the pandas extra (test extra)")
     fmu_dir = next(iter(fmu_paths.values())).parent
     paths = []
     for scenario in ("paper-flat-10", "paper-flat-16"):

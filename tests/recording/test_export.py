@@ -9,6 +9,7 @@ import numpy as np
 import pytest
 
 from fmu_support import fmu_paths  # noqa: F401 (fixture)
+from needs import require_module
 from walkassist import cli
 from walkassist.recording.export import load_all_components, run_table, units_path
 from walkassist.recording.reader import load_run
@@ -70,7 +71,7 @@ def test_topic_selects_a_component(flat10, tmp_path):
 
 
 def test_parquet_keeps_values_types_and_units(flat10, tmp_path):
-    pq = pytest.importorskip("pyarrow.parquet", reason="--parquet needs pyarrow (test extra)")
+    pq = require_module("pyarrow.parquet", "by --parquet (test extra)")
     out = tmp_path / "flat10.parquet"
     assert cli.main(["export", str(flat10), "--parquet", str(out)]) == 0
     table = pq.read_table(out)

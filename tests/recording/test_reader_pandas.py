@@ -7,11 +7,12 @@ import numpy as np
 import pytest
 
 from fmu_support import fmu_paths  # noqa: F401 (fixture)
+from needs import require_module
 from walkassist.app import run_scenario
 from walkassist.cosim.mcap_log import McapObserver
 from walkassist.recording.reader import load_run
 
-pd = pytest.importorskip("pandas", reason="to_pandas needs the pandas extra (test extra)")
+pd = require_module("pandas", "by to_pandas: the pandas extra (test extra)")
 
 
 @pytest.fixture(scope="module")

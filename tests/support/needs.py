@@ -26,11 +26,12 @@ def on_ci() -> bool:
 
 
 def missing(what: str, purpose: str = "") -> NoReturn:
-    """Skip the running test for lack of ``what``, needed ``purpose`` (fail it under CI)."""
+    """Skip the running test (or, at import, the module) for lack of ``what``, needed
+    ``purpose``; fail it under CI."""
     reason = f"{what} is missing" + (f" (needed {purpose})" if purpose else "")
     if on_ci():
         pytest.fail(f"{reason}; CI=true: every test must run", pytrace=False)
-    pytest.skip(reason)
+    pytest.skip(reason, allow_module_level=True)
 
 
 def require_tool(name: str, purpose: str) -> str:
