@@ -2,7 +2,10 @@
 timed events (:class:`~walkassist.cosim.scenario.ValueEvent`).
 
 The paper's system ships as SSP sources in ``app/systems/paper/``; each scenario
-adds one ``.ssv`` parameter set to it. The FMUs are looked up by file name in the
+adds one ``.ssv`` parameter set to it: the paper's four cases (section VI), and a
+library beyond them (long corridors, a U-turn, a weak user on a steep hill, a downhill
+walk, a sharp final heading, a start at rest), whose in-process twins are
+:data:`walkassist.models.controller.closed_loop.LIBRARY_CASES`. The FMUs are looked up by file name in the
 FMU folder: ``fmu_dir``, else ``$WALKASSIST_FMU_DIR``, else ``./build/fmus``.
 """
 
@@ -38,6 +41,9 @@ class Scenario:
     parameter_set : str
         ``.ssv`` file under the system's ``resources/``.
     events : tuple of ValueEvent
+    stop_time : float or None
+        Stop time [s] replacing the system's default experiment (a long corridor needs
+        more than its 40 s); None keeps it.
     """
 
     name: str
@@ -45,6 +51,7 @@ class Scenario:
     system: str
     parameter_set: str
     events: tuple[ValueEvent, ...] = ()
+    stop_time: float | None = None
 
 
 SCENARIOS: dict[str, Scenario] = {s.name: s for s in (
@@ -56,6 +63,22 @@ SCENARIOS: dict[str, Scenario] = {s.name: s for s in (
              "paper", "paper-flat-16.ssv"),
     Scenario("paper-slope-16", "logistic slope h = 0.2 m at y = 3 m, f_m = 16 N "
              "(paper Figs. 8-10)", "paper", "paper-slope-16.ssv"),
+    Scenario("corridor-100", "library: goal (6, 100) m on flat ground, f_m = 16 N: 1 m/s "
+             "all the way", "paper", "corridor-100.ssv", stop_time=130.0),
+    Scenario("corridor-300", "library: goal (6, 300) m on flat ground, f_m = 16 N",
+             "paper", "corridor-300.ssv", stop_time=340.0),
+    Scenario("corridor-2000", "library: goal (6, 2000) m on flat ground, f_m = 16 N",
+             "paper", "corridor-2000.ssv", stop_time=2100.0),
+    Scenario("u-turn", "library: goal (3, -3) m behind the start, heading back, f_m = 10 N",
+             "paper", "u-turn.ssv"),
+    Scenario("weak-user-hill", "library: f_m = 4 N on a 0.5 m hill: the active mode drives",
+             "paper", "weak-user-hill.ssv"),
+    Scenario("downhill", "library: 0.5 m down with f_m = 30 N: the plans brake, the speed "
+             "limit holds", "paper", "downhill.ssv"),
+    Scenario("sharp-heading", "library: goal heading 2.2 rad with f_m = 2 N: active "
+             "steering at the end", "paper", "sharp-heading.ssv"),
+    Scenario("start-at-rest", "library: v = 0 at the start, f_m = 10 N: pushed up to the "
+             "safe speed, then planned", "paper", "start-at-rest.ssv"),
 )}
 
 
@@ -84,7 +107,8 @@ def load_scenario(name: str, *, fmu_dir: str | os.PathLike | None = None) -> Sys
     comps = tuple(replace(c, source=str((fmu_dir / Path(c.source).name).resolve()))
                   for c in system.components)
     return replace(system, name=sc.name, components=comps,
-                   parameters=system.parameters + values)
+                   parameters=system.parameters + values,
+                   stop_time=system.stop_time if sc.stop_time is None else sc.stop_time)
 
 
 def write_system_archives(fmu_dir: str | os.PathLike) -> list[Path]:

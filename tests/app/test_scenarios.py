@@ -44,7 +44,7 @@ def _assert_reached(r, *, heading=GOAL_HEADING):
     assert abs(r.goal_error_heading) <= heading, r.summary()
 
 
-@pytest.mark.parametrize("name", list(SCENARIOS))
+@pytest.mark.parametrize("name", [n for n in SCENARIOS if n.startswith("paper-")])
 def test_paper_scenarios_reach_the_goal(name, paper_fmus):
     r = run_scenario(name, fmu_dir=paper_fmus)
     _assert_reached(r)

@@ -47,7 +47,7 @@ def test_paper_system_reads_with_settings_and_parameters():
     assert p[VariableId("walker", "slope_type")].type == "Integer"
 
 
-@pytest.mark.parametrize("name", list(SCENARIOS))
+@pytest.mark.parametrize("name", [n for n in SCENARIOS if n.startswith("paper-")])
 def test_scenarios_resolve_fmus_by_name_in_the_fmu_dir(name, tmp_path, monkeypatch):
     monkeypatch.setenv("WALKASSIST_FMU_DIR", str(tmp_path))
     s = load_scenario(name)

@@ -190,8 +190,8 @@ def test_a_300_m_corridor_through_the_master_holds_the_walking_speed(fmu_paths):
 
     from walkassist.app import run_scenario
 
-    res = run_scenario("paper-flat-16", fmu_dir=Path(fmu_paths["controller"]).parent,
-                       parameters={"controller.goal_y": 300.0}, stop_time=340.0, record=True)
+    res = run_scenario("corridor-300", fmu_dir=Path(fmu_paths["controller"]).parent,
+                       record=True)  # the library's: paper-flat-16 with goal (6, 300), 340 s
     v = res.recording.signal("walker.v")
     y = res.recording.signal("walker.y")
     print(f"corridor 300 m through the master: {res.end_time:.1f} s, v after 5 m "
