@@ -35,10 +35,14 @@ bench: fmus
 
 # The paper's four scenarios, their figures and the claims table (docs/analysis.md).
 PAPER_SCENARIOS := paper-flat-6 paper-flat-10 paper-flat-16 paper-slope-16
+# and each once more with the paper's constant walking speed as a hard band [m/s]
+SPEED_BAND := 0.02
 paper: fmus
 	mkdir -p runs/paper
 	for s in $(PAPER_SCENARIOS); do \
-	  $(BIN)/walkassist run --scenario $$s --out runs/paper/$$s.mcap || exit 1; done
+	  $(BIN)/walkassist run --scenario $$s --out runs/paper/$$s.mcap || exit 1; \
+	  $(BIN)/walkassist run --scenario $$s --param controller.speed_band=$(SPEED_BAND) \
+	    --out runs/paper/$$s-band.mcap || exit 1; done
 	$(BIN)/python -m walkassist.analysis.paper runs/paper --out runs/paper/report
 
 clean:

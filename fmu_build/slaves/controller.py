@@ -85,6 +85,9 @@ class ControllerSlave(SlaveBase):
         parameter("a_brake", _SF.a_brake, "m/s2",
                   "Comfortable deceleration of the fallback and the speed guard [m/s2]",
                   check=Check.POSITIVE),
+        parameter("speed_band", 0.0, "m/s",
+                  "Hard band of the planned speed about goal_v [m/s], the paper's constant "
+                  "walking speed (0: none)", check=Check.NONNEGATIVE),
         parameter("evaluation_budget", _S.evaluation_budget, None,
                   "Evaluations a re-planning cascade may do (0: unlimited; deterministic)",
                   type=VarType.INTEGER),
@@ -145,7 +148,9 @@ class ControllerSlave(SlaveBase):
                                     tau_max=self.tau_max, model=walker_model(self.model)),
             planner=PlannerSettings(n_modes=int(self.n_modes), n_grid=int(self.n_grid),
                                     n_check=max(200, 4 * int(self.n_grid)),
-                                    K_max=self.K_max, objective=objective),
+                                    K_max=self.K_max, objective=objective,
+                                    speed_band=(self.speed_band if self.speed_band > 0.0
+                                                else math.inf)),
             compute_latency=self.compute_latency,
             safety=SafetySettings(v_max=self.v_max, v_safe=self.v_safe, a_brake=self.a_brake),
             evaluation_budget=int(self.evaluation_budget),

@@ -155,6 +155,10 @@ class PlannerSettings:
     v_max : float
         Speed limit [m/s] of the plans (relaxed to the start speed if higher); default
         inf (none). The controller passes its speed limit.
+    speed_band : float
+        Hard band [m/s] of the planned speed about the goal speed, |v - v_goal| <= band
+        (the paper's "constant walking speed" in both modes; relaxed to admit the start
+        speed); default inf (none).
     margin : float
         Safety margin of the scaled constraints on the optimiser's grid, default 1e-3.
     max_iter : int
@@ -188,6 +192,7 @@ class PlannerSettings:
     K_max: float = 2.0
     v_min: float = 0.3
     v_max: float = math.inf
+    speed_band: float = math.inf
     margin: float = 1e-3
     max_iter: int = 40
     max_iter_cold: int = 100
@@ -213,6 +218,8 @@ class PlannerSettings:
             value = getattr(self, name)
             if not (math.isfinite(value) and value > 0.0):
                 problems.append(f"{name} = {value!r} must be finite and > 0")
+        if not (self.speed_band > 0.0):
+            problems.append(f"speed_band = {self.speed_band!r} must be > 0 (inf: none)")
         if not (self.v_max > self.v_min):
             problems.append(f"v_max = {self.v_max!r} must exceed v_min = {self.v_min!r}")
         for name in ("margin", "effort_weight"):
@@ -321,6 +328,8 @@ class _Problem:
         self.w_ref = self.v_ref / params.r
         self.v_lo = min(settings.v_min, 0.5 * start.v)
         self.v_hi = max(settings.v_max, start.v)
+        # the hard speed band, wide enough for the start
+        self.band = max(settings.speed_band, abs(start.v - goal.v) + 0.01)
         # wheels keep rolling forward fast enough for the gain law to make tau_max
         # (K_max w >= tau_max), relaxed to admit the measured start
         w0 = min(start.v + params.b * start.omega, start.v - params.b * start.omega) / params.r
@@ -422,6 +431,8 @@ class _Problem:
         parts.append((tr.v - self.v_lo) / self.v_ref)
         if math.isfinite(self.v_hi):
             parts.append((self.v_hi - tr.v) / self.v_ref)
+        if math.isfinite(self.band):
+            parts.append((self.band - np.abs(tr.v - self.goal.v)) / self.v_ref)
         parts.append(tr.theta_cos * self.cg + tr.theta_sin * self.sg - self.heading_lo)
         return np.concatenate(parts, axis=-1) - margin
 
