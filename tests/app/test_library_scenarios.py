@@ -12,26 +12,19 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from fmu_support import fmu_paths  # noqa: F401  (fixture)
 from walkassist.app import run_scenario
 from walkassist.app.scenarios import SCENARIOS
-from walkassist.fmu_build.build import discover_slaves, ensure_built, is_up_to_date
 from walkassist.models.controller.mpc import ControllerMode
 from walkassist.models.controller.safety import SafetySettings
 
-REPO = Path(__file__).resolve().parents[2]
 LIBRARY = [n for n in SCENARIOS if not n.startswith("paper-")]
 QUICK = [n for n in LIBRARY if n not in ("corridor-300", "corridor-2000")]
 
 
 @pytest.fixture(scope="module")
-def fmu_dir(tmp_path_factory) -> Path:
-    names = discover_slaves()
-    built = REPO / "build" / "fmus"
-    if all(is_up_to_date(built / f"{n}.fmu", n) for n in names):
-        return built
-    out = tmp_path_factory.mktemp("library_fmus")
-    ensure_built(out, ["walker", "human_paper", "controller"])
-    return out
+def fmu_dir(fmu_paths) -> Path:  # noqa: F811
+    return Path(fmu_paths["controller"]).parent
 
 
 def test_the_library_is_shipped():
