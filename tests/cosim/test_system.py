@@ -29,7 +29,7 @@ def test_shipped_sources_are_valid_ssp_1_0():
     assert ssd.validate(etree.parse(str(PAPER / "SystemStructure.ssd"))), ssd.error_log
     ssv = _schema("SystemStructureParameterValues.xsd")
     sets = sorted((PAPER / "resources").glob("*.ssv"))
-    assert len(sets) == 5
+    assert len(sets) == 1 + len(SCENARIOS)  # paper.ssv and one per scenario
     for f in sets:
         assert ssv.validate(etree.parse(str(f))), (f, ssv.error_log)
 
