@@ -21,7 +21,7 @@ import pytest
 
 import mcap_cfmus
 import mcap_npm
-from cfmu import CModel, CVar, build_fmu, have_gcc, with_fault
+from cfmu import CModel, CVar, build_fmu, with_fault
 from mcap.reader import make_reader
 
 from walkassist.cosim import run_system
@@ -35,8 +35,6 @@ from walkassist.cosim.system import (Component, Connection, System, VariableId,
                                      read_system, write_ssd, write_ssp)
 from walkassist.errors import (ComponentCrashError, ConfigurationError, FMICallError,
                                StepTimeoutError)
-
-pytestmark = pytest.mark.skipif(not have_gcc(), reason="gcc is needed for the C FMUs")
 
 FAULT_AT = 2.0  # [s] simulation time of the faults
 

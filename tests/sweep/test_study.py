@@ -18,6 +18,8 @@ from walkassist.recording.reader import load_run
 from walkassist.sweep.study import check_runs, expand_runs, file_sha256, read_study, run_study
 from walkassist.errors import ConfigurationError
 
+from needs import require_module
+
 
 def _write(path: Path, text: str) -> Path:
     path.write_text(text, encoding="utf-8")
@@ -356,7 +358,7 @@ def test_local_sweep_table_and_failure_row(local_sweep, small_study):
 
 
 def test_parquet_table_matches_the_csv(local_sweep):
-    pq = pytest.importorskip("pyarrow.parquet", reason="Parquet is written only with pyarrow")
+    pq = require_module("pyarrow.parquet", "to write results.parquet: pip's test extra")
     assert local_sweep.results_parquet is not None
     rows = pq.read_table(local_sweep.results_parquet).to_pylist()
     table = _table(Path(local_sweep.results_csv))
