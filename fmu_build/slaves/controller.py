@@ -85,6 +85,10 @@ class ControllerSlave(SlaveBase):
         parameter("a_brake", _SF.a_brake, "m/s2",
                   "Comfortable deceleration of the fallback and the speed guard [m/s2]",
                   check=Check.POSITIVE),
+        parameter("horizon", _S.horizon, "m",
+                  "Receding horizon [m]: farther than 1.5 horizons from the goal a plan ends "
+                  "one horizon ahead on the line to it (0: always to the goal)",
+                  check=Check.NONNEGATIVE),
         parameter("speed_band", 0.0, "m/s",
                   "Hard band of the planned speed about goal_v [m/s], the paper's constant "
                   "walking speed (0: none)", check=Check.NONNEGATIVE),
@@ -153,6 +157,7 @@ class ControllerSlave(SlaveBase):
                                                 else math.inf)),
             compute_latency=self.compute_latency,
             safety=SafetySettings(v_max=self.v_max, v_safe=self.v_safe, a_brake=self.a_brake),
+            horizon=self.horizon,
             evaluation_budget=int(self.evaluation_budget),
             time_budget=self.time_budget,
         )

@@ -200,3 +200,22 @@ def test_a_300_m_corridor_through_the_master_holds_the_walking_speed(fmu_paths):
     assert res.stop_reason == "stop_signal" and res.reached_goal
     assert np.max(np.abs(v[y > 5.0] - 1.0)) < 0.1
     assert res.mode_time["fallback"] == 0.0
+
+
+def test_horizon_and_budget_parameters_reach_the_model(fmu_paths, fmu_run):
+    """horizon = 0 (and no budget: that cold solve needs more): one plan to a goal 60 m
+    ahead, about 60 s long; evaluation_budget = 1: nothing fits, the fallback brakes and
+    overrun_count shows it."""
+    run = fmu_run(fmu_paths["controller"]).init(goal_y=60.0, horizon=0.0, evaluation_budget=0)
+    run.set(x=0.0, y=0.0, theta=math.pi / 2, v=1.0, omega=0.0, F=16.0)
+    run.step(0.01)
+    assert run.get("plan_tf") > 50.0
+    run = fmu_run(fmu_paths["controller"]).init(goal_y=60.0)
+    run.set(x=0.0, y=0.0, theta=math.pi / 2, v=1.0, omega=0.0, F=16.0)
+    run.step(0.01)
+    assert run.get("plan_tf") < 14.0  # one horizon of 12 m
+    run = fmu_run(fmu_paths["controller"]).init(evaluation_budget=1)
+    run.set(x=0.0, y=0.0, theta=math.pi / 2, v=1.0, omega=0.0, F=10.0)
+    run.step(0.01)
+    assert run.get("mode") == int(ControllerMode.FALLBACK) and run.get("overrun_count") == 1
+    assert min(run.get("K_r", "K_l")) > 0.0

@@ -383,3 +383,10 @@ def test_the_corrected_model_on_the_hill_reaches_the_goal_passively():
     print(f"hill-16, corrected model: {dist * 100:.2f} cm {math.degrees(dtheta):.2f} deg")
     assert res.done and dist < 0.01 and dtheta < math.radians(0.1)
     assert res.mode_time["passive"] == pytest.approx(res.time[-1], abs=1e-9)
+
+
+def test_a_cpu_time_budget_runs_out_too():
+    ctrl = MPCController(ControllerSettings(goal=GOAL, evaluation_budget=0, time_budget=1e-9))
+    out = ctrl.step(0.0, START)
+    assert out.mode == ControllerMode.FALLBACK and out.overrun_count == 1
+    assert "out of budget" in ctrl.pop_events()[0].message
