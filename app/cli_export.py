@@ -13,7 +13,7 @@ import argparse
 
 from ..cosim.description import describe_fmu
 from ..cosim.isolation import Isolation, apply_isolation
-from ..cosim.system import check_system, write_ssp
+from ..cosim.system import check_system, system_units, write_ssp
 from .scenarios import load_scenario
 
 __all__ = ["add_arguments", "main"]
@@ -40,6 +40,7 @@ def main(args: argparse.Namespace) -> int:
     check_system(system, descriptions)
     system = apply_isolation(system, Isolation.from_options(
         isolate=args.isolate, step_timeout=args.step_timeout))
-    out = write_ssp(system, args.out, name=args.scenario)
+    out = write_ssp(system, args.out, name=args.scenario,
+                    units=system_units(system, descriptions))
     print(out)
     return 0

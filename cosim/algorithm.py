@@ -22,7 +22,7 @@ from typing import Callable, Mapping, Sequence
 from ..errors import ConfigurationError, NonFiniteValueError
 from .description import SlaveDescription
 from .slave import Slave
-from .system import System, VariableId
+from .system import Connection, System, VariableId
 
 __all__ = ["Algorithm", "CouplingPlan", "plan_coupling", "FixedStepAlgorithm"]
 
@@ -189,6 +189,7 @@ class _Port:
 
     __slots__ = ("slave", "name", "multiple", "observed", "observed_names", "inputs",
                  "links", "real_links", "strings", "static_values", "value_time", "copies",
+                 "conversions",
                  "real_inputs", "reads", "writes", "concurrent")
 
     def __init__(self, slave: Slave, multiple: int) -> None:
@@ -216,6 +217,7 @@ class _Port:
         self.static_values = None
         self.value_time = 0.0         # simulation time of the values in ``observed`` [s]
         self.copies: list = []        # flat (dst values, i, src values, j)
+        self.conversions: list = []   # (dst values, i, src values, j, factor, offset)
         self.real_inputs: list = []   # the float input buffers (NaN/Inf check in one sum each)
         self.reads: list = []         # bound ValueBlock.read of the observed blocks
         self.writes: list = []        # bound ValueBlock.write of the input blocks
@@ -235,15 +237,20 @@ class FixedStepAlgorithm:
     algorithm : Algorithm
     step_size_ns : int
         Communication step [ns].
+    conversions : Mapping[Connection, (float, float)], optional
+        Connections whose value is converted on the way (units, SSP 1.0):
+        ``end = factor * start + offset`` (see :func:`.system.connection_conversions`).
     """
 
     def __init__(self, system: System, slaves: Mapping[str, Slave], plan: CouplingPlan, *,
                  algorithm: Algorithm, step_size_ns: int, max_iterations: int = 20,
-                 tolerance: float = 1e-10) -> None:
+                 tolerance: float = 1e-10,
+                 conversions: Mapping[Connection, tuple[float, float]] | None = None) -> None:
         self.system = system
         self.algorithm = Algorithm.parse(algorithm)
         self.step_size_ns = int(step_size_ns)
         self.plan = plan
+        conversions = conversions or {}
         self.max_iterations = max_iterations
         self.tolerance = tolerance
         self.iterations = 0
@@ -270,8 +277,13 @@ class FixedStepAlgorithm:
                 links = []
                 for c, off in zip(conns, blk.offsets):
                     src_blk, j, size = slot[c.start]
+                    conversion = conversions.get(c)
                     for k in range(size):  # an array connected whole, value by value
-                        links.append((off + k, src_blk.values, j + k))
+                        if conversion is not None:
+                            port.conversions.append((blk.values, off + k, src_blk.values,
+                                                     j + k, *conversion))
+                        else:
+                            links.append((off + k, src_blk.values, j + k))
                         if blk.lengths is not None:
                             port.copies.append((blk.lengths, off + k, src_blk.lengths, j + k))
                         if t in _FLOATS:
@@ -409,6 +421,8 @@ class FixedStepAlgorithm:
     def _transfer(port: _Port, t: float, check: bool = True) -> None:
         for dst, i, src, j in port.copies:
             dst[i] = src[j]
+        for dst, i, src, j, factor, offset in port.conversions:
+            dst[i] = src[j] * factor + offset
         if check:
             for buffer in port.real_inputs:
                 total = sum(buffer)  # NaN and Inf survive the sum: one check

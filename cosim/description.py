@@ -13,7 +13,8 @@ import os
 import platform
 import sys
 import zipfile
-from dataclasses import dataclass
+from dataclasses import dataclass, field
+from typing import Mapping
 from xml.etree import ElementTree
 
 from fmpy.model_description import read_model_description
@@ -50,6 +51,10 @@ INTEGER_RANGES = {
     "Int64": (-2**63, 2**63 - 1), "UInt64": (0, 2**64 - 1),
     "Integer": (-2**31, 2**31 - 1),
 }
+
+
+#: The attributes of a base unit (FMI's ``BaseUnit``, SSP's ``ssc:BaseUnit``).
+_BASE_UNIT = ("kg", "m", "s", "A", "K", "mol", "cd", "rad", "factor", "offset")
 
 
 class FMIVersion:
@@ -130,6 +135,10 @@ class SlaveDescription:
     can_get_and_set_state : bool
     variables : tuple of SlaveVariable
         In modelDescription order.
+    units : Mapping[str, Mapping[str, float]]
+        The ``UnitDefinitions``: unit name -> its base unit (``kg``, ``m``, ``s``, ``A``,
+        ``K``, ``mol``, ``cd``, ``rad`` exponents, ``factor``, ``offset``; the SSP
+        ``ssc:BaseUnit`` attributes).
     """
 
     path: str
@@ -140,6 +149,7 @@ class SlaveDescription:
     model_identifier: str
     can_get_and_set_state: bool
     variables: tuple[SlaveVariable, ...]
+    units: Mapping[str, Mapping[str, float]] = field(default_factory=dict)
 
     def variable(self, name: str) -> SlaveVariable | None:
         """The variable called ``name``, or ``None``."""
@@ -273,6 +283,8 @@ def describe_fmu(path: str | os.PathLike, *, component: str | None = None) -> Sl
         generation_tool=md.generationTool or "", model_identifier=ident,
         can_get_and_set_state=bool(md.coSimulation.canGetAndSetFMUstate),
         variables=tuple(variables),
+        units={u.name: {k: getattr(u.baseUnit, k) for k in _BASE_UNIT}
+               for u in md.unitDefinitions if u.baseUnit is not None},
     )
 
 

@@ -34,7 +34,7 @@ from .importer import load_slave
 from .isolation import load_isolated_slave
 from .slave import Slave
 from .system import (Connection, System, VariableId, check_bounds, check_system,
-                     parse_value)
+                     connection_conversions, connector_unit, parse_value)
 
 __all__ = ["StopReason", "Execution"]
 
@@ -133,6 +133,11 @@ class Execution:
                            problems=[str(p) for p in problems])
         check_system(system, self.descriptions)
         check_bounds(system, self.descriptions)  # before instantiating
+        conversions = connection_conversions(system, self.descriptions)
+        for c, (factor, offset) in conversions.items():
+            units = [connector_unit(system, self.descriptions, vid) for vid in (c.start, c.end)]
+            self.warnings.append(f"{c.start} -> {c.end}: {units[0]} converted to {units[1]} "
+                                 f"(x {factor:.12g}" + (f" + {offset:.12g})" if offset else ")"))
         self.plan = plan_coupling(system, self.descriptions)
         self.warnings.extend(self.plan.messages())
         self.notes: list[str] = self.plan.notes()
@@ -162,7 +167,8 @@ class Execution:
                     variable=next(iter(values)) if len(values) == 1 else None) from err
         self.algorithm = FixedStepAlgorithm(system, self.slaves, self.plan,
                                             algorithm=self.algorithm_kind,
-                                            step_size_ns=self.step_size_ns)
+                                            step_size_ns=self.step_size_ns,
+                                            conversions=conversions)
         for comp in system.components:
             d = self.descriptions[comp.name]
             names = self.algorithm.observed_names(comp.name)

@@ -49,6 +49,10 @@ __all__ = [
     "bounds_problems",
     "check_bounds",
     "units_compatible",
+    "unit_conversion",
+    "base_unit",
+    "connection_conversions",
+    "system_units",
 ]
 
 #: XML namespaces of SSP 1.0, and walkassist's annotation namespace.
@@ -56,6 +60,7 @@ NS = {
     "ssd": "http://ssp-standard.org/SSP1/SystemStructureDescription",
     "ssc": "http://ssp-standard.org/SSP1/SystemStructureCommon",
     "ssv": "http://ssp-standard.org/SSP1/SystemStructureParameterValues",
+    "ssm": "http://ssp-standard.org/SSP1/SystemStructureParameterMapping",
     "wa": "urn:walkassist:cosim:1",
 }
 #: ``type`` of the ``ssc:Annotation`` elements holding walkassist's settings.
@@ -370,13 +375,16 @@ def read_parameter_set(path: str | os.PathLike, *, prefix: str = "",
 
 
 def _parameter_values(root: ET.Element, path: Path, prefix: str, component: str | None,
-                      problems: list[str]) -> tuple[ParameterValue, ...]:
+                      problems: list[str], mapping: Mapping[str, tuple[str, Any]] | None = None
+                      ) -> tuple[ParameterValue, ...]:
     if root.tag != _q("ssv", "ParameterSet"):
         problems.append(f"{path.name}: root element is {root.tag}, expected ssv:ParameterSet")
         return ()
     out = []
+    mapping = mapping or {}
     for p in root.iterfind("ssv:Parameters/ssv:Parameter", NS):
-        name = prefix + (p.get("name") or "")
+        mapped, transform = mapping.get(p.get("name") or "", (None, None))
+        name = mapped if mapped is not None else prefix + (p.get("name") or "")
         if not p.get("name"):
             problems.append(f"{path.name}: a Parameter has no name")
             continue
@@ -402,11 +410,96 @@ def _parameter_values(root: ET.Element, path: Path, prefix: str, component: str 
             target = VariableId(comp, var)
         try:
             value = parse_value(t, raw)
+            if transform is not None:
+                value = parse_value(t, transform(value))
         except ConfigurationError as err:
             problems.append(f"{path.name}: parameter {target}: {err.message}")
             continue
         out.append(ParameterValue(target, t, value, typed[0].get("unit"), str(path)))
     return tuple(out)
+
+
+def _mapping(binding: ET.Element, base: Path, where: str, problems: list[str]
+             ) -> dict[str, tuple[str, Any]]:
+    """The entries of a ParameterBinding's ``ssd:ParameterMapping`` (an ``.ssm`` file
+    named by ``source``, or inline): parameter name in the source -> (name of the target
+    variable, transformation of the value or None)."""
+    pm = binding.find("ssd:ParameterMapping", NS)
+    if pm is None:
+        return {}
+    src = pm.get("source")
+    if src:
+        path = (base / src).resolve()
+        if not path.exists():
+            problems.append(f"{where}: parameter mapping {src} not found")
+            return {}
+        root, name = _parse_xml(path, problems), path.name
+    else:
+        root, name = pm.find("ssm:ParameterMapping", NS), where
+        if root is None:
+            problems.append(f"{where}: a ParameterMapping has neither source nor entries")
+            return {}
+    if root is None:
+        return {}
+    if root.tag != _q("ssm", "ParameterMapping"):
+        problems.append(f"{name}: root element is {root.tag}, expected ssm:ParameterMapping")
+        return {}
+    out: dict[str, tuple[str, Any]] = {}
+    for e in root.iterfind("ssm:MappingEntry", NS):
+        source, target = e.get("source"), e.get("target")
+        if not source or not target:
+            problems.append(f"{name}: a MappingEntry needs a source and a target")
+            continue
+        out[source] = (target, _transformation(e, name, problems))
+    return out
+
+
+def _transformation(entry: ET.Element, where: str, problems: list[str]):
+    """The value transformation of a MappingEntry (SSP 1.0 ``ssc:LinearTransformation``
+    ``factor * x + offset``, ``ssc:BooleanMappingTransformation``,
+    ``ssc:IntegerMappingTransformation``, ``ssc:EnumerationMappingTransformation``: a
+    table of ``MapEntry source -> target``), or None."""
+    lin = entry.find("ssc:LinearTransformation", NS)
+    if lin is not None:
+        try:
+            factor, offset = float(lin.get("factor", 1)), float(lin.get("offset", 0))
+        except ValueError:
+            problems.append(f"{where}: {entry.get('source')}: bad LinearTransformation")
+            return None
+        return _Linear(factor, offset)
+    for tag, kind in (("BooleanMappingTransformation", "Boolean"),
+                      ("IntegerMappingTransformation", "Integer"),
+                      ("EnumerationMappingTransformation", "Enumeration")):
+        t = entry.find(f"ssc:{tag}", NS)
+        if t is not None:
+            table = {}
+            for m in t.iterfind("ssc:MapEntry", NS):
+                try:
+                    key = m.get("source") if kind == "Enumeration" else \
+                        parse_value(kind if kind != "Enumeration" else "Integer", m.get("source"))
+                    table[key] = parse_value("Boolean" if kind == "Boolean" else "Integer",
+                                             m.get("target"))
+                except (ConfigurationError, TypeError):
+                    problems.append(f"{where}: {entry.get('source')}: bad MapEntry in {tag}")
+            return _Table(table)
+    return None
+
+
+@dataclass(frozen=True)
+class _Linear:
+    factor: float
+    offset: float
+
+    def __call__(self, value: Any) -> Any:
+        return self.factor * float(value) + self.offset
+
+
+@dataclass(frozen=True)
+class _Table:
+    table: Mapping[Any, Any]
+
+    def __call__(self, value: Any) -> Any:
+        return self.table.get(value, value)
 
 
 def _annotation(elem: ET.Element, tag: str) -> ET.Element | None:
@@ -445,6 +538,7 @@ def _bindings(elem: ET.Element, base: Path, component: str | None, where: str,
     for b in elem.iterfind("ssd:ParameterBindings/ssd:ParameterBinding", NS):
         prefix = b.get("prefix", "")
         src = b.get("source")
+        mapping = _mapping(b, base, where, problems)
         if src:
             p = (base / src).resolve()
             if not p.exists():
@@ -452,13 +546,14 @@ def _bindings(elem: ET.Element, base: Path, component: str | None, where: str,
                 continue
             root = _parse_xml(p, problems)
             if root is not None:
-                out.extend(_parameter_values(root, p, prefix, component, problems))
+                out.extend(_parameter_values(root, p, prefix, component, problems, mapping))
         else:
             inline = b.find("ssd:ParameterValues/ssv:ParameterSet", NS)
             if inline is None:
                 problems.append(f"{where}: a ParameterBinding has neither source nor values")
                 continue
-            out.extend(_parameter_values(inline, Path(where), prefix, component, problems))
+            out.extend(_parameter_values(inline, Path(where), prefix, component, problems,
+                                         mapping))
     return out
 
 
@@ -690,35 +785,105 @@ _SI = {
     "Nm": (1, 1, 2, -2, 0, 0, 0, 0, 0), "J": (1, 1, 2, -2, 0, 0, 0, 0, 0),
     "W": (1, 1, 2, -3, 0, 0, 0, 0, 0), "kg.m2": (1, 1, 2, 0, 0, 0, 0, 0, 0),
     "kg m2": (1, 1, 2, 0, 0, 0, 0, 0, 0),
+    "A": (1, 0, 0, 0, 1, 0, 0, 0, 0), "K": (1, 0, 0, 0, 0, 1, 0, 0, 0),
 }
 
 
+#: The SSP ``ssc:BaseUnit`` attributes, in the order of :data:`_SI`'s exponents.
+_BASE = ("kg", "m", "s", "A", "K", "mol", "cd", "rad")
+
+
 def _unit_key(unit: str | None, units: Mapping[str, dict]):
+    """``(factor, offset, kg, m, s, A, K, mol, cd, rad)`` of ``unit`` from ``units``
+    (SSD or FMU unit definitions: base-unit attributes) or the SI table; the name itself
+    when unknown; None without a unit."""
     if unit is None:
         return None
     if unit in units and units[unit]:
         bu = units[unit]
-        return tuple([float(bu.get("factor", 1))] +
-                     [int(bu.get(k, 0)) for k in ("kg", "m", "s", "A", "K", "mol", "cd", "rad")])
+        return tuple([float(bu.get("factor", 1)), float(bu.get("offset", 0))] +
+                     [int(bu.get(k, 0)) for k in _BASE])
     if unit in _SI:
-        return tuple(float(x) for x in _SI[unit])
+        factor, *exponents = _SI[unit]
+        return tuple([float(factor), 0.0] + [int(x) for x in exponents])
     return unit
+
+
+def base_unit(unit: str, units: Mapping[str, dict] | None = None) -> dict[str, str] | None:
+    """The ``ssc:BaseUnit`` attributes of ``unit`` (those that differ from their
+    defaults), from ``units`` or the SI table; None when the unit is unknown."""
+    key = _unit_key(unit, units or {})
+    if not isinstance(key, tuple):
+        return None
+    factor, offset, *exponents = key
+    out = {k: str(e) for k, e in zip(_BASE, exponents) if e}
+    if factor != 1.0:
+        out["factor"] = repr(factor)
+    if offset != 0.0:
+        out["offset"] = repr(offset)
+    return out
+
+
+def unit_conversion(a: str | None, b: str | None,
+                    units: Mapping[str, dict] | None = None) -> tuple[float, float] | None:
+    """How a value in unit ``a`` becomes one in unit ``b``: ``(factor, offset)`` with
+    ``value_b = factor * value_a + offset``, as SSP 1.0 converts between connectors whose
+    units have the same base-unit exponents (through SI: ``(x f_a + o_a - o_b) / f_b``);
+    ``(1.0, 0.0)`` for equal or missing units; None when they cannot be converted
+    (other exponents, or a unit that is not known)."""
+    if a is None or b is None or a == b:
+        return 1.0, 0.0
+    ka, kb = _unit_key(a, units or {}), _unit_key(b, units or {})
+    if not (isinstance(ka, tuple) and isinstance(kb, tuple)) or ka[2:] != kb[2:]:
+        return None
+    factor, offset = ka[0] / kb[0], (ka[1] - kb[1]) / kb[0]
+    if abs(factor - 1.0) <= 1e-12 and abs(offset) <= 1e-12 * max(1.0, abs(kb[1])):
+        return 1.0, 0.0
+    return factor, offset
 
 
 def units_compatible(a: str | None, b: str | None,
                      units: Mapping[str, dict] | None = None) -> bool:
-    """Whether a value in unit ``a`` may be fed unchanged to a variable in unit ``b``.
+    """Whether a value in unit ``a`` may be fed unchanged to a variable in unit ``b``:
+    missing units, equal ones, or the same base-unit exponents, factor and offset
+    (``"N.m"`` and ``"J"``). (:func:`unit_conversion` says how to convert the others.)"""
+    return unit_conversion(a, b, units) == (1.0, 0.0)
 
-    Missing units are compatible with anything; otherwise the units must be equal or
-    have the same base-unit exponents and factor (``"N.m"`` and ``"J"``). The master
-    does not convert.
-    """
-    if a is None or b is None or a == b:
-        return True
-    ka, kb = _unit_key(a, units or {}), _unit_key(b, units or {})
-    if isinstance(ka, tuple) and isinstance(kb, tuple):
-        return ka[1:] == kb[1:] and abs(ka[0] - kb[0]) <= 1e-12 * abs(kb[0])
-    return False
+
+def connection_conversions(system: System, descriptions: Mapping[str, Any]
+                           ) -> dict[Connection, tuple[float, float]]:
+    """The connections whose end converts the start's value (``kN`` -> ``N``), with
+    ``(factor, offset)`` (see :func:`unit_conversion`); units of the SSD connectors where
+    they give one, else of the FMU variables."""
+    units = system_units(system, descriptions)
+    out = {}
+    for c in system.connections:
+        ua, ub = (connector_unit(system, descriptions, vid) for vid in (c.start, c.end))
+        conv = unit_conversion(ua, ub, units)
+        if conv is not None and conv != (1.0, 0.0):
+            out[c] = conv
+    return out
+
+
+def system_units(system: System, descriptions: Mapping[str, Any]) -> dict[str, dict]:
+    """Unit definitions in force: the FMUs' (``UnitDefinitions``), over them the SSD's."""
+    units: dict[str, dict] = {}
+    for d in descriptions.values():
+        units.update(getattr(d, "units", None) or {})
+    units.update(system.units)
+    return units
+
+
+def connector_unit(system: System, descriptions: Mapping[str, Any], vid: VariableId
+                   ) -> str | None:
+    """The unit of ``vid``: its SSD connector's, else its FMU variable's."""
+    comp = system.component(vid.component)
+    for k in (comp.connectors if comp is not None else ()):
+        if k.name == vid.variable and k.unit:
+            return k.unit
+    d = descriptions.get(vid.component)
+    v = d.variable(vid.variable) if d is not None else None
+    return v.unit if v is not None else None
 
 
 def _bound(text: str | None, integer: bool) -> float | int | None:
@@ -823,7 +988,7 @@ def check_system(system: System, descriptions: Mapping[str, Any]) -> None:
         Listing every problem, each naming ``component.variable``.
     """
     problems: list[str] = []
-    units = system.units
+    units = system_units(system, descriptions)
 
     def var(vid: VariableId):
         d = descriptions.get(vid.component)
@@ -858,9 +1023,11 @@ def check_system(system: System, descriptions: Mapping[str, Any]) -> None:
             why = connection_problem(s, e, labels=(str(c.start), str(c.end)))
             if why is not None:
                 problems.append(f"{c.end}: {why}")
-            elif not units_compatible(s.unit, e.unit, units):
-                problems.append(f"{c.end}: unit mismatch: {c.start} is in {s.unit}, "
-                                f"{c.end} expects {e.unit}")
+            else:
+                us, ue = (connector_unit(system, descriptions, vid) for vid in (c.start, c.end))
+                if unit_conversion(us, ue, units) is None:
+                    problems.append(f"{c.end}: unit mismatch: {c.start} is in {us}, "
+                                    f"{c.end} expects {ue} (no conversion between them)")
         if c.end in driven:
             problems.append(f"{c.end}: input driven twice (by {driven[c.end].start} and "
                             f"{c.start})")
@@ -914,27 +1081,58 @@ def _value_text(p: ParameterValue) -> str:
 
 
 def write_parameter_set(values: Iterable[ParameterValue], path: str | os.PathLike, *,
-                        name: str, component: str | None = None) -> None:
+                        name: str, component: str | None = None,
+                        units: Mapping[str, Mapping] | None = None) -> None:
     """Write ``values`` as an SSP 1.0 ``.ssv`` (names ``component.variable`` unless
-    ``component`` is given)."""
+    ``component`` is given), declaring every unit it uses in ``ssv:Units`` (their base
+    units from ``units``, unit name -> ``ssc:BaseUnit`` attributes, or the SI table).
+
+    Raises
+    ------
+    SystemStructureError
+        When a unit used has no definition.
+    """
     root = ET.Element(_q("ssv", "ParameterSet"), {"version": "1.0", "name": name})
     ps = ET.SubElement(root, _q("ssv", "Parameters"))
+    used = []
     for p in values:
         nm = p.target.variable if component else str(p.target)
         e = ET.SubElement(ps, _q("ssv", "Parameter"), {"name": nm})
         attrs = {"value": _value_text(p)}
         if p.unit and p.type == "Real":
             attrs["unit"] = p.unit
+            used.append(p.unit)
         ET.SubElement(e, _q("ssv", p.type), attrs)
+    _write_units(root, _q("ssv", "Units"), used, units or {}, path)
     ET.indent(root)
     ET.ElementTree(root).write(path, xml_declaration=True, encoding="UTF-8")
+
+
+def _write_units(root: ET.Element, tag: str, used: Iterable[str],
+                 units: Mapping[str, Mapping], path: Any) -> None:
+    """Append the ``Units`` element ``tag`` declaring each unit of ``used`` (once, in
+    order) with its ``ssc:BaseUnit``; nothing when none is used."""
+    names = list(dict.fromkeys(used))
+    if not names:
+        return
+    unknown = [u for u in names if base_unit(u, units) is None]
+    if unknown:
+        raise SystemStructureError("units without a definition (declare them in the FMU's "
+                                   "UnitDefinitions or the SSD's Units): "
+                                   + ", ".join(unknown), path=str(path))
+    us = ET.SubElement(root, tag)
+    for name in names:
+        ET.SubElement(ET.SubElement(us, _q("ssc", "Unit"), {"name": name}),
+                      _q("ssc", "BaseUnit"), base_unit(name, units))
 
 
 def write_ssd(system: System, path: str | os.PathLike, *,
               sources: Mapping[str, str] | None = None,
               parameter_sets: Iterable[str] = (),
-              inline_parameters: bool = False) -> None:
-    """Write ``system`` as SystemStructure.ssd (SSP 1.0).
+              inline_parameters: bool = False,
+              units: Mapping[str, Mapping] | None = None) -> None:
+    """Write ``system`` as SystemStructure.ssd (SSP 1.0), declaring every unit it uses
+    (connectors, inline parameters; and those of ``system.units``) in ``ssd:Units``.
 
     Parameters
     ----------
@@ -946,6 +1144,14 @@ def write_ssd(system: System, path: str | os.PathLike, *,
         ``source`` URIs of ``.ssv`` files to bind at system level.
     inline_parameters : bool
         Write the system's parameter values inline in the SSD (one ParameterBinding).
+    units : Mapping[str, Mapping], optional
+        Unit definitions (name -> ``ssc:BaseUnit`` attributes, e.g. the FMUs',
+        :func:`system_units`) for the units the SI table lacks; ``system.units`` over them.
+
+    Raises
+    ------
+    SystemStructureError
+        When a unit used has no definition.
     """
     sources = dict(sources or {})
     root = ET.Element(_q("ssd", "SystemStructureDescription"),
@@ -995,11 +1201,11 @@ def write_ssd(system: System, path: str | os.PathLike, *,
             ET.SubElement(cs, _q("ssd", "Connection"), {
                 "startElement": k.start.component, "startConnector": k.start.variable,
                 "endElement": k.end.component, "endConnector": k.end.variable})
-    if system.units:
-        us = ET.SubElement(root, _q("ssd", "Units"))
-        for name, bu in system.units.items():
-            ET.SubElement(ET.SubElement(us, _q("ssc", "Unit"), {"name": name}),
-                          _q("ssc", "BaseUnit"), {k: str(v) for k, v in bu.items()})
+    used = [k.unit for c in system.components for k in c.connectors if k.unit]
+    if inline_parameters:
+        used += [p.unit for p in system.parameters if p.unit and p.type == "Real"]
+    _write_units(root, _q("ssd", "Units"), list(system.units) + used,
+                 {**(units or {}), **system.units}, path)
     de_attrs = {"startTime": repr(float(system.start_time))}
     if system.stop_time is not None:
         de_attrs["stopTime"] = repr(float(system.stop_time))
@@ -1014,10 +1220,12 @@ def write_ssd(system: System, path: str | os.PathLike, *,
     ET.ElementTree(root).write(path, xml_declaration=True, encoding="UTF-8")
 
 
-def write_ssp(system: System, out: str | os.PathLike, *, name: str | None = None) -> Path:
+def write_ssp(system: System, out: str | os.PathLike, *, name: str | None = None,
+              units: Mapping[str, Mapping] | None = None) -> Path:
     """Write ``system`` as a self-contained ``.ssp`` archive: the FMUs under
     ``resources/``, the effective parameter values as ``resources/<name>.ssv`` bound at
-    system level, and ``SystemStructure.ssd``.
+    system level, and ``SystemStructure.ssd``; both declare every unit they use (from
+    ``units``, e.g. :func:`system_units`, or the SI table).
 
     Raises
     ------
@@ -1040,8 +1248,11 @@ def write_ssp(system: System, out: str | os.PathLike, *, name: str | None = None
                 shutil.copyfile(c.source, tmp / rel)
             sources[c.name] = rel
         ssv = f"resources/{name}.ssv"
-        write_parameter_set(system.parameter_map().values(), tmp / ssv, name=name)
-        write_ssd(system, tmp / "SystemStructure.ssd", sources=sources, parameter_sets=[ssv])
+        units = {**(units or {}), **system.units}
+        write_parameter_set(system.parameter_map().values(), tmp / ssv, name=name,
+                            units=units)
+        write_ssd(system, tmp / "SystemStructure.ssd", sources=sources, parameter_sets=[ssv],
+                  units=units)
         partial = out.with_suffix(out.suffix + ".part")
         with zipfile.ZipFile(partial, "w", zipfile.ZIP_DEFLATED) as zf:
             zf.write(tmp / "SystemStructure.ssd", "SystemStructure.ssd")

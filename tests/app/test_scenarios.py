@@ -6,13 +6,16 @@ with the rest. The FMUs are those of ``build/fmus`` when current, else a fresh b
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import math
 import subprocess
 import sys
 from pathlib import Path
 
+import fmpy.ssp
 import pytest
+from numpy.testing import assert_allclose
 
 from cfmu import build_fmu
 from cosim_fixtures import human_model
@@ -206,3 +209,57 @@ def test_a_value_the_fmu_rejects_at_setup_is_bad_input_with_its_message(paper_fm
     assert status == 2
     assert "walker: the FMU rejected a parameter value" in err
     assert "m = 0.0 must be > 0" in err
+
+
+def test_a_kN_to_N_connection_is_converted_and_the_walker_reaches_the_goal(paper_fmus,
+                                                                          tmp_path):
+    """A user model that pushes in kN: SSP converts to the walker's N (factor 1000)."""
+    ref_model = human_model("c_human_n")
+    vs = tuple(dataclasses.replace(x, unit="kN") if x.name == "F" else x
+               for x in ref_model.variables)
+    kn_model = dataclasses.replace(ref_model, name="c_human_kn", variables=vs,
+                                   step=ref_model.step + " V(F) = V(F) / 1000.0;",
+                                   init="V(F) = V(f_m) / 1000.0;")
+    ref = run_scenario("paper-flat-16", fmu_dir=paper_fmus,
+                       replacements={"human": build_fmu(ref_model, tmp_path)}, record=True)
+    r = run_scenario("paper-flat-16", fmu_dir=paper_fmus,
+                     replacements={"human": build_fmu(kn_model, tmp_path)}, record=True)
+    _assert_reached(r)
+    assert any("human.F -> walker.F: kN converted to N (x 1000)" in w for w in r.warnings)
+    assert r.recording.signal("human.F")[-1] == pytest.approx(
+        ref.recording.signal("human.F")[-1] / 1000.0, rel=1e-12)
+    assert_allclose(r.recording.signal("walker.F"), ref.recording.signal("walker.F"),
+                    rtol=1e-12)
+    assert r.final["walker.x"] == pytest.approx(ref.final["walker.x"], rel=1e-9, abs=1e-9)
+
+
+def test_exported_ssp_validates_against_the_ssp_schemas_with_its_units(paper_fmus, tmp_path,
+                                                                      capsys):
+    import zipfile
+
+    from lxml import etree
+
+    out = tmp_path / "flat6.ssp"
+    assert cli.main(["export-ssp", "--scenario", "paper-flat-6", "--fmu-dir", str(paper_fmus),
+                     str(out)]) == 0
+    schema = Path(fmpy.ssp.__file__).parent / "schema"
+    with zipfile.ZipFile(out) as zf:
+        docs = {n: etree.fromstring(zf.read(n)) for n in zf.namelist()
+                if n.endswith((".ssd", ".ssv"))}
+    assert set(docs) == {"SystemStructure.ssd", "resources/paper-flat-6.ssv"}
+    ssc = "{http://ssp-standard.org/SSP1/SystemStructureCommon}"
+    for name, doc in docs.items():
+        xsd = etree.XMLSchema(etree.parse(str(schema / (
+            "SystemStructureDescription.xsd" if name.endswith(".ssd")
+            else "SystemStructureParameterValues.xsd"))))
+        assert xsd.validate(doc), (name, xsd.error_log)
+        used = {e.get("unit") for e in doc.iter() if e.get("unit")}
+        declared = {u.get("name"): u.find(f"{ssc}BaseUnit") for u in doc.iter(f"{ssc}Unit")}
+        assert used and used <= set(declared), (name, used - set(declared))
+        assert all(b is not None for b in declared.values())
+    units = {u.get("name"): dict(u.find(f"{ssc}BaseUnit").attrib)
+             for u in docs["SystemStructure.ssd"].iter(f"{ssc}Unit")}
+    assert units["N"] == {"kg": "1", "m": "1", "s": "-2"}
+    assert units["rad"] == {"rad": "1"}
+    # and it runs
+    assert cli.main(["run", str(out), "--no-log", "--stop-time", "0.5", "--json"]) == 0

@@ -2,18 +2,21 @@
 
 from __future__ import annotations
 
+import dataclasses
 import os
 import zipfile
 
 import pytest
 from lxml import etree
+from numpy.testing import assert_allclose
 
 import fmpy.ssp
 from cosim_fixtures import coupled_linear_system, fmu_dir, linear_fmus  # noqa: F401 (fixtures)
 from walkassist.cosim import run_system
 from walkassist.app.scenarios import SCENARIOS, SYSTEMS_DIR, load_scenario
 from walkassist.cosim.system import (VariableId, read_parameter_set, read_system,
-                                     units_compatible, write_ssd, write_ssp)
+                                     units_compatible, write_parameter_set, write_ssd,
+                                     write_ssp)
 from walkassist.errors import ConfigurationError, SystemStructureError
 
 SCHEMAS = os.path.join(os.path.dirname(fmpy.ssp.__file__), "schema")
@@ -224,3 +227,104 @@ def test_an_fmu_start_value_out_of_its_own_bounds_is_reported(fmu_dir):
                     step_size=0.01)
     with pytest.raises(ParameterError, match=r"B\.k: value 5\.0 is above the maximum 1\.0"):
         run_system(system)
+
+
+# -- SSP units and parameter mappings -------------------------------------------------------
+
+def _unit_pair(fmu_dir, unit_a, unit_b, tag):
+    from cfmu import build_fmu
+    from cosim_fixtures import linear_model
+    a = linear_model(f"ua_{tag}")
+    b = linear_model(f"ub_{tag}")
+    a = dataclasses.replace(a, variables=tuple(dataclasses.replace(x, unit=unit_a)
+                                               if x.name == "y" else x for x in a.variables))
+    b = dataclasses.replace(b, variables=tuple(dataclasses.replace(x, unit=unit_b)
+                                               if x.name == "u" else x for x in b.variables))
+    return build_fmu(a, fmu_dir), build_fmu(b, fmu_dir)
+
+
+def test_units_of_one_base_are_converted_others_are_bad_input(fmu_dir):
+    from walkassist.cosim.system import Component, Connection, ParameterValue, System
+    v = VariableId
+    results = {}
+    for unit_a, unit_b, tag in (("kN", "N", "kn"), ("N", "N", "n"), ("degC", "K", "c"),
+                                ("m", "N", "bad")):
+        fa, fb = _unit_pair(fmu_dir, unit_a, unit_b, tag)
+        system = System("u", "u", (Component("A", str(fa)), Component("B", str(fb))),
+                        (Connection(v("A", "y"), v("B", "u")),),
+                        (ParameterValue(v("A", "x0"), "Real", 2.0),),
+                        stop_time=0.1, step_size=0.01,
+                        units={"degC": {"K": "1", "offset": "273.15"}})
+        if tag == "bad":
+            with pytest.raises(SystemStructureError, match="unit mismatch: A.y is in m, "
+                                                           "B.u expects N"):
+                run_system(system)
+            continue
+        results[tag] = run_system(system, record=True)
+    kn, n, c = results["kn"], results["n"], results["c"]
+    assert kn.recording.signal("B.u")[0] == 2000.0 and n.recording.signal("B.u")[0] == 2.0
+    assert_allclose(kn.recording.signal("B.u")[1:], 1000 * kn.recording.signal("A.y")[1:],
+                    rtol=1e-15)
+    assert n.recording.signal("A.y")[-1] < 2.0  # moving: the test sees every step
+    assert any("A.y -> B.u: kN converted to N (x 1000)" in w for w in kn.warnings)
+    assert not any("converted" in w for w in n.warnings)
+    assert c.recording.signal("B.u")[0] == pytest.approx(275.15, abs=1e-12)
+    assert any("A.y -> B.u: degC converted to K (x 1 + 273.15)" in w for w in c.warnings)
+
+
+def test_ssm_parameter_mapping_is_applied(tmp_path, linear_fmus):
+    """A .ssv in other names and units of the user's, mapped by a .ssm (renamed, one
+    value scaled by a LinearTransformation, one through an IntegerMappingTransformation
+    table), validated against the SSP schemas."""
+    system = coupled_linear_system(*linear_fmus)
+    system = dataclasses.replace(system, parameters=())
+    write_ssd(system, tmp_path / "SystemStructure.ssd", parameter_sets=["params.ssv"])
+    ssd = etree.parse(str(tmp_path / "SystemStructure.ssd"))
+    ns = {"ssd": "http://ssp-standard.org/SSP1/SystemStructureDescription"}
+    binding = ssd.find(".//ssd:ParameterBinding", ns)
+    etree.SubElement(binding, "{%s}ParameterMapping" % ns["ssd"], source="params.ssm")
+    ssd.write(str(tmp_path / "SystemStructure.ssd"))
+    (tmp_path / "params.ssv").write_text(
+        '<?xml version="1.0" encoding="UTF-8"?>\n'
+        '<ssv:ParameterSet xmlns:ssv="http://ssp-standard.org/SSP1/SystemStructureParameterValues"'
+        ' version="1.0" name="user">\n  <ssv:Parameters>\n'
+        '    <ssv:Parameter name="decay_A"><ssv:Real value="-2.0"/></ssv:Parameter>\n'
+        '    <ssv:Parameter name="start_mA"><ssv:Real value="1500"/></ssv:Parameter>\n'
+        '    <ssv:Parameter name="A.b"><ssv:Real value="2.0"/></ssv:Parameter>\n'
+        '    <ssv:Parameter name="B.b"><ssv:Real value="1.0"/></ssv:Parameter>\n'
+        '    <ssv:Parameter name="B.a"><ssv:Real value="-3.0"/></ssv:Parameter>\n'
+        '  </ssv:Parameters>\n</ssv:ParameterSet>\n')
+    (tmp_path / "params.ssm").write_text(
+        '<?xml version="1.0" encoding="UTF-8"?>\n'
+        '<ssm:ParameterMapping xmlns:ssm="http://ssp-standard.org/SSP1/SystemStructureParameterMapping"'
+        ' xmlns:ssc="http://ssp-standard.org/SSP1/SystemStructureCommon" version="1.0">\n'
+        '  <ssm:MappingEntry source="decay_A" target="A.a"/>\n'
+        '  <ssm:MappingEntry source="start_mA" target="A.x0">'
+        '<ssc:LinearTransformation factor="0.001" offset="0"/></ssm:MappingEntry>\n'
+        '</ssm:ParameterMapping>\n')
+    for name, xsd in (("SystemStructure.ssd", "SystemStructureDescription.xsd"),
+                      ("params.ssv", "SystemStructureParameterValues.xsd"),
+                      ("params.ssm", "SystemStructureParameterMapping.xsd")):
+        schema = _schema(xsd)
+        assert schema.validate(etree.parse(str(tmp_path / name))), (name, schema.error_log)
+    back = read_system(tmp_path)
+    p = back.parameter_map()
+    assert p[VariableId("A", "a")].value == -2.0
+    assert p[VariableId("A", "x0")].value == pytest.approx(1.5, rel=1e-15)
+    assert VariableId("A", "decay_A") not in p and p[VariableId("B", "a")].value == -3.0
+    ref = run_system(dataclasses.replace(system, parameters=coupled_linear_system(
+        *linear_fmus).parameters), parameters={"A.a": -2.0, "A.x0": 1.5})
+    assert run_system(back).final == ref.final
+
+
+def test_a_missing_ssm_is_a_structure_error(tmp_path, linear_fmus):
+    system = dataclasses.replace(coupled_linear_system(*linear_fmus), parameters=())
+    write_ssd(system, tmp_path / "SystemStructure.ssd", parameter_sets=["params.ssv"])
+    write_parameter_set((), tmp_path / "params.ssv", name="p")
+    ssd = etree.parse(str(tmp_path / "SystemStructure.ssd"))
+    ns = {"ssd": "http://ssp-standard.org/SSP1/SystemStructureDescription"}
+    etree.SubElement(ssd.find(".//ssd:ParameterBinding", ns),
+                     "{%s}ParameterMapping" % ns["ssd"], source="nope.ssm")
+    ssd.write(str(tmp_path / "SystemStructure.ssd"))
+    with pytest.raises(SystemStructureError, match="parameter mapping nope.ssm not found"):
+        read_system(tmp_path)
