@@ -12,7 +12,7 @@ export OPENBLAS_NUM_THREADS ?= 1
 export OMP_NUM_THREADS ?= 1
 export MKL_NUM_THREADS ?= 1
 
-.PHONY: venv fmus demo test test-lowest lock paper bench clean
+.PHONY: venv fmus demo test test-lowest lock paper bench mutants clean
 
 venv: $(STAMP)
 
@@ -56,15 +56,24 @@ demo: fmus
 test: fmus
 	$(BIN)/python -m pytest
 
+# The mutation check (not part of `make test`, a few minutes): plants chosen bugs in the
+# core modules one at a time and runs the matching test modules against each.
+mutants: $(STAMP)
+	$(BIN)/python tests/mutants/run.py
+
 bench: fmus
 	for b in bench/*.py; do $(BIN)/python $$b || exit 1; done
 
 # The paper's four scenarios, their figures and the claims table (docs/analysis.md).
 PAPER_SCENARIOS := paper-flat-6 paper-flat-10 paper-flat-16 paper-slope-16
+# and each once more with the paper's constant walking speed as a hard band [m/s]
+SPEED_BAND := 0.02
 paper: fmus
 	mkdir -p runs/paper
 	for s in $(PAPER_SCENARIOS); do \
-	  $(BIN)/walkassist run --scenario $$s --out runs/paper/$$s.mcap || exit 1; done
+	  $(BIN)/walkassist run --scenario $$s --out runs/paper/$$s.mcap || exit 1; \
+	  $(BIN)/walkassist run --scenario $$s --param controller.speed_band=$(SPEED_BAND) \
+	    --out runs/paper/$$s-band.mcap || exit 1; done
 	$(BIN)/python -m walkassist.analysis.paper runs/paper --out runs/paper/report
 
 clean:

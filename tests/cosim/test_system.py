@@ -32,7 +32,7 @@ def test_shipped_sources_are_valid_ssp_1_0():
     assert ssd.validate(etree.parse(str(PAPER / "SystemStructure.ssd"))), ssd.error_log
     ssv = _schema("SystemStructureParameterValues.xsd")
     sets = sorted((PAPER / "resources").glob("*.ssv"))
-    assert len(sets) == 5
+    assert len(sets) == 1 + len(SCENARIOS)  # paper.ssv and one per scenario
     for f in sets:
         assert ssv.validate(etree.parse(str(f))), (f, ssv.error_log)
 
@@ -50,7 +50,7 @@ def test_paper_system_reads_with_settings_and_parameters():
     assert p[VariableId("walker", "slope_type")].type == "Integer"
 
 
-@pytest.mark.parametrize("name", list(SCENARIOS))
+@pytest.mark.parametrize("name", [n for n in SCENARIOS if n.startswith("paper-")])
 def test_scenarios_resolve_fmus_by_name_in_the_fmu_dir(name, tmp_path, monkeypatch):
     monkeypatch.setenv("WALKASSIST_FMU_DIR", str(tmp_path))
     s = load_scenario(name)

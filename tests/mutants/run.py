@@ -90,21 +90,18 @@ MUTANTS = (
                     for read in port.reads:
                         read()
 """, planted=True),
-    _m(ALG, "Jacobi hands each slave its inputs just before its step (Gauss-Seidel)", """\
+    _m(ALG, "Jacobi hands each slave the outputs of those stepped before it", """\
             for port in active:
-                transfer(port, t)
-            for port in active:
-                terminate |= port.slave.do_step(t, (h_ns * port.multiple) * 1e-9)
-            for port in active:
-                for read in port.reads:
-                    read()
+                if not port.concurrent:
+                    terminate |= port.slave.do_step(t, (h_ns * port.multiple) * 1e-9)
 """, """\
             for port in active:
-                transfer(port, t)
-                terminate |= port.slave.do_step(t, (h_ns * port.multiple) * 1e-9)
-                for read in port.reads:
-                    read()
-            for port in active:
+                if not port.concurrent:
+                    terminate |= port.slave.do_step(t, (h_ns * port.multiple) * 1e-9)
+                    for read in port.reads:
+                        read()
+                    for other in active:
+                        transfer(other, t)
 """),
     _m(ALG, "a step multiple's slave steps one base step", """\
                 terminate |= port.slave.do_step(t, (h_ns * m) * 1e-9)""", """\
@@ -115,7 +112,7 @@ MUTANTS = (
                 if previous is not None and all(""", """\
                 if all("""),
     _m(ALG, "a non-finite input is passed on unchecked",
-       "if check and port.real_inputs is not None:", "if False:"),
+       "                if total - total != 0.0:", "                if False:"),
     # -- manipulators -----------------------------------------------------------------
     _m(MAN, "an event is applied one step late (<= to <)",
        "self._events[self._next][0] <= time_ns", "self._events[self._next][0] < time_ns"),
@@ -137,6 +134,16 @@ MUTANTS = (
     _m(LOG, "no flush after initialisation", """\
         self._flush()  # channels and the first step are on disk at once""", """\
         pass"""),
+    _m(LOG, "a late event's log time goes back in time",
+       "t = self._last_time_ns = max(time_ns, self._last_time_ns)  # monotonic",
+       "t = self._last_time_ns = time_ns  # monotonic"),
+    _m(LOG, "the run's end is not logged", """\
+        if error is None:
+            self._write_log(int(time_ns), EventLevel.INFO, "master", "simulation ended")""", """\
+        if error is None:
+            pass"""),
+    _m(LOG, "flushed_until_ns not advanced",
+       "        self.flushed_until_ns = self._last_time_ns\n", "        pass\n"),
     _m(WRI, "ChunkedWriter.flush leaves the stream's buffer", """\
         self._close_chunk()
         self._stream.flush()
@@ -199,10 +206,10 @@ MUTANTS = (
     _m(DYN, "braking law sign flipped (derivatives)", """\
     tau_r = _clip(-K_r * w_r, p.tau_max)
     tau_l = _clip(-K_l * w_l, p.tau_max)
-    v_dot""", """\
+    if p.model""", """\
     tau_r = _clip(K_r * w_r, p.tau_max)
     tau_l = _clip(K_l * w_l, p.tau_max)
-    v_dot"""),
+    if p.model"""),
     _m(DYN, "brake_torque sign flipped", "return _clip(-K * wheel_speed, tau_max)",
        "return _clip(K * wheel_speed, tau_max)"),
     _m(DYN, "the integrator's torque not saturated", """\
