@@ -19,7 +19,7 @@ from ..cosim.description import describe_fmu
 from ..cosim.observer import s_to_ns
 from ..cosim.scenario import check_scenario, read_scenario
 from ..cosim.isolation import Isolation, apply_isolation
-from ..cosim.system import check_system, write_ssp
+from ..cosim.system import check_system, system_units, write_ssp
 from .scenarios import load_scenario, scenario_events
 
 __all__ = ["add_arguments", "main"]
@@ -62,6 +62,7 @@ def main(args: argparse.Namespace) -> int:
         system = replace(system, scenario_text=script.to_toml())
     system = apply_isolation(system, Isolation.from_options(
         isolate=args.isolate, step_timeout=args.step_timeout))
-    out = write_ssp(system, args.out, name=args.scenario)
+    out = write_ssp(system, args.out, name=args.scenario,
+                    units=system_units(system, descriptions))
     print(out)
     return 0

@@ -23,7 +23,7 @@ from typing import Callable, Mapping, Sequence
 from ..errors import ConfigurationError, NonFiniteValueError
 from .description import SlaveDescription
 from .slave import Slave
-from .system import System, VariableId
+from .system import Connection, System, VariableId
 
 __all__ = ["Algorithm", "CouplingPlan", "plan_coupling", "FixedStepAlgorithm"]
 
@@ -190,6 +190,7 @@ class _Port:
 
     __slots__ = ("slave", "name", "multiple", "observed", "observed_names", "inputs",
                  "links", "real_links", "strings", "static_values", "value_time", "copies",
+                 "conversions",
                  "real_inputs", "reads", "writes", "concurrent", "modified")
 
     def __init__(self, slave: Slave, multiple: int) -> None:
@@ -217,6 +218,7 @@ class _Port:
         self.static_values = None
         self.value_time = 0.0         # simulation time of the values in ``observed`` [s]
         self.copies: list = []        # flat (dst values, i, src values, j)
+        self.conversions: list = []   # (dst values, i, src values, j, factor, offset)
         self.real_inputs: list = []   # the float input buffers (NaN/Inf check in one sum each)
         self.reads: list = []         # bound ValueBlock.read of the observed blocks
         self.writes: list = []        # bound ValueBlock.write of the input blocks
@@ -237,15 +239,20 @@ class FixedStepAlgorithm:
     algorithm : Algorithm
     step_size_ns : int
         Communication step [ns].
+    conversions : Mapping[Connection, (float, float)], optional
+        Connections whose value is converted on the way (units, SSP 1.0):
+        ``end = factor * start + offset`` (see :func:`.system.connection_conversions`).
     """
 
     def __init__(self, system: System, slaves: Mapping[str, Slave], plan: CouplingPlan, *,
                  algorithm: Algorithm, step_size_ns: int, max_iterations: int = 20,
-                 tolerance: float = 1e-10) -> None:
+                 tolerance: float = 1e-10,
+                 conversions: Mapping[Connection, tuple[float, float]] | None = None) -> None:
         self.system = system
         self.algorithm = Algorithm.parse(algorithm)
         self.step_size_ns = int(step_size_ns)
         self.plan = plan
+        conversions = conversions or {}
         self.max_iterations = max_iterations
         self.tolerance = tolerance
         self.iterations = 0
@@ -273,10 +280,15 @@ class FixedStepAlgorithm:
                 links = []
                 for c, off in zip(conns, blk.offsets):
                     src_blk, j, size = slot[c.start]
+                    conversion = conversions.get(c)
                     if size == 1:  # a scalar input: manipulators may modify it
                         self._links[c.end] = (port, (blk.values, off, src_blk.values, j))
                     for k in range(size):  # an array connected whole, value by value
-                        links.append((off + k, src_blk.values, j + k))
+                        if conversion is not None:
+                            port.conversions.append((blk.values, off + k, src_blk.values,
+                                                     j + k, *conversion))
+                        else:
+                            links.append((off + k, src_blk.values, j + k))
                         if blk.lengths is not None:
                             port.copies.append((blk.lengths, off + k, src_blk.lengths, j + k))
                         if t in _FLOATS:
@@ -414,6 +426,8 @@ class FixedStepAlgorithm:
     def _transfer(port: _Port, t: float, check: bool = True) -> None:
         for dst, i, src, j in port.copies:
             dst[i] = src[j]
+        for dst, i, src, j, factor, offset in port.conversions:
+            dst[i] = src[j] * factor + offset
         for dst, i, src, j, modify in port.modified:
             dst[i] = modify(src[j])
         if check:
@@ -452,8 +466,16 @@ class FixedStepAlgorithm:
         found = self._links.get(variable)
         if found is not None:
             port, copy = found
-            port.copies.remove(copy)
-            port.modified.append((*copy, modify))
+            if copy in port.copies:
+                port.copies.remove(copy)
+                port.modified.append((*copy, modify))
+                return None
+            # a connection converting units: the modifier gets the converted value
+            dst, i, src, j = copy
+            conv = next(e for e in port.conversions if e[0] is dst and e[1] == i)
+            port.conversions.remove(conv)
+            factor, offset = conv[4], conv[5]
+            port.modified.append((dst, i, src, j, lambda x: modify(x * factor + offset)))
             return None
         port = self.ports[variable.component]
         blk = port.slave.block([variable.variable],
