@@ -405,26 +405,24 @@ def parse_scenario(data: Mapping[str, Any], *, source: str = "",
     for key in sorted(set(data) - {"manipulator", "event", "scenario"} - set(allowed_tables)):
         problems.append(f"{prefix}unknown table {key!r} (a scenario has [[manipulator]] "
                         "and [[event]])")
-    specs = []
-    raw = data.get("manipulator", [])
-    if not isinstance(raw, list):
-        problems.append(f"{prefix}manipulator must be an array of tables ([[manipulator]])")
-        raw = []
-    for i, item in enumerate(raw):
-        spec = _parse_manipulator(item, f"{prefix}manipulator[{i}]", problems)
-        if spec is not None:
-            specs.append(spec)
+    specs = _tables(data, "manipulator", _parse_manipulator, prefix, problems)
     _check_settings(specs, problems)
-    events = []
-    raw = data.get("event", [])
-    if not isinstance(raw, list):
-        problems.append(f"{prefix}event must be an array of tables ([[event]])")
-        raw = []
-    for i, item in enumerate(raw):
-        ev = _parse_event(item, f"{prefix}event[{i}]", problems)
-        if ev is not None:
-            events.append(ev)
+    events = _tables(data, "event", _parse_event, prefix, problems)
     return Scenario(tuple(specs), tuple(events), (source,) if source else (), tuple(problems))
+
+
+def _tables(data: Mapping[str, Any], key: str, parse, prefix: str, problems: list[str]) -> list:
+    """``parse(table, where, problems)`` of each table of the array ``key`` (None: left out)."""
+    raw = data.get(key, [])
+    if not isinstance(raw, list):
+        problems.append(f"{prefix}{key} must be an array of tables ([[{key}]])")
+        return []
+    out = []
+    for i, item in enumerate(raw):
+        found = parse(item, f"{prefix}{key}[{i}]", problems)
+        if found is not None:
+            out.append(found)
+    return out
 
 
 def _seconds_ns(value: Any, where: str, problems: list[str], *, negative: bool = False
