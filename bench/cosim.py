@@ -3,7 +3,7 @@
 For ``paper-flat-16`` at a 0.01 s step (or any ``--system``) it prints the wall time and
 real-time factor of a run with MCAP logging on and off, and the master's own overhead
 per step (the time outside the FMUs' calls) next to a bare loop making the same fmpy
-calls. Goals (issue 4): real-time factor >= 20 with logging on, master overhead <= 1.2x
+calls. Goals: real-time factor >= 20 with logging on (issue 4), master loop <= 1.05x
 the bare loop.
 
     .venv/bin/python bench/cosim.py [--scenario paper-flat-16 | --system S.ssp]
@@ -175,7 +175,7 @@ def main(argv=None) -> int:
     m_in = min(inside for _, _, inside in m_runs) / n
     print(f"  master loop       : {master / n * 1e6:8.1f} us/step")
     print(f"  bare fmpy loop    : {bare / n * 1e6:8.1f} us/step "
-          f"(master / bare = {master / bare:.3f}, goal <= 1.2)")
+          f"(master / bare = {master / bare:.3f}, goal <= 1.05)")
     print(f"  inside FMU calls  : {m_in * 1e6:8.1f} us/step")
     print(f"  outside FMU calls : master {m_out * 1e6:.1f} us/step, bare loop "
           f"{b_out * 1e6:.1f} us/step (ratio {m_out / b_out:.2f})")
