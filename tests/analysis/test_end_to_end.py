@@ -25,6 +25,8 @@ from walkassist.analysis.metrics import compute_metrics
 from walkassist.recording.reader import load_run
 from walkassist.recording.format import SIGNIFICANT_DIGITS
 
+from images import tinted
+
 _SSD = """<?xml version="1.0" encoding="UTF-8"?>
 <ssd:SystemStructureDescription xmlns:ssd="http://ssp-standard.org/SSP1/SystemStructureDescription"
     xmlns:ssc="http://ssp-standard.org/SSP1/SystemStructureCommon"
@@ -207,6 +209,9 @@ def test_paper_flat_10_report(paper_flat_10, tmp_path):
     assert "walker (`walker.fmu`" in text and ": agree" in text
     for name in ("path", "states", "inputs", "poles"):
         assert matplotlib.image.imread(tmp_path / f"{name}.png").shape[0] > 300
+    # the path in the passive mode's green, no active (red) or fallback (orange) stretch
+    path = tmp_path / "path.png"
+    assert tinted(path, "g") > 2000 and tinted(path, "r") == 0
 
 
 def test_the_coupling_check_steps_in_the_recorded_order(user_walker, tmp_path):

@@ -4,9 +4,7 @@ import json
 import subprocess
 import sys
 
-import matplotlib.colors
 import matplotlib.image
-import numpy as np
 import pytest
 from numpy.testing import assert_allclose
 
@@ -14,18 +12,13 @@ from walkassist import cli
 from walkassist.analysis.metrics import compute_metrics
 from walkassist.recording.reader import load_run
 
+from images import pixels
 from recordings import speed_user_run, write_recording
 
 
 def _analyze(*argv):
     return subprocess.run([sys.executable, "-m", "walkassist.cli", "analyze", *argv],
                           capture_output=True, text=True)
-
-
-def _pixels(image, color, tol=0.02):
-    """Pixels of ``image`` (RGB(A) floats) within ``tol`` of the matplotlib ``color``."""
-    rgb = np.array(matplotlib.colors.to_rgb(color))
-    return int(np.sum(np.all(np.abs(image[..., :3] - rgb) <= tol, axis=-1)))
 
 
 def test_analyze_writes_report_figures_and_metrics(active_mcap, straight_mcap, tmp_path):
@@ -39,10 +32,9 @@ def test_analyze_writes_report_figures_and_metrics(active_mcap, straight_mcap, t
     # the path coloured by mode (a legend patch holds about 200 pixels of its colour):
     # the active 1.2 m in red, the passive 4 m in green; overlaid, the second run in
     # its own colour
-    path = matplotlib.image.imread(out / "path.png")
-    red, green = _pixels(path, "tab:red"), _pixels(path, "tab:green")
+    red, green = pixels(out / "path.png", "tab:red"), pixels(out / "path.png", "tab:green")
     assert red > 400 and green > 1.5 * red
-    assert _pixels(matplotlib.image.imread(out / "compare_path.png"), "tab:orange") > 400
+    assert pixels(out / "compare_path.png", "tab:orange") > 400
     data = json.loads((out / "metrics.json").read_text())
     m = data["metrics"]
     assert_allclose(m["energy_injected"], 80.0, atol=1e-9)
@@ -62,8 +54,8 @@ def test_analyze_writes_report_figures_and_metrics(active_mcap, straight_mcap, t
 def test_metrics_json_matches_compute_metrics(straight_mcap, tmp_path):
     assert cli.main(["analyze", str(straight_mcap), "--out", str(tmp_path / "r")]) == 0
     # passive all the way: a green path, nothing red
-    path = matplotlib.image.imread(tmp_path / "r" / "path.png")
-    assert _pixels(path, "tab:green") > 1000 and _pixels(path, "tab:red") == 0
+    path = tmp_path / "r" / "path.png"
+    assert pixels(path, "tab:green") > 1000 and pixels(path, "tab:red") == 0
     data = json.loads((tmp_path / "r" / "metrics.json").read_text())["metrics"]
     direct = compute_metrics(load_run(straight_mcap))
     for key, value in direct.items():
