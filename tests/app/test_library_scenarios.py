@@ -18,7 +18,8 @@ from walkassist.app.scenarios import SCENARIOS
 from walkassist.models.controller.mpc import ControllerMode
 from walkassist.models.controller.safety import SafetySettings
 
-LIBRARY = [n for n in SCENARIOS if not n.startswith("paper-")]
+LIBRARY = [n for n, sc in SCENARIOS.items()  # not the paper's, not those of scenario files
+           if not n.startswith("paper-") and sc.events_file is None]
 QUICK = [n for n in LIBRARY if n not in ("corridor-300", "corridor-2000")]
 
 

@@ -33,7 +33,8 @@ def test_shipped_sources_are_valid_ssp_1_0():
     assert ssd.validate(etree.parse(str(PAPER / "SystemStructure.ssd"))), ssd.error_log
     ssv = _schema("SystemStructureParameterValues.xsd")
     sets = sorted((PAPER / "resources").glob("*.ssv"))
-    assert len(sets) == 1 + len(SCENARIOS)  # paper.ssv and one per scenario
+    # paper.ssv and one per parameter set of the scenarios (some share one)
+    assert len(sets) == 1 + len({sc.parameter_set for sc in SCENARIOS.values()})
     for f in sets:
         assert ssv.validate(etree.parse(str(f))), (f, ssv.error_log)
 
