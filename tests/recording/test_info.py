@@ -2,12 +2,16 @@
 
 from __future__ import annotations
 
+import csv
 import json
 
 import pytest
 
+from cfmu import CModel, CVar, build_fmu
+from cosim_fixtures import fmu_dir, linear_fmus  # noqa: F401 (fixtures)
 from fmu_support import fmu_paths  # noqa: F401 (fixture)
 from walkassist import cli
+from walkassist.cosim.system import Component, Connection, System, VariableId, write_ssd
 from walkassist.recording.info import Ending, run_info
 from walkassist.recording.reader import load_run
 
@@ -68,3 +72,31 @@ def test_not_an_mcap_exits_2(tmp_path, capsys):
     assert cli.main(["info", str(path)]) == 2
     err = capsys.readouterr().err
     assert err.count("\n") == 1 and "not an MCAP file" in err
+
+
+def test_info_and_export_of_a_failed_run_of_another_system(tmp_path, capsys, fmu_dir,
+                                                           linear_fmus):  # noqa: F811
+    # two C FMUs, no walker: A's output turns NaN at t = 0.3 s, the master fails the run
+    nan = build_fmu(CModel("nan_source", (CVar("y", causality="output", start=0.0),),
+                           step="V(y) = (t >= 0.3 - 1e-9) ? NAN : 1.0;",
+                           dependencies={"y": []}), fmu_dir)
+    system = System("broken", "broken", (Component("A", str(nan)),
+                                         Component("B", str(linear_fmus[0]))),
+                    (Connection(VariableId("A", "y"), VariableId("B", "u")),),
+                    stop_time=1.0, step_size=0.1)
+    ssd = tmp_path / "SystemStructure.ssd"
+    write_ssd(system, ssd)
+    out = tmp_path / "failed.mcap"
+    assert cli.main(["run", str(ssd), "-o", str(out), "--no-progress"]) == 1
+    capsys.readouterr()
+    info = run_info(out)
+    assert info.ending is Ending.FAILED and set(info.components) == {"A", "B"}
+    assert "non-finite value nan on connection A.y -> B.u" in info.end_message
+    assert cli.main(["info", str(out)]) == 0
+    assert "ended:      FAILED: " in capsys.readouterr().out
+    table = tmp_path / "failed.csv"
+    assert cli.main(["export", str(out), "--csv", str(table)]) == 0
+    with open(table, newline="") as f:
+        rows = list(csv.reader(f))
+    assert rows[0][0] == "time" and "A.y" in rows[0] and "B.u" in rows[0]
+    assert [float(r[0]) for r in rows[1:]] == pytest.approx([0.0, 0.1, 0.2, 0.3])
