@@ -217,8 +217,8 @@ def main(args: argparse.Namespace) -> int:
             options["zstd_level"] = args.log_zstd_level
         if args.log_wall_clock is not None:
             options["wall_clock"] = WallClock(args.log_wall_clock)
-        observers.append(walk_assist_logger(out, command_line=["walkassist", *sys.argv[1:]],
-                                            **options))
+        command_line = ["walkassist", *getattr(args, "argv", sys.argv[1:])]
+        observers.append(walk_assist_logger(out, command_line=command_line, **options))
     if pacer is not None:  # last: its clock starts when the others are set up
         observers.append(pacer)
     progress = None

@@ -120,6 +120,7 @@ def main(argv: list[str] | None = None) -> int:
         parser.print_help()
         return 0 if not argv or argv[0] in ("-h", "--help") else 2
     configure_logging(args.verbose - args.quiet)
+    args.argv = argv  # the command line as given (a run's provenance records it)
     try:
         return int(args._main(args) or 0)
     except WalkassistError as err:

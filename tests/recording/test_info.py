@@ -41,6 +41,7 @@ def test_info_of_a_run_stopped_by_its_signal(runs, capsys):
         series = run.components[name]
         assert f"{len(series.signals)} variables, {len(series)} samples" in text
     assert "master:     gauss-seidel, step 0.01 s, stop time 40 s" in text
+    assert "command:    walkassist run --scenario paper-flat-10 --fmu-dir" in text
     info = run_info(runs["early"])
     assert info.ending is Ending.STOPPED_EARLY and info.stop_time == pytest.approx(40.0)
     assert info.end_time == end < 39 and info.finished_file
