@@ -22,6 +22,11 @@ _REQUIREMENT = re.compile(
     r"^\s*([A-Za-z0-9_.-]+)(\[[^\]]*\])?\s*>=\s*([0-9][^,;\s]*)\s*(,\s*<[^,;]*)?\s*$")
 
 
+def _release(version: str) -> tuple[int, ...]:
+    """``"1.2.1"`` -> ``(1, 2, 1)`` (the numeric release; enough to order floors)."""
+    return tuple(int(part) for part in re.findall(r"\d+", version.split("+")[0])[:4])
+
+
 def lowest_constraints(pyproject: dict, extras: list[str]) -> list[str]:
     """``name==floor`` for every requirement with a ``>=`` floor, in declaration order.
 
@@ -43,7 +48,11 @@ def lowest_constraints(pyproject: dict, extras: list[str]) -> list[str]:
                 continue  # no floor declared (wheel): any version
             bad.append(requirement)
             continue
-        out.setdefault(match.group(1).lower(), f"{match.group(1)}=={match.group(3)}")
+        key = match.group(1).lower()
+        # a name declared twice (a dependency, and an extra that needs more of it): the
+        # higher floor, the one the installation must meet
+        if key not in out or _release(match.group(3)) > _release(out[key].partition("==")[2]):
+            out[key] = f"{match.group(1)}=={match.group(3)}"
     if bad:
         raise ValueError(f"requirements without one '>=' floor: {', '.join(bad)}")
     return list(out.values())
