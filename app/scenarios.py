@@ -76,8 +76,8 @@ SCENARIOS: dict[str, Scenario] = {s.name: s for s in (
              "paper", "u-turn.ssv"),
     Scenario("weak-user-hill", "library: f_m = 4 N on a 0.5 m hill: the active mode drives",
              "paper", "weak-user-hill.ssv"),
-    Scenario("downhill", "library: 0.5 m down with f_m = 30 N: the plans brake, the speed "
-             "limit holds", "paper", "downhill.ssv"),
+    Scenario("downhill", "library: 0.5 m down with f_m = 60 N and v_max = 1.05 m/s: the "
+             "speed guard holds the limit", "paper", "downhill.ssv"),
     Scenario("sharp-heading", "library: goal heading 2.2 rad with f_m = 2 N: active "
              "steering at the end", "paper", "sharp-heading.ssv"),
     Scenario("start-at-rest", "library: v = 0 at the start, f_m = 10 N: pushed up to the "

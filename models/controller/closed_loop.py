@@ -18,6 +18,7 @@ import numpy as np
 from ..slope import FlatSlope, LogisticSlope, Slope
 from ..walker.dynamics import WalkerParameters, integrate, wheel_outputs
 from .mpc import ControllerMode, ControllerSettings, Goal, Measurement, MPCController
+from .safety import SafetySettings
 
 __all__ = ["PaperCase", "PAPER_CASES", "LIBRARY_CASES", "ClosedLoopResult",
            "run_closed_loop"]
@@ -41,6 +42,8 @@ class PaperCase:
         Initial (x, y, theta, v, omega); default the paper's (0, 0, pi/2, 1 m/s, 0).
     t_max : float
         Time limit of the run [s]; default 30.
+    v_max : float, optional
+        The controller's speed limit [m/s]; default the controller's default.
     """
 
     name: str
@@ -49,6 +52,7 @@ class PaperCase:
     goal: tuple = (6.0, 6.0, math.pi / 2)
     start: tuple = (0.0, 0.0, math.pi / 2, 1.0, 0.0)
     t_max: float = 30.0
+    v_max: float | None = None
 
     def slope(self) -> Slope:
         """The ground of the case."""
@@ -80,7 +84,7 @@ LIBRARY_CASES = (
     PaperCase("corridor-2000", 16.0, goal=(6.0, 2000.0, math.pi / 2), t_max=2200.0),
     PaperCase("u-turn", 10.0, goal=(3.0, -3.0, -math.pi / 2)),
     PaperCase("weak-user-hill", 4.0, hill_height=0.5),
-    PaperCase("downhill", 30.0, hill_height=-0.5),
+    PaperCase("downhill", 60.0, hill_height=-0.5, v_max=1.05),
     PaperCase("sharp-heading", 2.0, goal=(6.0, 6.0, 2.2)),
     PaperCase("start-at-rest", 10.0, start=(0.0, 0.0, math.pi / 2, 0.0, 0.0)),
 )
@@ -164,7 +168,8 @@ def run_closed_loop(case: PaperCase, *, settings: ControllerSettings | None = No
     slope = case.slope()
     params = WalkerParameters() if plant is None else plant
     if settings is None:
-        settings = ControllerSettings(goal=case.goal_state(), params=params)
+        safety = SafetySettings() if case.v_max is None else SafetySettings(v_max=case.v_max)
+        settings = ControllerSettings(goal=case.goal_state(), params=params, safety=safety)
     start = case.start if start is None else start
     t_max = case.t_max if t_max is None else t_max
     ctrl = MPCController(settings)

@@ -43,7 +43,8 @@ def test_library_scenario_reaches_its_goal(name, fmu_dir):
           f"{math.degrees(r.goal_error_heading):.2f} deg, v max {v.max():.3f} m/s, "
           f"modes {dict(r.mode_time)}")
     assert r.stop_reason == "stop_signal" and r.reached_goal, r.summary()
-    assert v.max() <= SafetySettings().v_max
+    v_max = 1.05 if name == "downhill" else SafetySettings().v_max  # downhill.ssv's
+    assert v.max() <= v_max
     # outside the active mode the brakes never drive
     assert np.all(K[1:][mode[1:] != int(ControllerMode.ACTIVE)] >= 0.0)
     y = r.recording.signal("walker.y")
@@ -55,6 +56,7 @@ def test_library_scenario_reaches_its_goal(name, fmu_dir):
         assert r.mode_time["active"] > 0.5
     elif name == "downhill":
         assert r.mode_time["active"] == 0.0 and r.final["walker.E_injected"] == 0.0
+        assert v.max() > v_max - 0.1  # the limit was reached, and held
     elif name == "u-turn":
         assert y.min() < -2.9 and r.final["walker.theta"] == pytest.approx(-math.pi / 2,
                                                                           abs=0.035)
