@@ -51,6 +51,7 @@ from ..app.api import run_walkassist
 from ..app.scenarios import (LOCAL_FMU_DIR, SYSTEMS_DIR, default_fmu_dir, get_scenario,
                              load_scenario, scenario_events)
 from ..app.visualisation import walk_assist_logger
+from ..blas import BLAS_ENV
 from ..cosim.isolation import Isolation
 from ..cosim.description import describe_fmu
 from ..cosim.scenario import Scenario, parse_scenario
@@ -74,13 +75,6 @@ __all__ = [
     "add_arguments",
     "main",
 ]
-
-#: Environment that pins numerical libraries to one thread in every worker process.
-BLAS_ENV: dict[str, str] = {
-    "OPENBLAS_NUM_THREADS": "1",
-    "OMP_NUM_THREADS": "1",
-    "MKL_NUM_THREADS": "1",
-}
 
 #: Version of the row format and of the run-hash recipe; part of every run's hash.
 _RECIPE = 1

@@ -20,7 +20,10 @@ import logging
 import sys
 
 from . import __version__
+from .blas import use_one_blas_thread
 from .errors import WalkassistError
+
+use_one_blas_thread()  # before any subcommand imports numpy
 
 __all__ = ["main", "SUBCOMMANDS", "configure_logging"]
 
