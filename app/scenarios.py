@@ -1,5 +1,7 @@
-"""The walk-assist scenarios: plain data naming a shipped system, a parameter set and
-timed events (:class:`~walkassist.cosim.scenario.ValueEvent`).
+"""The walk-assist scenarios: plain data naming a shipped system, a parameter set,
+timed events (:class:`~walkassist.cosim.scenario.ValueEvent`) and a scenario file of
+signal manipulators and events (``<system>/scenarios/<file>.toml``, format in
+``docs/scenarios.md``).
 
 The paper's system ships as SSP sources in ``app/systems/paper/``; each scenario
 adds one ``.ssv`` parameter set to it: the paper's four cases (section VI), and a
@@ -18,13 +20,14 @@ import zipfile
 from dataclasses import dataclass, replace
 from pathlib import Path
 
-from ..cosim.scenario import ValueEvent
+from ..cosim.scenario import Scenario as EventScenario
+from ..cosim.scenario import ValueEvent, read_scenario
 from ..cosim.system import System, read_parameter_set, read_system
 from ..errors import ConfigurationError
 from ..fmu_build.cache import cached_fmu_dir
 
 __all__ = ["Scenario", "SCENARIOS", "SYSTEMS_DIR", "LOCAL_FMU_DIR", "default_fmu_dir",
-           "load_scenario", "get_scenario", "write_system_archives"]
+           "load_scenario", "get_scenario", "scenario_events", "write_system_archives"]
 
 #: Folder of the shipped SSP sources.
 SYSTEMS_DIR = Path(__file__).resolve().parent / "systems"
@@ -47,6 +50,8 @@ class Scenario:
     stop_time : float or None
         Stop time [s] replacing the system's default experiment (a long corridor needs
         more than its 40 s); None keeps it.
+    events_file : str or None
+        A scenario file (manipulators and events) under the system's ``scenarios/``.
     """
 
     name: str
@@ -55,6 +60,7 @@ class Scenario:
     parameter_set: str
     events: tuple[ValueEvent, ...] = ()
     stop_time: float | None = None
+    events_file: str | None = None
 
 
 SCENARIOS: dict[str, Scenario] = {s.name: s for s in (
@@ -82,6 +88,12 @@ SCENARIOS: dict[str, Scenario] = {s.name: s for s in (
              "steering at the end", "paper", "sharp-heading.ssv"),
     Scenario("start-at-rest", "library: v = 0 at the start, f_m = 10 N: pushed up to the "
              "safe speed, then planned", "paper", "start-at-rest.ssv"),
+    Scenario("paper-flat-10-sensor-lag", "paper-flat-10 with the controller's force sensor "
+             "80 ms late", "paper", "paper-flat-10.ssv", events_file="sensor-lag.toml"),
+    Scenario("paper-flat-10-noisy-sensor", "paper-flat-10 with a noisy (1.5 N) force sensor "
+             "quantised to 0.5 N", "paper", "paper-flat-10.ssv", events_file="noisy-sensor.toml"),
+    Scenario("user-stops", "paper-flat-10, the user lets go at t = 3 s (push overridden to 0)",
+             "paper", "paper-flat-10.ssv", events_file="user-stops.toml"),
 )}
 
 
@@ -108,6 +120,16 @@ def get_scenario(name: str) -> Scenario:
     except KeyError:
         raise ConfigurationError(f"unknown scenario {name!r}; known: "
                                  f"{', '.join(SCENARIOS)}") from None
+
+
+def scenario_events(name: str) -> EventScenario:
+    """The manipulators and timed events of the scenario called ``name``: its value
+    events, then its scenario file."""
+    sc = get_scenario(name)
+    out = EventScenario(events=tuple(e.as_event() for e in sc.events))
+    if sc.events_file:
+        out = out + read_scenario(SYSTEMS_DIR / sc.system / "scenarios" / sc.events_file)
+    return out
 
 
 def load_scenario(name: str, *, fmu_dir: str | os.PathLike | None = None) -> System:

@@ -14,6 +14,7 @@ input type and one read per observed type.
 from __future__ import annotations
 
 import functools
+from array import array
 from dataclasses import dataclass
 from enum import Enum
 from operator import itemgetter
@@ -190,7 +191,7 @@ class _Port:
     __slots__ = ("slave", "name", "multiple", "observed", "observed_names", "inputs",
                  "links", "real_links", "strings", "static_values", "value_time", "copies",
                  "conversions",
-                 "real_inputs", "reads", "writes", "concurrent")
+                 "real_inputs", "reads", "writes", "concurrent", "modified")
 
     def __init__(self, slave: Slave, multiple: int) -> None:
         self.slave = slave
@@ -221,6 +222,7 @@ class _Port:
         self.real_inputs: list = []   # the float input buffers (NaN/Inf check in one sum each)
         self.reads: list = []         # bound ValueBlock.read of the observed blocks
         self.writes: list = []        # bound ValueBlock.write of the input blocks
+        self.modified: list = []      # (dst values, i, src values, j, modify): manipulated
         # steps split in begin_step/end_step (an isolated slave): Jacobi overlaps them
         self.concurrent = hasattr(slave, "begin_step")
 
@@ -267,6 +269,7 @@ class FixedStepAlgorithm:
                 for nm, off, size in zip(blk.names, blk.offsets, blk.sizes):
                     slot[VariableId(port.name, nm)] = (blk, off, size)
         self._slot = slot
+        self._links: dict[VariableId, tuple] = {}  # input -> (port, its copy)
         by_end: dict[str, dict[str, list]] = {}
         for c in system.connections:
             t = slaves[c.end.component].description.variable(c.end.variable).fmi_type
@@ -278,6 +281,8 @@ class FixedStepAlgorithm:
                 for c, off in zip(conns, blk.offsets):
                     src_blk, j, size = slot[c.start]
                     conversion = conversions.get(c)
+                    if size == 1:  # a scalar input: manipulators may modify it
+                        self._links[c.end] = (port, (blk.values, off, src_blk.values, j))
                     for k in range(size):  # an array connected whole, value by value
                         if conversion is not None:
                             port.conversions.append((blk.values, off + k, src_blk.values,
@@ -423,6 +428,8 @@ class FixedStepAlgorithm:
             dst[i] = src[j]
         for dst, i, src, j, factor, offset in port.conversions:
             dst[i] = src[j] * factor + offset
+        for dst, i, src, j, modify in port.modified:
+            dst[i] = modify(src[j])
         if check:
             for buffer in port.real_inputs:
                 total = sum(buffer)  # NaN and Inf survive the sum: one check
@@ -436,6 +443,47 @@ class FixedStepAlgorithm:
                                 time=src.value_time)
         for write in port.writes:
             write()
+
+    def modify_input(self, variable: VariableId, modify: Callable[[float], float], *,
+                     initial: float = 0.0):
+        """From now on, hand the Real input ``variable`` ``modify(value)`` instead of its
+        connection's value (a manipulator's modifier, :mod:`.manipulator`).
+
+        Parameters
+        ----------
+        variable : VariableId
+            A Real input, connected or not (once per input).
+        modify : callable(float) -> float
+        initial : float
+            For an unconnected input: the value set on it so far.
+
+        Returns
+        -------
+        array or None
+            For an unconnected input, the one-element buffer holding the value set on it
+            (what ``modify`` receives; setting the input writes there); else None.
+        """
+        found = self._links.get(variable)
+        if found is not None:
+            port, copy = found
+            if copy in port.copies:
+                port.copies.remove(copy)
+                port.modified.append((*copy, modify))
+                return None
+            # a connection converting units: the modifier gets the converted value
+            dst, i, src, j = copy
+            conv = next(e for e in port.conversions if e[0] is dst and e[1] == i)
+            port.conversions.remove(conv)
+            factor, offset = conv[4], conv[5]
+            port.modified.append((dst, i, src, j, lambda x: modify(x * factor + offset)))
+            return None
+        port = self.ports[variable.component]
+        blk = port.slave.block([variable.variable],
+                               port.slave.description.variable(variable.variable).fmi_type)
+        held = array("d", [float(initial)])
+        port.modified.append((blk.values, 0, held, 0, modify))
+        port.writes.append(blk.write)
+        return held
 
     def values(self, component: str) -> list:
         """Observed values of ``component`` (aligned with :meth:`observed_names`; an

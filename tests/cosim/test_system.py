@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import dataclasses
 import os
+import re
 import zipfile
 
 import pytest
@@ -32,7 +33,8 @@ def test_shipped_sources_are_valid_ssp_1_0():
     assert ssd.validate(etree.parse(str(PAPER / "SystemStructure.ssd"))), ssd.error_log
     ssv = _schema("SystemStructureParameterValues.xsd")
     sets = sorted((PAPER / "resources").glob("*.ssv"))
-    assert len(sets) == 1 + len(SCENARIOS)  # paper.ssv and one per scenario
+    # paper.ssv and one per parameter set of the scenarios (some share one)
+    assert len(sets) == 1 + len({sc.parameter_set for sc in SCENARIOS.values()})
     for f in sets:
         assert ssv.validate(etree.parse(str(f))), (f, ssv.error_log)
 
@@ -58,7 +60,8 @@ def test_scenarios_resolve_fmus_by_name_in_the_fmu_dir(name, tmp_path, monkeypat
         {"walker.fmu", "human_paper.fmu", "controller.fmu"}
     assert all(os.path.dirname(c.source) == str(tmp_path) for c in s.components)
     f_m = s.parameter_map()[VariableId("human", "f_m")].value
-    assert f_m == float(name.rsplit("-", 1)[1])
+    named = re.search(r"-(flat|slope)-(\d+)", name)  # paper-flat-10 and scenarios on it
+    assert named is None or f_m == float(named.group(2))
     slope = s.parameter_map()[VariableId("walker", "slope_type")].value
     assert slope == (1 if "slope" in name else 0)
 
