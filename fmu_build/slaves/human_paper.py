@@ -1,12 +1,14 @@
 """human_paper.fmu: the paper's open-loop user, F = f_m (1 + ripple sin(2 pi frequency t)).
 
-No inputs; the output F at a communication point t is the force at t (no state).
+No inputs; the output F at a communication point t is the force at t (no state). The
+parameters are tunable: a value set between two steps (a timed event, e.g. the user stops
+pushing: ``--at 3.0:human.f_m=0``) holds from the step that starts then.
 """
 
 from __future__ import annotations
 
 from ...models.human.paper import PaperUserParameters, paper_force
-from .base import Check, SlaveBase, output, parameter
+from .base import Check, SlaveBase, Variability, output, parameter
 
 __all__ = ["HumanPaperSlave"]
 
@@ -22,11 +24,11 @@ class HumanPaperSlave(SlaveBase):
 
     variables = (
         parameter("f_m", _P.f_m, "N", "Mean push [N] (paper: 6, 10, 16)",
-                  check=Check.NONNEGATIVE),
+                  check=Check.NONNEGATIVE, variability=Variability.TUNABLE),
         parameter("ripple", _P.ripple, None, "Relative ripple amplitude [1] (paper: 0.2)",
-                  check=Check.NONNEGATIVE),
+                  check=Check.NONNEGATIVE, variability=Variability.TUNABLE),
         parameter("frequency", _P.frequency, "Hz", "Ripple frequency [Hz] (paper: 0.25)",
-                  check=Check.NONNEGATIVE),
+                  check=Check.NONNEGATIVE, variability=Variability.TUNABLE),
         output("F", "N", "Push along the walker's heading [N]"),
     )
 
@@ -43,6 +45,10 @@ class HumanPaperSlave(SlaveBase):
         self._update()
 
     def step(self, current_time: float, step_size: float) -> None:
+        p = self._params
+        if (self.f_m, self.ripple, self.frequency) != (p.f_m, p.ripple, p.frequency):
+            self._params = PaperUserParameters(self.f_m, self.ripple,
+                                               self.frequency).validate()
         self._time = current_time + step_size
         self._update()
 

@@ -14,6 +14,7 @@ import sys
 from pathlib import Path
 
 import fmpy.ssp
+import numpy as np
 import pytest
 from mcap.reader import make_reader
 from numpy.testing import assert_allclose
@@ -314,3 +315,17 @@ def test_default_fmu_dir_order(tmp_path, monkeypatch, paper_fmus):
     assert default_fmu_dir() == Path("build", "fmus")
     monkeypatch.setenv("WALKASSIST_FMU_DIR", str(tmp_path / "elsewhere"))
     assert default_fmu_dir() == tmp_path / "elsewhere"
+
+
+def test_the_user_stops_pushing_by_a_timed_event_on_the_command_line(paper_fmus, tmp_path):
+    # the issue's own example: f_m is tunable, the event holds from the step at 3.0 s
+    out = tmp_path / "stops.mcap"
+    assert cli.main(["run", "--scenario", "paper-flat-16", "--fmu-dir", str(paper_fmus),
+                     "--at", "3.0:human.f_m=0", "--stop-time", "4.0", "--no-progress",
+                     "-o", str(out)]) == 0
+    run = load_run(out)
+    t, F = run.time("human"), run["human.F"]
+    before, after = t <= 3.0 + 1e-9, t > 3.0 + 1e-9
+    assert_allclose(F[before], 16.0 * (1 + 0.2 * np.sin(math.pi * t[before] / 2)),
+                    atol=1e-9)
+    assert after.sum() == 100 and not F[after].any()
