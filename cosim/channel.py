@@ -28,6 +28,8 @@ process is gone).
 from __future__ import annotations
 
 import os
+import select
+import time
 import struct
 from enum import IntEnum
 
@@ -97,6 +99,24 @@ def read_length(fd: int) -> int | None:
     """The length of the next request, or ``None`` at end of file."""
     head = read_exactly(fd, 4)
     return None if head is None else _LENGTH.unpack(head)[0]
+
+
+#: How long a side polls for the other's signal before it blocks [s]. A process that
+#: blocks in ``read`` on an idle virtual machine takes 40-80 us to wake up (its core
+#: has gone to sleep); a reply that comes within the spin is read at once. Short, so
+#: that a waiting master does not take a core from the workers for long.
+SPIN_S = 50e-6
+
+
+def spin_until_readable(poller: "select.poll", spin_s: float = SPIN_S) -> bool:
+    """Poll ``poller`` without blocking for up to ``spin_s`` seconds; True as soon as it
+    reports an event (the caller's next read then does not block)."""
+    deadline = time.perf_counter() + spin_s
+    while True:
+        if poller.poll(0):
+            return True
+        if time.perf_counter() >= deadline:
+            return False
 
 
 def read_exactly(fd: int, n: int) -> bytes | None:

@@ -42,7 +42,8 @@ from typing import Any, Iterable, Mapping, Sequence
 from ..errors import (ComponentCrashError, ConfigurationError, SimulationError,
                       StepTimeoutError)
 from .channel import (HEADER_SIZE, NO_OPERATION, REPLY_ERROR, REPLY_HEADER, REPLY_READY,
-                      STEP_ARGS, Op, encode, frame, read_exactly, write_all)
+                      STEP_ARGS, Op, encode, frame, read_exactly, spin_until_readable,
+                      write_all)
 from .description import FMIVersion, SlaveDescription, describe_fmu
 from .importer import BINDINGS
 from .slave import Slave, ValueBlock
@@ -401,7 +402,8 @@ class IsolatedSlave(Slave):
         return self._receive()
 
     def _read(self, n: int, timeout: float | None, *, startup: bool = False) -> bytes:
-        if timeout is not None and not self._poll.poll(timeout * 1000.0):
+        if not spin_until_readable(self._poll) and timeout is not None and \
+                not self._poll.poll(timeout * 1000.0):
             self._hung(timeout, startup)
         data = read_exactly(self._reply, n)
         if data is None:

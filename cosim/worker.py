@@ -26,13 +26,15 @@ import gc
 import mmap
 import os
 import pickle
+import select
 import signal
 import struct
 import sys
 
 from ..errors import SimulationError, WalkassistError
 from .channel import (OP_HEADER, REPLY_ERROR, REPLY_HEADER, REPLY_OK, REPLY_READY,
-                      STEP_ARGS, Op, read_exactly, read_length, write_all)
+                      STEP_ARGS, Op, read_exactly, read_length, spin_until_readable,
+                      write_all)
 from .importer import load_slave
 
 __all__ = ["serve", "run", "main"]
@@ -141,8 +143,11 @@ def serve(request_fd: int, reply_fd: int, memory: mmap.mmap) -> None:
     op_size = OP_HEADER.size
     progress = _PROGRESS.pack_into
     write_all(reply_fd, REPLY_HEADER.pack(REPLY_READY, 0, 0))
+    requests = select.poll()
+    requests.register(request_fd, select.POLLIN)
     try:
         while True:
+            spin_until_readable(requests)
             n = read_length(request_fd)
             if n is None:
                 return
