@@ -32,6 +32,7 @@ from ..errors import ConfigurationError
 from .system import Connection, System, VariableId
 
 __all__ = [
+    "read_toml",
     "StageKind",
     "Distribution",
     "EventAction",
@@ -48,6 +49,30 @@ __all__ = [
     "check_scenario",
     "SETTINGS",
 ]
+
+
+def read_toml(path: str | os.PathLike, *, what: str) -> dict:
+    """The TOML document in ``path`` (a scenario or study file).
+
+    Parameters
+    ----------
+    path : path-like
+    what : str
+        The kind of file, for the messages (``"scenario"``, ``"study"``).
+
+    Raises
+    ------
+    ConfigurationError
+        ``"<what> file not found"``, or ``"cannot read <what> file: ..."`` when it is
+        unreadable or not TOML; naming the file.
+    """
+    path = Path(path)
+    try:
+        return tomllib.loads(path.read_text(encoding="utf-8"))
+    except FileNotFoundError as err:
+        raise ConfigurationError(f"{what} file not found", path=str(path)) from err
+    except (OSError, UnicodeDecodeError, tomllib.TOMLDecodeError) as err:
+        raise ConfigurationError(f"cannot read {what} file: {err}", path=str(path)) from err
 
 
 class StageKind(str, Enum):
@@ -362,13 +387,7 @@ def read_scenario(path: str | os.PathLike, *, strict: bool = False) -> Scenario:
         The file is missing or not TOML (or, with ``strict``, has problems).
     """
     path = Path(path)
-    try:
-        data = tomllib.loads(path.read_text(encoding="utf-8"))
-    except FileNotFoundError as err:
-        raise ConfigurationError("scenario file not found", path=str(path)) from err
-    except (OSError, UnicodeDecodeError, tomllib.TOMLDecodeError) as err:
-        raise ConfigurationError(f"cannot read scenario file: {err}", path=str(path)) from err
-    scenario = parse_scenario(data, source=str(path))
+    scenario = parse_scenario(read_toml(path, what="scenario"), source=str(path))
     if strict and scenario.problems:
         raise ConfigurationError("invalid scenario", path=str(path),
                                  problems=list(scenario.problems))

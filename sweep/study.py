@@ -54,7 +54,7 @@ from ..app.visualisation import walk_assist_logger
 from ..blas import BLAS_ENV
 from ..cosim.isolation import Isolation
 from ..cosim.description import describe_fmu
-from ..cosim.scenario import Scenario, parse_scenario
+from ..cosim.scenario import Scenario, parse_scenario, read_toml
 from ..cosim.system import read_system
 from ..errors import ConfigurationError, WalkassistError
 
@@ -325,12 +325,7 @@ def read_study(path: str | os.PathLike) -> Study:
         The file is missing or not TOML, or has problems; all problems are listed.
     """
     path = Path(path)
-    try:
-        data = tomllib.loads(path.read_text(encoding="utf-8"))
-    except FileNotFoundError as err:
-        raise ConfigurationError("study file not found", path=str(path)) from err
-    except (OSError, UnicodeDecodeError, tomllib.TOMLDecodeError) as err:
-        raise ConfigurationError(f"cannot read study file: {err}", path=str(path)) from err
+    data = read_toml(path, what="study")
 
     problems: list[str] = []
     base = path.resolve().parent

@@ -15,6 +15,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from ..goal import goal_errors
 from ..slope import FlatSlope, LogisticSlope, Slope
 from ..walker.dynamics import WalkerParameters, integrate, wheel_outputs
 from .mpc import ControllerMode, ControllerSettings, Goal, Measurement, MPCController
@@ -133,8 +134,7 @@ class ClosedLoopResult:
     def final_error(self, goal: Goal) -> tuple:
         """(distance [m], heading error [rad]) of the last state from the goal."""
         x, y, th = self.state[-1, :3]
-        dist = math.hypot(x - goal.x, y - goal.y)
-        dth = (th - goal.theta + math.pi) % (2.0 * math.pi) - math.pi
+        dist, dth = goal_errors(x, y, th, goal.x, goal.y, goal.theta)
         return dist, abs(dth)
 
 
