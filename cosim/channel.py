@@ -21,8 +21,10 @@ Frames (little endian)::
     reply   = u8 kind (REPLY_OK, REPLY_ERROR, REPLY_READY), u8 terminate flag,
               u32 payload length, payload (a pickled dict; empty when nothing to say)
 
-Both sides use :func:`read_exactly`, which returns ``None`` at end of file (the other
-process is gone).
+The worker reads requests with a :class:`FrameReader`, the master replies with
+:func:`read_exactly`; both return ``None`` at end of file (the other process is gone).
+Each side waits for the other's signal with a :class:`Waiter`, which polls (yielding
+the core) while the waits are short and blocks otherwise.
 """
 
 from __future__ import annotations
@@ -43,9 +45,11 @@ __all__ = [
     "OP_HEADER",
     "REPLY_HEADER",
     "STEP_ARGS",
+    "SPIN_S",
+    "Waiter",
     "encode",
     "frame",
-    "read_length",
+    "FrameReader",
     "read_exactly",
     "write_all",
 ]
@@ -95,28 +99,102 @@ def frame(operations: bytes) -> bytes:
     return _LENGTH.pack(len(operations)) + operations
 
 
-def read_length(fd: int) -> int | None:
-    """The length of the next request, or ``None`` at end of file."""
-    head = read_exactly(fd, 4)
-    return None if head is None else _LENGTH.unpack(head)[0]
+#: Longest a side polls for the other's signal before it blocks [s], and the longest
+#: wait it expects to poll through. A process that blocks in ``read`` on an idle virtual
+#: machine takes 40-80 us to wake up (its core has gone to sleep); a signal that comes
+#: while the process polls is read at once, and a polling process keeps its core awake
+#: for the next hand-over.
+SPIN_S = 1e-3
+#: Weight of the newest wait in a :class:`Waiter`'s running mean (1/8).
+_LEARN = 0.125
 
 
-#: How long a side polls for the other's signal before it blocks [s]. A process that
-#: blocks in ``read`` on an idle virtual machine takes 40-80 us to wake up (its core
-#: has gone to sleep); a reply that comes within the spin is read at once. Short, so
-#: that a waiting master does not take a core from the workers for long.
-SPIN_S = 50e-6
+class Waiter:
+    """Waits until a pipe end is readable: polls, yielding the core at each turn
+    (``sched_yield``: any other runnable process, the one doing the work among them, goes
+    first), while the waits of this side are short, then blocks.
+
+    It learns how long its waits take (a running mean): while they average below
+    :data:`SPIN_S` it polls for up to :data:`SPIN_S` before it blocks; when they are
+    longer (a long FMI call, a master busy elsewhere, a component stepped every tenth
+    step) it blocks at once, since waking up costs little next to such a wait and a
+    poller would only take CPU from the processes that work.
+
+    Parameters
+    ----------
+    fd : int
+        The pipe end to wait on.
+    """
+
+    __slots__ = ("_poll", "expected_s")
+
+    def __init__(self, fd: int) -> None:
+        self._poll = select.poll()
+        self._poll.register(fd, select.POLLIN)
+        #: running mean of the waits [s]
+        self.expected_s = 0.0
+
+    def wait(self, timeout_s: float | None = None) -> bool:
+        """Wait until the pipe is readable (or closed by the writer: the next read then
+        returns end of file); False if ``timeout_s`` [s] passed first (None: no limit)."""
+        poll, clock, yield_ = self._poll.poll, time.perf_counter, os.sched_yield
+        start = clock()
+        ready = bool(poll(0))
+        if not ready and self.expected_s < SPIN_S:
+            deadline = start + (SPIN_S if timeout_s is None else min(SPIN_S, timeout_s))
+            while True:
+                yield_()
+                if poll(0):
+                    ready = True
+                    break
+                if clock() >= deadline:
+                    break
+        if not ready:
+            if timeout_s is None:
+                poll()
+            else:
+                remaining = timeout_s - (clock() - start)
+                if remaining <= 0.0 or not poll(remaining * 1000.0):
+                    return False
+        waited = min(clock() - start, 4 * SPIN_S)  # a long wait counts as 4 SPIN_S
+        self.expected_s += (waited - self.expected_s) * _LEARN
+        return True
 
 
-def spin_until_readable(poller: "select.poll", spin_s: float = SPIN_S) -> bool:
-    """Poll ``poller`` without blocking for up to ``spin_s`` seconds; True as soon as it
-    reports an event (the caller's next read then does not block)."""
-    deadline = time.perf_counter() + spin_s
-    while True:
-        if poller.poll(0):
-            return True
-        if time.perf_counter() >= deadline:
-            return False
+class FrameReader:
+    """Reads requests from a pipe, one ``read`` each when it holds a whole one (the
+    master writes a request at once and waits for its reply before the next).
+
+    Parameters
+    ----------
+    fd : int
+    """
+
+    #: Position of a request's first operation in what :meth:`read` returns.
+    START = _LENGTH.size
+    _CHUNK = 1 << 16
+
+    __slots__ = ("_fd", "_rest")
+
+    def __init__(self, fd: int) -> None:
+        self._fd = fd
+        self._rest = b""
+
+    def read(self) -> bytes | None:
+        """The next request, its length in front (the operations start at
+        :attr:`START`); blocks until it is complete; ``None`` at end of file."""
+        data = self._rest or os.read(self._fd, self._CHUNK)
+        while len(data) < _LENGTH.size or len(data) < _LENGTH.size + _LENGTH.unpack_from(data)[0]:
+            more = os.read(self._fd, self._CHUNK)
+            if not more:
+                return None
+            data += more
+        end = _LENGTH.size + _LENGTH.unpack_from(data)[0]
+        if len(data) > end:  # the master sends one at a time; keep any next one
+            data, self._rest = data[:end], data[end:]
+        else:
+            self._rest = b""
+        return data
 
 
 def read_exactly(fd: int, n: int) -> bytes | None:

@@ -42,8 +42,7 @@ from typing import Any, Iterable, Mapping, Sequence
 from ..errors import (ComponentCrashError, ConfigurationError, SimulationError,
                       StepTimeoutError)
 from .channel import (HEADER_SIZE, NO_OPERATION, REPLY_ERROR, REPLY_HEADER, REPLY_READY,
-                      STEP_ARGS, Op, encode, frame, read_exactly, spin_until_readable,
-                      write_all)
+                      STEP_ARGS, Op, Waiter, encode, frame, read_exactly, write_all)
 from .description import FMIVersion, SlaveDescription, describe_fmu
 from .importer import BINDINGS
 from .slave import Slave, ValueBlock
@@ -310,6 +309,7 @@ class IsolatedSlave(Slave):
         self._status: int | None = None
         self._poll = select.poll()
         self._poll.register(self._reply, select.POLLIN)
+        self._waiter = Waiter(self._reply)
 
     def _fork(self, request_r: int, reply_w: int) -> int:
         parent = os.getpid()
@@ -402,8 +402,7 @@ class IsolatedSlave(Slave):
         return self._receive()
 
     def _read(self, n: int, timeout: float | None, *, startup: bool = False) -> bytes:
-        if not spin_until_readable(self._poll) and timeout is not None and \
-                not self._poll.poll(timeout * 1000.0):
+        if not self._waiter.wait(timeout):
             self._hung(timeout, startup)
         data = read_exactly(self._reply, n)
         if data is None:

@@ -26,15 +26,14 @@ import gc
 import mmap
 import os
 import pickle
-import select
 import signal
 import struct
 import sys
+from typing import Callable
 
 from ..errors import SimulationError, WalkassistError
 from .channel import (OP_HEADER, REPLY_ERROR, REPLY_HEADER, REPLY_OK, REPLY_READY,
-                      STEP_ARGS, Op, read_exactly, read_length, spin_until_readable,
-                      write_all)
+                      STEP_ARGS, FrameReader, Op, Waiter, write_all)
 from .importer import load_slave
 
 __all__ = ["serve", "run", "main"]
@@ -63,6 +62,10 @@ class _Server:
         self.slave = None
         self.blocks: dict[int, tuple] = {}     # number -> (ValueBlock, address, size)
         self.states: dict[int, object] = {}
+        #: the hot path: (op, argument) -> function(payload) -> terminate, for the
+        #: operations of every step (set and get a block in shared memory, doStep);
+        #: the others go through :meth:`execute`
+        self.fast: dict[tuple[int, int], Callable[[bytes], bool]] = {}
 
     def execute(self, op: int, argument: int, payload: bytes, results: list) -> bool:
         """Execute one operation; return True when the FMU asked to terminate
@@ -96,10 +99,14 @@ class _Server:
                         f"isolation: the binding holds {type_} values as "
                         f"{blk.values._type_.__name__}, the master as {ctype_name}",
                         component=self.slave.name)
-                self.blocks[argument] = (blk, self.base + offset, ctypes.sizeof(blk.values))
+                address, size = self.base + offset, ctypes.sizeof(blk.values)
+                self.blocks[argument] = (blk, address, size)
+                self.fast[(Op.SET, argument)] = _setter(blk, address, size)
+                self.fast[(Op.GET, argument)] = _getter(blk, address, size)
         elif op == Op.INSTANTIATE:
             name, description, unpack_dir = pickle.loads(payload)
             self.slave = load_slave(name, description, unpack_dir=unpack_dir)
+            self.fast[(Op.STEP, 0)] = _stepper(self.slave)
         elif op == Op.ENTER_INIT:
             self.slave.enter_initialization(*pickle.loads(payload))
         elif op == Op.EXIT_INIT:
@@ -136,6 +143,37 @@ class _Server:
         return messages
 
 
+def _setter(blk, address: int, size: int) -> Callable[[bytes], bool]:
+    """SET of a block in shared memory: copy the master's values in, write them."""
+    values, write, memmove = blk.values, blk.write, ctypes.memmove
+
+    def set_block(payload: bytes) -> bool:
+        memmove(values, address, size)
+        write()
+        return False
+    return set_block
+
+
+def _getter(blk, address: int, size: int) -> Callable[[bytes], bool]:
+    """GET of a block in shared memory: read the values, copy them out."""
+    values, read, memmove = blk.values, blk.read, ctypes.memmove
+
+    def get_block(payload: bytes) -> bool:
+        read()
+        memmove(address, values, size)
+        return False
+    return get_block
+
+
+def _stepper(slave) -> Callable[[bytes], bool]:
+    """STEP: ``doStep`` at the time and for the step the payload holds."""
+    do_step, unpack = slave.do_step, STEP_ARGS.unpack
+
+    def step(payload: bytes) -> bool:
+        return bool(do_step(*unpack(payload)))
+    return step
+
+
 def serve(request_fd: int, reply_fd: int, memory: mmap.mmap) -> None:
     """Answer requests until the request pipe closes or a CLOSE operation."""
     server = _Server(memory)
@@ -143,30 +181,34 @@ def serve(request_fd: int, reply_fd: int, memory: mmap.mmap) -> None:
     op_size = OP_HEADER.size
     progress = _PROGRESS.pack_into
     write_all(reply_fd, REPLY_HEADER.pack(REPLY_READY, 0, 0))
-    requests = select.poll()
-    requests.register(request_fd, select.POLLIN)
+    requests = Waiter(request_fd)
+    reader = FrameReader(request_fd)
+    fast = server.fast.get
     try:
         while True:
-            spin_until_readable(requests)
-            n = read_length(request_fd)
-            if n is None:
-                return
-            batch = read_exactly(request_fd, n)
+            requests.wait()
+            batch = reader.read()
             if batch is None:
                 return
+            n = len(batch)
             results: list = []
             terminate = False
             error = None
-            pos = index = 0
+            pos = FrameReader.START
+            index = 0
             try:
                 while pos < n:
                     op, argument, size = unpack_op(batch, pos)
                     pos += op_size
-                    payload = batch[pos:pos + size]
+                    payload = batch[pos:pos + size] if size else b""
                     pos += size
                     progress(memory, 0, index)
                     index += 1
-                    terminate |= server.execute(op, argument, payload, results)
+                    handler = fast((op, argument))
+                    if handler is not None:
+                        terminate |= handler(payload)
+                    else:
+                        terminate |= server.execute(op, argument, payload, results)
             except WalkassistError as err:
                 error = err
             except SystemExit:
