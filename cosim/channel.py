@@ -100,11 +100,12 @@ def frame(operations: bytes) -> bytes:
 
 
 #: Longest a side polls for the other's signal before it blocks [s], and the longest
-#: wait it expects to poll through. A process that blocks in ``read`` on an idle virtual
+#: mean wait it polls through. A process that blocks in ``read`` on an idle virtual
 #: machine takes 40-80 us to wake up (its core has gone to sleep); a signal that comes
 #: while the process polls is read at once, and a polling process keeps its core awake
-#: for the next hand-over.
-SPIN_S = 1e-3
+#: for the next hand-over. 2 ms: longer than most of a model-predictive controller's
+#: re-plans (1-2 ms; paper-flat-16's controller: 89 of 945 steps above 1 ms, 5 above 2).
+SPIN_S = 2e-3
 #: Weight of the newest wait in a :class:`Waiter`'s running mean (1/8).
 _LEARN = 0.125
 
@@ -134,13 +135,14 @@ class Waiter:
         #: running mean of the waits [s]
         self.expected_s = 0.0
 
-    def wait(self, timeout_s: float | None = None) -> bool:
+    def wait(self, timeout_s: float | None = None, *, spin: bool = True) -> bool:
         """Wait until the pipe is readable (or closed by the writer: the next read then
-        returns end of file); False if ``timeout_s`` [s] passed first (None: no limit)."""
+        returns end of file); False if ``timeout_s`` [s] passed first (None: no limit).
+        ``spin=False``: block at once (the caller knows the cores are busy)."""
         poll, clock, yield_ = self._poll.poll, time.perf_counter, os.sched_yield
         start = clock()
         ready = bool(poll(0))
-        if not ready and self.expected_s < SPIN_S:
+        if not ready and spin and self.expected_s < SPIN_S:
             deadline = start + (SPIN_S if timeout_s is None else min(SPIN_S, timeout_s))
             while True:
                 yield_()

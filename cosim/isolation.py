@@ -56,6 +56,13 @@ STARTUP_TIMEOUT_S = 120.0
 #: Wall time [s] a worker may take to free its instance and exit when closed.
 CLOSE_TIMEOUT_S = 10.0
 
+#: The isolated slaves of this process whose step is in flight (sent by ``begin_step``,
+#: not yet taken by ``end_step``): with as many as this process has cores (Jacobi), the
+#: cores are busy with their workers and the master blocks instead of polling.
+_STEPPING: set = set()
+#: Cores this process may run on.
+_CORES = len(os.sched_getaffinity(0))
+
 _FUNCTIONS = {  # FMI function of each operation, for messages; {p}: fmi2 or fmi3
     Op.INSTANTIATE: "{p}Instantiate*", Op.STEP: "{p}DoStep",
     Op.ENTER_INIT: "{p}EnterInitializationMode", Op.EXIT_INIT: "{p}ExitInitializationMode",
@@ -402,7 +409,7 @@ class IsolatedSlave(Slave):
         return self._receive()
 
     def _read(self, n: int, timeout: float | None, *, startup: bool = False) -> bytes:
-        if not self._waiter.wait(timeout):
+        if not self._waiter.wait(timeout, spin=len(_STEPPING) < _CORES):
             self._hung(timeout, startup)
         data = read_exactly(self._reply, n)
         if data is None:
@@ -483,12 +490,16 @@ class IsolatedSlave(Slave):
         self._pending_names.extend(self._auto_names)
         self._epoch += 1
         self._send()
+        _STEPPING.add(self)
 
     def end_step(self) -> bool:
         """Wait for the step sent by :meth:`begin_step`; returns ``True`` when the FMU
         asks to terminate (:attr:`terminate_time_s` says until when it computed)."""
         self._terminate_asked = False
-        texts = iter(self._receive())  # the Strings blocks' values, in their order
+        try:
+            texts = iter(self._receive())  # the Strings blocks' values, in their order
+        finally:
+            _STEPPING.discard(self)
         epoch = self._epoch
         for blk in self._auto:
             blk.epoch = epoch
@@ -509,6 +520,7 @@ class IsolatedSlave(Slave):
         if self._closed:
             return
         self._closed = True
+        _STEPPING.discard(self)
         try:
             if not self._broken and self._wait(0) is None:
                 # a step in flight (the run failed elsewhere): its reply first

@@ -24,6 +24,7 @@ import mcap_npm
 from cfmu import CModel, CVar, build_fmu, with_fault
 from mcap.reader import make_reader
 
+from walkassist.cosim import isolation as isolation_module
 from walkassist.cosim import run_system
 from walkassist.cosim.algorithm import Algorithm
 from walkassist.cosim.isolation import (Isolation, IsolatedSlave, apply_isolation,
@@ -403,6 +404,8 @@ def test_jacobi_steps_isolated_components_at_once_gauss_seidel_in_order(tmp_path
     assert jacobi.final["a.y"] == jacobi.final["b.y"] == 3.0
     assert isinstance(gauss_seidel, FMICallError)  # one after the other: a waits alone
     assert "a: alone at step" in str(gauss_seidel) and gauss_seidel.component == "a"
+    # no step is left counted as in flight (it would keep later masters from polling)
+    assert not isolation_module._STEPPING
 
 
 def test_workers_die_with_a_killed_master(fmus, tmp_path):
@@ -416,6 +419,7 @@ import sys
 sys.path.insert(0, {str(Path(mcap_cfmus.__file__).parent)!r})
 import mcap_cfmus
 from pathlib import Path
+from walkassist.cosim import isolation as isolation_module
 from walkassist.cosim import run_system
 from walkassist.cosim.isolation import Isolation
 fmus = {{k: Path(v) for k, v in {({k: str(p) for k, p in fmus.items()})!r}.items()}}
