@@ -63,8 +63,12 @@ _STEPPING: set = set()
 #: Cores this process may run on.
 _CORES = len(os.sched_getaffinity(0))
 
+_STEP_HEAD = encode(Op.STEP, 0, bytes(STEP_ARGS.size))[:-STEP_ARGS.size]
+_STEP_ARGS = STEP_ARGS.pack
+_STEP_NAME = "{p}DoStep"
+
 _FUNCTIONS = {  # FMI function of each operation, for messages; {p}: fmi2 or fmi3
-    Op.INSTANTIATE: "{p}Instantiate*", Op.STEP: "{p}DoStep",
+    Op.INSTANTIATE: "{p}Instantiate*", Op.STEP: _STEP_NAME,
     Op.ENTER_INIT: "{p}EnterInitializationMode", Op.EXIT_INIT: "{p}ExitInitializationMode",
     Op.SET_VALUES: "{p}Set*", Op.GET_VALUES: "{p}Get*", Op.TERMINATE: "{p}Terminate",
     Op.CLOSE: "{p}FreeInstance", Op.REGISTER: "",
@@ -216,6 +220,8 @@ class _SharedBlock(ValueBlock):
             if not self.auto:
                 self.auto = True
                 slave._auto.append(self)
+                if self.type in _IN_MESSAGES:
+                    slave._auto_strings.append(self)
                 slave._auto_ops.append(self._get_op)
                 slave._auto_names.append(self._get_name)
             slave._queue(self._get_op, self._get_name, mutates=False)
@@ -277,6 +283,7 @@ class IsolatedSlave(Slave):
         self._auto: list[_SharedBlock] = []
         self._auto_ops: list[bytes] = []
         self._auto_names: list[str] = []
+        self._auto_strings: list[_SharedBlock] = []   # those of _auto in the messages
         self._blocks = itertools.count()
         self._states = itertools.count(1)
         self._ready = False
@@ -484,10 +491,10 @@ class IsolatedSlave(Slave):
         """Send the step (with the queued writes and the reads after it) and return at
         once; :meth:`end_step` waits for it."""
         self.time_s = time_s
-        self._pending.append(encode(Op.STEP, 0, STEP_ARGS.pack(time_s, step_s)))
-        self._pending_names.append(_FUNCTIONS[Op.STEP])
-        self._pending.extend(self._auto_ops)
-        self._pending_names.extend(self._auto_names)
+        self._pending.append(_STEP_HEAD + _STEP_ARGS(time_s, step_s))
+        self._pending_names.append(_STEP_NAME)
+        self._pending += self._auto_ops
+        self._pending_names += self._auto_names
         self._epoch += 1
         self._send()
         _STEPPING.add(self)
@@ -497,14 +504,14 @@ class IsolatedSlave(Slave):
         asks to terminate (:attr:`terminate_time_s` says until when it computed)."""
         self._terminate_asked = False
         try:
-            texts = iter(self._receive())  # the Strings blocks' values, in their order
+            results = self._receive()  # the String/Binary blocks' values, in order
         finally:
             _STEPPING.discard(self)
         epoch = self._epoch
         for blk in self._auto:
             blk.epoch = epoch
-            if blk.type == "String":
-                blk._take_strings(next(texts))
+        for blk, texts in zip(self._auto_strings, results):
+            blk._take_strings(texts)
         return self._terminate_asked
 
     def terminate(self) -> None:

@@ -352,6 +352,34 @@ def test_string_values_cross_to_an_isolated_slave_and_back(paper_walker, tmp_pat
     assert seen == {"in": table.encode(), "out": table.encode()}
 
 
+def test_string_and_binary_outputs_follow_the_steps_of_an_isolated_slave(tmp_path):
+    # both travel in the replies, in the order of the blocks: each must get its own
+    step = ("int k = (int)(t / h + 0.5) + 1; snprintf(V(s), 256, \"step %d\", k); "
+            "V(b)[0] = (unsigned char)k; V(b)[1] = 0xff; N(b) = 2; V(x) = k;")
+    model = CModel("texts", (CVar("x", type="Float64", causality="output", start=0.0),
+                             CVar("b", type="Binary", causality="output", start="00"),
+                             CVar("s", type="String", causality="output", start="none")),
+                   step="extern int snprintf(char *, unsigned long, const char *, ...); "
+                        + step, dependencies={"x": [], "b": [], "s": []}, fmi_version=3)
+    fmu = build_fmu(model, tmp_path)
+    seen = {}
+    for label, loader in (("in", load_slave), ("out", load_isolated_slave)):
+        with loader("texts", fmu, unpack_dir=str(tmp_path / label)) as slave:
+            blocks = [slave.block(["b"], "Binary"), slave.block(["s"], "String"),
+                      slave.block(["x"], "Float64")]
+            slave.enter_initialization(0.0, 1.0)
+            slave.exit_initialization()
+            rows = []
+            for k in range(3):
+                for blk in blocks:
+                    blk.read()
+                rows.append(tuple(v for blk in blocks for v in blk.python_values()))
+                slave.do_step(k * 0.1, 0.1)
+            seen[label] = rows
+    assert seen["in"][1:] == [(b"\x01\xff", "step 1", 1.0), (b"\x02\xff", "step 2", 2.0)]
+    assert seen["out"] == seen["in"]
+
+
 @pytest.fixture(scope="module")
 def paper_walker(tmp_path_factory) -> Path:
     from walkassist.fmu_build.build import ensure_built, is_up_to_date
