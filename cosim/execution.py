@@ -20,6 +20,7 @@ from __future__ import annotations
 import logging
 import shutil
 import tempfile
+from enum import StrEnum
 from pathlib import Path
 from typing import Any, Callable, Sequence
 
@@ -42,8 +43,8 @@ __all__ = ["StopReason", "Execution"]
 _log = logging.getLogger(__name__)
 
 
-class StopReason:
-    """Why a run ended."""
+class StopReason(StrEnum):
+    """Why a run ended (the values are what the recording and the summaries say)."""
 
     STOP_TIME = "stop_time"
     STOP_SIGNAL = "stop_signal"
@@ -99,7 +100,7 @@ class Execution:
             raise ConfigurationError("the stop time must be after the start time")
         self.time_ns = self.start_time_ns
         self.n_steps = 0
-        self.stop_reason: str | None = None
+        self.stop_reason: StopReason | None = None
         self.finished = False
         self.warnings: list[str] = list(extra_warnings)
         self.components: dict[str, ComponentInfo] = {}

@@ -484,7 +484,9 @@ class McapObserver(Observer):
         if self._closed:
             return
         if error is None:
-            self._write_log(int(time_ns), EventLevel.INFO, "master", "simulation ended")
+            reason = getattr(view, "stop_reason", None)
+            self._write_log(int(time_ns), EventLevel.INFO, "master",
+                            "simulation ended" + (f" ({reason})" if reason else ""))
         else:
             self._write_log(int(time_ns), EventLevel.ERROR, "master",
                             f"simulation failed: {type(error).__name__}: {error}")

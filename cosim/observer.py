@@ -147,6 +147,9 @@ class ExecutionView(Protocol):
     plan : CouplingPlan
         The stepping order and the algebraic loops found in the ModelStructure, and
         whether the loops are iterated (:class:`.algorithm.CouplingPlan`).
+    stop_reason : str or None
+        Why the run ended (:class:`.execution.StopReason`), once it has; None before
+        and when it failed.
     """
 
     components: Mapping[str, ComponentInfo]

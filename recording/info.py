@@ -4,8 +4,10 @@
 
 Read from the file alone: the ``walkassist.provenance`` and ``walkassist.components``
 metadata, the component channels (:func:`~.export.load_all_components`) and the
-master's last word on ``/log`` (``simulation ended`` or ``simulation failed: ...``,
-written when the run ends). How the run ended (:class:`Ending`):
+master's last word on ``/log`` (``simulation ended (REASON)`` or
+``simulation failed: ...``, written when the run ends; REASON is the master's
+``StopReason``: ``stop_time``, ``stop_signal`` or ``terminated``; files of versions
+of earlier versions say ``simulation ended`` alone). How the run ended (:class:`Ending`):
 
 - ``stop_time``: ended at the recorded stop time;
 - ``stopped_early``: ended cleanly before it (a stop signal, or an FMU that asked to
@@ -68,6 +70,10 @@ class RunInfo:
     stop_time : float or None
         The stop time the run was given [s] (None: none recorded).
     ending : Ending
+    stop_reason : str or None
+        Why a cleanly ended run stopped, as the master recorded it (``stop_time``,
+        ``stop_signal``: the system's stop signal, ``terminated``: a component asked
+        to); None for a failed or unfinished run and for files that did not record it.
     end_message : str or None
         The master's last ``/log`` message (``None`` when there is none).
     finished_file : bool
@@ -83,6 +89,7 @@ class RunInfo:
     end_time: float
     stop_time: float | None
     ending: Ending
+    stop_reason: str | None
     end_message: str | None
     finished_file: bool
 
@@ -104,13 +111,20 @@ def _last_master_log(path: str) -> tuple[tuple[int, str] | None, bool]:
                     except ValueError:
                         continue
                     text = entry.get("message") if isinstance(entry, dict) else None
-                    if isinstance(text, str) and (text == _ENDED or text.startswith(_FAILED)):
+                    if isinstance(text, str) and (text.startswith(_ENDED) or
+                                                  text.startswith(_FAILED)):
                         last = (record.log_time, text)
                 elif isinstance(record, Footer):
                     footer = True
         except (McapError, ValueError, EOFError, OSError):
             pass  # a cut file: the records before the cut
     return last, footer
+
+
+def _stop_reason(end_message: str) -> str | None:
+    """REASON of ``simulation ended (REASON)``; None for the bare ``simulation ended``."""
+    rest = end_message[len(_ENDED):].strip()
+    return rest[1:-1] if rest.startswith("(") and rest.endswith(")") else None
 
 
 def _float(text: str | None, scale: float = 1.0) -> float | None:
@@ -149,19 +163,23 @@ def run_info(path: str | os.PathLike, *, run: Run | None = None) -> RunInfo:
     stop = _float(prov.get("stop_time_ns"), 1e-9)
     step = _float(prov.get("step_size_ns"), 1e-9) or run.step_size
     last, footer = _last_master_log(path)
+    stop_reason = None
     if last is None:
         ending = Ending.UNFINISHED
     elif last[1].startswith(_FAILED):
         ending = Ending.FAILED
-    elif stop is not None and end < stop - 0.5 * step:
-        ending = Ending.STOPPED_EARLY
     else:
-        ending = Ending.STOP_TIME
+        stop_reason = _stop_reason(last[1])
+        if stop_reason is None:  # a file from before the master recorded it
+            early = stop is not None and end < stop - 0.5 * step
+        else:
+            early = stop_reason != "stop_time"
+        ending = Ending.STOPPED_EARLY if early else Ending.STOP_TIME
     return RunInfo(path=path, scenario=prov.get("scenario") or None,
                    system=prov.get("system") or None, provenance=prov,
                    components=components, start_time=start, end_time=end, stop_time=stop,
-                   ending=ending, end_message=None if last is None else last[1],
-                   finished_file=footer)
+                   ending=ending, stop_reason=stop_reason,
+                   end_message=None if last is None else last[1], finished_file=footer)
 
 
 _ENDINGS = {
@@ -169,6 +187,11 @@ _ENDINGS = {
     Ending.STOPPED_EARLY: "before the stop time (a stop signal or an FMU's request)",
     Ending.FAILED: "FAILED",
     Ending.UNFINISHED: "unfinished: no end record (killed or still running)",
+}
+#: The text of each recorded stop reason before the stop time.
+_EARLY_REASONS = {
+    "stop_signal": "before the stop time: the system's stop signal",
+    "terminated": "before the stop time: a component asked to terminate",
 }
 
 
@@ -204,7 +227,7 @@ def format_info(info: RunInfo) -> str:
                      f"{c['n_variables']} variables, {c['n_samples']} samples")
     lines.append(f"duration:   {info.end_time - info.start_time:g} s simulated "
                  f"(t = {info.start_time:g} .. {info.end_time:g} s)")
-    ended = f"ended:      {_ENDINGS[info.ending]}"
+    ended = f"ended:      {_EARLY_REASONS.get(info.stop_reason, _ENDINGS[info.ending])}"
     if info.ending is Ending.FAILED:
         ended += f": {info.end_message[len(_FAILED):]}"
     lines.append(ended)

@@ -13,6 +13,7 @@ from walkassist import cli
 from walkassist.cosim import run_system
 from walkassist.cosim.system import Component, Connection, System, VariableId, write_ssd
 from walkassist.errors import FMICallError
+from walkassist.recording.info import Ending, format_info, run_info
 
 
 @pytest.fixture(scope="module")
@@ -54,6 +55,11 @@ def test_terminate_request_ends_the_run_cleanly(stopper_system, tmp_path, capsys
                 times.setdefault(channel.topic, []).append(message.log_time)
     assert times["/S"] == times["/A"] == [0, 100_000_000, 200_000_000, 300_000_000, 350_000_000]
     assert any("asks to terminate the simulation at t = 0.35 s" in m for m in logs)
+    assert logs[-1] == "simulation ended (terminated)"
+    info = run_info(out)
+    assert info.ending is Ending.STOPPED_EARLY and info.stop_reason == "terminated"
+    assert "ended:      before the stop time: a component asked to terminate" in \
+        format_info(info)
 
 
 def test_discard_without_terminated_is_a_failed_step(stopper_system, tmp_path, capsys):

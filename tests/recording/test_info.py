@@ -6,6 +6,8 @@ import csv
 import json
 
 import pytest
+from mcap.reader import make_reader
+from mcap.writer import Writer
 
 from cfmu import CModel, CVar, build_fmu
 from cosim_fixtures import fmu_dir, linear_fmus  # noqa: F401 (fixtures)
@@ -36,7 +38,8 @@ def test_info_of_a_run_stopped_by_its_signal(runs, capsys):
     run = load_run(runs["early"])
     end = float(run.time("walker")[-1])
     assert "scenario:   paper-flat-10" in text
-    assert "before the stop time" in text and f"t = 0 .. {end:g} s" in text
+    assert "ended:      before the stop time: the system's stop signal" in text
+    assert f"t = 0 .. {end:g} s" in text
     for name in ("walker", "human", "controller"):
         series = run.components[name]
         assert f"{len(series.signals)} variables, {len(series)} samples" in text
@@ -44,6 +47,7 @@ def test_info_of_a_run_stopped_by_its_signal(runs, capsys):
     assert "command:    walkassist run --scenario paper-flat-10 --fmu-dir" in text
     info = run_info(runs["early"])
     assert info.ending is Ending.STOPPED_EARLY and info.stop_time == pytest.approx(40.0)
+    assert info.stop_reason == "stop_signal"
     assert info.end_time == end < 39 and info.finished_file
     assert info.components["controller"]["fmi_version"] == "2.0"
 
@@ -52,8 +56,37 @@ def test_info_json_of_a_run_to_its_stop_time(runs, capsys):
     assert cli.main(["info", str(runs["stop_time"]), "--json"]) == 0
     record = json.loads(capsys.readouterr().out)
     assert record["ending"] == "stop_time" and record["end_time"] == pytest.approx(0.5)
+    assert record["stop_reason"] == "stop_time"
     assert record["components"]["walker"]["n_samples"] == 51
     assert record["provenance"]["algorithm"] == "gauss-seidel"
+
+
+def test_info_of_a_file_that_did_not_record_its_stop_reason(runs, tmp_path):
+    # files of earlier versions end with a bare "simulation ended": the ending is then
+    # inferred from the last sample and the recorded stop time
+    old = tmp_path / "old.mcap"
+    with open(runs["early"], "rb") as src, open(old, "wb") as dst:
+        reader = make_reader(src)
+        writer = Writer(dst)
+        writer.start(profile="", library="test")
+        channels = {}
+        for schema, channel, message in reader.iter_messages(log_time_order=False):
+            if channel.id not in channels:
+                schema_id = writer.register_schema(schema.name, schema.encoding,
+                                                   schema.data) if schema else 0
+                channels[channel.id] = writer.register_channel(
+                    channel.topic, channel.message_encoding, schema_id, channel.metadata)
+            data = message.data.replace(b"simulation ended (stop_signal)",
+                                        b"simulation ended")
+            writer.add_message(channels[channel.id], message.log_time, data,
+                               message.publish_time)
+        for record in reader.iter_metadata():
+            writer.add_metadata(record.name, record.metadata)
+        writer.finish()
+    assert b"stop_signal" not in old.read_bytes()
+    info = run_info(old)
+    assert info.ending is Ending.STOPPED_EARLY and info.stop_reason is None
+    assert info.end_time == run_info(runs["early"]).end_time
 
 
 def test_info_of_a_cut_recording(runs, tmp_path, capsys):
