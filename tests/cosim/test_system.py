@@ -15,7 +15,7 @@ import fmpy.ssp
 from cosim_fixtures import coupled_linear_system, fmu_dir, linear_fmus  # noqa: F401 (fixtures)
 from walkassist.cosim import run_system
 from walkassist.app.scenarios import SCENARIOS, SYSTEMS_DIR, load_scenario
-from walkassist.cosim.system import (VariableId, read_parameter_set, read_system,
+from walkassist.cosim.system import (VariableId, base_unit, read_parameter_set, read_system,
                                      units_compatible, write_parameter_set, write_ssd,
                                      write_ssp)
 from walkassist.errors import ConfigurationError, SystemStructureError
@@ -37,6 +37,19 @@ def test_shipped_sources_are_valid_ssp_1_0():
     assert len(sets) == 1 + len({sc.parameter_set for sc in SCENARIOS.values()})
     for f in sets:
         assert ssv.validate(etree.parse(str(f))), (f, ssv.error_log)
+
+
+def test_shipped_sources_declare_every_unit_they_use():
+    # SSP 1.0: a unit attribute names a unit of the file's Units element
+    ns = {"ssc": "http://ssp-standard.org/SSP1/SystemStructureCommon"}
+    for f in [PAPER / "SystemStructure.ssd", *sorted((PAPER / "resources").glob("*.ssv"))]:
+        tree = etree.parse(str(f))
+        used = {e.get("unit") for e in tree.iter() if e.get("unit") is not None}
+        declared = {u.get("name"): dict(u.find("ssc:BaseUnit", ns).attrib)
+                    for u in tree.iterfind(".//ssc:Unit", ns)}
+        assert used and used == set(declared), (f.name, used ^ set(declared))
+        for name, base in declared.items():
+            assert base_unit(name) in (None, base), (f.name, name, base)
 
 
 def test_paper_system_reads_with_settings_and_parameters():
