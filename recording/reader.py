@@ -260,24 +260,32 @@ class Run:
 
 def _to_array(values: list) -> np.ndarray:
     """A column: floats (None: NaN); integers beyond a double's 53 bits exact (int64,
-    uint64 or Python ints); arrays' values as rows of floats; else objects."""
+    uint64 or Python ints); arrays' values as rows of floats, or of exact integers as
+    for scalars; else objects."""
     if all(v is None or isinstance(v, (bool, int, float)) for v in values):
-        if any(type(v) is int and abs(v) > _EXACT_IN_DOUBLE for v in values):
-            if all(type(v) is int for v in values):
-                for dtype in (np.int64, np.uint64):
-                    try:
-                        return np.array(values, dtype=dtype)
-                    except OverflowError:
-                        pass
-            return np.array(values, dtype=object)
-        return np.array([math.nan if v is None else float(v) for v in values], dtype=float)
+        return _numbers(values, values)
     if values and all(isinstance(v, list) for v in values) and len({len(v) for v in values}) == 1:
-        try:
-            return np.array([[math.nan if x is None else x for x in v] for v in values],
-                            dtype=float)
-        except (TypeError, ValueError):
-            pass
+        flat = [x for v in values for x in v]
+        if all(x is None or isinstance(x, (bool, int, float)) for x in flat):
+            return _numbers(values, flat)
     return np.array(values, dtype=object)
+
+
+def _numbers(values: list, flat: list) -> np.ndarray:
+    """``values`` (numbers, or equal-length lists of numbers whose elements are
+    ``flat``) as floats, NaN for None; as int64/uint64 (else objects) when an integer
+    is beyond a double's 53 bits and all are integers."""
+    if any(type(x) is int and abs(x) > _EXACT_IN_DOUBLE for x in flat):
+        if all(type(x) is int for x in flat):
+            for dtype in (np.int64, np.uint64):
+                try:
+                    return np.array(values, dtype=dtype)
+                except OverflowError:
+                    pass
+        return np.array(values, dtype=object)
+    if flat is values:
+        return np.array([math.nan if v is None else float(v) for v in values], dtype=float)
+    return np.array([[math.nan if x is None else x for x in v] for v in values], dtype=float)
 
 
 #: Integers up to this magnitude are exact as doubles.

@@ -180,3 +180,19 @@ def test_a_lean_components_record_reads_as_documented(tmp_path):
     assert run.parameter("walker.m") == "25.0" and run.first("walker.m") == 25.0
     assert run.parameter("walker.slope_type") == "0"
     assert run.inputs("walker") == ("F",)
+
+
+def test_arrays_of_integers_beyond_a_double_read_back_exact(tmp_path):
+    # FMI 3.0 Int64/UInt64 arrays: exact as int64/uint64 rows, not rounded through floats
+    big, top = 2**63 - 1, 2**64 - 1
+    rows = {"counter": [{"t": 0.1 * k, "i64": [big - k, -big], "u64": [top - k, 0],
+                         "small": [k, 2 * k], "real": [0.5 * k, None]}
+                        for k in range(3)]}
+    run = load_run(write_recording(tmp_path / "ints.mcap", rows, foxglove=False),
+                   components=None, required=())
+    i64, u64 = run["counter.i64"], run["counter.u64"]
+    assert i64.dtype == np.int64 and i64.shape == (3, 2)
+    assert [list(map(int, r)) for r in i64] == [[big - k, -big] for k in range(3)]
+    assert u64.dtype == np.uint64 and int(u64[2, 0]) == top - 2
+    assert run["counter.small"].dtype == float and run["counter.small"][2, 1] == 4.0
+    assert math.isnan(run["counter.real"][1, 1])
