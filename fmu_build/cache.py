@@ -12,6 +12,11 @@ whenever the sources, the build or pythonfmu do, and an old folder is never reus
 A folder is built under a temporary name and renamed when complete, so processes that
 start together (sweep workers, two shells) never see half a cache: the first rename
 wins, the others' builds are discarded.
+
+Each use marks its folder (its modification time); a new build removes the folders of
+other versions and sources that no process has used for :data:`UNUSED_DAYS` days (and
+temporary folders of builds that died), so upgrades do not pile up FMUs. Removing one
+too many costs a rebuild on its next use, nothing else.
 """
 
 from __future__ import annotations
@@ -20,14 +25,18 @@ import logging
 import os
 import shutil
 import tempfile
+import time
 from pathlib import Path
 
 from .. import __version__
 from .build import build_all, sources_digest
 
-__all__ = ["cache_root", "cache_key", "cached_fmu_dir"]
+__all__ = ["UNUSED_DAYS", "cache_root", "cache_key", "cached_fmu_dir", "prune_cache"]
 
 _log = logging.getLogger(__name__)
+
+#: A cache folder of other sources unused for this many days is removed by the next build.
+UNUSED_DAYS = 30
 
 
 def cache_root() -> Path:
@@ -56,7 +65,10 @@ def cached_fmu_dir(*, build: bool = True) -> Path:
         A slave that does not build (nothing is left in the cache then).
     """
     folder = cache_root() / cache_key()
-    if folder.is_dir() or not build:
+    if folder.is_dir():
+        _mark_used(folder)
+        return folder
+    if not build:
         return folder
     _log.info("building the FMUs into %s (first use of this version)", folder)
     folder.parent.mkdir(parents=True, exist_ok=True)
@@ -70,4 +82,29 @@ def cached_fmu_dir(*, build: bool = True) -> Path:
                 raise
     finally:
         shutil.rmtree(tmp, ignore_errors=True)
+    prune_cache(keep=folder)
     return folder
+
+
+def prune_cache(*, keep: Path, unused_days: float = UNUSED_DAYS) -> list[Path]:
+    """Remove the cache folders beside ``keep`` that were not used for ``unused_days``
+    days (by their modification time, which each use renews); return those removed."""
+    limit = time.time() - unused_days * 86400.0
+    removed = []
+    for other in keep.parent.iterdir():
+        try:
+            stale = other != keep and other.is_dir() and other.stat().st_mtime < limit
+        except OSError:  # removed meanwhile by another process
+            continue
+        if stale:
+            shutil.rmtree(other, ignore_errors=True)
+            removed.append(other)
+            _log.info("removed the FMU cache %s (unused for %g days)", other, unused_days)
+    return removed
+
+
+def _mark_used(folder: Path) -> None:
+    try:
+        os.utime(folder)
+    except OSError:  # a read-only cache still serves
+        pass
