@@ -21,6 +21,7 @@ from dataclasses import dataclass, field
 from typing import Any, Iterable, Mapping
 
 import numpy as np
+import orjson
 
 from ..errors import RecordingError
 from . import format as fmt
@@ -288,6 +289,15 @@ def _numbers(values: list, flat: list) -> np.ndarray:
     return np.array([[math.nan if x is None else x for x in v] for v in values], dtype=float)
 
 
+def _loads(data: bytes) -> Any:
+    """JSON by orjson (several times faster), else by the standard library, which also
+    reads what orjson refuses (integers beyond 64 bits, from other tools)."""
+    try:
+        return orjson.loads(data)
+    except orjson.JSONDecodeError:
+        return json.loads(data)
+
+
 #: Integers up to this magnitude are exact as doubles.
 _EXACT_IN_DOUBLE = 2**53
 
@@ -409,7 +419,7 @@ def load_run(path: str | os.PathLike, *, components: Iterable[str] | None = None
                             f"channel {channel.topic} has message encoding "
                             f"{channel.message_encoding!r}, expected 'json'", path=path)
                     try:
-                        row = json.loads(record.data)
+                        row = _loads(record.data)
                     except (UnicodeDecodeError, ValueError) as err:
                         raise RecordingError(
                             f"message on {channel.topic} is not JSON ({err})", path=path,

@@ -196,3 +196,11 @@ def test_arrays_of_integers_beyond_a_double_read_back_exact(tmp_path):
     assert u64.dtype == np.uint64 and int(u64[2, 0]) == top - 2
     assert run["counter.small"].dtype == float and run["counter.small"][2, 1] == 4.0
     assert math.isnan(run["counter.real"][1, 1])
+
+
+def test_integers_beyond_64_bits_from_another_tool_still_read(tmp_path):
+    # orjson refuses them; the reader falls back on the standard library's JSON
+    rows = {"counter": [{"t": 0.1 * k, "n": 2**70 + k} for k in range(2)]}
+    run = load_run(write_recording(tmp_path / "huge.mcap", rows, foxglove=False),
+                   components=None, required=())
+    assert list(run["counter.n"]) == [2**70, 2**70 + 1]
