@@ -374,6 +374,8 @@ class IsolatedSlave(Slave):
         if self._broken:
             raise SimulationError("the worker process is gone", component=self.name,
                                   time=self.time_s)
+        if self._in_flight is not None:  # the instantiation's reply first
+            self._receive()
         ops, self._in_flight = self._pending, self._pending_names
         self._pending, self._pending_names = [], []
         self._progress.value = NO_OPERATION
@@ -411,6 +413,8 @@ class IsolatedSlave(Slave):
 
     def _flush(self) -> list:
         if not self._pending:
+            if self._in_flight is not None:
+                self._receive()
             return []
         self._send()
         return self._receive()
@@ -464,11 +468,13 @@ class IsolatedSlave(Slave):
 
     # -- lifecycle (the interface of Slave) -------------------------------------------
     def instantiate(self, *, logging_on: bool = True) -> None:
-        """Have the worker load the binary and create the instance (answered with the
-        next call that needs an answer, so that several workers start at once)."""
+        """Have the worker load the binary and create the instance, and return at once:
+        the workers of a system load at the same time, and while the master sets up;
+        the outcome is known at the next call that needs an answer."""
         self._queue(encode(Op.INSTANTIATE, 0, pickle.dumps(
             (self.name, self.description, self.unpack_dir))), _FUNCTIONS[Op.INSTANTIATE])
         self._instantiated = True
+        self._send()
 
     def enter_initialization(self, start_time_s: float, stop_time_s: float | None = None) -> None:
         """Set up the experiment and enter initialisation mode."""

@@ -15,6 +15,7 @@ import os
 import re
 import subprocess
 import sys
+import time
 from pathlib import Path
 
 import pytest
@@ -125,6 +126,36 @@ def test_a_crash_names_the_call_in_progress_and_frees_the_others(fmus, tmp_path,
     for pid in pids:  # every worker ended and reaped: none is our child any more
         with pytest.raises(ChildProcessError):
             os.waitpid(pid, os.WNOHANG)
+
+
+@pytest.mark.parametrize("crash", [False, True], ids=["load", "crash"])
+def test_workers_load_at_once_and_a_crash_while_loading_names_the_instantiation(
+        crash, fmus, monkeypatch):
+    # instantiate() sends the request and returns: every worker loads at the same time,
+    # and the outcome comes with the next call that needs an answer
+    from walkassist.cosim import worker
+
+    def slow_loading(name, *args, **kwargs):  # runs in the forked worker
+        if crash and name == "human":
+            os.abort()
+        time.sleep(0.4)
+        return original(name, *args, **kwargs)
+
+    original = worker.load_slave
+    monkeypatch.setattr(worker, "load_slave", slow_loading)
+    system = apply_isolation(mcap_cfmus.system(fmus, stop_time=0.1),
+                             Isolation(isolate=("all",)))
+    if crash:
+        with pytest.raises(ComponentCrashError) as info:
+            run_system(system)
+        err = info.value
+        assert (err.component, err.function, err.signal, err.time) == (
+            "human", "fmi2Instantiate", "SIGABRT", 0.0)
+        return
+    t0 = time.perf_counter()
+    result = run_system(system)
+    assert result.stop_reason == "stop_time"
+    assert time.perf_counter() - t0 < 1.0  # three loads of 0.4 s: at once, not in turn
 
 
 def _messages(path: Path) -> list:
@@ -438,7 +469,6 @@ def test_jacobi_steps_isolated_components_at_once_gauss_seidel_in_order(tmp_path
 
 def test_workers_die_with_a_killed_master(fmus, tmp_path):
     # the master blocked on a hung worker (no timeout) is killed: no worker outlives it
-    import time
 
     bad = build_fmu(with_fault(mcap_cfmus.human_model(), "hang", 0.1), tmp_path)
     marker = f"master-{tmp_path.name}"
