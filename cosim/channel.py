@@ -106,6 +106,11 @@ def frame(operations: bytes) -> bytes:
 #: for the next hand-over. 2 ms: longer than most of a model-predictive controller's
 #: re-plans (1-2 ms; paper-flat-16's controller: 89 of 945 steps above 1 ms, 5 above 2).
 SPIN_S = 2e-3
+#: A ``sched_yield`` that returns after longer than this [s] let another process run on
+#: this core (a worker of the run, or another program): the poller blocks then, so that
+#: it does not take its share of the core from that process (the scheduler gives a
+#: poller that has used little CPU its turns, however often it yields).
+CROWDED_S = 50e-6
 #: Weight of the newest wait in a :class:`Waiter`'s running mean (1/8).
 _LEARN = 0.125
 
@@ -145,12 +150,14 @@ class Waiter:
         if not ready and spin and self.expected_s < SPIN_S:
             deadline = start + (SPIN_S if timeout_s is None else min(SPIN_S, timeout_s))
             while True:
+                before = clock()
                 yield_()
                 if poll(0):
                     ready = True
                     break
-                if clock() >= deadline:
-                    break
+                now = clock()
+                if now >= deadline or now - before > CROWDED_S:
+                    break  # another process needed this core: leave it to it
         if not ready:
             if timeout_s is None:
                 poll()
