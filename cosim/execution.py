@@ -32,7 +32,7 @@ from .observer import (ComponentInfo, EventLevel, Observer, ns_to_s, s_to_ns,
                        values_reader)
 from .description import SlaveDescription, describe_fmu
 from .importer import load_slave
-from .isolation import load_isolated_slave
+from .isolation import IsolatedSlave, load_isolated_slave
 from .scenario import Scenario, check_scenario
 from .slave import Slave
 from .system import (Connection, System, VariableId, check_bounds, check_system,
@@ -197,6 +197,9 @@ class Execution:
                 variables={n: {v.name: v for v in d.variables}
                            for n, d in self.descriptions.items()})
             self.manipulators.extend(scenario_manipulators(self.events, targets))
+        for slave in self.slaves.values():  # the workers have loaded meanwhile: wait here
+            if isinstance(slave, IsolatedSlave):
+                slave.sync()
 
     # -- the view -------------------------------------------------------------------
     @property

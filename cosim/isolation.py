@@ -476,6 +476,13 @@ class IsolatedSlave(Slave):
         self._instantiated = True
         self._send()
 
+    def sync(self) -> None:
+        """Send what is queued and wait for the worker's answer: its instantiation's
+        outcome among them (the execution calls it at the end of its setup, so that the
+        workers load while the master sets up, and loading ends within setup, as it
+        does in process)."""
+        self._flush()
+
     def enter_initialization(self, start_time_s: float, stop_time_s: float | None = None) -> None:
         """Set up the experiment and enter initialisation mode."""
         self.time_s = start_time_s
