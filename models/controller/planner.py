@@ -36,7 +36,7 @@ from dataclasses import dataclass, field, replace
 from enum import IntEnum
 
 import numpy as np
-from scipy.optimize import minimize
+from scipy.optimize._slsqplib import slsqp as _slsqp_step  # SciPy >= 1.16
 
 from ...errors import ParameterError, PlanningError, PlanningTimeout
 from ..walker.dynamics import WalkerParameters
@@ -44,6 +44,7 @@ from .flatness import FlatBasis, FlatTrajectory, flat_to_state
 
 __all__ = [
     "Budget",
+    "Solve",
     "PlanMode",
     "Objective",
     "BoundaryState",
@@ -651,7 +652,7 @@ def plan_trajectory(start: BoundaryState, goal: BoundaryState, *, F: float, slop
                     settings: PlannerSettings = PlannerSettings(),
                     warm_start: tuple | None = None, refine: bool = True,
                     initial_guess: np.ndarray | None = None,
-                    budget: Budget | None = None) -> Plan:
+                    budget: Budget | None = None, iterations: int | None = None) -> Plan:
     """Solve one nonlinear program (eq. 26 or 27) from ``start`` to ``goal``.
 
     Parameters
@@ -675,12 +676,15 @@ def plan_trajectory(start: BoundaryState, goal: BoundaryState, *, F: float, slop
         a grid twice as fine with the constraints tightened by the violation, at most
         twice (default).
     initial_guess : ndarray, shape (n_var,), optional
-        A decision vector to start from instead of ``warm_start`` (the last iterate of
-        a solve of the same mode that ran out of budget), with the iteration limit of a
-        cold start.
+        A decision vector to start from instead of ``warm_start``, with the iteration
+        limit of a cold start.
     budget : Budget, optional
         The work the solve may do (charged at every evaluation); shared by the solves
         of one re-planning cascade.
+    iterations : int, optional
+        SLSQP iterations this call may do (a real-time iteration; default: no limit
+        but the solver's own). When they are done before convergence, the iterate
+        reached is the plan if it passes the verification.
 
     Returns
     -------
@@ -692,70 +696,164 @@ def plan_trajectory(start: BoundaryState, goal: BoundaryState, *, F: float, slop
     PlanningError
         No feasible plan was found; the message says why.
     PlanningTimeout
-        The budget ran out; ``.decision`` holds the last iterate.
+        The budget or ``iterations`` ran out first; ``.decision`` holds the last
+        iterate and ``.solve`` the :class:`Solve`, which :meth:`Solve.advance`
+        continues exactly where it stopped.
     """
-    t_start = _time.perf_counter()
-    settings.validate()
-    vals = (start.x, start.y, start.theta, start.v, start.omega, goal.x, goal.y,
-            goal.theta, goal.v, goal.omega, F)
-    if not all(math.isfinite(v) for v in vals):
-        raise PlanningError("non-finite start, goal or force")
-    if start.v < 0.05:
-        raise PlanningError(f"start speed {start.v:.3g} m/s too low to plan (heading undefined)")
-    if goal.v <= 0.0:
-        raise PlanningError("goal speed must be > 0")
-    problem = _Problem(start, goal, F, slope, params, mode, settings)
-    x0 = None
-    if initial_guess is not None:
-        guess = np.asarray(initial_guess, dtype=float)
-        if guess.shape == (problem.n_var,) and np.all(np.isfinite(guess)):
-            x0 = guess.copy()
-    if x0 is None and warm_start is not None:
-        prev, elapsed = warm_start
-        try:
-            x0 = prev._warm_start(elapsed, problem)
-        except (ValueError, np.linalg.LinAlgError):
-            x0 = None
-        if x0 is not None and not np.all(np.isfinite(x0)):
-            x0 = None
-    warm = x0 is not None and initial_guess is None
-    if x0 is None:
-        x0 = _cold_start(problem)
+    return Solve(start, goal, F=F, slope=slope, params=params, mode=mode, settings=settings,
+                 warm_start=warm_start, refine=refine,
+                 initial_guess=initial_guess).advance(budget=budget, iterations=iterations)
 
-    max_iter = settings.max_iter if warm else settings.max_iter_cold
-    name = problem.mode.name.lower()
-    try:
-        x, res, nit = _slsqp(problem, x0, settings.n_grid, settings.margin, max_iter,
-                             budget)
-        check = _verify(problem, x)
-        grid, margin = settings.n_grid, settings.margin
-        for _ in range(2 if refine else 0):
-            # violated between the optimiser's grid points: again on a grid twice as
-            # fine, with the constraints tightened by the violation seen
-            if not (-1.0 < check < 0.0 and 2 * grid <= settings.n_check // 2):
-                break
-            grid, margin = 2 * grid, margin - 1.5 * check
-            x, res, nit2 = _slsqp(problem, x, grid, margin, max_iter, budget)
-            nit += nit2
+
+class Solve:
+    """One nonlinear program being solved: SLSQP, then the verification and up to two
+    refinements, resumable wherever a budget stopped it.
+
+    The arguments are those of :func:`plan_trajectory`. :meth:`advance` does the work;
+    a solve that ran out of budget keeps SLSQP's whole state (iterate, quasi-Newton
+    matrix, line search) and continues with the next :meth:`advance` exactly as if it
+    had not stopped: the same problem (the start it was given), the same iterates.
+
+    Attributes
+    ----------
+    mode : PlanMode
+    warm : bool
+        Started from a previous plan (not cold, not from an initial guess).
+    iterations : int
+        SLSQP iterations so far (all grids).
+    evaluations : float
+        Evaluations so far, weighted as :meth:`Budget.charge` (all grids).
+    """
+
+    def __init__(self, start: BoundaryState, goal: BoundaryState, *, F: float, slope,
+                 params: WalkerParameters, mode: PlanMode = PlanMode.PASSIVE,
+                 settings: PlannerSettings = PlannerSettings(),
+                 warm_start: tuple | None = None, refine: bool = True,
+                 initial_guess: np.ndarray | None = None) -> None:
+        settings.validate()
+        vals = (start.x, start.y, start.theta, start.v, start.omega, goal.x, goal.y,
+                goal.theta, goal.v, goal.omega, F)
+        if not all(math.isfinite(v) for v in vals):
+            raise PlanningError("non-finite start, goal or force")
+        if start.v < 0.05:
+            raise PlanningError(f"start speed {start.v:.3g} m/s too low to plan "
+                                "(heading undefined)")
+        if goal.v <= 0.0:
+            raise PlanningError("goal speed must be > 0")
+        problem = _Problem(start, goal, F, slope, params, mode, settings)
+        x0 = None
+        if initial_guess is not None:
+            guess = np.asarray(initial_guess, dtype=float)
+            if guess.shape == (problem.n_var,) and np.all(np.isfinite(guess)):
+                x0 = guess.copy()
+        if x0 is None and warm_start is not None:
+            prev, elapsed = warm_start
+            try:
+                x0 = prev._warm_start(elapsed, problem)
+            except (ValueError, np.linalg.LinAlgError):
+                x0 = None
+            if x0 is not None and not np.all(np.isfinite(x0)):
+                x0 = None
+        self.warm = x0 is not None and initial_guess is None
+        if x0 is None:
+            x0 = _cold_start(problem)
+        self.mode = problem.mode
+        self.iterations = 0
+        self.evaluations = 0.0
+        self._closed_iterations = 0
+        self.solve_time = 0.0  # wall time of the advances [s]
+        self._problem = problem
+        self._max_iter = settings.max_iter if self.warm else settings.max_iter_cold
+        self._refinements = 2 if refine else 0
+        self._grid, self._margin = settings.n_grid, settings.margin
+        self._run = _SlsqpRun(problem, x0, self._grid, self._margin, self._max_iter)
+
+    def advance(self, *, budget: Budget | None = None, iterations: int | None = None) -> Plan:
+        """Continue the solve within ``budget`` and at most ``iterations`` SLSQP
+        iterations (None: no limit).
+
+        Returns
+        -------
+        Plan
+            When SLSQP converged, or stopped at its iteration limit or at
+            ``iterations``, at a point that passes the verification.
+
+        Raises
+        ------
+        PlanningError
+            SLSQP finished at a point that fails the verification (after the
+            refinements): no feasible plan.
+        PlanningTimeout
+            The budget or ``iterations`` ran out first: call :meth:`advance` again to
+            continue (``.solve`` is this object, ``.decision`` the current iterate).
+        """
+        t_start = _time.perf_counter()
+        try:
+            return self._advance(budget, iterations)
+        finally:
+            self.solve_time += _time.perf_counter() - t_start
+
+    def _advance(self, budget: Budget | None, iterations: int | None) -> Plan:
+        problem = self._problem
+        settings = problem.settings
+        name = problem.mode.name.lower()
+        run = self._run
+        while True:
+            before = run.evaluations
+            try:
+                status = run.advance(budget, iterations)
+            except _BudgetExhausted as stop:
+                self._count(run, before)
+                if stop.timed_out:
+                    err = PlanningTimeout(f"{name}: out of budget after "
+                                          f"{round(self.evaluations)} evaluations")
+                    err.decision = run.decision
+                    err.solve = self
+                    raise err from None
+                raise PlanningError(f"{name}: no feasible plan within {stop.evaluations} "
+                                    "evaluations") from None
+            self._count(run, before)
+            x = run.decision
             check = _verify(problem, x)
-    except _BudgetExhausted as stop:
-        if stop.timed_out:
-            err = PlanningTimeout(f"{name}: out of budget after {stop.evaluations} "
-                                  "evaluations")
-            err.decision = stop.decision
-            raise err from None
-        raise PlanningError(f"{name}: no feasible plan within {stop.evaluations} "
-                            "evaluations") from None
-    if not np.all(np.isfinite(x)):
-        raise PlanningError(f"{problem.mode.name.lower()}: optimiser diverged ({res.message})")
-    if not check >= 0.0:
-        raise PlanningError(
-            f"{problem.mode.name.lower()}: no feasible plan (constraint margin {check:.3g} "
-            f"on the verification grid after {nit} iterations; {res.message})")
-    return Plan(mode=problem.mode, tf=float(x[2 * problem.k + 2]), cost=float(res.fun),
-                iterations=nit, margin=check, solve_time=_time.perf_counter() - t_start,
-                theta_final=float(problem.split(x[None, :])[5][0]), decision=x,
-                _problem=problem)
+            if status is _RunStatus.STOPPED:
+                if check >= 0.0:
+                    return self._plan(x, run, check)
+                err = PlanningTimeout(f"{name}: not yet feasible after "
+                                      f"{self.iterations} iterations")
+                err.decision = x
+                err.solve = self
+                raise err
+            if iterations is not None:
+                iterations -= run.iterations_done
+            if not np.all(np.isfinite(x)):
+                raise PlanningError(f"{name}: optimiser diverged ({run.message})")
+            if (self._refinements > 0 and -1.0 < check < 0.0
+                    and 2 * self._grid <= settings.n_check // 2):
+                # violated between the optimiser's grid points: again on a grid twice as
+                # fine, with the constraints tightened by the violation seen
+                self._refinements -= 1
+                self._closed_iterations += run.nit
+                self._grid, self._margin = 2 * self._grid, self._margin - 1.5 * check
+                run = self._run = _SlsqpRun(problem, x, self._grid, self._margin,
+                                            self._max_iter)
+                continue
+            if not check >= 0.0:
+                raise PlanningError(
+                    f"{name}: no feasible plan (constraint margin {check:.3g} on the "
+                    f"verification grid after {self.iterations} iterations; {run.message})")
+            return self._plan(x, run, check)
+
+    def _count(self, run: "_SlsqpRun", before: float) -> None:
+        self.evaluations += run.evaluations - before
+        self.iterations = self._closed_iterations + run.nit
+
+    def _plan(self, x: np.ndarray, run: "_SlsqpRun", check: float) -> Plan:
+        problem = self._problem
+        return Plan(mode=problem.mode, tf=float(x[2 * problem.k + 2]), cost=float(run.fun),
+                    iterations=self.iterations, margin=check,
+                    solve_time=self.solve_time + 0.0,
+                    theta_final=float(problem.split(x[None, :])[5][0]), decision=x,
+                    _problem=problem)
 
 
 class _BudgetExhausted(Exception):
@@ -778,68 +876,199 @@ def _verify(problem: _Problem, x: np.ndarray, n: int | None = None) -> float:
     return float(np.min(c)) if np.all(np.isfinite(c)) else -math.inf
 
 
-def _slsqp(problem: _Problem, x0: np.ndarray, G: int, margin: float, max_iter: int,
-           budget: Budget | None = None) -> tuple:
-    """SLSQP on a G-point grid with constraints tightened by ``margin``.
+class _RunStatus(IntEnum):
+    """How :meth:`_SlsqpRun.advance` returned."""
 
-    The optimiser sees the duration divided by its initial value, so that all decision
-    variables are of order one. Returns (x, scipy result, iterations). When
-    ``budget`` runs out an evaluation raises :class:`_BudgetExhausted` with the point
-    it was asked for.
+    #: SLSQP terminated (converged, iteration limit, or a failure; see ``message``).
+    FINISHED = 0
+    #: The iterations allowed were done; the run waits at an accepted iterate.
+    STOPPED = 1
+
+
+_EXIT_MESSAGES = {0: "Optimization terminated successfully",
+                  2: "More equality constraints than independent variables",
+                  3: "More than 3*n iterations in LSQ subproblem",
+                  4: "Inequality constraints incompatible",
+                  5: "Singular matrix E in LSQ subproblem",
+                  6: "Singular matrix C in LSQ subproblem",
+                  7: "Rank-deficient equality constraint subproblem HFTI",
+                  8: "Positive directional derivative for linesearch",
+                  9: "Iteration limit reached"}
+
+
+class _SlsqpRun:
+    """SLSQP on a G-point grid with constraints tightened by ``margin``, driven by
+    SciPy's reverse-communication step (:func:`scipy.optimize._slsqplib.slsqp`, the
+    loop of :func:`scipy.optimize.minimize` with ``method="SLSQP"`` written out) so that
+    it can stop before any evaluation and continue later with its whole state.
+
+    The iterates are those of ``minimize``: the same evaluations in the same order
+    (objective and constraints at a point from one batch-1 evaluation, their
+    Jacobian from one finite-difference batch), the same caching, the same bounds.
+    The optimiser sees the duration divided by its initial value, so that all
+    decision variables are of order one. When a budget runs out an evaluation raises
+    :class:`_BudgetExhausted` before it changes anything; the next :meth:`advance`
+    performs it.
     """
-    settings = problem.settings
-    n = problem.n_var
-    i_tf = 2 * problem.k + 2
-    D = np.ones(n)
-    D[i_tf] = max(float(x0[i_tf]), 1.0)
-    cache = {"x": None, "xj": None, "count": 0}
-    max_evaluations = settings.max_evaluations
 
-    weight = G / settings.n_grid
+    def __init__(self, problem: _Problem, x0: np.ndarray, G: int, margin: float,
+                 max_iter: int) -> None:
+        settings = problem.settings
+        n = problem.n_var
+        self._problem = problem
+        self._G, self._margin = G, margin
+        self._weight = G / settings.n_grid
+        i_tf = 2 * problem.k + 2
+        D = np.ones(n)
+        D[i_tf] = max(float(x0[i_tf]), 1.0)
+        self._D = D
+        lb = np.full(n, -np.inf)
+        ub = np.full(n, np.inf)
+        lb[i_tf], ub[i_tf] = settings.tf_min / D[i_tf], problem.tf_hi / D[i_tf]
+        if problem.mode == PlanMode.PASSIVE_FREE_HEADING:
+            lb[-1], ub[-1] = problem.goal.theta - math.pi / 2, problem.goal.theta + math.pi / 2
+        self._xl = np.where(np.isfinite(lb), lb, np.nan)
+        self._xu = np.where(np.isfinite(ub), ub, np.nan)
+        self.x = np.clip(np.asarray(x0, dtype=float) / D, lb, ub)
+        self.evaluations = 0.0  # weighted as the budget charges them
+        self._values = 0  # objective evaluations (PlannerSettings.max_evaluations)
+        self.iterations_done = 0  # in the last advance
+        self._cache = {"x": None, "xj": None}
+        self._sf = {"x": None, "f": None, "g": None}  # minimize's ScalarFunction cache
+        self._state = None
+        self._need = "start"
+        self._max_iter = max_iter
+        self.fun = math.nan
 
-    def value(z):
+    # -- evaluations (as minimize's: ScalarFunction in front of cached batches) ------
+    def _value(self, z: np.ndarray, budget: Budget | None) -> dict:
+        cache = self._cache
         if cache["x"] is None or not np.array_equal(cache["x"], z):
-            cache["count"] += 1
-            if max_evaluations and cache["count"] > max_evaluations:
-                raise _BudgetExhausted(max_evaluations)
-            if budget is not None and budget.charge(weight):
-                raise _BudgetExhausted(round(budget.used - weight), z * D, timed_out=True)
-            x = (z * D)[None, :]
-            tr = problem.trajectory(x, G)
+            max_evaluations = self._problem.settings.max_evaluations
+            if max_evaluations and self._values + 1 > max_evaluations:
+                raise _BudgetExhausted(max_evaluations)  # of the objective (a retry's cap)
+            self._charge(z, budget)
+            self._values += 1
+            x = (z * self._D)[None, :]
+            pr = self._problem
+            with np.errstate(all="ignore"):
+                tr = pr.trajectory(x, self._G)
+                cache["J"] = float(pr.objective(tr, x)[0])
+                cache["c"] = pr.constraints(tr, self._margin)[0]
             cache["x"] = z.copy()
-            cache["J"] = float(problem.objective(tr, x)[0])
-            cache["c"] = problem.constraints(tr, margin)[0]
         return cache
 
-    def jac(z):
+    def _jac(self, z: np.ndarray, budget: Budget | None) -> dict:
+        cache = self._cache
         if cache["xj"] is None or not np.array_equal(cache["xj"], z):
-            if budget is not None and budget.charge(weight):
-                raise _BudgetExhausted(round(budget.used - weight), z * D, timed_out=True)
+            self._charge(z, budget)
+            n = self._problem.n_var
             h = 1e-7 * np.maximum(1.0, np.abs(z))
             Z = np.repeat(z[None, :], n + 1, axis=0)
             Z[1:] += np.diag(h)
-            P = Z * D
-            tr = problem.trajectory(P, G)
-            J = problem.objective(tr, P)
-            C = problem.constraints(tr, margin)
+            P = Z * self._D
+            pr = self._problem
+            with np.errstate(all="ignore"):
+                tr = pr.trajectory(P, self._G)
+                J = pr.objective(tr, P)
+                C = pr.constraints(tr, self._margin)
+                cache["gJ"] = (J[1:] - J[0]) / h
+                cache["gC"] = ((C[1:] - C[0]) / h[:, None]).T
             cache["xj"] = z.copy()
-            cache["gJ"] = (J[1:] - J[0]) / h
-            cache["gC"] = ((C[1:] - C[0]) / h[:, None]).T
             cache["x"] = z.copy()
             cache["J"] = float(J[0])
             cache["c"] = C[0]
         return cache
 
-    bounds = [(None, None)] * n
-    bounds[i_tf] = (settings.tf_min / D[i_tf], problem.tf_hi / D[i_tf])
-    if problem.mode == PlanMode.PASSIVE_FREE_HEADING:
-        bounds[-1] = (problem.goal.theta - math.pi / 2, problem.goal.theta + math.pi / 2)
-    with np.errstate(all="ignore"):
-        res = minimize(
-            lambda z: value(z)["J"], x0 / D, jac=lambda z: jac(z)["gJ"], method="SLSQP",
-            bounds=bounds,
-            constraints=[{"type": "ineq", "fun": lambda z: value(z)["c"],
-                          "jac": lambda z: jac(z)["gC"]}],
-            options={"maxiter": max_iter, "ftol": settings.ftol},
-        )
-    return np.asarray(res.x, dtype=float) * D, res, int(res.nit)
+    def _charge(self, z: np.ndarray, budget: Budget | None) -> None:
+        if budget is not None and budget.charge(self._weight):
+            raise _BudgetExhausted(round(budget.used - self._weight), z * self._D,
+                                   timed_out=True)
+        self.evaluations += self._weight
+
+    def _f(self, x: np.ndarray, budget) -> float:
+        sf = self._sf
+        if sf["x"] is None or not np.array_equal(x, sf["x"]):
+            sf["x"], sf["f"], sf["g"] = x.copy(), None, None
+        if sf["f"] is None:
+            sf["f"] = self._value(x.copy(), budget)["J"]
+        return sf["f"]
+
+    def _g(self, x: np.ndarray, budget) -> np.ndarray:
+        sf = self._sf
+        if sf["x"] is None or not np.array_equal(x, sf["x"]):
+            sf["x"], sf["f"], sf["g"] = x.copy(), None, None
+        if sf["g"] is None:
+            sf["g"] = np.atleast_1d(self._jac(x.copy(), budget)["gJ"])
+        return sf["g"]
+
+    # -- the loop ---------------------------------------------------------------------
+    @property
+    def nit(self) -> int:
+        """SLSQP iterations so far."""
+        return 0 if self._state is None else int(self._state["iter"])
+
+    @property
+    def decision(self) -> np.ndarray:
+        """The current point in physical units (a trial point inside a line search)."""
+        return np.asarray(self.x, dtype=float) * self._D
+
+    @property
+    def message(self) -> str:
+        mode = 0 if self._state is None else self._state["mode"]
+        return _EXIT_MESSAGES.get(mode, f"exit mode {mode}")
+
+    def advance(self, budget: Budget | None, iterations: int | None) -> _RunStatus:
+        """Run until SLSQP terminates (FINISHED) or, at an accepted iterate,
+        ``iterations`` iterations were done in this call (STOPPED); raises
+        :class:`_BudgetExhausted` (resumable) when the budget runs out."""
+        x = self.x
+        iter0 = self.nit
+        self.iterations_done = 0
+        if self._need == "start":
+            # as minimize: f and g at x0, then the constraints' normals and values
+            self._fx = self._f(x, budget)
+            self._gx = self._g(x, budget)
+            self._setup(budget)
+            self._need = "call"
+        while True:
+            if self._need == 1:
+                self._fx = self._f(x, budget)
+                self._d[:] = self._value(x, budget)["c"]
+                self._need = "call"
+            elif self._need == -1:
+                if iterations is not None and self.nit - iter0 >= iterations:
+                    self.iterations_done = self.nit - iter0
+                    return _RunStatus.STOPPED
+                self._gx = self._g(x, budget)
+                self._C[:] = self._jac(x, budget)["gC"]
+                self._need = "call"
+            _slsqp_step(self._state, self._fx, self._gx, self._C, self._d, x, self._mult,
+                        self._xl, self._xu, self._buffer, self._indices)
+            self.fun = float(self._fx)
+            mode = self._state["mode"]
+            if abs(mode) != 1:
+                self.iterations_done = self.nit - iter0
+                self._need = "done"
+                return _RunStatus.FINISHED
+            self._need = mode
+
+    def _setup(self, budget) -> None:
+        """Workspace of the SLSQP step (as minimize allocates it)."""
+        n = self._problem.n_var
+        C = self._jac(self.x, budget)["gC"]
+        m = C.shape[0]
+        acc = self._problem.settings.ftol
+        self._state = {"acc": acc, "alpha": 0.0, "f0": 0.0, "gs": 0.0, "h1": 0.0, "h2": 0.0,
+                       "h3": 0.0, "h4": 0.0, "t": 0.0, "t0": 0.0, "tol": 10.0 * acc,
+                       "exact": 0, "inconsistent": 0, "reset": 0, "iter": 0,
+                       "itermax": int(self._max_iter), "line": 0, "m": m, "meq": 0,
+                       "mode": 0, "n": n}
+        self._indices = np.zeros([max(m + 2 * n + 2, 1)], dtype=np.int32)
+        size = n * (n + 1) // 2 + 3 * m * n - (m + 5 * n + 7) * 0 + 9 * m + 8 * n * n + 35 * n + 28
+        self._buffer = np.zeros(max(size, 1), dtype=np.float64)
+        self._mult = np.zeros([max(1, m + 2 * n + 2)], dtype=np.float64)
+        self._C = np.zeros([max(1, m), n], dtype=np.float64, order="F")
+        self._d = np.zeros([max(1, m)], dtype=np.float64)
+        self._C[:] = C
+        self._d[:] = self._value(self.x, budget)["c"]
