@@ -95,6 +95,10 @@ class ControllerSlave(SlaveBase):
         parameter("evaluation_budget", _S.evaluation_budget, None,
                   "Evaluations a re-planning cascade may do (0: unlimited; deterministic)",
                   type=VarType.INTEGER),
+        parameter("replan_iterations", _S.replan_iterations, None,
+                  "SLSQP iterations of a warm re-plan per period before its iterate may "
+                  "become the plan (a real-time iteration; 0: until converged)",
+                  type=VarType.INTEGER),
         parameter("time_budget", _S.time_budget, "s",
                   "CPU time a re-planning cascade may take [s] (0: unlimited)",
                   check=Check.NONNEGATIVE),
@@ -159,6 +163,7 @@ class ControllerSlave(SlaveBase):
             safety=SafetySettings(v_max=self.v_max, v_safe=self.v_safe, a_brake=self.a_brake),
             horizon=self.horizon,
             evaluation_budget=int(self.evaluation_budget),
+            replan_iterations=int(self.replan_iterations),
             time_budget=self.time_budget,
         )
         self._ctrl = MPCController(settings)  # validates: ParameterError names the values

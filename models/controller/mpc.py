@@ -54,7 +54,7 @@ from ...errors import ParameterError, PlanningError, PlanningTimeout
 from .._checks import value_problems
 from ..slope import fit_cubic_slope
 from ..walker.dynamics import WalkerParameters, derivatives
-from .planner import Budget, BoundaryState, Plan, PlanMode, PlannerSettings, plan_trajectory
+from .planner import Budget, BoundaryState, Plan, PlanMode, PlannerSettings, Solve
 from .safety import SafetySettings, fallback_gains, guard_gains
 
 __all__ = [
@@ -137,6 +137,7 @@ class ControllerSettings:
     retry_period : float
         A mode that failed while a later one succeeded is tried again (cheaply) only
         this long [s] after its failure; until then the cascade skips it; default 0.5.
+        Each retry that fails again doubles the wait, up to 4 ``retry_period``.
     free_heading_min_time : float
         The mode with a free final heading is tried only while the plan in use has more
         than this left [s]; closer to the goal the cascade is passive -> active, so the
@@ -160,9 +161,15 @@ class ControllerSettings:
         busy host does not count against the controller (on a dedicated on-board
         computer the two agree), but a run that meets it is no longer reproducible.
     max_resumes : int
-        A solve that ran out of budget is resumed from its last iterate at the next
-        re-plan, at most this many times in a row; then its mode counts as failed
-        (skipped for ``retry_period``); default 3.
+        A solve that ran out of budget is continued by the next re-plan exactly where
+        it stopped (the same problem, SLSQP's state kept), at most this many times in a
+        row; then its mode counts as failed (skipped for ``retry_period``); default 3.
+    replan_iterations : int
+        SLSQP iterations a warm-started solve may do per re-plan, >= 0 (0: no limit
+        but ``planner.max_iter``); default 2. A real-time iteration: when they are
+        done, the iterate is the new plan if it passes the verification, else the
+        current plan is kept and the next re-plan continues the solve. Cold starts and
+        continued cold solves are bounded by ``evaluation_budget`` only.
     """
 
     goal: Goal = Goal()
@@ -177,9 +184,10 @@ class ControllerSettings:
     free_heading_min_time: float = 2.0
     safety: SafetySettings = SafetySettings()
     horizon: float = 12.0
-    evaluation_budget: int = 60
+    evaluation_budget: int = 40
     time_budget: float = 0.0
     max_resumes: int = 3
+    replan_iterations: int = 2
 
     def validate(self) -> "ControllerSettings":
         """Raise :class:`~walkassist.errors.ParameterError` naming every bad value."""
@@ -198,6 +206,9 @@ class ControllerSettings:
             ("capture_radius", self.capture_radius, "positive")])
         if not (isinstance(self.evaluation_budget, int) and self.evaluation_budget >= 0):
             problems.append(f"evaluation_budget = {self.evaluation_budget!r} must be an "
+                            "integer >= 0")
+        if not (isinstance(self.replan_iterations, int) and self.replan_iterations >= 0):
+            problems.append(f"replan_iterations = {self.replan_iterations!r} must be an "
                             "integer >= 0")
         if not (isinstance(self.max_resumes, int) and self.max_resumes >= 0):
             problems.append(f"max_resumes = {self.max_resumes!r} must be an integer >= 0")
@@ -368,7 +379,8 @@ class MPCController:
         self._solve_time = 0.0
         self._solve_iterations = 0
         self._last_meas: Measurement | None = None
-        self._failed_modes: dict = {}  # mode -> time of its last failed attempt [s]
+        #: mode -> (time of its last failed attempt [s], wait before the next one [s])
+        self._failed_modes: dict = {}
         self._partial: dict = {}  # mode -> last iterate of a solve that ran out of budget
         self._resumes: dict = {}  # mode -> solves in a row that ran out of budget
         self._overrun_count = 0
@@ -502,38 +514,57 @@ class MPCController:
         if self._plan is not None and self._plan.tf - (t0 - self._plan_t0) < s.free_heading_min_time:
             # close to the goal the heading must be reached: passive, else active
             modes.remove(PlanMode.PASSIVE_FREE_HEADING)
+        # solves that ran out of budget in the previous cascade (only that one: a solve
+        # is continued while it is fresh, never picked up again later)
+        partial, self._partial = self._partial, {}
+        plan_t0 = t0
         for mode in modes:
-            last_failure = self._failed_modes.get(mode)
-            if last_failure is not None and t - last_failure < s.retry_period - 1e-9:
-                failed[mode] = last_failure
+            last_failure, wait = self._failed_modes.get(mode, (None, s.retry_period))
+            if last_failure is not None and t - last_failure < wait - 1e-9:
+                failed[mode] = (last_failure, wait)
                 reasons.append(f"{mode.name.lower()}: not retried before "
-                               f"t = {last_failure + s.retry_period:.3g} s")
+                               f"t = {last_failure + wait:.3g} s")
                 continue
             cheap = last_failure is not None
+            # a retry that fails again waits twice as long, up to 4 retry periods
+            again = (t, min(2.0 * wait, 4.0 * s.retry_period) if cheap else s.retry_period)
             settings = self._retry_settings if cheap else self._planner
+            solve_t0 = t0
             try:
-                new_plan = plan_trajectory(start, goal, F=meas.F, slope=slope, params=s.params,
-                                           mode=mode, settings=settings, warm_start=warm,
-                                           refine=not cheap, budget=budget,
-                                           initial_guess=self._partial.pop(mode, None))
+                if mode in partial:
+                    # continue it exactly: the same problem (the start it was given at
+                    # solve_t0), SLSQP's state kept
+                    solve, solve_t0 = partial[mode]
+                else:
+                    solve = Solve(start, goal, F=meas.F, slope=slope, params=s.params,
+                                  mode=mode, settings=settings, warm_start=warm,
+                                  refine=not cheap)
+                # a real-time iteration: a warm start gets a few SLSQP iterations per
+                # re-plan; a feasible iterate is a plan, the next re-plan goes on from it
+                # (once the plan it starts from is settled: after a cold start the
+                # solve runs on, within the budget, until SLSQP converges)
+                limit = (s.replan_iterations if solve.parent_settled and not cheap
+                         and s.replan_iterations > 0 else None)
+                new_plan = solve.advance(budget=budget, iterations=limit)
                 iterations += new_plan.iterations
                 self._resumes.pop(mode, None)
+                plan_t0 = solve_t0
                 break
             except PlanningTimeout as err:
-                # the next cascade resumes this solve from its last iterate, at most
-                # max_resumes times in a row; then the mode counts as failed
+                # the next cascade continues this solve, at most max_resumes times in a
+                # row; then the mode counts as failed
                 resumes = self._resumes.get(mode, 0) + 1
                 if resumes > s.max_resumes:
-                    failed[mode] = t
+                    failed[mode] = again
                     self._resumes.pop(mode, None)
                 else:
-                    self._partial[mode] = err.decision
+                    self._partial[mode] = (err.solve, solve_t0)
                     self._resumes[mode] = resumes
                 reasons.append(str(err))
                 out_of_time = True
                 break  # the budget is spent: the later modes were not tried
             except PlanningError as err:
-                failed[mode] = t
+                failed[mode] = again
                 self._resumes.pop(mode, None)
                 reasons.append(str(err))
         # retries (later, cheap) only for modes that failed while a later one succeeded
@@ -563,10 +594,10 @@ class MPCController:
         if self._plan is not None and new_plan.mode != self._plan.mode:
             self.events.append(ControllerEvent(
                 t, "info", f"mode {ControllerMode(int(new_plan.mode)).name.lower()}"))
-        if delay > 0.0:
-            self._pending = (t0, new_plan, t0)
-        else:
-            self._plan, self._plan_t0 = new_plan, t
+        if plan_t0 > t:
+            self._pending = (plan_t0, new_plan, plan_t0)
+        else:  # a continued solve's plan starts where its measurement was taken
+            self._plan, self._plan_t0 = new_plan, plan_t0
             self._mode = ControllerMode(int(new_plan.mode))
 
     def _target(self, start: BoundaryState) -> BoundaryState:

@@ -85,8 +85,8 @@ class Budget:
         Evaluations of the nonlinear program (objective and constraints at a point, or
         their finite-difference Jacobian: one batched evaluation of the flat map each,
         with the optimiser's step) [-], 0 for no limit. One on a grid k times as fine
-        as ``n_grid`` (the refinements) counts k times: the optimiser's step costs
-        about in proportion to the number of constraints. Deterministic: the same run gives the same plans on any
+        as ``n_grid`` (the refinements) counts k^2 times: the optimiser's step grows
+        faster than the number of constraints. Deterministic: the same run gives the same plans on any
         machine.
     cpu_time : float
         CPU time of the calling thread [s] (:func:`time.thread_time`) from the
@@ -459,6 +459,9 @@ class Plan:
         Final heading [rad] (the goal's, or the free one).
     decision : ndarray, shape (n_var,)
         The decision vector (a, b, v-dot(0), v-dot(tf), tf[, theta(tf)]).
+    settled : bool
+        SLSQP converged, or the plan is the iterate of a real-time iteration
+        (:meth:`Solve.advance` with ``iterations``) warm-started from a settled plan.
     """
 
     mode: PlanMode
@@ -470,6 +473,9 @@ class Plan:
     theta_final: float
     decision: np.ndarray
     _problem: _Problem
+    #: SLSQP converged, or the plan is the iterate of a real-time iteration warm-started
+    #: from a settled plan (so near an optimum: the next re-plan may be one too).
+    settled: bool = True
     #: (Horner coefficients, preview matrix), made on first use by :meth:`_polynomials`.
     _poly: tuple | None = field(default=None, init=False, repr=False, compare=False)
 
@@ -755,6 +761,9 @@ class Solve:
             if x0 is not None and not np.all(np.isfinite(x0)):
                 x0 = None
         self.warm = x0 is not None and initial_guess is None
+        #: the plan warm-started from is settled (see Plan.settled)
+        self.parent_settled = self.warm and warm_start[0].settled
+        self._parent_settled = self.parent_settled
         if x0 is None:
             x0 = _cold_start(problem)
         self.mode = problem.mode
@@ -814,15 +823,23 @@ class Solve:
                                     "evaluations") from None
             self._count(run, before)
             x = run.decision
-            check = _verify(problem, x)
             if status is _RunStatus.STOPPED:
-                if check >= 0.0:
-                    return self._plan(x, run, check)
-                err = PlanningTimeout(f"{name}: not yet feasible after "
-                                      f"{self.iterations} iterations")
-                err.decision = x
-                err.solve = self
-                raise err
+                # the iterations allowed are done: the first accepted iterate that passes
+                # the verification is the plan (checked only where the optimiser's grid
+                # is already feasible; each check counts as an evaluation)
+                if run.grid_feasible():
+                    if budget is not None and budget.charge(1.0):
+                        err = PlanningTimeout(f"{name}: out of budget after "
+                                              f"{round(self.evaluations)} evaluations")
+                        err.decision, err.solve = x, self
+                        raise err
+                    self.evaluations += 1.0
+                    check = _verify(problem, x)
+                    if check >= 0.0:
+                        return self._plan(x, run, check, settled=self._parent_settled)
+                iterations = 1
+                continue
+            check = _verify(problem, x)
             if iterations is not None:
                 iterations -= run.iterations_done
             if not np.all(np.isfinite(x)):
@@ -841,16 +858,17 @@ class Solve:
                 raise PlanningError(
                     f"{name}: no feasible plan (constraint margin {check:.3g} on the "
                     f"verification grid after {self.iterations} iterations; {run.message})")
-            return self._plan(x, run, check)
+            return self._plan(x, run, check, settled=run.converged and self.warm)
 
     def _count(self, run: "_SlsqpRun", before: float) -> None:
         self.evaluations += run.evaluations - before
         self.iterations = self._closed_iterations + run.nit
 
-    def _plan(self, x: np.ndarray, run: "_SlsqpRun", check: float) -> Plan:
+    def _plan(self, x: np.ndarray, run: "_SlsqpRun", check: float, *,
+              settled: bool) -> Plan:
         problem = self._problem
         return Plan(mode=problem.mode, tf=float(x[2 * problem.k + 2]), cost=float(run.fun),
-                    iterations=self.iterations, margin=check,
+                    iterations=self.iterations, margin=check, settled=settled,
                     solve_time=self.solve_time + 0.0,
                     theta_final=float(problem.split(x[None, :])[5][0]), decision=x,
                     _problem=problem)
@@ -917,7 +935,11 @@ class _SlsqpRun:
         n = problem.n_var
         self._problem = problem
         self._G, self._margin = G, margin
-        self._weight = G / settings.n_grid
+        # the optimiser's step grows faster than the grid (its QP has about 9 G
+        # constraints): an evaluation on a grid k times as fine counts k^2 (measured:
+        # 2.3 and 8.7 times the time, up to 19 times when the QP is inconsistent, at
+        # k = 2 and 4)
+        self._weight = (G / settings.n_grid) ** 2
         i_tf = 2 * problem.k + 2
         D = np.ones(n)
         D[i_tf] = max(float(x0[i_tf]), 1.0)
@@ -1014,6 +1036,11 @@ class _SlsqpRun:
         return np.asarray(self.x, dtype=float) * self._D
 
     @property
+    def converged(self) -> bool:
+        """SLSQP terminated by its convergence test."""
+        return self._state is not None and self._state["mode"] == 0
+
+    @property
     def message(self) -> str:
         mode = 0 if self._state is None else self._state["mode"]
         return _EXIT_MESSAGES.get(mode, f"exit mode {mode}")
@@ -1052,6 +1079,11 @@ class _SlsqpRun:
                 self._need = "done"
                 return _RunStatus.FINISHED
             self._need = mode
+
+    def grid_feasible(self) -> bool:
+        """The current point meets the constraints (without the margin) on the
+        optimiser's grid."""
+        return self._state is not None and float(np.min(self._d)) >= -self._margin
 
     def _setup(self, budget) -> None:
         """Workspace of the SLSQP step (as minimize allocates it)."""
