@@ -115,6 +115,8 @@ class ClosedLoopResult:
         Wall time of every re-planning cascade [s].
     replan_cpu_times : list of float
         CPU time of every re-planning cascade [s].
+    replan_evaluations : list of float
+        Evaluations of every re-planning cascade, as its budget counts them [-].
     events : list of ControllerEvent
     """
 
@@ -129,6 +131,7 @@ class ClosedLoopResult:
     mode_time: dict
     replan_times: list
     replan_cpu_times: list
+    replan_evaluations: list
     events: list = field(default_factory=list)
 
     def final_error(self, goal: Goal) -> tuple:
@@ -201,5 +204,6 @@ def run_closed_loop(case: PaperCase, *, settings: ControllerSettings | None = No
         tau_r=np.array(taur), tau_l=np.array(taul), mode=np.array(modes), done=done,
         mode_time={m.name.lower(): ctrl.mode_time[m] for m in ControllerMode},
         replan_times=list(ctrl.replan_times), replan_cpu_times=list(ctrl.replan_cpu_times),
+        replan_evaluations=list(ctrl.replan_evaluations),
         events=list(ctrl.events),
     )

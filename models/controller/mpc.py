@@ -23,16 +23,21 @@ Policies:
 - *warm start*: every solve starts from the previous plan shifted in time; a mode that
   failed while a later one succeeded is skipped for ``retry_period`` and then tried
   again first (the cascade's order is kept) with a budget of ``retry_iterations`` SLSQP
-  iterations and no grid refinement;
+  iterations and no grid refinement; each retry that fails again doubles the wait, up
+  to four ``retry_period``;
 - *fallback*: when the measurement is not finite, every mode fails, or the re-plan ran
   out of its time budget without a plan to keep, the mode is fallback, the reason is
   logged as an event, and the gains are the safe braking law of
   :func:`~walkassist.models.controller.safety.fallback_gains` (K > 0: brake to a safe
   speed at a comfortable deceleration, keep the heading);
 - *budget*: a re-planning cascade may do ``evaluation_budget`` evaluations (and take
-  ``time_budget`` of CPU time, when set); when it runs out the current plan is kept (logged, ``overrun_count``), or without one the
-  fallback brakes; the next cascade resumes the solve that ran out from its last
-  iterate (at most ``max_resumes`` times, then its mode counts as failed);
+  ``time_budget`` of CPU time, when set); when it runs out the current plan is kept
+  (logged, ``overrun_count``), or without one the fallback brakes; the next cascade
+  continues the solve that ran out exactly where it stopped (at most ``max_resumes``
+  times, then its mode counts as failed), and its plan starts at the time of the
+  measurement it was solved from;
+- *real-time iterations*: a warm re-plan from a settled plan does ``replan_iterations``
+  SLSQP iterations, and its first iterate that passes the verification is the plan;
 - *speed limit*: the plans keep v <= ``safety.v_max`` and, in every mode, the speed
   guard (:func:`~walkassist.models.controller.safety.guard_gains`) adds braking near the
   limit.
@@ -152,9 +157,10 @@ class ControllerSettings:
         and the plan's quality do not depend on the distance to the goal.
     evaluation_budget : int
         Evaluations of the nonlinear programs (each a batched evaluation of the flat
-        map, 0.1-0.4 ms here) a re-planning cascade may do, >= 0 (0: unlimited);
-        default 60. The deterministic bound of the re-planning latency: a run gives the
-        same plans on any machine.
+        map with the optimiser's step, 0.2-0.4 ms here; on a grid k times as fine it
+        counts k^2) the whole re-planning cascade may do, >= 0 (0: unlimited); default
+        40 (the cold first plans of the paper's cases fit). The deterministic bound of
+        the re-planning latency: a run gives the same plans on any machine.
     time_budget : float
         CPU time [s] of the controller's thread a re-planning cascade may take, >= 0;
         default 0 (unlimited). For real-time use: CPU rather than wall time, so that a
@@ -350,6 +356,9 @@ class MPCController:
     replan_cpu_times : list of float
         CPU time of this process during every re-planning cascade [s] (less sensitive
         to other processes on a busy machine than the wall time).
+    replan_evaluations : list of float
+        Evaluations every re-planning cascade did, weighted as its budget counts them
+        [-] (<= ``evaluation_budget``; the deterministic measure of its work).
     mode_time : dict
         Simulated time spent in each :class:`ControllerMode` [s]: the interval between
         two outputs counts for the mode of the earlier one.
@@ -360,6 +369,7 @@ class MPCController:
         self.events: list = []
         self.replan_times: list = []
         self.replan_cpu_times: list = []
+        self.replan_evaluations: list = []
         self.mode_time = {m: 0.0 for m in ControllerMode}
         self._plan: Plan | None = None
         self._plan_t0 = 0.0
@@ -573,6 +583,7 @@ class MPCController:
         self._solve_time = _time.perf_counter() - t_wall
         self.replan_times.append(self._solve_time)
         self.replan_cpu_times.append(_time.process_time() - t_cpu)
+        self.replan_evaluations.append(budget.used)
         self._solve_iterations = iterations
         self._replan_count += 1
         if out_of_time:

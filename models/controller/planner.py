@@ -100,12 +100,15 @@ class Budget:
         self._deadline = _time.thread_time() + cpu_time if cpu_time > 0.0 else None
 
     def charge(self, weight: float = 1.0) -> bool:
-        """Count an evaluation of ``weight`` evaluations on the optimiser's grid (more
-        on a finer grid); True when the budget is exhausted (do not evaluate)."""
-        self.used += weight
-        if self.evaluations and self.used > self.evaluations:
+        """Ask for an evaluation of ``weight`` evaluations on the optimiser's grid (more
+        on a finer grid): False and counted when it fits, True (not counted) when the
+        budget is exhausted (do not evaluate)."""
+        if self.evaluations and self.used + weight > self.evaluations:
             return True
-        return self._deadline is not None and _time.thread_time() > self._deadline
+        if self._deadline is not None and _time.thread_time() > self._deadline:
+            return True
+        self.used += weight
+        return False
 
     @property
     def exhausted(self) -> bool:
@@ -1004,7 +1007,7 @@ class _SlsqpRun:
 
     def _charge(self, z: np.ndarray, budget: Budget | None) -> None:
         if budget is not None and budget.charge(self._weight):
-            raise _BudgetExhausted(round(budget.used - self._weight), z * self._D,
+            raise _BudgetExhausted(round(budget.used), z * self._D,
                                    timed_out=True)
         self.evaluations += self._weight
 

@@ -8,10 +8,11 @@ import pytest
 from numpy.testing import assert_allclose
 
 from walkassist.errors import ParameterError
-from walkassist.models.controller.closed_loop import PAPER_CASES, PaperCase, run_closed_loop
+from walkassist.models.controller.closed_loop import (LIBRARY_CASES, PAPER_CASES, PaperCase,
+                                                      run_closed_loop)
 from walkassist.models.controller.mpc import (N_PREVIEW, ControllerMode, ControllerSettings,
                                               Goal, Measurement, MPCController, _unwrap)
-from walkassist.models.controller.planner import PlanMode
+from walkassist.models.controller.planner import BoundaryState, PlanMode
 from walkassist.models.controller.safety import SafetySettings
 from walkassist.models.slope import FlatSlope, LogisticSlope
 from walkassist.models.walker.dynamics import WalkerModel, WalkerParameters, integrate
@@ -295,8 +296,8 @@ def test_a_replan_out_of_time_keeps_the_plan():
 
 
 def test_a_first_plan_out_of_time_falls_back_and_resumes():
-    """No plan to keep: fallback braking; the next re-plans resume the solve from its
-    last iterate, at most max_resumes times, then the mode counts as failed."""
+    """No plan to keep: fallback braking; the next re-plans continue the solve, at most
+    max_resumes times, then the mode counts as failed."""
     ctrl = MPCController(ControllerSettings(goal=GOAL, evaluation_budget=1, max_resumes=2))
     out = ctrl.step(0.0, START)
     assert out.mode == ControllerMode.FALLBACK and out.overrun_count == 1
@@ -390,3 +391,61 @@ def test_a_cpu_time_budget_runs_out_too():
     out = ctrl.step(0.0, START)
     assert out.mode == ControllerMode.FALLBACK and out.overrun_count == 1
     assert "out of budget" in ctrl.pop_events()[0].message
+
+
+# -- bounded work per re-plan: budget, continuation, real-time iterations --------------
+
+def test_a_solve_out_of_budget_is_continued_to_the_plan_it_would_have_given():
+    """Ten evaluations per cascade: the first plan comes a few re-plans late, and it is
+    the plan of the unbounded solve from the first measurement, to the bit."""
+    whole = MPCController(ControllerSettings(goal=GOAL, evaluation_budget=0))
+    whole.step(0.0, START)
+    ctrl = MPCController(ControllerSettings(goal=GOAL, evaluation_budget=10, max_resumes=10))
+    k = 0
+    while ctrl.plan is None:
+        out = ctrl.step(0.1 * k, START)
+        assert out.mode == ControllerMode.FALLBACK or ctrl.plan is not None
+        k += 1
+    assert 3 <= k <= 5 and out.overrun_count == k - 1
+    assert max(ctrl.replan_evaluations) <= 10
+    assert np.array_equal(ctrl.plan.decision, whole.plan.decision)
+    assert ctrl.plan.start == BoundaryState(START.x, START.y, START.theta, START.v, START.omega)
+    # it starts where its measurement was taken (t = 0), not at the re-plan that ended it
+    assert out.K_r == pytest.approx(float(ctrl.plan.gains(0.1 * (k - 1))[0][0]), abs=1e-12)
+
+
+@pytest.mark.parametrize("name", ["u-turn", "weak-user-hill", "sharp-heading",
+                                  "start-at-rest"])
+def test_the_work_of_every_replan_is_bounded_and_mostly_small(name):
+    """The cases whose first plans need 100-1400 evaluations: no cascade does more than
+    the budget, the typical one (a real-time iteration) a handful, and the goal is
+    still reached."""
+    case = next(c for c in LIBRARY_CASES if c.name == name)
+    res = run_closed_loop(case)
+    evals = np.array(res.replan_evaluations)
+    dist, dtheta = res.final_error(case.goal_state())
+    print(f"{name}: evaluations median {np.median(evals):.0f} max {evals.max():.0f}, "
+          f"error {dist * 100:.2f} cm, modes {res.mode_time}")
+    assert res.done and dist < 0.05 and dtheta < math.radians(2.0)
+    assert evals.max() <= ControllerSettings().evaluation_budget
+    assert np.median(evals) <= 6
+
+
+def test_a_mode_that_keeps_failing_is_retried_less_often():
+    """Weak user on the steep hill: passive never works; its cheap retries back off
+    from retry_period to 4 retry periods."""
+    case = next(c for c in LIBRARY_CASES if c.name == "weak-user-hill")
+    settings = ControllerSettings(goal=case.goal_state())
+    res = run_closed_loop(case, settings=settings, t_max=6.0)
+    ctrl = MPCController(settings)
+    waits = []
+    slope = case.slope()
+    for t, row in zip(res.time, res.state):
+        z, dz, _, _ = slope.derivatives(row[1])
+        F = case.f_m * (1.0 + 0.2 * math.sin(math.pi * t / 2.0))
+        ctrl.step(t, Measurement(*row[:5], float(math.atan(dz)), float(z), F))
+        if PlanMode.PASSIVE in ctrl._failed_modes:
+            waits.append(ctrl._failed_modes[PlanMode.PASSIVE][1])
+    assert waits[0] == pytest.approx(settings.retry_period)
+    assert max(waits) == pytest.approx(4.0 * settings.retry_period)
+    assert np.all(np.diff(waits) >= 0.0)

@@ -6,9 +6,12 @@ import numpy as np
 import pytest
 from numpy.testing import assert_allclose
 
-from walkassist.errors import ParameterError, PlanningError
-from walkassist.models.controller.planner import (BoundaryState, Objective, PlanMode,
-                                                  PlannerSettings, plan_trajectory)
+from scipy.optimize import minimize
+
+from walkassist.errors import ParameterError, PlanningError, PlanningTimeout
+from walkassist.models.controller.planner import (BoundaryState, Budget, Objective, PlanMode,
+                                                  PlannerSettings, Solve, _cold_start,
+                                                  _Problem, _SlsqpRun, plan_trajectory)
 from walkassist.models.slope import FlatSlope, LogisticSlope, fit_cubic_slope
 from walkassist.models.walker.dynamics import WalkerParameters, derivatives
 
@@ -266,3 +269,78 @@ def test_a_plan_that_fails_verification_is_refused():
     with pytest.raises(PlanningError, match="no feasible plan .* on the verification grid"):
         plan_trajectory(START, GOAL, refine=False, **kw)
     _assert_meets_constraints(plan_trajectory(START, GOAL, **kw), START, GOAL, settings)
+
+
+# -- the SLSQP driver: minimize's iterates, resumable ---------------------------------
+
+@pytest.mark.parametrize("mode", list(PlanMode))
+def test_the_slsqp_driver_takes_the_iterates_of_minimize(mode):
+    """_SlsqpRun drives SciPy's reverse-communication SLSQP step itself; run to the end
+    it must give what scipy.optimize.minimize gives with the same functions, to the
+    bit (guards the private step's interface across SciPy versions)."""
+    problem = _Problem(START, GOAL, 10.0, LogisticSlope(0.2, 2.0, 3.0), PARAMS, mode,
+                       PlannerSettings())
+    x0 = _cold_start(problem)
+    ours = _SlsqpRun(problem, x0, 20, 1e-3, 100)
+    ours.advance(None, None)
+    ref = _SlsqpRun(problem, x0, 20, 1e-3, 100)  # its cached functions, minimize's loop
+    bounds = [(None if np.isnan(lo) else lo, None if np.isnan(hi) else hi)
+              for lo, hi in zip(ref._xl, ref._xu)]
+    res = minimize(lambda z: ref._value(z, None)["J"], ref.x.copy(),
+                   jac=lambda z: ref._jac(z, None)["gJ"], method="SLSQP", bounds=bounds,
+                   constraints=[{"type": "ineq", "fun": lambda z: ref._value(z, None)["c"],
+                                 "jac": lambda z: ref._jac(z, None)["gC"]}],
+                   options={"maxiter": 100, "ftol": PlannerSettings().ftol})
+    assert ours.nit == res.nit and ours.nit > 3
+    assert np.array_equal(ours.x, res.x)
+    assert ours.fun == res.fun
+
+
+def test_a_solve_stopped_by_its_budget_continues_exactly():
+    """Five evaluations at a time: the same plan, to the bit, as one unbounded solve."""
+    kw = dict(F=10.0, slope=LogisticSlope(0.2, 2.0, 3.0), params=PARAMS)
+    whole = plan_trajectory(START, GOAL, **kw)
+    solve = Solve(START, GOAL, **kw)
+    stops = 0
+    while True:
+        try:
+            plan = solve.advance(budget=Budget(evaluations=5))
+            break
+        except PlanningTimeout as err:
+            assert err.solve is solve
+            stops += 1
+    assert stops >= 4  # about 28 evaluations
+    assert np.array_equal(plan.decision, whole.decision)
+    assert plan.iterations == whole.iterations
+    assert round(solve.evaluations) == round(whole_evaluations(kw))
+
+
+def whole_evaluations(kw):
+    solve = Solve(START, GOAL, **kw)
+    solve.advance()
+    return solve.evaluations
+
+
+def test_a_real_time_iteration_takes_a_feasible_iterate_of_a_warm_solve():
+    """Goal heading 2.2 rad, free final heading: warm from a settled plan, one SLSQP
+    iteration gives a verified plan where a full solve takes several; the plan is
+    settled too, a cold one is not."""
+    goal = BoundaryState(6.0, 6.0, 2.2, 1.0, 0.0)
+    kw = dict(F=10.0, slope=FlatSlope(), params=PARAMS, mode=PlanMode.PASSIVE_FREE_HEADING)
+
+    def moved(plan):
+        tr = plan.sample(0.1)
+        return BoundaryState(float(tr.x[0]), float(tr.y[0]) + 0.01, float(tr.theta[0]),
+                             float(tr.v[0]), float(tr.omega[0]))
+
+    cold = plan_trajectory(START, goal, **kw)
+    warm = plan_trajectory(moved(cold), goal, warm_start=(cold, 0.1), **kw)
+    assert not cold.settled and warm.settled  # converged from a warm start
+    start = moved(warm)
+    full = plan_trajectory(start, goal, warm_start=(warm, 0.1), **kw)
+    rti = plan_trajectory(start, goal, warm_start=(warm, 0.1), iterations=1, **kw)
+    assert full.iterations >= 4
+    assert rti.iterations == 1 and rti.settled
+    assert rti.margin >= 0.0
+    _assert_meets_constraints(rti, start, goal)
+    assert rti.cost < 1.05 * full.cost  # near the optimum already
