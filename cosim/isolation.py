@@ -42,8 +42,7 @@ from typing import Any, Iterable, Mapping, Sequence
 from ..errors import (ComponentCrashError, ConfigurationError, SimulationError,
                       StepTimeoutError)
 from .channel import (HEADER_SIZE, NO_OPERATION, REPLY_ERROR, REPLY_HEADER, REPLY_READY,
-                      STEP_ARGS, Op, encode, frame, read_exactly, spin_until_readable,
-                      write_all)
+                      STEP_ARGS, Op, Waiter, encode, frame, read_exactly, write_all)
 from .description import FMIVersion, SlaveDescription, describe_fmu
 from .importer import BINDINGS
 from .slave import Slave, ValueBlock
@@ -57,8 +56,19 @@ STARTUP_TIMEOUT_S = 120.0
 #: Wall time [s] a worker may take to free its instance and exit when closed.
 CLOSE_TIMEOUT_S = 10.0
 
+#: The isolated slaves of this process whose step is in flight (sent by ``begin_step``,
+#: not yet taken by ``end_step``): with as many as this process has cores (Jacobi), the
+#: cores are busy with their workers and the master blocks instead of polling.
+_STEPPING: set = set()
+#: Cores this process may run on.
+_CORES = len(os.sched_getaffinity(0))
+
+_STEP_HEAD = encode(Op.STEP, 0, bytes(STEP_ARGS.size))[:-STEP_ARGS.size]
+_STEP_ARGS = STEP_ARGS.pack
+_STEP_NAME = "{p}DoStep"
+
 _FUNCTIONS = {  # FMI function of each operation, for messages; {p}: fmi2 or fmi3
-    Op.INSTANTIATE: "{p}Instantiate*", Op.STEP: "{p}DoStep",
+    Op.INSTANTIATE: "{p}Instantiate*", Op.STEP: _STEP_NAME,
     Op.ENTER_INIT: "{p}EnterInitializationMode", Op.EXIT_INIT: "{p}ExitInitializationMode",
     Op.SET_VALUES: "{p}Set*", Op.GET_VALUES: "{p}Get*", Op.TERMINATE: "{p}Terminate",
     Op.CLOSE: "{p}FreeInstance", Op.REGISTER: "",
@@ -210,6 +220,8 @@ class _SharedBlock(ValueBlock):
             if not self.auto:
                 self.auto = True
                 slave._auto.append(self)
+                if self.type in _IN_MESSAGES:
+                    slave._auto_strings.append(self)
                 slave._auto_ops.append(self._get_op)
                 slave._auto_names.append(self._get_name)
             slave._queue(self._get_op, self._get_name, mutates=False)
@@ -271,6 +283,7 @@ class IsolatedSlave(Slave):
         self._auto: list[_SharedBlock] = []
         self._auto_ops: list[bytes] = []
         self._auto_names: list[str] = []
+        self._auto_strings: list[_SharedBlock] = []   # those of _auto in the messages
         self._blocks = itertools.count()
         self._states = itertools.count(1)
         self._ready = False
@@ -310,6 +323,7 @@ class IsolatedSlave(Slave):
         self._status: int | None = None
         self._poll = select.poll()
         self._poll.register(self._reply, select.POLLIN)
+        self._waiter = Waiter(self._reply)
 
     def _fork(self, request_r: int, reply_w: int) -> int:
         parent = os.getpid()
@@ -402,8 +416,7 @@ class IsolatedSlave(Slave):
         return self._receive()
 
     def _read(self, n: int, timeout: float | None, *, startup: bool = False) -> bytes:
-        if not spin_until_readable(self._poll) and timeout is not None and \
-                not self._poll.poll(timeout * 1000.0):
+        if not self._waiter.wait(timeout, spin=len(_STEPPING) < _CORES):
             self._hung(timeout, startup)
         data = read_exactly(self._reply, n)
         if data is None:
@@ -478,23 +491,27 @@ class IsolatedSlave(Slave):
         """Send the step (with the queued writes and the reads after it) and return at
         once; :meth:`end_step` waits for it."""
         self.time_s = time_s
-        self._pending.append(encode(Op.STEP, 0, STEP_ARGS.pack(time_s, step_s)))
-        self._pending_names.append(_FUNCTIONS[Op.STEP])
-        self._pending.extend(self._auto_ops)
-        self._pending_names.extend(self._auto_names)
+        self._pending.append(_STEP_HEAD + _STEP_ARGS(time_s, step_s))
+        self._pending_names.append(_STEP_NAME)
+        self._pending += self._auto_ops
+        self._pending_names += self._auto_names
         self._epoch += 1
         self._send()
+        _STEPPING.add(self)
 
     def end_step(self) -> bool:
         """Wait for the step sent by :meth:`begin_step`; returns ``True`` when the FMU
         asks to terminate (:attr:`terminate_time_s` says until when it computed)."""
         self._terminate_asked = False
-        texts = iter(self._receive())  # the Strings blocks' values, in their order
+        try:
+            results = self._receive()  # the String/Binary blocks' values, in order
+        finally:
+            _STEPPING.discard(self)
         epoch = self._epoch
         for blk in self._auto:
             blk.epoch = epoch
-            if blk.type == "String":
-                blk._take_strings(next(texts))
+        for blk, texts in zip(self._auto_strings, results):
+            blk._take_strings(texts)
         return self._terminate_asked
 
     def terminate(self) -> None:
@@ -510,6 +527,7 @@ class IsolatedSlave(Slave):
         if self._closed:
             return
         self._closed = True
+        _STEPPING.discard(self)
         try:
             if not self._broken and self._wait(0) is None:
                 # a step in flight (the run failed elsewhere): its reply first

@@ -24,6 +24,7 @@ import mcap_npm
 from cfmu import CModel, CVar, build_fmu, with_fault
 from mcap.reader import make_reader
 
+from walkassist.cosim import isolation as isolation_module
 from walkassist.cosim import run_system
 from walkassist.cosim.algorithm import Algorithm
 from walkassist.cosim.isolation import (Isolation, IsolatedSlave, apply_isolation,
@@ -351,6 +352,34 @@ def test_string_values_cross_to_an_isolated_slave_and_back(paper_walker, tmp_pat
     assert seen == {"in": table.encode(), "out": table.encode()}
 
 
+def test_string_and_binary_outputs_follow_the_steps_of_an_isolated_slave(tmp_path):
+    # both travel in the replies, in the order of the blocks: each must get its own
+    step = ("int k = (int)(t / h + 0.5) + 1; snprintf(V(s), 256, \"step %d\", k); "
+            "V(b)[0] = (unsigned char)k; V(b)[1] = 0xff; N(b) = 2; V(x) = k;")
+    model = CModel("texts", (CVar("x", type="Float64", causality="output", start=0.0),
+                             CVar("b", type="Binary", causality="output", start="00"),
+                             CVar("s", type="String", causality="output", start="none")),
+                   step="extern int snprintf(char *, unsigned long, const char *, ...); "
+                        + step, dependencies={"x": [], "b": [], "s": []}, fmi_version=3)
+    fmu = build_fmu(model, tmp_path)
+    seen = {}
+    for label, loader in (("in", load_slave), ("out", load_isolated_slave)):
+        with loader("texts", fmu, unpack_dir=str(tmp_path / label)) as slave:
+            blocks = [slave.block(["b"], "Binary"), slave.block(["s"], "String"),
+                      slave.block(["x"], "Float64")]
+            slave.enter_initialization(0.0, 1.0)
+            slave.exit_initialization()
+            rows = []
+            for k in range(3):
+                for blk in blocks:
+                    blk.read()
+                rows.append(tuple(v for blk in blocks for v in blk.python_values()))
+                slave.do_step(k * 0.1, 0.1)
+            seen[label] = rows
+    assert seen["in"][1:] == [(b"\x01\xff", "step 1", 1.0), (b"\x02\xff", "step 2", 2.0)]
+    assert seen["out"] == seen["in"]
+
+
 @pytest.fixture(scope="module")
 def paper_walker(tmp_path_factory) -> Path:
     from walkassist.fmu_build.build import ensure_built, is_up_to_date
@@ -403,6 +432,8 @@ def test_jacobi_steps_isolated_components_at_once_gauss_seidel_in_order(tmp_path
     assert jacobi.final["a.y"] == jacobi.final["b.y"] == 3.0
     assert isinstance(gauss_seidel, FMICallError)  # one after the other: a waits alone
     assert "a: alone at step" in str(gauss_seidel) and gauss_seidel.component == "a"
+    # no step is left counted as in flight (it would keep later masters from polling)
+    assert not isolation_module._STEPPING
 
 
 def test_workers_die_with_a_killed_master(fmus, tmp_path):
@@ -416,6 +447,7 @@ import sys
 sys.path.insert(0, {str(Path(mcap_cfmus.__file__).parent)!r})
 import mcap_cfmus
 from pathlib import Path
+from walkassist.cosim import isolation as isolation_module
 from walkassist.cosim import run_system
 from walkassist.cosim.isolation import Isolation
 fmus = {{k: Path(v) for k, v in {({k: str(p) for k, p in fmus.items()})!r}.items()}}
