@@ -23,16 +23,21 @@ Policies:
 - *warm start*: every solve starts from the previous plan shifted in time; a mode that
   failed while a later one succeeded is skipped for ``retry_period`` and then tried
   again first (the cascade's order is kept) with a budget of ``retry_iterations`` SLSQP
-  iterations and no grid refinement;
+  iterations and no grid refinement; each retry that fails again doubles the wait, up
+  to four ``retry_period``;
 - *fallback*: when the measurement is not finite, every mode fails, or the re-plan ran
   out of its time budget without a plan to keep, the mode is fallback, the reason is
   logged as an event, and the gains are the safe braking law of
   :func:`~walkassist.models.controller.safety.fallback_gains` (K > 0: brake to a safe
   speed at a comfortable deceleration, keep the heading);
 - *budget*: a re-planning cascade may do ``evaluation_budget`` evaluations (and take
-  ``time_budget`` of CPU time, when set); when it runs out the current plan is kept (logged, ``overrun_count``), or without one the
-  fallback brakes; the next cascade resumes the solve that ran out from its last
-  iterate (at most ``max_resumes`` times, then its mode counts as failed);
+  ``time_budget`` of CPU time, when set); when it runs out the current plan is kept
+  (logged, ``overrun_count``), or without one the fallback brakes; the next cascade
+  continues the solve that ran out exactly where it stopped (at most ``max_resumes``
+  times, then its mode counts as failed), and its plan starts at the time of the
+  measurement it was solved from;
+- *real-time iterations*: a warm re-plan from a settled plan does ``replan_iterations``
+  SLSQP iterations, and its first iterate that passes the verification is the plan;
 - *speed limit*: the plans keep v <= ``safety.v_max`` and, in every mode, the speed
   guard (:func:`~walkassist.models.controller.safety.guard_gains`) adds braking near the
   limit.
@@ -54,7 +59,7 @@ from ...errors import ParameterError, PlanningError, PlanningTimeout
 from .._checks import value_problems
 from ..slope import fit_cubic_slope
 from ..walker.dynamics import WalkerParameters, derivatives
-from .planner import Budget, BoundaryState, Plan, PlanMode, PlannerSettings, plan_trajectory
+from .planner import Budget, BoundaryState, Plan, PlanMode, PlannerSettings, Solve
 from .safety import SafetySettings, fallback_gains, guard_gains
 
 __all__ = [
@@ -137,6 +142,7 @@ class ControllerSettings:
     retry_period : float
         A mode that failed while a later one succeeded is tried again (cheaply) only
         this long [s] after its failure; until then the cascade skips it; default 0.5.
+        Each retry that fails again doubles the wait, up to 4 ``retry_period``.
     free_heading_min_time : float
         The mode with a free final heading is tried only while the plan in use has more
         than this left [s]; closer to the goal the cascade is passive -> active, so the
@@ -151,18 +157,25 @@ class ControllerSettings:
         and the plan's quality do not depend on the distance to the goal.
     evaluation_budget : int
         Evaluations of the nonlinear programs (each a batched evaluation of the flat
-        map, 0.1-0.4 ms here) a re-planning cascade may do, >= 0 (0: unlimited);
-        default 60. The deterministic bound of the re-planning latency: a run gives the
-        same plans on any machine.
+        map with the optimiser's step, 0.2-0.4 ms here; on a grid k times as fine it
+        counts k^2) the whole re-planning cascade may do, >= 0 (0: unlimited); default
+        40 (the cold first plans of the paper's cases fit). The deterministic bound of
+        the re-planning latency: a run gives the same plans on any machine.
     time_budget : float
         CPU time [s] of the controller's thread a re-planning cascade may take, >= 0;
         default 0 (unlimited). For real-time use: CPU rather than wall time, so that a
         busy host does not count against the controller (on a dedicated on-board
         computer the two agree), but a run that meets it is no longer reproducible.
     max_resumes : int
-        A solve that ran out of budget is resumed from its last iterate at the next
-        re-plan, at most this many times in a row; then its mode counts as failed
-        (skipped for ``retry_period``); default 3.
+        A solve that ran out of budget is continued by the next re-plan exactly where
+        it stopped (the same problem, SLSQP's state kept), at most this many times in a
+        row; then its mode counts as failed (skipped for ``retry_period``); default 3.
+    replan_iterations : int
+        SLSQP iterations a warm-started solve may do per re-plan, >= 0 (0: no limit
+        but ``planner.max_iter``); default 2. A real-time iteration: when they are
+        done, the iterate is the new plan if it passes the verification, else the
+        current plan is kept and the next re-plan continues the solve. Cold starts and
+        continued cold solves are bounded by ``evaluation_budget`` only.
     """
 
     goal: Goal = Goal()
@@ -177,9 +190,10 @@ class ControllerSettings:
     free_heading_min_time: float = 2.0
     safety: SafetySettings = SafetySettings()
     horizon: float = 12.0
-    evaluation_budget: int = 60
+    evaluation_budget: int = 40
     time_budget: float = 0.0
     max_resumes: int = 3
+    replan_iterations: int = 2
 
     def validate(self) -> "ControllerSettings":
         """Raise :class:`~walkassist.errors.ParameterError` naming every bad value."""
@@ -198,6 +212,9 @@ class ControllerSettings:
             ("capture_radius", self.capture_radius, "positive")])
         if not (isinstance(self.evaluation_budget, int) and self.evaluation_budget >= 0):
             problems.append(f"evaluation_budget = {self.evaluation_budget!r} must be an "
+                            "integer >= 0")
+        if not (isinstance(self.replan_iterations, int) and self.replan_iterations >= 0):
+            problems.append(f"replan_iterations = {self.replan_iterations!r} must be an "
                             "integer >= 0")
         if not (isinstance(self.max_resumes, int) and self.max_resumes >= 0):
             problems.append(f"max_resumes = {self.max_resumes!r} must be an integer >= 0")
@@ -339,6 +356,9 @@ class MPCController:
     replan_cpu_times : list of float
         CPU time of this process during every re-planning cascade [s] (less sensitive
         to other processes on a busy machine than the wall time).
+    replan_evaluations : list of float
+        Evaluations every re-planning cascade did, weighted as its budget counts them
+        [-] (<= ``evaluation_budget``; the deterministic measure of its work).
     mode_time : dict
         Simulated time spent in each :class:`ControllerMode` [s]: the interval between
         two outputs counts for the mode of the earlier one.
@@ -349,6 +369,7 @@ class MPCController:
         self.events: list = []
         self.replan_times: list = []
         self.replan_cpu_times: list = []
+        self.replan_evaluations: list = []
         self.mode_time = {m: 0.0 for m in ControllerMode}
         self._plan: Plan | None = None
         self._plan_t0 = 0.0
@@ -368,7 +389,8 @@ class MPCController:
         self._solve_time = 0.0
         self._solve_iterations = 0
         self._last_meas: Measurement | None = None
-        self._failed_modes: dict = {}  # mode -> time of its last failed attempt [s]
+        #: mode -> (time of its last failed attempt [s], wait before the next one [s])
+        self._failed_modes: dict = {}
         self._partial: dict = {}  # mode -> last iterate of a solve that ran out of budget
         self._resumes: dict = {}  # mode -> solves in a row that ran out of budget
         self._overrun_count = 0
@@ -502,38 +524,57 @@ class MPCController:
         if self._plan is not None and self._plan.tf - (t0 - self._plan_t0) < s.free_heading_min_time:
             # close to the goal the heading must be reached: passive, else active
             modes.remove(PlanMode.PASSIVE_FREE_HEADING)
+        # solves that ran out of budget in the previous cascade (only that one: a solve
+        # is continued while it is fresh, never picked up again later)
+        partial, self._partial = self._partial, {}
+        plan_t0 = t0
         for mode in modes:
-            last_failure = self._failed_modes.get(mode)
-            if last_failure is not None and t - last_failure < s.retry_period - 1e-9:
-                failed[mode] = last_failure
+            last_failure, wait = self._failed_modes.get(mode, (None, s.retry_period))
+            if last_failure is not None and t - last_failure < wait - 1e-9:
+                failed[mode] = (last_failure, wait)
                 reasons.append(f"{mode.name.lower()}: not retried before "
-                               f"t = {last_failure + s.retry_period:.3g} s")
+                               f"t = {last_failure + wait:.3g} s")
                 continue
             cheap = last_failure is not None
+            # a retry that fails again waits twice as long, up to 4 retry periods
+            again = (t, min(2.0 * wait, 4.0 * s.retry_period) if cheap else s.retry_period)
             settings = self._retry_settings if cheap else self._planner
+            solve_t0 = t0
             try:
-                new_plan = plan_trajectory(start, goal, F=meas.F, slope=slope, params=s.params,
-                                           mode=mode, settings=settings, warm_start=warm,
-                                           refine=not cheap, budget=budget,
-                                           initial_guess=self._partial.pop(mode, None))
+                if mode in partial:
+                    # continue it exactly: the same problem (the start it was given at
+                    # solve_t0), SLSQP's state kept
+                    solve, solve_t0 = partial[mode]
+                else:
+                    solve = Solve(start, goal, F=meas.F, slope=slope, params=s.params,
+                                  mode=mode, settings=settings, warm_start=warm,
+                                  refine=not cheap)
+                # a real-time iteration: a warm start gets a few SLSQP iterations per
+                # re-plan; a feasible iterate is a plan, the next re-plan goes on from it
+                # (once the plan it starts from is settled: after a cold start the
+                # solve runs on, within the budget, until SLSQP converges)
+                limit = (s.replan_iterations if solve.parent_settled and not cheap
+                         and s.replan_iterations > 0 else None)
+                new_plan = solve.advance(budget=budget, iterations=limit)
                 iterations += new_plan.iterations
                 self._resumes.pop(mode, None)
+                plan_t0 = solve_t0
                 break
             except PlanningTimeout as err:
-                # the next cascade resumes this solve from its last iterate, at most
-                # max_resumes times in a row; then the mode counts as failed
+                # the next cascade continues this solve, at most max_resumes times in a
+                # row; then the mode counts as failed
                 resumes = self._resumes.get(mode, 0) + 1
                 if resumes > s.max_resumes:
-                    failed[mode] = t
+                    failed[mode] = again
                     self._resumes.pop(mode, None)
                 else:
-                    self._partial[mode] = err.decision
+                    self._partial[mode] = (err.solve, solve_t0)
                     self._resumes[mode] = resumes
                 reasons.append(str(err))
                 out_of_time = True
                 break  # the budget is spent: the later modes were not tried
             except PlanningError as err:
-                failed[mode] = t
+                failed[mode] = again
                 self._resumes.pop(mode, None)
                 reasons.append(str(err))
         # retries (later, cheap) only for modes that failed while a later one succeeded
@@ -542,6 +583,7 @@ class MPCController:
         self._solve_time = _time.perf_counter() - t_wall
         self.replan_times.append(self._solve_time)
         self.replan_cpu_times.append(_time.process_time() - t_cpu)
+        self.replan_evaluations.append(budget.used)
         self._solve_iterations = iterations
         self._replan_count += 1
         if out_of_time:
@@ -563,10 +605,10 @@ class MPCController:
         if self._plan is not None and new_plan.mode != self._plan.mode:
             self.events.append(ControllerEvent(
                 t, "info", f"mode {ControllerMode(int(new_plan.mode)).name.lower()}"))
-        if delay > 0.0:
-            self._pending = (t0, new_plan, t0)
-        else:
-            self._plan, self._plan_t0 = new_plan, t
+        if plan_t0 > t:
+            self._pending = (plan_t0, new_plan, plan_t0)
+        else:  # a continued solve's plan starts where its measurement was taken
+            self._plan, self._plan_t0 = new_plan, plan_t0
             self._mode = ControllerMode(int(new_plan.mode))
 
     def _target(self, start: BoundaryState) -> BoundaryState:
