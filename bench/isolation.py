@@ -8,7 +8,8 @@ Prints three figures:
 2. ``paper-flat-16`` with walker, human and controller all isolated vs in process: the
    wall time of the whole ``run_scenario`` call (loading, workers' start included) and of
    the stepping alone (``RunResult.wall_time``), median of ``--repeat`` alternating
-   pairs. Goal: <= 1.3x.
+   pairs, and the ratio of the fastest run of each (the least disturbed by other work
+   on a shared machine). Goal: <= 1.3x.
 3. a Jacobi system of two C FMUs that each burn ~1 ms of CPU per step: wall time in
    process vs both isolated (which step at once), and the workers' CPU time per second
    of wall time (how much they overlapped). Goal: >= 1.7x faster isolated.
@@ -155,6 +156,10 @@ def _print_paper(runs: dict, repeat: int) -> None:
     print(f"  all isolated / in process: whole run "
           f"{whole['isolated'] / whole['in process']:.2f}x, stepping "
           f"{stepping['isolated'] / stepping['in process']:.2f}x (goal <= 1.3x)")
+    best = {k: (min(x[0] for x in v), min(x[1] for x in v)) for k, v in runs.items()}
+    print(f"  fastest of each (the runs least disturbed by other work): whole run "
+          f"{best['isolated'][0] / best['in process'][0]:.2f}x, stepping "
+          f"{best['isolated'][1] / best['in process'][1]:.2f}x")
 
 
 def _print_jacobi(iterations: int, times: dict, args) -> None:
