@@ -46,6 +46,7 @@ __all__ = [
     "REPLY_HEADER",
     "STEP_ARGS",
     "SPIN_S",
+    "CROWDED_S",
     "Waiter",
     "encode",
     "frame",
@@ -124,7 +125,9 @@ class Waiter:
     :data:`SPIN_S` it polls for up to :data:`SPIN_S` before it blocks; when they are
     longer (a long FMI call, a master busy elsewhere, a component stepped every tenth
     step) it blocks at once, since waking up costs little next to such a wait and a
-    poller would only take CPU from the processes that work.
+    poller would only take CPU from the processes that work. It blocks too as soon as a
+    ``sched_yield`` comes back later than :data:`CROWDED_S` (another process needed the
+    core).
 
     Parameters
     ----------
