@@ -138,7 +138,7 @@ def test_workers_load_at_once_and_a_crash_while_loading_names_the_instantiation(
     def slow_loading(name, *args, **kwargs):  # runs in the forked worker
         if crash and name == "human":
             os.abort()
-        time.sleep(0.4)
+        time.sleep(0.5)
         return original(name, *args, **kwargs)
 
     original = worker.load_slave
@@ -155,7 +155,7 @@ def test_workers_load_at_once_and_a_crash_while_loading_names_the_instantiation(
     t0 = time.perf_counter()
     result = run_system(system)
     assert result.stop_reason == "stop_time"
-    assert time.perf_counter() - t0 < 1.0  # three loads of 0.4 s: at once, not in turn
+    assert time.perf_counter() - t0 < 1.2  # three loads of 0.5 s: at once, not in turn
 
 
 def _messages(path: Path) -> list:
