@@ -732,6 +732,11 @@ class Solve:
         SLSQP iterations so far (all grids).
     evaluations : float
         Evaluations so far, weighted as :meth:`Budget.charge` (all grids).
+    parent_settled : bool
+        Warm-started from a settled plan (:attr:`Plan.settled`): the supervisor gives
+        such a solve a real-time iteration.
+    solve_time : float
+        Wall time of the advances so far [s].
     """
 
     def __init__(self, start: BoundaryState, goal: BoundaryState, *, F: float, slope,
@@ -764,9 +769,7 @@ class Solve:
             if x0 is not None and not np.all(np.isfinite(x0)):
                 x0 = None
         self.warm = x0 is not None and initial_guess is None
-        #: the plan warm-started from is settled (see Plan.settled)
         self.parent_settled = self.warm and warm_start[0].settled
-        self._parent_settled = self.parent_settled
         if x0 is None:
             x0 = _cold_start(problem)
         self.mode = problem.mode
@@ -774,6 +777,7 @@ class Solve:
         self.evaluations = 0.0
         self._closed_iterations = 0
         self.solve_time = 0.0  # wall time of the advances [s]
+        self._t_advance = 0.0
         self._problem = problem
         self._max_iter = settings.max_iter if self.warm else settings.max_iter_cold
         self._refinements = 2 if refine else 0
@@ -799,11 +803,11 @@ class Solve:
             The budget or ``iterations`` ran out first: call :meth:`advance` again to
             continue (``.solve`` is this object, ``.decision`` the current iterate).
         """
-        t_start = _time.perf_counter()
+        self._t_advance = _time.perf_counter()
         try:
             return self._advance(budget, iterations)
         finally:
-            self.solve_time += _time.perf_counter() - t_start
+            self.solve_time += _time.perf_counter() - self._t_advance
 
     def _advance(self, budget: Budget | None, iterations: int | None) -> Plan:
         problem = self._problem
@@ -839,7 +843,7 @@ class Solve:
                     self.evaluations += 1.0
                     check = _verify(problem, x)
                     if check >= 0.0:
-                        return self._plan(x, run, check, settled=self._parent_settled)
+                        return self._plan(x, run, check, settled=self.parent_settled)
                 iterations = 1
                 continue
             check = _verify(problem, x)
@@ -872,7 +876,7 @@ class Solve:
         problem = self._problem
         return Plan(mode=problem.mode, tf=float(x[2 * problem.k + 2]), cost=float(run.fun),
                     iterations=self.iterations, margin=check, settled=settled,
-                    solve_time=self.solve_time + 0.0,
+                    solve_time=self.solve_time + _time.perf_counter() - self._t_advance,
                     theta_final=float(problem.split(x[None, :])[5][0]), decision=x,
                     _problem=problem)
 

@@ -431,6 +431,19 @@ def test_the_work_of_every_replan_is_bounded_and_mostly_small(name):
     assert np.median(evals) <= 6
 
 
+def test_a_goal_close_beside_and_behind_is_reached():
+    """(0, 0, pi/2) to (1, -1, -pi/2), a tight turn: the cold solves (passive 160
+    evaluations without a plan, free heading infeasible, active 80) are spread over
+    eight re-plans while the walker brakes, then passive again."""
+    case = PaperCase("beside-behind", 10.0, goal=(1.0, -1.0, -math.pi / 2))
+    res = run_closed_loop(case)
+    dist, dtheta = res.final_error(case.goal_state())
+    print(f"beside-behind: {res.time[-1]:.2f} s, {dist * 100:.2f} cm, modes {res.mode_time}")
+    assert res.done and dist < 0.05 and dtheta < math.radians(2.0)
+    assert 0.0 < res.mode_time["fallback"] < 1.5
+    assert max(res.replan_evaluations) <= ControllerSettings().evaluation_budget
+
+
 def test_a_mode_that_keeps_failing_is_retried_less_often():
     """Weak user on the steep hill: passive never works; its cheap retries back off
     from retry_period to 4 retry periods."""
