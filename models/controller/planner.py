@@ -1059,6 +1059,8 @@ class _SlsqpRun:
         x = self.x
         iter0 = self.nit
         self.iterations_done = 0
+        if self._need == "done":
+            return _RunStatus.FINISHED
         if self._need == "start":
             # as minimize: f and g at x0, then the constraints' normals and values
             self._fx = self._f(x, budget)
@@ -1104,7 +1106,8 @@ class _SlsqpRun:
                        "itermax": int(self._max_iter), "line": 0, "m": m, "meq": 0,
                        "mode": 0, "n": n}
         self._indices = np.zeros([max(m + 2 * n + 2, 1)], dtype=np.int32)
-        size = n * (n + 1) // 2 + 3 * m * n - (m + 5 * n + 7) * 0 + 9 * m + 8 * n * n + 35 * n + 28
+        # minimize's worst case of the step's workspace, with no equality constraints
+        size = n * (n + 1) // 2 + 3 * m * n + 9 * m + 8 * n * n + 35 * n + 28
         self._buffer = np.zeros(max(size, 1), dtype=np.float64)
         self._mult = np.zeros([max(1, m + 2 * n + 2)], dtype=np.float64)
         self._C = np.zeros([max(1, m), n], dtype=np.float64, order="F")
