@@ -821,11 +821,8 @@ class Solve:
             except _BudgetExhausted as stop:
                 self._count(run, before)
                 if stop.timed_out:
-                    err = PlanningTimeout(f"{name}: out of budget after "
-                                          f"{round(self.evaluations)} evaluations")
-                    err.decision = run.decision
-                    err.solve = self
-                    raise err from None
+                    raise self._timeout(f"{name}: out of budget after "
+                                        f"{round(self.evaluations)} evaluations") from None
                 raise PlanningError(f"{name}: no feasible plan within {stop.evaluations} "
                                     "evaluations") from None
             self._count(run, before)
@@ -836,10 +833,8 @@ class Solve:
                 # is already feasible; each check counts as an evaluation)
                 if run.grid_feasible():
                     if budget is not None and budget.charge(1.0):
-                        err = PlanningTimeout(f"{name}: out of budget after "
-                                              f"{round(self.evaluations)} evaluations")
-                        err.decision, err.solve = x, self
-                        raise err
+                        raise self._timeout(f"{name}: out of budget after "
+                                            f"{round(self.evaluations)} evaluations")
                     self.evaluations += 1.0
                     check = _verify(problem, x)
                     if check >= 0.0:
@@ -866,6 +861,14 @@ class Solve:
                     f"{name}: no feasible plan (constraint margin {check:.3g} on the "
                     f"verification grid after {self.iterations} iterations; {run.message})")
             return self._plan(x, run, check, settled=run.converged and self.warm)
+
+    def _timeout(self, message: str) -> PlanningTimeout:
+        """The exception for a stop (made here, so that the raising frame holds no
+        reference to it: no exception-frame cycle keeps a solve alive)."""
+        err = PlanningTimeout(message)
+        err.decision = self._run.decision
+        err.solve = self
+        return err
 
     def _count(self, run: "_SlsqpRun", before: float) -> None:
         self.evaluations += run.evaluations - before

@@ -97,7 +97,16 @@ def test_fmus_run_without_the_checkout(fmu_paths, tmp_path):
     source_dirs = {[str(REPO / d) + "/" for d in ("walkassist", "models", "fmu_build", "cosim", "analysis")]!r}
     leaked = sorted(n for n, m in sys.modules.items()
                     if any((getattr(m, "__file__", None) or "").startswith(d) for d in source_dirs))
-    print(json.dumps({{"leaked": leaked, "walkassist": "walkassist" in sys.modules}}))
+    print(json.dumps({{"leaked": leaked, "walkassist": "walkassist" in sys.modules}}),
+          flush=True)
+    # pythonfmu's finalizePythonInterpreter (run by the dynamic loader at exit) reads a
+    # block its own static destructors freed (valgrind: "Invalid read of size 4 ... 8
+    # bytes inside a block of size 128 free'd", with the FMUs of before the real-time
+    # planner too); with four FMUs' runtimes in one process that aborts now and then
+    # ("corrupted double-linked list"), depending on the heap's layout. Not what this
+    # test is about: leave without the exit handlers.
+    import os
+    os._exit(0)
     """
     out = _run(script, tmp_path)
     assert out.returncode == 0, out.stderr[-2000:]
