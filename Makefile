@@ -12,7 +12,7 @@ export OPENBLAS_NUM_THREADS ?= 1
 export OMP_NUM_THREADS ?= 1
 export MKL_NUM_THREADS ?= 1
 
-.PHONY: venv fmus demo test test-lowest lock paper bench mutants clean
+.PHONY: venv fmus demo test test-lowest lock paper bench mutants viewer-check clean
 
 venv: $(STAMP)
 
@@ -60,6 +60,27 @@ test: fmus
 # core modules one at a time and runs the matching test modules against each.
 mutants: $(STAMP)
 	$(BIN)/python tests/mutants/run.py
+
+# The Foxglove layouts in a real viewer, as users open them (not in `make test`: about 2
+# minutes, and it needs Debian's chromium): Foxglove Studio 1.48 (npm @foxglove/studio-base,
+# MPL-2.0) installed from npm into build/viewer, a demo and a slope recording and a live
+# run opened in headless Chromium; screenshots and report.json in build/viewer/shots.
+VIEWER := build/viewer
+$(VIEWER)/node_modules/.installed: tools/viewer_check/package.json
+	mkdir -p $(VIEWER)
+	cp tools/viewer_check/package.json $(VIEWER)/
+	cd $(VIEWER) && npm install --no-audit --no-fund --loglevel=error
+	touch $@
+
+viewer-check: fmus $(VIEWER)/node_modules/.installed
+	@command -v chromium >/dev/null || { echo "viewer-check needs Debian's chromium (apt-get install chromium)"; exit 2; }
+	$(BIN)/walkassist run --scenario paper-flat-16 --no-progress --out $(VIEWER)/demo.mcap > /dev/null
+	$(BIN)/walkassist run --scenario paper-slope-16 --no-progress --out $(VIEWER)/slope.mcap > /dev/null
+	cd $(VIEWER) && node $(CURDIR)/tools/viewer_check/check.mjs --out shots \
+	  --layout $(CURDIR)/docs/foxglove/walkassist-layout.json \
+	  --live-layout $(CURDIR)/docs/foxglove/walkassist-live-layout.json \
+	  --recording demo=demo.mcap --recording slope=slope.mcap \
+	  --live-command "$(CURDIR)/$(BIN)/walkassist run --scenario paper-slope-16 --realtime --no-progress --live 127.0.0.1:{port} --out live.mcap"
 
 bench: fmus
 	for b in bench/*.py; do $(BIN)/python $$b || exit 1; done

@@ -34,7 +34,7 @@ from ..cosim.isolation import Isolation
 from ..cosim.mcap_log import WallClock
 from ..cosim.scenario import (Scenario, StageKind, parse_short_event,
                               parse_short_manipulator, read_scenario)
-from ..cosim.live import DEFAULT_PORT, LiveServer, parse_address
+from ..cosim.live import DEFAULT_PORT, LiveServer, overflow_warning, parse_address
 from ..cosim.realtime import RealTimePacer, check_factor
 from ..errors import ConfigurationError
 from .api import run_scenario, run_walkassist
@@ -229,10 +229,8 @@ def format_summary(summary: dict) -> str:
         live = summary["live"]
         lines.append(f"live: {live['address']}, {live['clients']} client(s), "
                      f"{live['messages']} messages published")
-        if live["overflows"]:
-            lines.append(f"warning: live: a client's outbox was full {live['overflows']} "
-                         "time(s): it lost its oldest messages (foxglove-sdk drops them "
-                         "without a count)")
+        if overflow_warning(live["overflows"]):
+            lines.append(f"warning: {overflow_warning(live['overflows'])}")
     if summary.get("recording"):
         lines.append(f"recording: {summary['recording']}")
     for w in summary["warnings"]:

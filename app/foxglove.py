@@ -235,8 +235,17 @@ def walker_body_entity(time_ns: int, *, r: float = 0.075, b: float = 0.4,
 
 
 def terrain_entity(time_ns: int, slope, *, x_range: tuple[float, float],
-                   y_range: tuple[float, float], n: int = 60) -> dict:
-    """The ground surface z(y) as a triangle strip over a rectangle of the world.
+                   y_range: tuple[float, float], n: int = 60,
+                   line_spacing: float = 1.0) -> dict:
+    """The ground surface z(y) over a rectangle of the world, drawn so that its relief
+    shows in a 3D view.
+
+    A surface of one flat colour shows no relief (the viewers do not shade triangles by
+    their slope), so the surface is tinted by height (green at its lowest, sand at its
+    highest; green all over on flat ground), carries a mesh of lines every
+    ``line_spacing`` across and up the slope (following z(y), 5 mm above the surface;
+    also a scale), and has a thick border whose edges up the slope draw the profile.
+    Coordinates are rounded to 0.1 mm.
 
     Parameters
     ----------
@@ -246,22 +255,82 @@ def terrain_entity(time_ns: int, slope, *, x_range: tuple[float, float],
         Extent of the drawn surface [m].
     n : int, default 60
         Number of samples along y.
+    line_spacing : float, default 1.0
+        Distance between the lines of the mesh [m].
     """
     x0, x1 = float(x_range[0]), float(x_range[1])
     ys = np.linspace(float(y_range[0]), float(y_range[1]), max(int(n), 2))
-    zs = np.zeros_like(ys) if slope is None else np.asarray(slope.height(ys), dtype=float)
-    points = []
-    for y, z in zip(ys.tolist(), np.broadcast_to(zs, ys.shape).tolist()):
-        points.append(_vec(x0, y, z))
-        points.append(_vec(x1, y, z))
+    zs = _heights(slope, ys)
+    span = float(zs.max() - zs.min())
+    low, high = np.array([0.55, 0.7, 0.45]), np.array([0.85, 0.72, 0.45])
+    points, colors = [], []
+    for y, z in zip(ys.tolist(), zs.tolist()):
+        share = 0.0 if span < 1e-6 else (z - float(zs.min())) / span
+        color = _color(*(low + share * (high - low)).tolist(), 0.75)
+        points += [_point(x0, y, z), _point(x1, y, z)]
+        colors += [color, dict(color)]
     indices = []
     for i in range(len(ys) - 1):
         a, b, c, d = 2 * i, 2 * i + 1, 2 * i + 2, 2 * i + 3
         indices += [a, b, c, b, d, c]
-    tri = {"pose": {"position": _vec(0.0, 0.0, 0.0), "orientation": dict(_IDENTITY)},
-           "points": points, "color": _color(0.55, 0.7, 0.45, 0.6), "colors": [],
-           "indices": indices}
-    return scene_entity(time_ns, "terrain", triangles=[tri])
+    surface = {"pose": _origin(), "points": points, "color": _color(*low.tolist(), 0.75),
+               "colors": colors, "indices": indices}
+    lift = zs + 0.005
+    return scene_entity(time_ns, "terrain", triangles=[surface],
+                        lines=[_terrain_mesh(slope, x0, x1, ys, lift, line_spacing),
+                               _terrain_outline(x0, x1, ys, lift)])
+
+
+def _heights(slope, ys: np.ndarray) -> np.ndarray:
+    """z(y) [m] at ``ys``; zeros for flat ground (``slope`` None)."""
+    if slope is None:
+        return np.zeros_like(ys)
+    return np.broadcast_to(np.asarray(slope.height(ys), dtype=float), ys.shape).copy()
+
+
+def _point(x: float, y: float, z: float) -> dict:
+    return _vec(round(x, 4), round(y, 4), round(z, 4))
+
+
+def _origin() -> dict:
+    return {"position": _vec(0.0, 0.0, 0.0), "orientation": dict(_IDENTITY)}
+
+
+def _line(kind: int, points: list, thickness_px: float, color: dict,
+          indices: Sequence[int] = ()) -> dict:
+    """``foxglove.LinePrimitive`` in the entity's frame, ``thickness_px`` wide on screen."""
+    return {"type": kind, "pose": _origin(), "thickness": float(thickness_px),
+            "scale_invariant": True, "points": points, "color": color, "colors": [],
+            "indices": list(indices)}
+
+
+_LINE_LOOP, _LINE_LIST = 1, 2
+
+
+def _terrain_mesh(slope, x0: float, x1: float, ys: np.ndarray, zs: np.ndarray,
+                  spacing: float) -> dict:
+    """A line list: lines across the slope (along x) at every ``spacing`` of y, and
+    lines up the slope through the samples ``(ys, zs)`` at every ``spacing`` of x."""
+    spacing = max(float(spacing), 1e-3)
+    across = np.arange(float(ys[0]), float(ys[-1]) + 1e-9, spacing)
+    points = []
+    for y, z in zip(across.tolist(), (_heights(slope, across) + 0.005).tolist()):
+        points += [_point(x0, y, z), _point(x1, y, z)]
+    indices = list(range(len(points)))
+    for x in np.arange(x0, x1 + 1e-9, spacing).tolist():
+        first = len(points)
+        points += [_point(x, y, z) for y, z in zip(ys.tolist(), zs.tolist())]
+        for i in range(first, len(points) - 1):
+            indices += [i, i + 1]
+    return _line(_LINE_LIST, points, 1.0, _color(0.3, 0.45, 0.25, 0.8), indices)
+
+
+def _terrain_outline(x0: float, x1: float, ys: np.ndarray, zs: np.ndarray) -> dict:
+    """A loop round the surface, drawn thick: its two edges up the slope show the
+    profile z(y) from the side."""
+    points = ([_point(x1, y, z) for y, z in zip(ys.tolist(), zs.tolist())]
+              + [_point(x0, y, z) for y, z in zip(ys[::-1].tolist(), zs[::-1].tolist())])
+    return _line(_LINE_LOOP, points, 3.0, _color(0.2, 0.35, 0.15, 1.0))
 
 
 def goal_entity(time_ns: int, x: float, y: float, z: float, theta: float) -> dict:

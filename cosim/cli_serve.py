@@ -18,7 +18,7 @@ import sys
 import time
 
 from ..recording.replay import open_replay
-from .live import DEFAULT_PORT, LiveServer, parse_address
+from .live import DEFAULT_PORT, LiveServer, overflow_warning, parse_address
 from .realtime import WallClockPacer, check_factor
 
 __all__ = ["add_arguments", "main", "serve"]
@@ -100,7 +100,6 @@ def main(args: argparse.Namespace) -> int:
         print(f"{summary['recording']}: {live['messages']} messages to "
               f"{live['clients']} client(s) in {summary['wall_time']:.2f} s "
               f"(x{pace['factor']:g}; worst lag {pace['worst_lag'] * 1e3:.1f} ms)")
-        if live["overflows"]:
-            print(f"warning: {live['overflows']} time(s) a client's outbox was full: "
-                  "its oldest messages were dropped")
+        if overflow_warning(live["overflows"]):
+            print(f"warning: {overflow_warning(live['overflows'])}")
     return 0

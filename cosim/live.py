@@ -16,13 +16,30 @@ What a client sees:
   far, so it arrives in time order; the other clients get it again too (the
   foxglove-sdk Python API cannot address one client), which for a scene only replaces
   what they show by the same;
-- the other channels' current state with their next message (a step later).
+- the other channels' current state with their next message (a step later);
+- the server's time (the protocol's *time* capability): before the messages of a new
+  log time, that time, at most every :data:`TIME_PERIOD_S` of wall clock. Foxglove and
+  Lichtblick stamp each live message with the latest server time they received, so
+  their plots and timeline run on simulation time, at any pace; without it they stamp
+  messages with the time they arrived, which at full speed squeezes a run into a
+  fraction of a second and under load turns bursts into steps. foxglove-sdk sends the
+  time through a client's control queue, drained in random order with its message
+  queue (so a message may be stamped with the time sent before its own), and
+  disconnects a client whose control queue (``backlog`` long) is full: the period
+  bounds that queue's growth to 1/:data:`TIME_PERIOD_S` a second.
 
 A slow client never slows the publisher: foxglove-sdk queues at most ``backlog``
-messages per client and drops the oldest of a client that does not keep up. It does
-not report how many; :class:`LiveStats` counts the overflows it reports (at most one
-per 30 s, the SDK's throttle) and every message published. A client that vanishes is
-forgotten. Lifecycle: ``LiveServer(...)``, :meth:`LiveServer.start` (binds; also on
+messages per client and, when a client's queue is full, drops its oldest messages to
+make room (up to 10 for each new one). How many it drops cannot be known from
+foxglove-sdk 0.30: its sink ignores the count its lossy send returns, the Python API
+has no per-client queue, drop or delivery figures, and its only sign is an INFO log
+"outbox for client ADDR full" that one throttle shared by the whole process lets
+through at most once every 30 s, whichever client and server overflowed. So
+:attr:`LiveStats.overflows` counts those reports: 0 means no client's queue was full
+(in a process whose server is the only one, as the ``walkassist`` commands), n >= 1
+that at least one was full in n windows of 30 s; the number of messages lost is not
+known. Every message published is counted. A client that vanishes is forgotten.
+Lifecycle: ``LiveServer(...)``, :meth:`LiveServer.start` (binds; also on
 ``with``), any number of ``add_*`` / ``flush`` calls, :meth:`LiveServer.close`
 (idempotent).
 """
@@ -31,16 +48,17 @@ from __future__ import annotations
 
 import logging
 import threading
+import time
 from dataclasses import dataclass
 from typing import Collection, Iterable, Mapping
 
 import foxglove
-from foxglove.websocket import ServerListener
+from foxglove.websocket import Capability, ServerListener
 
 from ..errors import ConfigurationError
 
-__all__ = ["LiveServer", "LiveStats", "LiveServerError", "parse_address",
-           "DEFAULT_HOST", "DEFAULT_PORT", "DEFAULT_BACKLOG"]
+__all__ = ["LiveServer", "LiveStats", "LiveServerError", "parse_address", "overflow_warning",
+           "DEFAULT_HOST", "DEFAULT_PORT", "DEFAULT_BACKLOG", "TIME_PERIOD_S"]
 
 #: Where the server listens unless told otherwise: this machine only.
 DEFAULT_HOST = "127.0.0.1"
@@ -48,6 +66,10 @@ DEFAULT_HOST = "127.0.0.1"
 DEFAULT_PORT = 8765
 #: Messages queued per client before the oldest are dropped (foxglove-sdk's default).
 DEFAULT_BACKLOG = 1024
+#: Shortest wall-clock interval between two time messages [s]: each step's time at real
+#: time with 10 ms steps; a client must stall for backlog * TIME_PERIOD_S (10 s) before
+#: its control queue is full and foxglove-sdk disconnects it.
+TIME_PERIOD_S = 0.01
 
 #: The loggers through which foxglove-sdk reports a client's full outbox and its
 #: connections (``foxglove.set_log_level`` forwards its Rust logs to them).
@@ -100,8 +122,9 @@ class LiveStats:
     clients : int
         Clients that connected.
     overflows : int
-        Times foxglove-sdk reported a client's full outbox, i.e. dropped that client's
-        oldest messages (reported at most once per 30 s; it does not count the drops).
+        foxglove-sdk's reports that a client's queue was full, so that it dropped that
+        client's oldest messages: at most one per 30 s for the whole process (see the
+        module docstring); not the number of messages dropped, which it does not give.
     """
 
     address: str = ""
@@ -115,6 +138,15 @@ class LiveStats:
         return {"address": self.address, "messages": self.messages,
                 "replays": self.replays, "clients": self.clients,
                 "overflows": self.overflows}
+
+
+def overflow_warning(overflows: int) -> str | None:
+    """The line a command prints for :attr:`LiveStats.overflows` (None for 0)."""
+    if not overflows:
+        return None
+    return (f"live: a client fell more than its queue behind and lost its oldest messages "
+            f"({overflows} report(s) from foxglove-sdk, which reports at most once per "
+            "30 s and does not count the messages it drops)")
 
 
 class _SdkLog(logging.Handler):
@@ -188,6 +220,9 @@ class LiveServer:
         #: our channel id -> last message of a latched topic
         self._last: dict[int, bytes] = {}
         self._latest_ns = 0
+        #: the last time sent [ns] (-1: none yet) and when the next may go [perf_counter s]
+        self._time_ns = -1
+        self._next_time_wall = 0.0
         self._subscribed = threading.Event()
         self._closed = False
 
@@ -209,7 +244,7 @@ class LiveServer:
             self._server = foxglove.start_server(
                 name=self.name, host=self.host, port=self.requested_port,
                 context=self._context, server_listener=_Listener(self),
-                message_backlog_size=self.backlog)
+                capabilities=[Capability.Time], message_backlog_size=self.backlog)
         except RuntimeError as err:
             self._detach_log()
             raise LiveServerError(f"cannot serve on {self.host}:{self.requested_port}: "
@@ -290,6 +325,12 @@ class LiveServer:
             return
         if time_ns > self._latest_ns:
             self._latest_ns = time_ns
+        if self._latest_ns > self._time_ns and self._server is not None:
+            now = time.perf_counter()
+            if now >= self._next_time_wall:
+                self._next_time_wall = now + TIME_PERIOD_S
+                self._time_ns = self._latest_ns
+                self._server.broadcast_time(self._latest_ns)
         channels = self._channels
         latched = self._latched_ids
         n = 0

@@ -1,6 +1,7 @@
 """docs/foxglove/: the shipped Foxglove/Lichtblick layouts, checked in structure (no viewer
 runs here): written by their generator, titled for both viewers, legends beside the
-plots, a 3D camera across the slope, every message path resolving in a real recording."""
+plots, a 3D camera across the slope, every message path resolving in a real recording.
+How they look in a viewer: ``make viewer-check`` (tools/viewer_check/)."""
 
 from __future__ import annotations
 
@@ -71,11 +72,12 @@ def test_live_layout_plots_scroll_and_the_panels_are_the_same():
 def test_3d_camera_labels_and_pose_arrow(name):
     three = _layout(name)["configById"]["3D!walker"]
     camera = three["cameraState"]
-    # nearly level (phi from +z) and across the slope, which rises along y: the camera
-    # on the +x or -x side of the walker (theta = -thetaOffset, 0 = behind along -y)
+    # nearly level (phi from +z) and beside the walker: the viewers orient the camera by
+    # the walker's frame at the first frame (heading +y up the slope in the paper's
+    # scenarios); thetaOffset 0 is the body's -y' side, world +x, across the slope
     assert camera["phi"] >= 70
-    assert abs(camera["thetaOffset"]) == 90
-    assert three["followTf"] == "walker"
+    assert camera["thetaOffset"] == 0
+    assert three["followTf"] == "walker" and three["followMode"] == "follow-position"
     # the world frame's label and axes hidden: nothing to overlap the walker's at t = 0
     assert three["transforms"]["frame:world"]["visible"] is False
     assert three["scene"]["transforms"]["labelSize"] < 0.2

@@ -10,12 +10,25 @@
 
 Both viewers read a panel's title from its config: Foxglove from
 ``foxglovePanelTitle``, Lichtblick from ``lichtblickPanelTitle``; every panel has both.
-Legends sit in a sidebar left of each plot (``legendDisplay: "left"``) so that they
-never cover the curves. The 3D camera looks at the walker from the side of its path
-(+x, across the slope, which rises along y), nearly level, so that the 0.2 m hill of
-``paper-slope-16`` shows as a profile; the world frame's axes and label are hidden
-(the grid shows the world), so the walker's small label does not overlap another at
-t = 0; the pose arrow is longer than the body and coloured apart from it.
+Legends sit in a sidebar left of each plot (``legendDisplay: "left"``), labels without
+values (at 12 significant digits the values squeezed the labels to "v [..."), so that
+they never cover the curves.
+
+The 3D panel follows the walker's position (``follow-position``); the viewers take the
+camera's orientation from the walker's frame at the panel's first frame (Foxglove
+Studio's "unfollow pose snapshot", kept by Lichtblick), i.e. from the walker's heading
+at the start of a recording or when a live viewer connects. ``thetaOffset`` 0 puts the
+camera on the walker's right (-y' of the body frame), nearly level: for the paper's
+scenarios, which start heading +y up the slope, the camera looks across the slope
+from +x and the 0.2 m hill of ``paper-slope-16`` rises to the right. The terrain is
+tinted by height and carries a 1 m mesh and a border along the profile
+(:func:`walkassist.app.foxglove.terrain_entity`), since one flat colour shows no
+relief. The world frame's axes and label are hidden (the grid shows the world), so the
+walker's small label does not overlap another at t = 0; the pose arrow is longer than
+the body and coloured apart from it.
+
+Checked in a viewer by ``make viewer-check`` (``tools/viewer_check/``: Foxglove Studio
+1.48 in headless Chromium, screenshots in ``build/viewer/shots/``).
 """
 
 from __future__ import annotations
@@ -27,7 +40,7 @@ HERE = Path(__file__).resolve().parent
 #: Width of the scrolling x axis of the live layout's plots [s].
 LIVE_WINDOW_S = 10.0
 #: Width of the legend sidebar of the plots [px].
-LEGEND_WIDTH_PX = 190
+LEGEND_WIDTH_PX = 170
 
 _TITLE_KEYS = ("foxglovePanelTitle", "lichtblickPanelTitle")
 
@@ -44,7 +57,7 @@ def _plot(title: str, *series: tuple[str, str]) -> dict:
         "showYAxisLabels": True,
         "showLegend": True,
         "legendDisplay": "left",
-        "showPlotValuesInLegend": True,
+        "showPlotValuesInLegend": False,
         "sidebarDimension": LEGEND_WIDTH_PX,
         "isSynced": True,
         "xAxisVal": "timestamp",
@@ -57,9 +70,9 @@ def _three_d() -> dict:
         # z; thetaOffset -90 puts the camera on the +x side, looking along -x, with +y
         # (the walking direction) to the right of the view
         "cameraState": {
-            "perspective": True, "distance": 6.0, "phi": 76, "thetaOffset": -90,
-            "targetOffset": [0, 0.8, 0.3], "target": [0, 0, 0],
-            "targetOrientation": [0, 0, 0, 1], "fovy": 45, "near": 0.05, "far": 500,
+            "perspective": True, "distance": 7.0, "phi": 84, "thetaOffset": 0,
+            "targetOffset": [0, 0, 0], "target": [0, 0, 0],
+            "targetOrientation": [0, 0, 0, 1], "fovy": 35, "near": 0.05, "far": 500,
         },
         "followMode": "follow-position",
         "followTf": "walker",
@@ -134,8 +147,9 @@ def layout(*, live: bool = False) -> dict:
             "first": {"direction": "column", "splitPercentage": 70, "first": "3D!walker",
                       "second": {"direction": "column", "splitPercentage": 50,
                                  "first": "StateTransitions!mode", "second": "RosOut!log"}},
-            "second": {"direction": "column", "splitPercentage": 20, "first": "Plot!pose",
-                       "second": {"direction": "column", "splitPercentage": 25,
+            # heights for the legends' rows (5, 4, 2, 2, 2): 25, 21, 18, 18, 18 %
+            "second": {"direction": "column", "splitPercentage": 25, "first": "Plot!pose",
+                       "second": {"direction": "column", "splitPercentage": 28,
                                   "first": "Plot!speeds",
                                   "second": {"direction": "column", "splitPercentage": 33,
                                              "first": "Plot!forces",

@@ -101,8 +101,33 @@ def test_terrain_follows_the_slope():
     tri = foxglove.terrain_entity(0, slope, x_range=(-1, 1), y_range=(0, 6), n=31)
     points = tri["triangles"][0]["points"]
     ys = np.array([p["y"] for p in points])
-    assert_allclose([p["z"] for p in points], slope.height(ys), atol=1e-12)
+    assert_allclose([p["z"] for p in points], slope.height(ys), atol=1e-4)  # 0.1 mm
     assert max(tri["triangles"][0]["indices"]) == len(points) - 1
+
+
+def test_terrain_shows_its_relief():
+    """Tinted by height, a mesh on the surface and a border along the profile."""
+    from walkassist.models.slope import LogisticSlope
+
+    slope = LogisticSlope(h=0.2, k=2.0, y0=3.0)
+    hill = foxglove.terrain_entity(0, slope, x_range=(-1, 1), y_range=(0, 6), n=31)
+    surface = hill["triangles"][0]
+    assert len(surface["colors"]) == len(surface["points"])
+    by_height = sorted(zip((p["z"] for p in surface["points"]), surface["colors"]),
+                       key=lambda pair: pair[0])
+    assert by_height[0][1] != by_height[-1][1]
+    mesh, border = hill["lines"]
+    assert mesh["type"] == 2 and border["type"] == 1
+    for line in (mesh, border):
+        zs = np.array([p["z"] for p in line["points"]])
+        ys = np.array([p["y"] for p in line["points"]])
+        assert_allclose(zs, slope.height(ys) + 0.005, atol=1e-4)
+    # lines up the slope at x = -1, 0, 1 (every metre) through the 31 samples, and 7 across
+    assert len(mesh["points"]) == 3 * 31 + 2 * 7
+    assert {p["x"] for p in mesh["points"]} == {-1.0, 0.0, 1.0}
+    assert max(mesh["indices"]) == len(mesh["points"]) - 1
+    flat = foxglove.terrain_entity(0, None, x_range=(-1, 1), y_range=(0, 6), n=31)
+    assert len({tuple(c.values()) for c in flat["triangles"][0]["colors"]}) == 1
 
 
 def test_layout_paths_resolve_in_a_recording(fake_run):

@@ -13,7 +13,8 @@ from pathlib import Path
 import pytest
 
 from foxglove_ws import FoxgloveClient
-from walkassist.cosim.live import LiveServer, LiveServerError, parse_address
+from walkassist.cosim.live import (TIME_PERIOD_S, LiveServer, LiveServerError,
+                                   overflow_warning, parse_address)
 from walkassist.errors import ConfigurationError
 
 SCHEMA = json.dumps({"type": "object", "properties": {"t": {"type": "number"}}}).encode()
@@ -86,6 +87,49 @@ def test_channels_schemas_and_messages_in_order():
         assert live.stats.messages == 200 and live.stats.clients == 1
 
 
+def test_clients_get_the_simulation_time_with_its_messages():
+    """The time capability: a viewer stamps each message with the latest server time it
+    received, so a live plot runs on simulation time, not on the time of arrival.
+
+    foxglove-sdk sends the time and the messages through two queues that it drains in
+    random order, so a message may come just before its step's time (and is stamped
+    with the step before): here a run paced slower than the time's period, within a
+    few steps.
+    """
+    step_ns = 10_000_000
+    with _server() as live, FoxgloveClient(live.url) as client:
+        assert client.wait_channels(["/a"])
+        assert "time" in client.server_info["capabilities"]
+        client.subscribe(["/a"])
+        client.pump(0.5)
+        for i in range(100):
+            live.add_messages(i * step_ns, [(STEP, b'{"t":%.2f}' % (i * 0.01))])
+            time.sleep(1.5 * TIME_PERIOD_S)
+        assert client.pump(10, until=lambda: len(client.on("/a")) == 100
+                           and client.times[-1:] == [99 * step_ns])
+        assert client.times == sorted(set(client.times))
+        assert set(client.times) == {i * step_ns for i in range(100)}
+        offsets = [(m.log_time - stamp) // step_ns
+                   for m, stamp in zip(client.received, client.stamps) if stamp is not None]
+        assert len(offsets) >= 99
+        assert max(map(abs, offsets)) <= 10
+        assert sum(o == 0 for o in offsets) >= 50
+
+
+def test_the_time_goes_at_most_once_a_period_so_a_burst_disconnects_no_one():
+    with _server(backlog=64) as live, FoxgloveClient(live.url) as client:
+        assert client.wait_channels(["/a"])
+        client.subscribe(["/a"])
+        client.pump(0.5)
+        start = time.perf_counter()
+        for i in range(3000):  # far more steps than the control queue holds
+            live.add_messages(i * 1_000_000, [(STEP, b'{"t":0}')])
+        wall = time.perf_counter() - start
+        assert client.pump(10, until=lambda: client.on("/a")
+                           and client.on("/a")[-1].log_time == 2999 * 1_000_000)
+        assert 1 <= len(client.times) <= wall / TIME_PERIOD_S + 2
+
+
 def test_late_subscriber_gets_the_latched_topic_in_time_order():
     with _server(latched_topics={"/scene"}) as live:
         live.add_messages(0, [(SCENE, b'{"entities":["terrain"]}')])
@@ -156,3 +200,9 @@ def test_a_client_that_vanishes_mid_stream_breaks_nothing():
     got = [m.log_time for m in reader.on("/a")]
     assert got == sorted(got) and len(got) >= 2700
     assert live.stats.messages == 3000 and live.stats.clients == 2
+
+
+def test_the_overflow_warning_says_what_the_count_is():
+    assert overflow_warning(0) is None
+    text = overflow_warning(3)
+    assert "3 report(s)" in text and "does not count" in text and "30 s" in text

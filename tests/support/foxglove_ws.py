@@ -3,7 +3,8 @@
 It speaks the client side of the protocol as Foxglove and Lichtblick do: it offers
 the subprotocols ``foxglove.sdk.v1`` and ``foxglove.websocket.v1``, reads the server
 info and the channel advertisements, subscribes, and decodes binary message data
-(opcode 1: subscription id uint32, log time uint64 [ns], payload). Every loop is bounded
+(opcode 1: subscription id uint32, log time uint64 [ns], payload) and the server's time
+(opcode 2: uint64 [ns]). Every loop is bounded
 by a deadline; it connects to loopback addresses only.
 """
 
@@ -23,7 +24,9 @@ __all__ = ["FoxgloveClient", "Received", "SUBPROTOCOLS"]
 
 SUBPROTOCOLS = ("foxglove.sdk.v1", "foxglove.websocket.v1")
 _MESSAGE_DATA = 0x01
+_TIME = 0x02
 _HEAD = struct.Struct("<BIQ")
+_TIME_HEAD = struct.Struct("<BQ")
 _LOOPBACK = ("127.0.0.1", "localhost", "::1")
 
 
@@ -49,6 +52,11 @@ class FoxgloveClient:
     channels: dict = field(default_factory=dict)
     server_info: dict | None = None
     received: list = field(default_factory=list)
+    #: the server's time messages [ns], in the order received
+    times: list = field(default_factory=list)
+    #: per message of ``received``: the latest server time received before it [ns]
+    #: (None before the first), as Foxglove stamps a live message
+    stamps: list = field(default_factory=list)
 
     def __post_init__(self) -> None:
         host = urlparse(self.url).hostname
@@ -83,6 +91,9 @@ class FoxgloveClient:
                 self.received.append(Received(self._subs.get(sub, "?"), log_time,
                                               json.loads(frame[_HEAD.size:]),
                                               time.perf_counter()))
+                self.stamps.append(self.times[-1] if self.times else None)
+            elif frame and frame[0] == _TIME:
+                self.times.append(_TIME_HEAD.unpack_from(frame)[1])
             return
         msg = json.loads(frame)
         if msg.get("op") == "serverInfo":
