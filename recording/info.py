@@ -23,6 +23,7 @@ from __future__ import annotations
 import argparse
 import json
 import os
+import struct
 from dataclasses import asdict, dataclass
 from enum import Enum
 
@@ -116,8 +117,9 @@ def _last_master_log(path: str) -> tuple[tuple[int, str] | None, bool]:
                         last = (record.log_time, text)
                 elif isinstance(record, Footer):
                     footer = True
-        except (McapError, ValueError, EOFError, OSError):
-            pass  # a cut file: the records before the cut
+        except (McapError, ValueError, EOFError, OSError, struct.error):
+            pass  # a cut file: the records before the cut (mcap's reader raises
+            # struct.error when the cut falls in a record's fixed-size fields)
     return last, footer
 
 

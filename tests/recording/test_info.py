@@ -100,6 +100,23 @@ def test_info_of_a_cut_recording(runs, tmp_path, capsys):
     assert "unfinished" in capsys.readouterr().out
 
 
+def test_info_of_a_recording_cut_anywhere(runs, tmp_path):
+    """Wherever the cut falls (in a chunk, a message index, a fixed-size field), the
+    file reads up to the cut: unfinished, or how the run ended once the master's last
+    log line is before the cut."""
+    data = runs["early"].read_bytes()
+    whole = run_info(runs["early"])
+    cut = tmp_path / "cut.mcap"
+    endings = set()
+    for share in range(30, 100, 3):  # past the first chunk of component messages
+        cut.write_bytes(data[: len(data) * share // 100])
+        info = run_info(cut)
+        assert not info.finished_file, share
+        assert info.ending in (Ending.UNFINISHED, whole.ending), share
+        endings.add(info.ending)
+    assert endings == {Ending.UNFINISHED, whole.ending}
+
+
 def test_not_an_mcap_exits_2(tmp_path, capsys):
     path = tmp_path / "notes.mcap"
     path.write_text("hello")
