@@ -24,7 +24,7 @@ Policies:
   failed while a later one succeeded is skipped for ``retry_period`` and then tried
   again first (the cascade's order is kept) with a budget of ``retry_iterations`` SLSQP
   iterations and no grid refinement; each retry that fails again doubles the wait, up
-  to four ``retry_period``;
+  to four ``retry_period``; when every mode waits, all are tried again;
 - *fallback*: when the measurement is not finite, every mode fails, or the re-plan ran
   out of its time budget without a plan to keep, the mode is fallback, the reason is
   logged as an event, and the gains are the safe braking law of
@@ -528,6 +528,11 @@ class MPCController:
         # is continued while it is fresh, never picked up again later)
         partial, self._partial = self._partial, {}
         plan_t0 = t0
+        waits = self._failed_modes
+        if all(m in waits and t - waits[m][0] < waits[m][1] - 1e-9 for m in modes):
+            # every mode waits for its retry: a cascade that tried nothing would fall
+            # back with a usable plan at hand; try them all again instead
+            self._failed_modes = {}
         for mode in modes:
             last_failure, wait = self._failed_modes.get(mode, (None, s.retry_period))
             if last_failure is not None and t - last_failure < wait - 1e-9:

@@ -444,6 +444,17 @@ def test_a_goal_close_beside_and_behind_is_reached():
     assert max(res.replan_evaluations) <= ControllerSettings().evaluation_budget
 
 
+def test_a_start_at_rest_falls_back_only_before_its_first_plan():
+    """When every mode waits for its retry the cascade tries them all again instead of
+    falling back with a plan at hand (start-at-rest fell back again at 2.8-3.9 s)."""
+    case = next(c for c in LIBRARY_CASES if c.name == "start-at-rest")
+    res = run_closed_loop(case)
+    planned = np.flatnonzero(res.mode != int(ControllerMode.FALLBACK))[0]
+    assert 0.5 < res.time[planned] < 1.0  # pushed from rest to 0.05 m/s, then planned
+    assert np.all(res.mode[planned:] != int(ControllerMode.FALLBACK))
+    assert res.done
+
+
 def test_a_mode_that_keeps_failing_is_retried_less_often():
     """Weak user on the steep hill: passive never works; its cheap retries back off
     from retry_period to 4 retry periods."""
