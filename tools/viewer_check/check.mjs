@@ -127,7 +127,10 @@ const report = { viewer: "Foxglove Studio 1.48.0 (@foxglove/studio-base)", check
 async function openApp(query) {
   const page = await browser.newPage();
   await page.setViewport({ width: Number(opts.width), height: Number(opts.height) });
-  const seen = { pageErrors: [], consoleErrors: [] };
+  const seen = { pageErrors: [], consoleErrors: [], notFound: [] };
+  page.on("response", (response) => {
+    if (response.status() === 404) { seen.notFound.push(new URL(response.url()).pathname); }
+  });
   page.on("pageerror", (err) => seen.pageErrors.push(String(err).slice(0, 500)));
   page.on("console", (msg) => {
     if (msg.type() === "error") { seen.consoleErrors.push(msg.text().slice(0, 500)); }
@@ -211,6 +214,7 @@ function judge(name, seen, app, titles, shots) {
   const check = {
     name, screenshots: shots, missingTitles: missing, untitledPlots: plotTitled,
     notices: app.notices, pageErrors: seen.pageErrors, consoleErrors: seen.consoleErrors,
+    notFound: seen.notFound,
   };
   check.ok = missing.length === 0 && app.notices.length === 0 && seen.pageErrors.length === 0;
   report.checks.push(check);
