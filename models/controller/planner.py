@@ -732,6 +732,11 @@ class Solve:
         SLSQP iterations so far (all grids).
     evaluations : float
         Evaluations so far, weighted as :meth:`Budget.charge` (all grids).
+    parent_settled : bool
+        Warm-started from a settled plan (:attr:`Plan.settled`): the supervisor gives
+        such a solve a real-time iteration.
+    solve_time : float
+        Wall time of the advances so far [s].
     """
 
     def __init__(self, start: BoundaryState, goal: BoundaryState, *, F: float, slope,
@@ -764,9 +769,7 @@ class Solve:
             if x0 is not None and not np.all(np.isfinite(x0)):
                 x0 = None
         self.warm = x0 is not None and initial_guess is None
-        #: the plan warm-started from is settled (see Plan.settled)
         self.parent_settled = self.warm and warm_start[0].settled
-        self._parent_settled = self.parent_settled
         if x0 is None:
             x0 = _cold_start(problem)
         self.mode = problem.mode
@@ -774,6 +777,7 @@ class Solve:
         self.evaluations = 0.0
         self._closed_iterations = 0
         self.solve_time = 0.0  # wall time of the advances [s]
+        self._t_advance = 0.0
         self._problem = problem
         self._max_iter = settings.max_iter if self.warm else settings.max_iter_cold
         self._refinements = 2 if refine else 0
@@ -799,11 +803,11 @@ class Solve:
             The budget or ``iterations`` ran out first: call :meth:`advance` again to
             continue (``.solve`` is this object, ``.decision`` the current iterate).
         """
-        t_start = _time.perf_counter()
+        self._t_advance = _time.perf_counter()
         try:
             return self._advance(budget, iterations)
         finally:
-            self.solve_time += _time.perf_counter() - t_start
+            self.solve_time += _time.perf_counter() - self._t_advance
 
     def _advance(self, budget: Budget | None, iterations: int | None) -> Plan:
         problem = self._problem
@@ -817,11 +821,8 @@ class Solve:
             except _BudgetExhausted as stop:
                 self._count(run, before)
                 if stop.timed_out:
-                    err = PlanningTimeout(f"{name}: out of budget after "
-                                          f"{round(self.evaluations)} evaluations")
-                    err.decision = run.decision
-                    err.solve = self
-                    raise err from None
+                    raise self._timeout(f"{name}: out of budget after "
+                                        f"{round(self.evaluations)} evaluations") from None
                 raise PlanningError(f"{name}: no feasible plan within {stop.evaluations} "
                                     "evaluations") from None
             self._count(run, before)
@@ -832,14 +833,12 @@ class Solve:
                 # is already feasible; each check counts as an evaluation)
                 if run.grid_feasible():
                     if budget is not None and budget.charge(1.0):
-                        err = PlanningTimeout(f"{name}: out of budget after "
-                                              f"{round(self.evaluations)} evaluations")
-                        err.decision, err.solve = x, self
-                        raise err
+                        raise self._timeout(f"{name}: out of budget after "
+                                            f"{round(self.evaluations)} evaluations")
                     self.evaluations += 1.0
                     check = _verify(problem, x)
                     if check >= 0.0:
-                        return self._plan(x, run, check, settled=self._parent_settled)
+                        return self._plan(x, run, check, settled=self.parent_settled)
                 iterations = 1
                 continue
             check = _verify(problem, x)
@@ -863,6 +862,14 @@ class Solve:
                     f"verification grid after {self.iterations} iterations; {run.message})")
             return self._plan(x, run, check, settled=run.converged and self.warm)
 
+    def _timeout(self, message: str) -> PlanningTimeout:
+        """The exception for a stop (made here, so that the raising frame holds no
+        reference to it: no exception-frame cycle keeps a solve alive)."""
+        err = PlanningTimeout(message)
+        err.decision = self._run.decision
+        err.solve = self
+        return err
+
     def _count(self, run: "_SlsqpRun", before: float) -> None:
         self.evaluations += run.evaluations - before
         self.iterations = self._closed_iterations + run.nit
@@ -872,7 +879,7 @@ class Solve:
         problem = self._problem
         return Plan(mode=problem.mode, tf=float(x[2 * problem.k + 2]), cost=float(run.fun),
                     iterations=self.iterations, margin=check, settled=settled,
-                    solve_time=self.solve_time + 0.0,
+                    solve_time=self.solve_time + _time.perf_counter() - self._t_advance,
                     theta_final=float(problem.split(x[None, :])[5][0]), decision=x,
                     _problem=problem)
 
@@ -1055,6 +1062,8 @@ class _SlsqpRun:
         x = self.x
         iter0 = self.nit
         self.iterations_done = 0
+        if self._need == "done":
+            return _RunStatus.FINISHED
         if self._need == "start":
             # as minimize: f and g at x0, then the constraints' normals and values
             self._fx = self._f(x, budget)
@@ -1100,7 +1109,8 @@ class _SlsqpRun:
                        "itermax": int(self._max_iter), "line": 0, "m": m, "meq": 0,
                        "mode": 0, "n": n}
         self._indices = np.zeros([max(m + 2 * n + 2, 1)], dtype=np.int32)
-        size = n * (n + 1) // 2 + 3 * m * n - (m + 5 * n + 7) * 0 + 9 * m + 8 * n * n + 35 * n + 28
+        # minimize's worst case of the step's workspace, with no equality constraints
+        size = n * (n + 1) // 2 + 3 * m * n + 9 * m + 8 * n * n + 35 * n + 28
         self._buffer = np.zeros(max(size, 1), dtype=np.float64)
         self._mult = np.zeros([max(1, m + 2 * n + 2)], dtype=np.float64)
         self._C = np.zeros([max(1, m), n], dtype=np.float64, order="F")
