@@ -3,8 +3,8 @@
 :class:`LiveServer` is a message sink (:class:`walkassist.recording.sink.MessageSink`)
 beside the MCAP file: the logger hands it the same channels and messages
 (``add_channel``, ``add_messages``; metadata records are not part of the protocol), and
-it publishes them to every connected client with the Foxglove WebSocket protocol, which Foxglove and Lichtblick
-speak. The protocol is foxglove-sdk's (the ``foxglove`` package): its server runs in
+it publishes them to every connected client with the Foxglove WebSocket protocol,
+which Foxglove and Lichtblick speak. The protocol is foxglove-sdk's (the ``foxglove`` package): its server runs in
 its own threads, outside the GIL, and this module only hands it bytes.
 
 What a client sees:
@@ -17,9 +17,12 @@ What a client sees:
   foxglove-sdk Python API cannot address one client), which for a scene only replaces
   what they show by the same;
 - the other channels' current state with their next message (a step later);
-- the server's time (the protocol's *time* capability): before the messages of a new
-  log time, that time, at most every :data:`TIME_PERIOD_S` of wall clock. Foxglove and
-  Lichtblick stamp each live message with the latest server time they received, so
+- the messages at once in a paced run; in a run faster than real time, in bursts at
+  most :data:`BURST_S` of wall clock apart (each hand-over to foxglove-sdk wakes its
+  sender thread, which then competes with the master for a core);
+- the server's time (the protocol's *time* capability): before the messages of a
+  burst, the first one's log time, at most every :data:`TIME_PERIOD_S` of wall clock.
+  Foxglove and Lichtblick stamp each live message with the latest server time they received, so
   their plots and timeline run on simulation time, at any pace; without it they stamp
   messages with the time they arrived, which at full speed squeezes a run into a
   fraction of a second and under load turns bursts into steps. foxglove-sdk sends the
@@ -58,7 +61,7 @@ from foxglove.websocket import Capability, ServerListener
 from ..errors import ConfigurationError
 
 __all__ = ["LiveServer", "LiveStats", "LiveServerError", "parse_address", "overflow_warning",
-           "DEFAULT_HOST", "DEFAULT_PORT", "DEFAULT_BACKLOG", "TIME_PERIOD_S"]
+           "DEFAULT_HOST", "DEFAULT_PORT", "DEFAULT_BACKLOG", "TIME_PERIOD_S", "BURST_S"]
 
 #: Where the server listens unless told otherwise: this machine only.
 DEFAULT_HOST = "127.0.0.1"
@@ -70,6 +73,11 @@ DEFAULT_BACKLOG = 1024
 #: time with 10 ms steps; a client must stall for backlog * TIME_PERIOD_S (10 s) before
 #: its control queue is full and foxglove-sdk disconnects it.
 TIME_PERIOD_S = 0.01
+#: Longest wall-clock time a message waits in the sink [s]: a run faster than real time
+#: hands its messages to the server in bursts at most this far apart, since each
+#: hand-over wakes foxglove-sdk's sender thread, which then competes with the master for
+#: a core (a paced run's steps are further apart: each goes out at once).
+BURST_S = 0.005
 
 #: The loggers through which foxglove-sdk reports a client's full outbox and its
 #: connections (``foxglove.set_log_level`` forwards its Rust logs to them).
@@ -219,10 +227,15 @@ class LiveServer:
         self._latched_ids: set[int] = set()
         #: our channel id -> last message of a latched topic
         self._last: dict[int, bytes] = {}
+        #: the latest log time handed to the server [ns]
         self._latest_ns = 0
         #: the last time sent [ns] (-1: none yet) and when the next may go [perf_counter s]
         self._time_ns = -1
         self._next_time_wall = 0.0
+        #: (channel id, data, log time [ns]) not handed to the server yet, and when the
+        #: next burst may go [perf_counter s]
+        self._pending: list[tuple[int, bytes, int]] = []
+        self._next_burst = 0.0
         self._subscribed = threading.Event()
         self._closed = False
 
@@ -271,6 +284,7 @@ class LiveServer:
         """Stop the server and disconnect the clients. Idempotent."""
         if self._closed:
             return
+        self._hand_over(time.perf_counter())
         self._closed = True
         server, self._server = self._server, None
         if server is not None:
@@ -320,32 +334,48 @@ class LiveServer:
             self._latched_ids.add(channel_id)
 
     def add_messages(self, time_ns: int, messages: Iterable[tuple[int, bytes]]) -> None:
-        """Publish messages ``(channel_id, data)`` of one time [ns] (log time)."""
+        """Publish messages ``(channel_id, data)`` of one time [ns] (log time), at once
+        or with the next burst (:data:`BURST_S`)."""
         if self._closed:
             return
-        if time_ns > self._latest_ns:
-            self._latest_ns = time_ns
-        if self._latest_ns > self._time_ns and self._server is not None:
-            now = time.perf_counter()
-            if now >= self._next_time_wall:
-                self._next_time_wall = now + TIME_PERIOD_S
-                self._time_ns = self._latest_ns
-                self._server.broadcast_time(self._latest_ns)
-        channels = self._channels
         latched = self._latched_ids
-        n = 0
+        pending = self._pending
         for channel_id, data in messages:
             if channel_id in latched:
                 self._last[channel_id] = data
+            pending.append((channel_id, data, time_ns))
+        now = time.perf_counter()
+        if now >= self._next_burst:
+            self._next_burst = now + BURST_S
+            self._hand_over(now)
+
+    def _hand_over(self, now: float) -> None:
+        """Give the pending messages to the server, preceded (at most every
+        :data:`TIME_PERIOD_S`) by the time of the first of them: a viewer stamps each
+        with the latest time it received, never a later one than the message's own."""
+        pending = self._pending
+        if not pending:
+            return
+        first_ns = pending[0][2]
+        if first_ns > self._time_ns and self._server is not None and \
+                now >= self._next_time_wall:
+            self._next_time_wall = now + TIME_PERIOD_S
+            self._time_ns = first_ns
+            self._server.broadcast_time(first_ns)
+        channels = self._channels
+        for channel_id, data, time_ns in pending:
             channels[channel_id].log(data, time_ns)
-            n += 1
-        self.stats.messages += n
+        self._latest_ns = max(self._latest_ns, pending[-1][2])
+        self.stats.messages += len(pending)
+        pending.clear()
 
     def add_metadata(self, name: str, record: Mapping[str, str]) -> None:
         """Metadata records have no place in the WebSocket protocol: ignored."""
 
     def flush(self) -> None:
-        """Nothing is buffered here: a no-op."""
+        """Publish the messages waiting for the next burst."""
+        if not self._closed:
+            self._hand_over(time.perf_counter())
 
     # -- latching ----------------------------------------------------------------
 

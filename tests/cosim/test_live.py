@@ -13,7 +13,7 @@ from pathlib import Path
 import pytest
 
 from foxglove_ws import FoxgloveClient
-from walkassist.cosim.live import (TIME_PERIOD_S, LiveServer, LiveServerError,
+from walkassist.cosim.live import (BURST_S, TIME_PERIOD_S, LiveServer, LiveServerError,
                                    overflow_warning, parse_address)
 from walkassist.errors import ConfigurationError
 
@@ -80,11 +80,31 @@ def test_channels_schemas_and_messages_in_order():
         client.pump(0.5)
         for i in range(200):
             live.add_messages(i * 10_000_000, [(STEP, b'{"t":%.2f}' % (i * 0.01))])
+        live.flush()  # the last burst (BURST_S)
         assert client.pump(10, until=lambda: len(client.on("/a")) == 200)
         got = client.on("/a")
         assert [m.log_time for m in got] == [i * 10_000_000 for i in range(200)]
         assert [m.data["t"] for m in got] == pytest.approx([i * 0.01 for i in range(200)])
         assert live.stats.messages == 200 and live.stats.clients == 1
+
+
+def test_a_fast_run_hands_its_messages_over_in_bursts():
+    # faster than real time the sink holds messages for at most BURST_S of wall clock:
+    # the next message after that takes the held ones along, without a flush
+    with _server() as live, FoxgloveClient(live.url) as client:
+        assert client.wait_channels(["/a"])
+        client.subscribe(["/a"])
+        client.pump(0.5)
+        live.add_messages(0, [(STEP, b'{"t":0}')])  # the first goes at once
+        for i in range(1, 20):
+            live.add_messages(i, [(STEP, b'{"t":%d}' % i)])
+        assert client.pump(2, until=lambda: len(client.on("/a")) >= 1)
+        assert live.stats.messages < 20  # the rest wait for the next burst
+        time.sleep(2 * BURST_S)
+        live.add_messages(20, [(STEP, b'{"t":20}')])
+        assert client.pump(5, until=lambda: len(client.on("/a")) == 21)
+        assert [m.log_time for m in client.on("/a")] == list(range(21))
+        assert live.stats.messages == 21
 
 
 def test_clients_get_the_simulation_time_with_its_messages():
@@ -124,6 +144,7 @@ def test_the_time_goes_at_most_once_a_period_so_a_burst_disconnects_no_one():
         start = time.perf_counter()
         for i in range(3000):  # far more steps than the control queue holds
             live.add_messages(i * 1_000_000, [(STEP, b'{"t":0}')])
+        live.flush()
         wall = time.perf_counter() - start
         assert client.pump(10, until=lambda: client.on("/a")
                            and client.on("/a")[-1].log_time == 2999 * 1_000_000)
@@ -135,6 +156,7 @@ def test_late_subscriber_gets_the_latched_topic_in_time_order():
         live.add_messages(0, [(SCENE, b'{"entities":["terrain"]}')])
         for i in range(1, 50):
             live.add_messages(i * 10_000_000, [(STEP, b'{"t":%.2f}' % (i * 0.01))])
+        live.flush()
         with FoxgloveClient(live.url) as late:
             assert late.wait_channels(["/a", "/scene"])
             late.subscribe(["/scene", "/a"])
@@ -143,6 +165,7 @@ def test_late_subscriber_gets_the_latched_topic_in_time_order():
             assert scene[0].data == {"entities": ["terrain"]}
             assert scene[0].log_time == 49 * 10_000_000  # the latest time, not 0
             live.add_messages(50 * 10_000_000, [(STEP, b'{"t":0.50}')])
+            live.flush()
             assert late.pump(5, until=lambda: late.on("/a"))
             assert late.on("/a")[0].log_time >= scene[0].log_time
         assert live.stats.replays == 1
@@ -160,6 +183,7 @@ def test_a_client_that_stops_reading_does_not_block_the_publisher():
             start = time.perf_counter()
             for i in range(5000):  # 20 MB: far more than the sockets' buffers
                 live.add_messages(i, [(STEP, payload)])
+            live.flush()
             publish = time.perf_counter() - start
             reader.pump(5, until=lambda: reader.on("/a") and reader.on("/a")[-1].log_time == 4999)
         # the publisher never waited for the stalled client: 5000 messages well within
@@ -191,6 +215,7 @@ def test_a_client_that_vanishes_mid_stream_breaks_nothing():
                 live.add_messages(i, [(STEP, b'{"t":%d}' % i)])
                 if i % 100 == 0:
                     reader.pump(0.01)
+            live.flush()
             assert reader.pump(10, until=lambda: reader.on("/a") and
                                reader.on("/a")[-1].log_time == 2999)
         finally:
