@@ -80,7 +80,7 @@ viewer-check: fmus $(VIEWER)/node_modules/.installed
 	  --layout $(CURDIR)/docs/foxglove/walkassist-layout.json \
 	  --live-layout $(CURDIR)/docs/foxglove/walkassist-live-layout.json \
 	  --recording demo=demo.mcap --recording slope=slope.mcap \
-	  --live-command "$(CURDIR)/$(BIN)/walkassist run --scenario paper-slope-16 --realtime --no-progress --live 127.0.0.1:{port} --out live.mcap"
+	  --live-command "$(CURDIR)/$(BIN)/walkassist run --scenario paper-slope-16 --fmu-dir $(CURDIR)/build/fmus --realtime --no-progress --live 127.0.0.1:{port} --out live.mcap"
 
 bench: fmus
 	for b in bench/*.py; do $(BIN)/python $$b || exit 1; done

@@ -231,3 +231,20 @@ def test_the_overflow_warning_says_what_the_count_is():
     assert overflow_warning(0) is None
     text = overflow_warning(3)
     assert "3 report(s)" in text and "does not count" in text and "30 s" in text
+
+
+def test_the_sdk_leaves_the_logging_configuration_alone():
+    # foxglove.set_log_level runs logging.basicConfig when nothing configured the root
+    # logger: the commands' log lines came out twice (theirs and a time-stamped copy)
+    script = ("import logging, sys\n"
+              "from walkassist.cosim.live import LiveServer\n"
+              "log = logging.getLogger('walkassist')\n"
+              "log.addHandler(logging.StreamHandler(sys.stderr))\n"
+              "with LiveServer('127.0.0.1', 0):\n"
+              "    log.warning('one line')\n"
+              "print(len(logging.getLogger().handlers))\n")
+    out = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True,
+                         timeout=60)
+    assert out.returncode == 0, out.stderr
+    assert out.stderr.count("one line") == 1, out.stderr
+    assert out.stdout.strip() == "0"
