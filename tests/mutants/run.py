@@ -197,8 +197,8 @@ MUTANTS = (
     _m(PLA, "verification accepts a violated plan (>= 0 to >= -0.1)",
        "if not check >= 0.0:", "if not check >= -0.1:"),
     _m(PLA, "refinement loosens instead of tightening (- to +)",
-       "grid, margin = 2 * grid, margin - 1.5 * check",
-       "grid, margin = 2 * grid, margin + 1.5 * check"),
+       "self._grid, self._margin = 2 * self._grid, self._margin - 1.5 * check",
+       "self._grid, self._margin = 2 * self._grid, self._margin + 1.5 * check"),
     # -- the walker: braking law, integrator ------------------------------------------------
     _m(DYN, "braking law sign flipped (integrator)", """\
         tr = -K_r * w_r
