@@ -255,12 +255,11 @@ class LiveServer:
         root = logging.getLogger()
         configured = list(root.handlers)
         foxglove.set_log_level(logging.INFO)
-        for handler in root.handlers[len(configured):]:
-            # set_log_level configures the root logger (logging.basicConfig) when nothing
-            # did: every other logger's records would print twice (the commands' own line
-            # and a time-stamped copy); the application configures logging, not the SDK
-            if handler not in configured:
-                root.removeHandler(handler)
+        # set_log_level configures the root logger (logging.basicConfig) when nothing
+        # did: every other logger's records would print twice (the commands' own line
+        # and a time-stamped copy); the application configures logging, not the SDK
+        for handler in [h for h in root.handlers if h not in configured]:
+            root.removeHandler(handler)
         try:
             self._server = foxglove.start_server(
                 name=self.name, host=self.host, port=self.requested_port,

@@ -484,12 +484,10 @@ class McapObserver(Observer):
         if self._closed:
             return
         if error is None:
-            reason = getattr(view, "stop_reason", None)
             self._write_log(int(time_ns), EventLevel.INFO, "master",
-                            "simulation ended" + (f" ({reason})" if reason else ""))
+                            fmt.run_ended(getattr(view, "stop_reason", None)))
         else:
-            self._write_log(int(time_ns), EventLevel.ERROR, "master",
-                            f"simulation failed: {type(error).__name__}: {error}")
+            self._write_log(int(time_ns), EventLevel.ERROR, "master", fmt.run_failed(error))
         self.close()
 
     def close(self) -> None:

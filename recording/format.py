@@ -70,6 +70,11 @@ __all__ = [
     "decode_parameter",
     "timestamp",
     "log_message",
+    "RUN_ENDED",
+    "RUN_FAILED",
+    "run_ended",
+    "run_failed",
+    "parse_stop_reason",
     "plain",
     "dumps",
     "json_value",
@@ -443,6 +448,30 @@ def log_message(time_ns: int, level: int, name: str, message: str) -> dict:
     ``level`` (1 debug .. 5 fatal) at simulation time ``time_ns`` [ns] (>= 0)."""
     return {"timestamp": timestamp(time_ns), "level": int(level), "message": str(message),
             "name": str(name), "file": "", "line": 0}
+
+
+#: The master's last word on :data:`LOG_TOPIC` when a run ends cleanly: ``RUN_ENDED``,
+#: then `` (REASON)``, REASON its ``StopReason`` (``stop_time``, ``stop_signal``,
+#: ``terminated``); files of earlier versions have the bare text.
+RUN_ENDED = "simulation ended"
+#: ... and when it fails: ``RUN_FAILED`` then ``ErrorType: message``.
+RUN_FAILED = "simulation failed: "
+
+
+def run_ended(reason: str | None) -> str:
+    """The text that ends a clean run's log, with its stop reason when known."""
+    return RUN_ENDED + (f" ({reason})" if reason else "")
+
+
+def run_failed(error: BaseException) -> str:
+    """The text that ends a failed run's log."""
+    return f"{RUN_FAILED}{type(error).__name__}: {error}"
+
+
+def parse_stop_reason(end_message: str) -> str | None:
+    """REASON of :func:`run_ended`'s text; None for the bare :data:`RUN_ENDED`."""
+    rest = end_message[len(RUN_ENDED):].strip()
+    return rest[1:-1] if rest.startswith("(") and rest.endswith(")") else None
 
 
 # -- values -----------------------------------------------------------------------

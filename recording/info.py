@@ -4,10 +4,10 @@
 
 Read from the file alone: the ``walkassist.provenance`` and ``walkassist.components``
 metadata, the component channels (:func:`~.export.load_all_components`) and the
-master's last word on ``/log`` (``simulation ended (REASON)`` or
-``simulation failed: ...``, written when the run ends; REASON is the master's
-``StopReason``: ``stop_time``, ``stop_signal`` or ``terminated``; files of versions
-of earlier versions say ``simulation ended`` alone). How the run ended (:class:`Ending`):
+master's last word on ``/log`` (:func:`~.format.run_ended`, ``simulation ended
+(REASON)``, or :func:`~.format.run_failed`, ``simulation failed: ...``, written when the
+run ends; files of earlier versions say ``simulation ended`` alone). How the run ended
+(:class:`Ending`):
 
 - ``stop_time``: ended at the recorded stop time;
 - ``stopped_early``: ended cleanly before it (a stop signal, or an FMU that asked to
@@ -32,15 +32,10 @@ from mcap.records import Channel, Footer, Message
 from mcap.stream_reader import StreamReader
 
 from .export import load_all_components
-from .format import LOG_TOPIC
+from .format import LOG_TOPIC, RUN_ENDED, RUN_FAILED, parse_stop_reason
 from .reader import Run
 
 __all__ = ["Ending", "RunInfo", "run_info", "format_info", "add_arguments", "main"]
-
-#: The master's messages on :data:`~.format.LOG_TOPIC` that end a run (written by
-#: ``cosim/mcap_log.py``).
-_ENDED = "simulation ended"
-_FAILED = "simulation failed: "
 
 
 class Ending(str, Enum):
@@ -112,8 +107,8 @@ def _last_master_log(path: str) -> tuple[tuple[int, str] | None, bool]:
                     except ValueError:
                         continue
                     text = entry.get("message") if isinstance(entry, dict) else None
-                    if isinstance(text, str) and (text.startswith(_ENDED) or
-                                                  text.startswith(_FAILED)):
+                    if isinstance(text, str) and (text.startswith(RUN_ENDED) or
+                                                  text.startswith(RUN_FAILED)):
                         last = (record.log_time, text)
                 elif isinstance(record, Footer):
                     footer = True
@@ -121,12 +116,6 @@ def _last_master_log(path: str) -> tuple[tuple[int, str] | None, bool]:
             pass  # a cut file: the records before the cut (mcap's reader raises
             # struct.error when the cut falls in a record's fixed-size fields)
     return last, footer
-
-
-def _stop_reason(end_message: str) -> str | None:
-    """REASON of ``simulation ended (REASON)``; None for the bare ``simulation ended``."""
-    rest = end_message[len(_ENDED):].strip()
-    return rest[1:-1] if rest.startswith("(") and rest.endswith(")") else None
 
 
 def _float(text: str | None, scale: float = 1.0) -> float | None:
@@ -168,10 +157,10 @@ def run_info(path: str | os.PathLike, *, run: Run | None = None) -> RunInfo:
     stop_reason = None
     if last is None:
         ending = Ending.UNFINISHED
-    elif last[1].startswith(_FAILED):
+    elif last[1].startswith(RUN_FAILED):
         ending = Ending.FAILED
     else:
-        stop_reason = _stop_reason(last[1])
+        stop_reason = parse_stop_reason(last[1])
         if stop_reason is None:  # a file from before the master recorded it
             early = stop is not None and end < stop - 0.5 * step
         else:
@@ -231,7 +220,7 @@ def format_info(info: RunInfo) -> str:
                  f"(t = {info.start_time:g} .. {info.end_time:g} s)")
     ended = f"ended:      {_EARLY_REASONS.get(info.stop_reason, _ENDINGS[info.ending])}"
     if info.ending is Ending.FAILED:
-        ended += f": {info.end_message[len(_FAILED):]}"
+        ended += f": {info.end_message[len(RUN_FAILED):]}"
     lines.append(ended)
     if not info.finished_file:
         lines.append("file:       no footer (cut off); `walkassist recover` rewrites it "

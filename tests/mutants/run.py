@@ -139,9 +139,8 @@ MUTANTS = (
        "t = self._last_time_ns = time_ns  # monotonic"),
     _m(LOG, "the run's end is not logged", """\
         if error is None:
-            reason = getattr(view, "stop_reason", None)
             self._write_log(int(time_ns), EventLevel.INFO, "master",
-                            "simulation ended" + (f" ({reason})" if reason else ""))""", """\
+                            fmt.run_ended(getattr(view, "stop_reason", None)))""", """\
         if error is None:
             pass"""),
     _m(LOG, "flushed_until_ns not advanced",
