@@ -8,7 +8,6 @@ from __future__ import annotations
 
 import hashlib
 import json
-import os
 import signal
 import subprocess
 import sys
@@ -22,6 +21,7 @@ from walkassist.app.visualisation import WALL_CLOCK_VARIABLES, walk_assist_logge
 from walkassist.recording.recover import scan
 
 import mcap_npm
+from crash import sigkill
 from mcap_checks import check_layout_resolves, python_view, validate_recording
 
 SCENARIO = "paper-slope-16"
@@ -264,12 +264,8 @@ def test_sigkill_of_walkassist_run_then_recover(paper_run, fmu_dir, tmp_path):
                     break
             time.sleep(0.05)
         assert proc.poll() is None, "the run ended before it was killed"
-        os.kill(proc.pid, signal.SIGKILL)
-        proc.wait(timeout=30)
     finally:
-        if proc.poll() is None:
-            proc.kill()
-            proc.wait()
+        sigkill(proc)
     assert proc.returncode == -signal.SIGKILL and seen_ns >= 2_000_000_000
     fixed = tmp_path / "fixed.mcap"
     done = _walkassist("recover", str(broken), str(fixed))

@@ -505,12 +505,7 @@ def _xml2(model: CModel) -> str:
         if v.start is not None and not (v.causality == "output" and False):
             val = ("true" if v.start else "false") if v.type == "Boolean" else v.start
             t_attrs += f' start="{val}"'
-        if v.unit:
-            t_attrs += f' unit="{v.unit}"'
-        if v.min is not None:
-            t_attrs += f' min="{v.min}"'
-        if v.max is not None:
-            t_attrs += f' max="{v.max}"'
+        t_attrs += _unit_and_bounds(v)
         vars_xml.append(f'    <ScalarVariable {attrs}><{v.type}{t_attrs}/></ScalarVariable>')
         if v.causality == "output":
             if model.dependencies is None:
@@ -531,6 +526,13 @@ def _xml2(model: CModel) -> str:
             + "\n".join(vars_xml) +
             f"\n  </ModelVariables>\n  <ModelStructure>\n{outs}  </ModelStructure>\n"
             f"</fmiModelDescription>\n")
+
+
+def _unit_and_bounds(v: CVar) -> str:
+    """The ``unit``, ``min`` and ``max`` attributes of ``v`` that it has (both versions)."""
+    return "".join(f' {key}="{value}"' for key, value in
+                   (("unit", v.unit or None), ("min", v.min), ("max", v.max))
+                   if value is not None)
 
 
 def _xml_start3(v: CVar) -> str:
@@ -561,14 +563,9 @@ def _xml3(model: CModel) -> str:
             inner.append(f'<Start value="{v.start}"/>')
         elif v.start is not None:
             attrs += f' start="{_xml_start3(v)}"'
-        if v.unit:
-            attrs += f' unit="{v.unit}"'
         if v.declared_type:
             attrs += f' declaredType="{v.declared_type}"'
-        if v.min is not None:
-            attrs += f' min="{v.min}"'
-        if v.max is not None:
-            attrs += f' max="{v.max}"'
+        attrs += _unit_and_bounds(v)
         for d in v.shape:
             inner.append(f'<Dimension valueReference="{_vr(model, d)}"/>' if isinstance(d, str)
                          else f'<Dimension start="{d}"/>')

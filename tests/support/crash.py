@@ -9,7 +9,7 @@ import subprocess
 import sys
 from pathlib import Path
 
-__all__ = ["kill_after"]
+__all__ = ["kill_after", "sigkill"]
 
 SUPPORT = Path(__file__).resolve().parent
 
@@ -27,11 +27,14 @@ def kill_after(script: str, n_lines: int, *args: str) -> list[int]:
             line = proc.stdout.readline()
             assert line, f"{script} ended before it was killed"
             printed.append(int(line))
-        os.kill(proc.pid, signal.SIGKILL)
-        proc.wait(timeout=30)
     finally:
-        if proc.poll() is None:
-            proc.kill()
-            proc.wait()
+        sigkill(proc)
     assert proc.returncode == -signal.SIGKILL
     return printed
+
+
+def sigkill(proc: subprocess.Popen) -> None:
+    """SIGKILL ``proc`` unless it has ended, and reap it."""
+    if proc.poll() is None:
+        proc.kill()  # SIGKILL on POSIX
+    proc.wait(timeout=30)
