@@ -11,8 +11,10 @@ and log messages travel pickled).
 
 Layout of the segment: bytes 0..3 hold the index, within the current request, of the
 operation the worker is executing (written by the worker before each one; the master
-reads it when the worker dies or hangs, to name the FMI call); value regions start at
-:data:`HEADER_SIZE`, 8-byte aligned.
+reads it when the worker dies or hangs, to name the FMI call); bytes 8..23
+(:data:`STEP_AT`) the time and step of a STEP operation, so that a step's request is
+the same bytes at every step (the worker keeps its handlers by request); value regions
+start at :data:`HEADER_SIZE`, 8-byte aligned.
 
 Frames (little endian)::
 
@@ -24,7 +26,8 @@ Frames (little endian)::
 The worker reads requests with a :class:`FrameReader`, the master replies with
 :func:`read_exactly`; both return ``None`` at end of file (the other process is gone).
 Each side waits for the other's signal with a :class:`Waiter`, which polls (yielding
-the core) while the waits are short and blocks otherwise.
+the core) while the waits are short and blocks otherwise; while the master holds a CPU
+wake-up latency request (:mod:`.cpu_latency`), a side that blocks wakes up quickly.
 """
 
 from __future__ import annotations
@@ -45,6 +48,7 @@ __all__ = [
     "OP_HEADER",
     "REPLY_HEADER",
     "STEP_ARGS",
+    "STEP_AT",
     "SPIN_S",
     "CROWDED_S",
     "Waiter",
@@ -63,7 +67,7 @@ class Op(IntEnum):
     REGISTER = 2        # argument: block; payload: pickled (names, type, offset, ctype)
     SET = 3             # argument: block (Strings: payload pickled list of str)
     GET = 4             # argument: block (Strings: the values come back in the reply)
-    STEP = 5            # payload: STEP_ARGS (time [s], step [s])
+    STEP = 5            # its STEP_ARGS (time [s], step [s]) are at STEP_AT
     ENTER_INIT = 6      # payload: pickled (start time [s], stop time [s] or None)
     EXIT_INIT = 7
     SET_VALUES = 8      # payload: pickled {name: value}
@@ -77,6 +81,8 @@ class Op(IntEnum):
 
 #: Bytes before the first value region.
 HEADER_SIZE = 64
+#: Offset of a STEP operation's :data:`STEP_ARGS` in the segment.
+STEP_AT = 8
 #: The progress index's value when no operation of a request has started.
 NO_OPERATION = 0xFFFFFFFF
 

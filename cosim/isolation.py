@@ -41,8 +41,10 @@ from typing import Any, Iterable, Mapping, Sequence
 
 from ..errors import (ComponentCrashError, ConfigurationError, SimulationError,
                       StepTimeoutError)
+from . import cpu_latency
 from .channel import (HEADER_SIZE, NO_OPERATION, REPLY_ERROR, REPLY_HEADER, REPLY_READY,
-                      STEP_ARGS, Op, Waiter, encode, frame, read_exactly, write_all)
+                      STEP_ARGS, STEP_AT, Op, Waiter, encode, frame, read_exactly,
+                      write_all)
 from .description import FMIVersion, SlaveDescription, describe_fmu
 from .importer import BINDINGS
 from .slave import Slave, ValueBlock
@@ -63,8 +65,7 @@ _STEPPING: set = set()
 #: Cores this process may run on.
 _CORES = len(os.sched_getaffinity(0))
 
-_STEP_HEAD = encode(Op.STEP, 0, bytes(STEP_ARGS.size))[:-STEP_ARGS.size]
-_STEP_ARGS = STEP_ARGS.pack
+_STEP_OP = encode(Op.STEP)
 _STEP_NAME = "{p}DoStep"
 
 _FUNCTIONS = {  # FMI function of each operation, for messages; {p}: fmi2 or fmi3
@@ -267,6 +268,10 @@ class IsolatedSlave(Slave):
         The worker process's id. The worker is forked from this process (so the
         modules an FMU imports are loaded already) unless threads run here, then it is
         a new interpreter (``python -m walkassist.cosim.worker``).
+    low_latency : bool
+        Whether this process holds the CPU wake-up latency request while the worker
+        runs (root only; see :mod:`.cpu_latency`): a side that blocks wakes up in a few
+        microseconds instead of tens.
     """
 
     def __init__(self, name: str, description: SlaveDescription, unpack_dir: str, *,
@@ -275,6 +280,7 @@ class IsolatedSlave(Slave):
         self.unpack_dir = unpack_dir
         self.step_timeout = step_timeout
         self._accessors = BINDINGS[self.fmi_version].ACCESSORS
+        self._step_args = STEP_ARGS.pack_into
         self._prefix = "fmi2" if self.fmi_version == FMIVersion.FMI2 else "fmi3"
         self._pending: list[bytes] = []
         self._pending_names: list[str] = []
@@ -296,7 +302,12 @@ class IsolatedSlave(Slave):
         n_values = max(1, len(description.variables))
         self._size = HEADER_SIZE + 4 * 8 * n_values + 4096
         self._used = HEADER_SIZE
-        self._start_worker()
+        self.low_latency = cpu_latency.hold()
+        try:
+            self._start_worker()
+        except BaseException:
+            cpu_latency.release()
+            raise
 
     # -- the worker process ---------------------------------------------------------
     def _start_worker(self) -> None:
@@ -504,7 +515,8 @@ class IsolatedSlave(Slave):
         """Send the step (with the queued writes and the reads after it) and return at
         once; :meth:`end_step` waits for it."""
         self.time_s = time_s
-        self._pending.append(_STEP_HEAD + _STEP_ARGS(time_s, step_s))
+        self._step_args(self._memory, STEP_AT, time_s, step_s)
+        self._pending.append(_STEP_OP)
         self._pending_names.append(_STEP_NAME)
         self._pending += self._auto_ops
         self._pending_names += self._auto_names
@@ -557,6 +569,7 @@ class IsolatedSlave(Slave):
                     os.close(fd)
                 except OSError:  # pragma: no cover
                     pass
+            cpu_latency.release()
 
     def _read_quietly(self) -> bool:
         """Take the reply in flight, whatever it says; False if none came in time."""

@@ -27,19 +27,17 @@ import mmap
 import os
 import pickle
 import signal
-import struct
 import sys
 from typing import Callable
 
 from ..errors import SimulationError, WalkassistError
 from .channel import (OP_HEADER, REPLY_ERROR, REPLY_HEADER, REPLY_OK, REPLY_READY,
-                      STEP_ARGS, FrameReader, Op, Waiter, write_all)
+                      STEP_ARGS, STEP_AT, FrameReader, Op, Waiter, write_all)
 from .importer import load_slave
 
 __all__ = ["serve", "run", "main"]
 
 _PR_SET_PDEATHSIG = 1
-_PROGRESS = struct.Struct("<I")
 
 
 def _die_with_parent(parent_pid: int) -> None:
@@ -62,10 +60,10 @@ class _Server:
         self.slave = None
         self.blocks: dict[int, tuple] = {}     # number -> (ValueBlock, address, size)
         self.states: dict[int, object] = {}
-        #: the hot path: (op, argument) -> function(payload) -> terminate, for the
-        #: operations of every step (set and get a block in shared memory, doStep);
-        #: the others go through :meth:`execute`
-        self.fast: dict[tuple[int, int], Callable[[bytes], bool]] = {}
+        #: the hot path: (op, argument) -> function() -> terminate, for the operations
+        #: of every step (set and get a block in shared memory, doStep), which carry no
+        #: payload; the others go through :meth:`execute`
+        self.fast: dict[tuple[int, int], Callable[[], bool]] = {}
 
     def execute(self, op: int, argument: int, payload: bytes, results: list) -> bool:
         """Execute one operation; return True when the FMU asked to terminate
@@ -85,9 +83,6 @@ class _Server:
                 ctypes.memmove(address, blk.values, size)
             else:
                 results.append(blk.python_values())
-        elif op == Op.STEP:
-            time_s, step_s = STEP_ARGS.unpack(payload)
-            return bool(self.slave.do_step(time_s, step_s))
         elif op == Op.REGISTER:
             names, type_, offset, ctype_name = pickle.loads(payload)
             blk = self.slave.block(names, type_)
@@ -106,7 +101,7 @@ class _Server:
         elif op == Op.INSTANTIATE:
             name, description, unpack_dir = pickle.loads(payload)
             self.slave = load_slave(name, description, unpack_dir=unpack_dir)
-            self.fast[(Op.STEP, 0)] = _stepper(self.slave)
+            self.fast[(Op.STEP, 0)] = _stepper(self.slave, self.memory)
         elif op == Op.ENTER_INIT:
             self.slave.enter_initialization(*pickle.loads(payload))
         elif op == Op.EXIT_INIT:
@@ -143,72 +138,102 @@ class _Server:
         return messages
 
 
-def _setter(blk, address: int, size: int) -> Callable[[bytes], bool]:
+def _setter(blk, address: int, size: int) -> Callable[[], bool]:
     """SET of a block in shared memory: copy the master's values in, write them."""
     values, write, memmove = blk.values, blk.write, ctypes.memmove
 
-    def set_block(payload: bytes) -> bool:
+    def set_block() -> bool:
         memmove(values, address, size)
         write()
         return False
     return set_block
 
 
-def _getter(blk, address: int, size: int) -> Callable[[bytes], bool]:
+def _getter(blk, address: int, size: int) -> Callable[[], bool]:
     """GET of a block in shared memory: read the values, copy them out."""
     values, read, memmove = blk.values, blk.read, ctypes.memmove
 
-    def get_block(payload: bytes) -> bool:
+    def get_block() -> bool:
         read()
         memmove(address, values, size)
         return False
     return get_block
 
 
-def _stepper(slave) -> Callable[[bytes], bool]:
-    """STEP: ``doStep`` at the time and for the step the payload holds."""
-    do_step, unpack = slave.do_step, STEP_ARGS.unpack
+def _stepper(slave, memory: mmap.mmap) -> Callable[[], bool]:
+    """STEP: ``doStep`` at the time and for the step in the shared memory's header."""
+    do_step, unpack = slave.do_step, STEP_ARGS.unpack_from
 
-    def step(payload: bytes) -> bool:
-        return bool(do_step(*unpack(payload)))
+    def step() -> bool:
+        return bool(do_step(*unpack(memory, STEP_AT)))
     return step
+
+
+#: Requests whose handlers a worker keeps (a step's, with or without each write).
+_PROGRAMS = 64
+
+
+def _execute(server: _Server, batch: bytes, progress, results: list) -> tuple[bool, list | None]:
+    """Execute a request's operations in order, writing each one's index to
+    ``progress`` first. Returns the terminate flag, and the operations' handlers when
+    all of them are of the hot path (the request can be executed again by calling
+    them), else None."""
+    unpack_op, op_size, fast = OP_HEADER.unpack_from, OP_HEADER.size, server.fast.get
+    program: list | None = []
+    terminate = False
+    pos, n, index = FrameReader.START, len(batch), 0
+    while pos < n:
+        op, argument, size = unpack_op(batch, pos)
+        pos += op_size
+        payload = batch[pos:pos + size] if size else b""
+        pos += size
+        progress.value = index
+        index += 1
+        handler = fast((op, argument)) if not size else None
+        if handler is not None:
+            terminate |= handler()
+            if program is not None:
+                program.append(handler)
+        else:
+            terminate |= server.execute(op, argument, payload, results)
+            program = None
+    return terminate, program
 
 
 def serve(request_fd: int, reply_fd: int, memory: mmap.mmap) -> None:
     """Answer requests until the request pipe closes or a CLOSE operation."""
     server = _Server(memory)
-    unpack_op = OP_HEADER.unpack_from
-    op_size = OP_HEADER.size
-    progress = _PROGRESS.pack_into
+    progress = ctypes.c_uint32.from_buffer(memory, 0)
     write_all(reply_fd, REPLY_HEADER.pack(REPLY_READY, 0, 0))
     requests = Waiter(request_fd)
     reader = FrameReader(request_fd)
-    fast = server.fast.get
+    # a step's request is the same bytes at every step (its time is in the header): the
+    # handlers of its operations, looked up once, are kept by request
+    programs: dict[bytes, list] = {}
+    done = REPLY_HEADER.pack(REPLY_OK, 0, 0)
     try:
         while True:
             requests.wait()
             batch = reader.read()
             if batch is None:
                 return
-            n = len(batch)
             results: list = []
             terminate = False
             error = None
-            pos = FrameReader.START
-            index = 0
             try:
-                while pos < n:
-                    op, argument, size = unpack_op(batch, pos)
-                    pos += op_size
-                    payload = batch[pos:pos + size] if size else b""
-                    pos += size
-                    progress(memory, 0, index)
-                    index += 1
-                    handler = fast((op, argument))
-                    if handler is not None:
-                        terminate |= handler(payload)
-                    else:
-                        terminate |= server.execute(op, argument, payload, results)
+                program = programs.get(batch)
+                if program is not None:
+                    index = 0
+                    for handler in program:
+                        progress.value = index
+                        index += 1
+                        terminate |= handler()
+                else:
+                    terminate, program = _execute(server, batch, progress, results)
+                    if program is not None:
+                        if len(programs) >= _PROGRAMS:
+                            programs.clear()
+                        programs[batch] = program
             except WalkassistError as err:
                 error = err
             except SystemExit:
@@ -217,10 +242,10 @@ def serve(request_fd: int, reply_fd: int, memory: mmap.mmap) -> None:
                 error = SimulationError(f"isolation: {type(err).__name__}: {err}",
                                         component=getattr(server.slave, "name", None))
             messages = server.drain_messages()
-            kind = REPLY_OK if error is None else REPLY_ERROR
             if error is None and not results and not messages and not terminate:
-                write_all(reply_fd, REPLY_HEADER.pack(kind, terminate, 0))
+                write_all(reply_fd, done)
                 continue
+            kind = REPLY_OK if error is None else REPLY_ERROR
             body = pickle.dumps({"results": results, "messages": messages, "error": error,
                                  "terminate_time_s": getattr(server.slave, "terminate_time_s",
                                                              None)},
