@@ -1,60 +1,74 @@
 """The channel between the master and the worker process of an isolated component.
 
-Two pipes carry the *signals*: a request (a batch of operations) from the master, a
-reply from the worker; one shared memory segment (a ``memfd``, mapped by both
-processes) carries the *values*. Each value block of the slave (see
-:class:`~walkassist.cosim.slave.ValueBlock`) has a region of the segment: the master
-writes inputs there and asks the worker to set them, the worker gets outputs into it.
-So a step is one request and one reply of a few dozen bytes, whatever the number of
-variables; nothing is pickled on the hot path (only setup, parameters, strings, errors
+One shared memory segment (a ``memfd``, mapped by both processes) carries the messages
+and the *values*: each value block of the slave (see
+:class:`~walkassist.cosim.slave.ValueBlock`) has a region of the segment, where the
+master writes inputs and asks the worker to set them, and the worker gets outputs. A
+step is one request of a few dozen bytes and one reply of two, whatever the number of
+variables; nothing is pickled on the hot path (only setup, parameters, Strings, errors
 and log messages travel pickled).
 
-Layout of the segment: bytes 0..3 hold the index, within the current request, of the
-operation the worker is executing (written by the worker before each one; the master
-reads it when the worker dies or hangs, to name the FMI call); bytes 8..23
-(:data:`STEP_AT`) the time and step of a STEP operation, so that a step's request is
-the same bytes at every step (the worker keeps its handlers by request); value regions
-start at :data:`HEADER_SIZE`, 8-byte aligned.
+A :class:`Mailbox` carries the messages of one direction (requests from the master,
+replies from the worker): the message goes into the segment (through a pipe when it is
+too long for its area), then the sender increments the direction's sequence number in
+the segment and rings a doorbell (an ``eventfd``, one count per message). The receiver
+polls the sequence number while its waits are short -- a read of memory, no system
+call: it sees a message as soon as it is written -- and blocks on the doorbell and the
+pipe otherwise. It takes the doorbell's count of each message before it reads it: that
+system call orders the reads after the sender's writes on every processor, and keeps
+the count at zero between messages. The pipes also say when the other process is gone
+(end of file: the worker crashed, or the master ended).
 
-Frames (little endian)::
+Layout of the segment (little endian)::
 
-    request = u32 length, then operations: u8 opcode, u16 argument, u32 payload
-              length, payload
-    reply   = u8 kind (REPLY_OK, REPLY_ERROR, REPLY_READY), u8 terminate flag,
-              u32 payload length, payload (a pickled dict; empty when nothing to say)
+    0   u32 index, within the current request, of the operation the worker is
+            executing (written before each one; names the FMI call when it dies)
+    8   f64 time [s], f64 step [s] of a STEP operation (STEP_AT): a step's request is
+            the same bytes at every step (the worker keeps its handlers by request)
+    24  u32 request sequence number, u32 request length
+    32  u32 reply sequence number, u32 reply length
+    64  the requests' area (REQUEST_AREA bytes), then the replies' (REPLY_AREA)
+    HEADER_SIZE  the value regions, 8-byte aligned
 
-The worker reads requests with a :class:`FrameReader`, the master replies with
-:func:`read_exactly`; both return ``None`` at end of file (the other process is gone).
-Each side waits for the other's signal with a :class:`Waiter`, which polls (yielding
-the core) while the waits are short and blocks otherwise; while the master holds a CPU
-wake-up latency request (:mod:`.cpu_latency`), a side that blocks wakes up quickly.
+Each direction holds one message at a time: the master sends a request only when it
+has taken the reply to the one before, and the worker replies once to each request.
+
+Messages::
+
+    request = operations: u8 opcode, u16 argument, u32 payload length, payload
+    reply   = u8 kind (REPLY_OK, REPLY_ERROR), u8 terminate flag, then a
+              pickled dict (nothing when there is nothing to say)
+
+While the master holds a CPU wake-up latency request (:mod:`.cpu_latency`), a side that
+blocks wakes up in microseconds.
 """
 
 from __future__ import annotations
 
+import ctypes
+import mmap
 import os
 import select
-import time
 import struct
+import time
 from enum import IntEnum
 
 __all__ = [
     "Op",
     "HEADER_SIZE",
+    "STEP_AT",
     "NO_OPERATION",
+    "REQUESTS",
+    "REPLIES",
     "REPLY_OK",
     "REPLY_ERROR",
-    "REPLY_READY",
     "OP_HEADER",
     "REPLY_HEADER",
     "STEP_ARGS",
-    "STEP_AT",
     "SPIN_S",
     "CROWDED_S",
-    "Waiter",
+    "Mailbox",
     "encode",
-    "frame",
-    "FrameReader",
     "read_exactly",
     "write_all",
 ]
@@ -79,21 +93,22 @@ class Op(IntEnum):
     CLOSE = 14          # free the instance and exit
 
 
-#: Bytes before the first value region.
-HEADER_SIZE = 64
 #: Offset of a STEP operation's :data:`STEP_ARGS` in the segment.
 STEP_AT = 8
+#: The two directions: offsets of (sequence number, length, area) and the area's size.
+REQUESTS = (24, 28, 64, 2048)
+REPLIES = (32, 36, 64 + 2048, 2048)
+#: Bytes before the first value region.
+HEADER_SIZE = 64 + 2 * 2048
 #: The progress index's value when no operation of a request has started.
 NO_OPERATION = 0xFFFFFFFF
 
 REPLY_OK = 0
 REPLY_ERROR = 1
-REPLY_READY = 2
 
 OP_HEADER = struct.Struct("<BHI")
-REPLY_HEADER = struct.Struct("<BBI")
+REPLY_HEADER = struct.Struct("<BB")
 STEP_ARGS = struct.Struct("<dd")
-_LENGTH = struct.Struct("<I")
 
 
 def encode(op: Op, argument: int = 0, payload: bytes = b"") -> bytes:
@@ -101,14 +116,9 @@ def encode(op: Op, argument: int = 0, payload: bytes = b"") -> bytes:
     return OP_HEADER.pack(op, argument, len(payload)) + payload
 
 
-def frame(operations: bytes) -> bytes:
-    """A request: the operations with their length in front."""
-    return _LENGTH.pack(len(operations)) + operations
-
-
-#: Longest a side polls for the other's signal before it blocks [s], and the longest
-#: mean wait it polls through. A process that blocks in ``read`` on an idle virtual
-#: machine takes 40-80 us to wake up (its core has gone to sleep); a signal that comes
+#: Longest a side polls for the other's message before it blocks [s], and the longest
+#: mean wait it polls through. A process that blocks on an idle core of a virtual
+#: machine takes 35-90 us to wake up (without :mod:`.cpu_latency`); a message that comes
 #: while the process polls is read at once, and a polling process keeps its core awake
 #: for the next hand-over. 2 ms: longer than most of a model-predictive controller's
 #: re-plans (1-2 ms; paper-flat-16's controller: 89 of 945 steps above 1 ms, 5 above 2).
@@ -118,50 +128,96 @@ SPIN_S = 2e-3
 #: it does not take its share of the core from that process (the scheduler gives a
 #: poller that has used little CPU its turns, however often it yields).
 CROWDED_S = 50e-6
-#: Weight of the newest wait in a :class:`Waiter`'s running mean (1/8).
+#: Weight of the newest wait in a :class:`Mailbox`'s running mean (1/8).
 _LEARN = 0.125
 
 
-class Waiter:
-    """Waits until a pipe end is readable: polls, yielding the core at each turn
-    (``sched_yield``: any other runnable process, the one doing the work among them, goes
-    first), while the waits of this side are short, then blocks.
+class Mailbox:
+    """One direction of the channel: messages from a sender process to a receiver.
 
-    It learns how long its waits take (a running mean): while they average below
-    :data:`SPIN_S` it polls for up to :data:`SPIN_S` before it blocks; when they are
-    longer (a long FMI call, a master busy elsewhere, a component stepped every tenth
-    step) it blocks at once, since waking up costs little next to such a wait and a
-    poller would only take CPU from the processes that work. It blocks too as soon as a
-    ``sched_yield`` comes back later than :data:`CROWDED_S` (another process needed the
-    core).
+    Both processes make one over the same new (zeroed) segment and direction; the
+    sender calls :meth:`post`, the receiver :meth:`wait` and :meth:`take`.
+
+    The receiver polls (the sequence number, yielding the core at each turn with
+    ``sched_yield``: any other runnable process, the one doing the work among them, goes
+    first) while its waits are short, then blocks. It learns how long its waits take (a
+    running mean): while they average below :data:`SPIN_S` it polls for up to
+    :data:`SPIN_S` before it blocks; when they are longer (a long FMI call, a master
+    busy elsewhere, a component stepped every tenth step) it blocks at once, since
+    waking up costs little next to such a wait and a poller would only take CPU from
+    the processes that work. It blocks too as soon as a ``sched_yield`` comes back later
+    than :data:`CROWDED_S` (another process needed the core).
 
     Parameters
     ----------
-    fd : int
-        The pipe end to wait on.
+    memory : mmap.mmap
+        The segment.
+    direction : tuple
+        :data:`REQUESTS` or :data:`REPLIES`.
+    doorbell : int
+        The direction's ``eventfd`` (semaphore mode, non-blocking).
+    pipe : int
+        The direction's pipe end: the write end for the sender, the read end for the
+        receiver.
     """
 
-    __slots__ = ("_poll", "expected_s")
+    __slots__ = ("_memory", "_seq", "_length", "_area", "_area_size", "_doorbell",
+                 "_pipe", "_poll", "_count", "expected_s")
 
-    def __init__(self, fd: int) -> None:
+    def __init__(self, memory: mmap.mmap, direction: tuple, doorbell: int,
+                 pipe: int) -> None:
+        seq_at, length_at, self._area, self._area_size = direction
+        self._memory = memory
+        self._seq = ctypes.c_uint32.from_buffer(memory, seq_at)
+        self._length = ctypes.c_uint32.from_buffer(memory, length_at)
+        self._doorbell = doorbell
+        self._pipe = pipe
         self._poll = select.poll()
-        self._poll.register(fd, select.POLLIN)
-        #: running mean of the waits [s]
+        self._poll.register(doorbell, select.POLLIN)
+        self._poll.register(pipe, select.POLLIN)
+        # messages posted (sender) or taken (receiver): none yet, the segment is new (the
+        # other process may post before this one makes its mailbox)
+        self._count = 0
+        #: running mean of the receiver's waits [s]
         self.expected_s = 0.0
 
+    @staticmethod
+    def doorbell() -> int:
+        """A new doorbell (an ``eventfd`` both processes keep open)."""
+        return os.eventfd(0, os.EFD_SEMAPHORE | os.EFD_NONBLOCK | os.EFD_CLOEXEC)
+
+    # -- sender -------------------------------------------------------------------------
+    def post(self, message: bytes) -> None:
+        """Send ``message`` (raises ``BrokenPipeError`` if the receiver is gone and the
+        message needed the pipe)."""
+        n = len(message)
+        self._length.value = n
+        if n <= self._area_size:
+            self._memory[self._area:self._area + n] = message
+        self._count = (self._count + 1) & 0xFFFFFFFF
+        self._seq.value = self._count
+        os.eventfd_write(self._doorbell, 1)
+        if n > self._area_size:  # after the doorbell: the receiver reads while it comes
+            write_all(self._pipe, message)
+
+    # -- receiver -----------------------------------------------------------------------
     def wait(self, timeout_s: float | None = None, *, spin: bool = True) -> bool:
-        """Wait until the pipe is readable (or closed by the writer: the next read then
-        returns end of file); False if ``timeout_s`` [s] passed first (None: no limit).
+        """Wait until a message came (or the sender is gone: :meth:`take` then returns
+        ``None``); False if ``timeout_s`` [s] passed first (None: no limit).
         ``spin=False``: block at once (the caller knows the cores are busy)."""
-        poll, clock, yield_ = self._poll.poll, time.perf_counter, os.sched_yield
+        seq, count = self._seq, self._count
+        if seq.value != count:  # there already: a wait of 0
+            self.expected_s -= self.expected_s * _LEARN
+            return True
+        clock, yield_ = time.perf_counter, os.sched_yield
         start = clock()
-        ready = bool(poll(0))
-        if not ready and spin and self.expected_s < SPIN_S:
+        ready = False
+        if spin and self.expected_s < SPIN_S:
             deadline = start + (SPIN_S if timeout_s is None else min(SPIN_S, timeout_s))
             while True:
                 before = clock()
                 yield_()
-                if poll(0):
+                if seq.value != count:
                     ready = True
                     break
                 now = clock()
@@ -169,50 +225,38 @@ class Waiter:
                     break  # another process needed this core: leave it to it
         if not ready:
             if timeout_s is None:
-                poll()
+                self._poll.poll()
             else:
                 remaining = timeout_s - (clock() - start)
-                if remaining <= 0.0 or not poll(remaining * 1000.0):
+                if remaining <= 0.0 or not self._poll.poll(remaining * 1000.0):
                     return False
         waited = min(clock() - start, 4 * SPIN_S)  # a long wait counts as 4 SPIN_S
         self.expected_s += (waited - self.expected_s) * _LEARN
         return True
 
-
-class FrameReader:
-    """Reads requests from a pipe, one ``read`` each when it holds a whole one (the
-    master writes a request at once and waits for its reply before the next).
-
-    Parameters
-    ----------
-    fd : int
-    """
-
-    #: Position of a request's first operation in what :meth:`read` returns.
-    START = _LENGTH.size
-    _CHUNK = 1 << 16
-
-    __slots__ = ("_fd", "_rest")
-
-    def __init__(self, fd: int) -> None:
-        self._fd = fd
-        self._rest = b""
-
-    def read(self) -> bytes | None:
-        """The next request, its length in front (the operations start at
-        :attr:`START`); blocks until it is complete; ``None`` at end of file."""
-        data = self._rest or os.read(self._fd, self._CHUNK)
-        while len(data) < _LENGTH.size or len(data) < _LENGTH.size + _LENGTH.unpack_from(data)[0]:
-            more = os.read(self._fd, self._CHUNK)
-            if not more:
+    def take(self) -> bytes | None:
+        """The message :meth:`wait` saw (blocks until it is all there); ``None`` when the
+        sender is gone first (end of file on its pipe)."""
+        doorbell = self._doorbell
+        while True:
+            try:
+                os.eventfd_read(doorbell)  # this message's count: it is written
+                break
+            except BlockingIOError:
+                pass
+            # the doorbell comes just after the sequence number; or the sender is gone
+            events = dict(self._poll.poll())
+            if doorbell not in events and events.get(self._pipe, 0) & _GONE:
                 return None
-            data += more
-        end = _LENGTH.size + _LENGTH.unpack_from(data)[0]
-        if len(data) > end:  # the master sends one at a time; keep any next one
-            data, self._rest = data[:end], data[end:]
-        else:
-            self._rest = b""
-        return data
+        self._count = (self._count + 1) & 0xFFFFFFFF
+        n = self._length.value
+        if n <= self._area_size:
+            return self._memory[self._area:self._area + n]
+        return read_exactly(self._pipe, n)
+
+
+#: poll events of a pipe whose other end is closed
+_GONE = select.POLLHUP | select.POLLERR
 
 
 def read_exactly(fd: int, n: int) -> bytes | None:

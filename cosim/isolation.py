@@ -30,7 +30,6 @@ import itertools
 import mmap
 import os
 import pickle
-import select
 import signal
 import subprocess
 import sys
@@ -42,9 +41,8 @@ from typing import Any, Iterable, Mapping, Sequence
 from ..errors import (ComponentCrashError, ConfigurationError, SimulationError,
                       StepTimeoutError)
 from . import cpu_latency
-from .channel import (HEADER_SIZE, NO_OPERATION, REPLY_ERROR, REPLY_HEADER, REPLY_READY,
-                      STEP_ARGS, STEP_AT, Op, Waiter, encode, frame, read_exactly,
-                      write_all)
+from .channel import (HEADER_SIZE, NO_OPERATION, REPLIES, REPLY_ERROR, REQUESTS,
+                      STEP_ARGS, STEP_AT, Mailbox, Op, encode)
 from .description import FMIVersion, SlaveDescription, describe_fmu
 from .importer import BINDINGS
 from .slave import Slave, ValueBlock
@@ -292,7 +290,6 @@ class IsolatedSlave(Slave):
         self._auto_strings: list[_SharedBlock] = []   # those of _auto in the messages
         self._blocks = itertools.count()
         self._states = itertools.count(1)
-        self._ready = False
         self._loaded = False
         self._terminate_asked = False
         self._broken = False
@@ -313,6 +310,8 @@ class IsolatedSlave(Slave):
     def _start_worker(self) -> None:
         request_r, self._request = os.pipe()
         self._reply, reply_w = os.pipe()
+        self._bells = (Mailbox.doorbell(), Mailbox.doorbell())  # requests', replies'
+        worker_fds = (request_r, reply_w, *self._bells)
         shm = os.memfd_create(f"walkassist-{self.name}")
         try:
             os.ftruncate(shm, self._size)
@@ -320,23 +319,22 @@ class IsolatedSlave(Slave):
             self._progress = ctypes.c_uint32.from_buffer(self._memory, 0)
             self._popen = None
             if threading.active_count() == 1:
-                self.pid = self._fork(request_r, reply_w)
+                self.pid = self._fork(worker_fds)
             else:  # forking a threaded process (a Dask worker) is not safe: spawn
                 self._popen = subprocess.Popen(  # kept: subprocess must not reap it
-                    [sys.executable, "-m", "walkassist.cosim.worker", str(request_r),
-                     str(reply_w), str(shm), str(self._size), str(os.getpid())],
-                    pass_fds=(request_r, reply_w, shm), stdin=subprocess.DEVNULL,
+                    [sys.executable, "-m", "walkassist.cosim.worker", str(shm),
+                     str(self._size), str(os.getpid()), *map(str, worker_fds)],
+                    pass_fds=(shm, *worker_fds), stdin=subprocess.DEVNULL,
                     stdout=2)  # an FMU's printing must not mix with the master's output
                 self.pid = self._popen.pid
         finally:
             for fd in (request_r, reply_w, shm):
                 os.close(fd)
         self._status: int | None = None
-        self._poll = select.poll()
-        self._poll.register(self._reply, select.POLLIN)
-        self._waiter = Waiter(self._reply)
+        self._requests = Mailbox(self._memory, REQUESTS, self._bells[0], self._request)
+        self._replies = Mailbox(self._memory, REPLIES, self._bells[1], self._reply)
 
-    def _fork(self, request_r: int, reply_w: int) -> int:
+    def _fork(self, worker_fds: tuple[int, ...]) -> int:
         parent = os.getpid()
         pid = os.fork()
         if pid:
@@ -345,12 +343,12 @@ class IsolatedSlave(Slave):
             os.dup2(2, 1)
             for name in os.listdir("/proc/self/fd"):
                 fd = int(name)
-                if fd > 2 and fd not in (request_r, reply_w):
+                if fd > 2 and fd not in worker_fds:
                     try:
                         os.close(fd)
                     except OSError:
                         pass
-            run_worker(request_r, reply_w, self._memory, parent)
+            run_worker(self._memory, worker_fds, parent)
         finally:
             os._exit(70)
 
@@ -391,29 +389,22 @@ class IsolatedSlave(Slave):
         self._pending, self._pending_names = [], []
         self._progress.value = NO_OPERATION
         try:
-            write_all(self._request, frame(b"".join(ops)))
+            self._requests.post(b"".join(ops))
         except BrokenPipeError:
             self._died()
 
     def _receive(self) -> list:
         """The reply to the request in flight: the results; raises its error."""
-        if not self._ready:
-            head = self._read(REPLY_HEADER.size, STARTUP_TIMEOUT_S, startup=True)
-            if head[0] != REPLY_READY:  # pragma: no cover - a bug
-                raise SimulationError("isolation: the worker did not start properly",
-                                      component=self.name)
-            self._ready = True
-        # loading (instantiation: a PythonFMU starts an interpreter) is not timed
-        timeout = self.step_timeout if self._loaded else STARTUP_TIMEOUT_S
-        kind, terminate, n = REPLY_HEADER.unpack(self._read(REPLY_HEADER.size, timeout))
+        # starting and loading (instantiation: a PythonFMU starts an interpreter) are
+        # not timed by the step timeout
+        reply = self._read(self.step_timeout if self._loaded else STARTUP_TIMEOUT_S)
         self._loaded = True
-        if terminate:
+        if reply[1]:
             self._terminate_asked = True
-        if not n:
-            self._in_flight = None
-            return []
-        body = pickle.loads(self._read(n, None))
         self._in_flight = None
+        if len(reply) == 2:  # nothing to say
+            return []
+        kind, body = reply[0], pickle.loads(reply[2:])
         if body["messages"]:
             self.messages.extend(body["messages"])
         if body.get("terminate_time_s") is not None:
@@ -430,27 +421,28 @@ class IsolatedSlave(Slave):
         self._send()
         return self._receive()
 
-    def _read(self, n: int, timeout: float | None, *, startup: bool = False) -> bytes:
-        if not self._waiter.wait(timeout, spin=len(_STEPPING) < _CORES):
-            self._hung(timeout, startup)
-        data = read_exactly(self._reply, n)
-        if data is None:
-            self._died(startup)
-        return data
+    def _read(self, timeout: float | None) -> bytes:
+        """The worker's next reply; it died or hung (``timeout`` [s]) otherwise."""
+        if not self._replies.wait(timeout, spin=len(_STEPPING) < _CORES):
+            self._hung(timeout)
+        reply = self._replies.take()
+        if reply is None:
+            self._died()
+        return reply
 
-    def _function_in_progress(self, startup: bool) -> str:
-        if startup:
-            return "the worker's start-up"
+    def _function_in_progress(self) -> str:
         names = self._in_flight or ()
         index = self._progress.value
+        if index == NO_OPERATION and not self._loaded:
+            return "the worker's start-up"  # it has not begun the first request
         if index < len(names):
             name = names[index].format(p=self._prefix)
             return name.replace("*", "" if self._prefix == "fmi2" else "CoSimulation") \
                 if name.endswith("Instantiate*") else name
         return ""
 
-    def _died(self, startup: bool = False):
-        function = self._function_in_progress(startup)
+    def _died(self):
+        function = self._function_in_progress()
         self._broken = True
         status = self._wait(CLOSE_TIMEOUT_S)
         if status is None:  # its reply pipe closed, yet it lives: end it
@@ -465,8 +457,8 @@ class IsolatedSlave(Slave):
                                   function=function, exit_code=status,
                                   component=self.name, time=self.time_s)
 
-    def _hung(self, timeout: float, startup: bool):
-        function = self._function_in_progress(startup)
+    def _hung(self, timeout: float):
+        function = self._function_in_progress()
         self._broken = True
         self._kill()
         raise StepTimeoutError(f"did not return within {timeout:g} s", timeout=timeout,
@@ -557,14 +549,14 @@ class IsolatedSlave(Slave):
             if not self._broken and self._wait(0) is None:
                 # a step in flight (the run failed elsewhere): its reply first
                 if self._in_flight is None or self._read_quietly():
-                    write_all(self._request, frame(encode(Op.CLOSE)))
+                    self._requests.post(encode(Op.CLOSE))
                     self._wait(CLOSE_TIMEOUT_S)
         except (OSError, SimulationError):
             pass
         finally:
             self._broken = True
             self._kill()
-            for fd in (self._request, self._reply):
+            for fd in (self._request, self._reply, *self._bells):
                 try:
                     os.close(fd)
                 except OSError:  # pragma: no cover
@@ -574,7 +566,7 @@ class IsolatedSlave(Slave):
     def _read_quietly(self) -> bool:
         """Take the reply in flight, whatever it says; False if none came in time."""
         try:
-            if self._poll.poll(CLOSE_TIMEOUT_S * 1000.0):
+            if self._replies.wait(CLOSE_TIMEOUT_S, spin=False):
                 self._receive()
                 return True
         except SimulationError:

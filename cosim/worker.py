@@ -3,7 +3,7 @@ FMI calls over the :mod:`.channel`.
 
 Started by :mod:`.isolation`, forked from the master (which then has the modules an
 FMU imports loaded already) or, when the master runs threads, as ``python -m
-walkassist.cosim.worker REQUEST_FD REPLY_FD SHM_FD SHM_SIZE PARENT_PID``. It loads the FMU through the in-process binding
+walkassist.cosim.worker`` (see :func:`main`). It loads the FMU through the in-process binding
 (:func:`~walkassist.cosim.slave.load_slave`), so an isolated component makes the same
 FMI calls with the same values as an in-process one; a crash of the FMU's code ends
 only this process. The worker
@@ -31,8 +31,8 @@ import sys
 from typing import Callable
 
 from ..errors import SimulationError, WalkassistError
-from .channel import (OP_HEADER, REPLY_ERROR, REPLY_HEADER, REPLY_OK, REPLY_READY,
-                      STEP_ARGS, STEP_AT, FrameReader, Op, Waiter, write_all)
+from .channel import (OP_HEADER, REPLIES, REPLY_ERROR, REPLY_HEADER, REPLY_OK, REQUESTS,
+                      STEP_ARGS, STEP_AT, Mailbox, Op)
 from .importer import load_slave
 
 __all__ = ["serve", "run", "main"]
@@ -181,7 +181,7 @@ def _execute(server: _Server, batch: bytes, progress, results: list) -> tuple[bo
     unpack_op, op_size, fast = OP_HEADER.unpack_from, OP_HEADER.size, server.fast.get
     program: list | None = []
     terminate = False
-    pos, n, index = FrameReader.START, len(batch), 0
+    pos, n, index = 0, len(batch), 0
     while pos < n:
         op, argument, size = unpack_op(batch, pos)
         pos += op_size
@@ -200,21 +200,24 @@ def _execute(server: _Server, batch: bytes, progress, results: list) -> tuple[bo
     return terminate, program
 
 
-def serve(request_fd: int, reply_fd: int, memory: mmap.mmap) -> None:
-    """Answer requests until the request pipe closes or a CLOSE operation."""
+def serve(memory: mmap.mmap, request_pipe: int, reply_pipe: int, request_bell: int,
+          reply_bell: int) -> None:
+    """Answer requests until the master is gone (end of file on the request pipe) or a
+    CLOSE operation. The pipes and doorbells are the worker's ends of the
+    :class:`~.channel.Mailbox` of each direction."""
     server = _Server(memory)
     progress = ctypes.c_uint32.from_buffer(memory, 0)
-    write_all(reply_fd, REPLY_HEADER.pack(REPLY_READY, 0, 0))
-    requests = Waiter(request_fd)
-    reader = FrameReader(request_fd)
+    requests = Mailbox(memory, REQUESTS, request_bell, request_pipe)
+    replies = Mailbox(memory, REPLIES, reply_bell, reply_pipe)
     # a step's request is the same bytes at every step (its time is in the header): the
     # handlers of its operations, looked up once, are kept by request
     programs: dict[bytes, list] = {}
-    done = REPLY_HEADER.pack(REPLY_OK, 0, 0)
+    done = REPLY_HEADER.pack(REPLY_OK, 0)
+    wait, take, post = requests.wait, requests.take, replies.post
     try:
         while True:
-            requests.wait()
-            batch = reader.read()
+            wait()
+            batch = take()
             if batch is None:
                 return
             results: list = []
@@ -243,21 +246,22 @@ def serve(request_fd: int, reply_fd: int, memory: mmap.mmap) -> None:
                                         component=getattr(server.slave, "name", None))
             messages = server.drain_messages()
             if error is None and not results and not messages and not terminate:
-                write_all(reply_fd, done)
+                post(done)
                 continue
             kind = REPLY_OK if error is None else REPLY_ERROR
             body = pickle.dumps({"results": results, "messages": messages, "error": error,
                                  "terminate_time_s": getattr(server.slave, "terminate_time_s",
                                                              None)},
                                 protocol=pickle.HIGHEST_PROTOCOL)
-            write_all(reply_fd, REPLY_HEADER.pack(kind, terminate, len(body)) + body)
+            post(REPLY_HEADER.pack(kind, terminate) + body)
     finally:
         server.close()
 
 
-def run(request_fd: int, reply_fd: int, memory: mmap.mmap, parent_pid: int):
+def run(memory: mmap.mmap, fds: tuple[int, int, int, int], parent_pid: int):
     """Be the worker: serve until told to close or the master is gone, then end the
-    process (never returns)."""
+    process (never returns). ``fds``: the request pipe, the reply pipe, the request
+    doorbell, the reply doorbell (see :func:`serve`)."""
     signal.signal(signal.SIGINT, signal.SIG_IGN)
     faulthandler.disable()  # a crash of the FMU is the master's to report, in one line
     _die_with_parent(parent_pid)
@@ -265,7 +269,7 @@ def run(request_fd: int, reply_fd: int, memory: mmap.mmap, parent_pid: int):
     # (nor copy their pages by touching them)
     gc.freeze()
     try:
-        serve(request_fd, reply_fd, memory)
+        serve(memory, *fds)
     except (BrokenPipeError, SystemExit):
         pass
     # no interpreter teardown: the instance is freed, and an FMU's library destructors
@@ -274,12 +278,13 @@ def run(request_fd: int, reply_fd: int, memory: mmap.mmap, parent_pid: int):
 
 
 def main(argv: list[str] | None = None) -> None:
-    """Entry point of a spawned worker process (``python -m walkassist.cosim.worker``)."""
+    """Entry point of a spawned worker process (``python -m walkassist.cosim.worker
+    SHM_FD SHM_SIZE PARENT_PID REQUEST_PIPE REPLY_PIPE REQUEST_BELL REPLY_BELL``)."""
     argv = sys.argv[1:] if argv is None else argv
-    request_fd, reply_fd, shm_fd, shm_size, parent_pid = (int(a) for a in argv)
+    shm_fd, shm_size, parent_pid, *fds = (int(a) for a in argv)
     memory = mmap.mmap(shm_fd, shm_size)
     os.close(shm_fd)
-    run(request_fd, reply_fd, memory, parent_pid)
+    run(memory, tuple(fds), parent_pid)
 
 
 if __name__ == "__main__":
