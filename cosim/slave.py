@@ -291,12 +291,13 @@ class FMUBlock(ValueBlock):
 
     __slots__ = ("_get", "_set", "_args", "_fname_get", "_fname_set", "_slave")
 
-    def __init__(self, slave: "FMUSlave", names: Sequence[str], type_: str) -> None:
+    def __init__(self, slave: "FMUSlave", names: Sequence[str], type_: str,
+                 values=None) -> None:
         self._slave = slave
         variables = [slave.description.variable(nm) for nm in names]
         ctype, fget, fset = slave.ACCESSORS[type_]
         self._layout(names, type_, [v.size for v in variables], ctype,
-                     arrays=[i for i, v in enumerate(variables) if v.shape])
+                     arrays=[i for i, v in enumerate(variables) if v.shape], values=values)
         vr_arr = (slave.VR_TYPE * len(variables))(*(v.value_reference for v in variables))
         fns = slave._fmu._functions
         self._fname_get, self._fname_set = fget, fset
@@ -450,9 +451,11 @@ class FMUSlave(Slave):
             _log.warning("%s: unloading the binary failed: %s", self.name, err)
 
     # -- values -------------------------------------------------------------------
-    def block(self, names: Sequence[str], type_: str) -> FMUBlock:
-        """A :class:`FMUBlock` for ``names`` (all of type ``type_``)."""
-        return FMUBlock(self, names, type_)
+    def block(self, names: Sequence[str], type_: str, *, values=None) -> FMUBlock:
+        """A :class:`FMUBlock` for ``names`` (all of type ``type_``); ``values``: a
+        ctypes array of the binding's type (``ACCESSORS``) to hold them, default a new
+        one (an isolated component's worker gives one in the shared memory)."""
+        return FMUBlock(self, names, type_, values)
 
     # -- status checks ------------------------------------------------------------
     def _call(self, method: str, fmi_name: str, *args, **kwargs):

@@ -56,52 +56,47 @@ class _Server:
 
     def __init__(self, memory: mmap.mmap) -> None:
         self.memory = memory
-        self.base = ctypes.addressof(ctypes.c_char.from_buffer(memory))
         self.slave = None
-        self.blocks: dict[int, tuple] = {}     # number -> (ValueBlock, address, size)
+        self.blocks: dict[int, object] = {}    # number -> the String/Binary ValueBlocks
         self.states: dict[int, object] = {}
-        #: the hot path: (op, argument) -> function() -> terminate, for the operations
-        #: of every step (set and get a block in shared memory, doStep), which carry no
-        #: payload; the others go through :meth:`execute`
-        self.fast: dict[tuple[int, int], Callable[[], bool]] = {}
+        #: the hot path: (op, argument) -> function(), for the operations of every step
+        #: (write or read a block whose values are in the shared memory, ``doStep``),
+        #: which carry no payload; the others go through :meth:`execute`
+        self.fast: dict[tuple[int, int], Callable[[], object]] = {}
+        #: whether the FMU asked to terminate in the request being executed
+        #: (``fmi3DoStep``'s ``terminateSimulation``)
+        self.terminate = False
 
-    def execute(self, op: int, argument: int, payload: bytes, results: list) -> bool:
-        """Execute one operation; return True when the FMU asked to terminate
-        (``fmi3DoStep``'s ``terminateSimulation``)."""
-        if op == Op.SET:
-            blk, address, size = self.blocks[argument]
-            if size:
-                ctypes.memmove(blk.values, address, size)
-            else:
-                for i, value in enumerate(pickle.loads(payload)):
-                    blk.assign(i, value)
+    def execute(self, op: int, argument: int, payload: bytes, results: list) -> None:
+        """Execute one operation of the slow path."""
+        if op == Op.SET:  # String/Binary block: the values come pickled
+            blk = self.blocks[argument]
+            for i, value in enumerate(pickle.loads(payload)):
+                blk.assign(i, value)
             blk.write()
-        elif op == Op.GET:
-            blk, address, size = self.blocks[argument]
+        elif op == Op.GET:  # String/Binary block: the values go back in the reply
+            blk = self.blocks[argument]
             blk.read()
-            if size:
-                ctypes.memmove(address, blk.values, size)
-            else:
-                results.append(blk.python_values())
+            results.append(blk.python_values())
         elif op == Op.REGISTER:
             names, type_, offset, ctype_name = pickle.loads(payload)
-            blk = self.slave.block(names, type_)
             if type_ in ("String", "Binary"):
-                self.blocks[argument] = (blk, 0, 0)
-            else:
-                if blk.values._type_.__name__ != ctype_name:
-                    raise SimulationError(
-                        f"isolation: the binding holds {type_} values as "
-                        f"{blk.values._type_.__name__}, the master as {ctype_name}",
-                        component=self.slave.name)
-                address, size = self.base + offset, ctypes.sizeof(blk.values)
-                self.blocks[argument] = (blk, address, size)
-                self.fast[(Op.SET, argument)] = _setter(blk, address, size)
-                self.fast[(Op.GET, argument)] = _getter(blk, address, size)
+                self.blocks[argument] = self.slave.block(names, type_)
+                return
+            ctype = self.slave.ACCESSORS[type_][0]
+            if ctype.__name__ != ctype_name:
+                raise SimulationError(
+                    f"isolation: the binding holds {type_} values as {ctype.__name__}, "
+                    f"the master as {ctype_name}", component=self.slave.name)
+            n = sum(self.slave.description.variable(nm).size for nm in names)
+            blk = self.slave.block(names, type_,
+                                   values=(ctype * n).from_buffer(self.memory, offset))
+            self.fast[(Op.SET, argument)] = blk.write
+            self.fast[(Op.GET, argument)] = blk.read
         elif op == Op.INSTANTIATE:
             name, description, unpack_dir = pickle.loads(payload)
             self.slave = load_slave(name, description, unpack_dir=unpack_dir)
-            self.fast[(Op.STEP, 0)] = _stepper(self.slave, self.memory)
+            self.fast[(Op.STEP, 0)] = _stepper(self)
         elif op == Op.ENTER_INIT:
             self.slave.enter_initialization(*pickle.loads(payload))
         elif op == Op.EXIT_INIT:
@@ -123,7 +118,6 @@ class _Server:
             raise SystemExit(0)
         else:  # pragma: no cover - a bug in the master
             raise SimulationError(f"isolation: unknown operation {op}")
-        return False
 
     def close(self) -> None:
         if self.slave is not None:
@@ -138,34 +132,13 @@ class _Server:
         return messages
 
 
-def _setter(blk, address: int, size: int) -> Callable[[], bool]:
-    """SET of a block in shared memory: copy the master's values in, write them."""
-    values, write, memmove = blk.values, blk.write, ctypes.memmove
-
-    def set_block() -> bool:
-        memmove(values, address, size)
-        write()
-        return False
-    return set_block
-
-
-def _getter(blk, address: int, size: int) -> Callable[[], bool]:
-    """GET of a block in shared memory: read the values, copy them out."""
-    values, read, memmove = blk.values, blk.read, ctypes.memmove
-
-    def get_block() -> bool:
-        read()
-        memmove(address, values, size)
-        return False
-    return get_block
-
-
-def _stepper(slave, memory: mmap.mmap) -> Callable[[], bool]:
+def _stepper(server: _Server) -> Callable[[], None]:
     """STEP: ``doStep`` at the time and for the step in the shared memory's header."""
-    do_step, unpack = slave.do_step, STEP_ARGS.unpack_from
+    do_step, unpack, memory = server.slave.do_step, STEP_ARGS.unpack_from, server.memory
 
-    def step() -> bool:
-        return bool(do_step(*unpack(memory, STEP_AT)))
+    def step() -> None:
+        if do_step(*unpack(memory, STEP_AT)):
+            server.terminate = True
     return step
 
 
@@ -173,14 +146,12 @@ def _stepper(slave, memory: mmap.mmap) -> Callable[[], bool]:
 _PROGRAMS = 64
 
 
-def _execute(server: _Server, batch: bytes, progress, results: list) -> tuple[bool, list | None]:
+def _execute(server: _Server, batch: bytes, progress, results: list) -> list | None:
     """Execute a request's operations in order, writing each one's index to
-    ``progress`` first. Returns the terminate flag, and the operations' handlers when
-    all of them are of the hot path (the request can be executed again by calling
-    them), else None."""
+    ``progress`` first. Returns the operations' handlers when all of them are of the hot
+    path (the request can be executed again by calling them), else None."""
     unpack_op, op_size, fast = OP_HEADER.unpack_from, OP_HEADER.size, server.fast.get
     program: list | None = []
-    terminate = False
     pos, n, index = 0, len(batch), 0
     while pos < n:
         op, argument, size = unpack_op(batch, pos)
@@ -191,13 +162,13 @@ def _execute(server: _Server, batch: bytes, progress, results: list) -> tuple[bo
         index += 1
         handler = fast((op, argument)) if not size else None
         if handler is not None:
-            terminate |= handler()
+            handler()
             if program is not None:
                 program.append(handler)
         else:
-            terminate |= server.execute(op, argument, payload, results)
+            server.execute(op, argument, payload, results)
             program = None
-    return terminate, program
+    return program
 
 
 def serve(memory: mmap.mmap, request_pipe: int, reply_pipe: int, request_bell: int,
@@ -221,7 +192,7 @@ def serve(memory: mmap.mmap, request_pipe: int, reply_pipe: int, request_bell: i
             if batch is None:
                 return
             results: list = []
-            terminate = False
+            server.terminate = False
             error = None
             try:
                 program = programs.get(batch)
@@ -230,9 +201,9 @@ def serve(memory: mmap.mmap, request_pipe: int, reply_pipe: int, request_bell: i
                     for handler in program:
                         progress.value = index
                         index += 1
-                        terminate |= handler()
+                        handler()
                 else:
-                    terminate, program = _execute(server, batch, progress, results)
+                    program = _execute(server, batch, progress, results)
                     if program is not None:
                         if len(programs) >= _PROGRAMS:
                             programs.clear()
@@ -245,6 +216,7 @@ def serve(memory: mmap.mmap, request_pipe: int, reply_pipe: int, request_bell: i
                 error = SimulationError(f"isolation: {type(err).__name__}: {err}",
                                         component=getattr(server.slave, "name", None))
             messages = server.drain_messages()
+            terminate = server.terminate
             if error is None and not results and not messages and not terminate:
                 post(done)
                 continue
