@@ -356,12 +356,21 @@ class FixedStepAlgorithm:
         terminate = False
         transfer = self._transfer
         if self._gauss_seidel:
-            for port in self._order:
+            for i, port in enumerate(self._order):
                 m = port.multiple
                 if k % m:
                     continue
                 transfer(port, t)
-                terminate |= port.slave.do_step(t, (h_ns * m) * 1e-9)
+                if port.concurrent:
+                    # the next isolated slave to step polls while this one steps; this
+                    # one's worker blocks after its step unless it is that next one
+                    after = self._next_concurrent(i, k)
+                    port.slave.begin_step(t, (h_ns * m) * 1e-9, stay_awake=after is port)
+                    if after is not None and after is not port:
+                        after.slave.wake()
+                    terminate |= port.slave.end_step()
+                else:
+                    terminate |= port.slave.do_step(t, (h_ns * m) * 1e-9)
                 for read in port.reads:
                     read()
                 port.value_time = (time_ns + h_ns * m) * 1e-9
@@ -384,6 +393,19 @@ class FixedStepAlgorithm:
                     read()
                 port.value_time = (time_ns + h_ns * port.multiple) * 1e-9
         return terminate
+
+    def _next_concurrent(self, i: int, k: int) -> "_Port | None":
+        """The port of the next slave stepped concurrently (isolated) after port ``i``
+        in step ``k`` of Gauss-Seidel: later in step ``k``, else in step ``k + 1``
+        (possibly port ``i`` itself); None if there is none."""
+        order = self._order
+        for port in order[i + 1:]:
+            if port.concurrent and not k % port.multiple:
+                return port
+        for port in order:
+            if port.concurrent and not (k + 1) % port.multiple:
+                return port
+        return None
 
     def _iterated_step(self, time_ns: int, k: int) -> bool:
         """Gauss-Seidel repeated from saved states until the coupled inputs converge."""

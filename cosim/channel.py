@@ -35,7 +35,8 @@ has taken the reply to the one before, and the worker replies once to each reque
 
 Messages::
 
-    request = operations: u8 opcode, u16 argument, u32 payload length, payload
+    request = u8 flags (STAY_AWAKE), then operations: u8 opcode, u16 argument,
+              u32 payload length, payload
     reply   = u8 kind (REPLY_OK, REPLY_ERROR), u8 terminate flag, then a
               pickled dict (nothing when there is nothing to say)
 
@@ -62,6 +63,7 @@ __all__ = [
     "REPLIES",
     "REPLY_OK",
     "REPLY_ERROR",
+    "STAY_AWAKE",
     "OP_HEADER",
     "REPLY_HEADER",
     "STEP_ARGS",
@@ -105,6 +107,10 @@ NO_OPERATION = 0xFFFFFFFF
 
 REPLY_OK = 0
 REPLY_ERROR = 1
+
+#: Request flag: after replying, the worker polls for the next request (it comes soon);
+#: without it the worker blocks, and the master nudges it when its turn comes near.
+STAY_AWAKE = 1
 
 OP_HEADER = struct.Struct("<BHI")
 REPLY_HEADER = struct.Struct("<BB")
@@ -159,22 +165,26 @@ class Mailbox:
     pipe : int
         The direction's pipe end: the write end for the sender, the read end for the
         receiver.
+    alarm : int, optional
+        An ``eventfd`` (non-blocking) with which the sender wakes a blocked receiver
+        to poll for a message that comes soon (:meth:`nudge`).
     """
 
     __slots__ = ("_memory", "_seq", "_length", "_area", "_area_size", "_doorbell",
-                 "_pipe", "_poll", "_count", "expected_s")
+                 "_pipe", "_alarm", "_poll", "_count", "expected_s")
 
     def __init__(self, memory: mmap.mmap, direction: tuple, doorbell: int,
-                 pipe: int) -> None:
+                 pipe: int, alarm: int | None = None) -> None:
         seq_at, length_at, self._area, self._area_size = direction
         self._memory = memory
         self._seq = ctypes.c_uint32.from_buffer(memory, seq_at)
         self._length = ctypes.c_uint32.from_buffer(memory, length_at)
         self._doorbell = doorbell
         self._pipe = pipe
+        self._alarm = alarm
         self._poll = select.poll()
-        self._poll.register(doorbell, select.POLLIN)
-        self._poll.register(pipe, select.POLLIN)
+        for fd in (doorbell, pipe) if alarm is None else (doorbell, pipe, alarm):
+            self._poll.register(fd, select.POLLIN)
         # messages posted (sender) or taken (receiver): none yet, the segment is new (the
         # other process may post before this one makes its mailbox)
         self._count = 0
@@ -185,6 +195,11 @@ class Mailbox:
     def doorbell() -> int:
         """A new doorbell (an ``eventfd`` both processes keep open)."""
         return os.eventfd(0, os.EFD_SEMAPHORE | os.EFD_NONBLOCK | os.EFD_CLOEXEC)
+
+    @staticmethod
+    def new_alarm() -> int:
+        """A new alarm (an ``eventfd`` both processes keep open)."""
+        return os.eventfd(0, os.EFD_NONBLOCK | os.EFD_CLOEXEC)
 
     # -- sender -------------------------------------------------------------------------
     def post(self, message: bytes) -> None:
@@ -200,39 +215,61 @@ class Mailbox:
         if n > self._area_size:  # after the doorbell: the receiver reads while it comes
             write_all(self._pipe, message)
 
+    def nudge(self) -> None:
+        """Wake the receiver if it blocks, to poll for the message that comes soon."""
+        os.eventfd_write(self._alarm, 1)
+
     # -- receiver -----------------------------------------------------------------------
-    def wait(self, timeout_s: float | None = None, *, spin: bool = True) -> bool:
+    def wait(self, timeout_s: float | None = None, *, spin: bool | None = None) -> bool:
         """Wait until a message came (or the sender is gone: :meth:`take` then returns
         ``None``); False if ``timeout_s`` [s] passed first (None: no limit).
-        ``spin=False``: block at once (the caller knows the cores are busy)."""
+        ``spin``: None polls while the waits are short (learnt), True polls for up to
+        :data:`SPIN_S` (the message comes soon), False blocks at once (the cores are
+        busy, or the message comes late). A :meth:`nudge` makes a blocked receiver poll
+        again."""
         seq, count = self._seq, self._count
         if seq.value != count:  # there already: a wait of 0
             self.expected_s -= self.expected_s * _LEARN
             return True
-        clock, yield_ = time.perf_counter, os.sched_yield
+        clock = time.perf_counter
         start = clock()
-        ready = False
-        if spin and self.expected_s < SPIN_S:
-            deadline = start + (SPIN_S if timeout_s is None else min(SPIN_S, timeout_s))
-            while True:
-                before = clock()
-                yield_()
-                if seq.value != count:
-                    ready = True
-                    break
-                now = clock()
-                if now >= deadline or now - before > CROWDED_S:
-                    break  # another process needed this core: leave it to it
-        if not ready:
-            if timeout_s is None:
-                self._poll.poll()
+        deadline = None if timeout_s is None else start + timeout_s
+        ready = (spin or spin is None and self.expected_s < SPIN_S) and self._spin(deadline)
+        while not ready:
+            if deadline is None:
+                events = self._poll.poll()
             else:
-                remaining = timeout_s - (clock() - start)
-                if remaining <= 0.0 or not self._poll.poll(remaining * 1000.0):
+                remaining = deadline - clock()
+                events = self._poll.poll(remaining * 1000.0) if remaining > 0.0 else []
+                if not events:
                     return False
+            if self._alarm is None or seq.value != count or \
+                    not any(fd == self._alarm for fd, _ in events):
+                break  # a message, or the sender gone
+            try:
+                os.eventfd_read(self._alarm)
+            except BlockingIOError:  # pragma: no cover - taken with an earlier one
+                pass
+            ready = self._spin(deadline)  # nudged: the message comes soon
         waited = min(clock() - start, 4 * SPIN_S)  # a long wait counts as 4 SPIN_S
         self.expected_s += (waited - self.expected_s) * _LEARN
         return True
+
+    def _spin(self, deadline: float | None) -> bool:
+        """Poll the sequence number, yielding the core, for up to :data:`SPIN_S` (and
+        until ``deadline``); True when a message came."""
+        seq, count = self._seq, self._count
+        clock, yield_ = time.perf_counter, os.sched_yield
+        now = clock()
+        end = now + SPIN_S if deadline is None else min(now + SPIN_S, deadline)
+        while True:
+            before = now
+            yield_()
+            if seq.value != count:
+                return True
+            now = clock()
+            if now >= end or now - before > CROWDED_S:
+                return False  # another process needed this core: leave it to it
 
     def take(self) -> bytes | None:
         """The message :meth:`wait` saw (blocks until it is all there); ``None`` when the

@@ -42,7 +42,7 @@ from ..errors import (ComponentCrashError, ConfigurationError, SimulationError,
                       StepTimeoutError)
 from . import cpu_latency
 from .channel import (HEADER_SIZE, NO_OPERATION, REPLIES, REPLY_ERROR, REQUESTS,
-                      STEP_ARGS, STEP_AT, Mailbox, Op, encode)
+                      STAY_AWAKE, STEP_ARGS, STEP_AT, Mailbox, Op, encode)
 from .description import FMIVersion, SlaveDescription, describe_fmu
 from .importer import BINDINGS
 from .slave import Slave, ValueBlock
@@ -64,6 +64,7 @@ _STEPPING: set = set()
 _CORES = len(os.sched_getaffinity(0))
 
 _STEP_OP = encode(Op.STEP)
+_AWAKE, _ASLEEP = bytes((STAY_AWAKE,)), bytes((0,))  # a request's flags
 _STEP_NAME = "{p}DoStep"
 
 _FUNCTIONS = {  # FMI function of each operation, for messages; {p}: fmi2 or fmi3
@@ -310,7 +311,8 @@ class IsolatedSlave(Slave):
     def _start_worker(self) -> None:
         request_r, self._request = os.pipe()
         self._reply, reply_w = os.pipe()
-        self._bells = (Mailbox.doorbell(), Mailbox.doorbell())  # requests', replies'
+        # the requests' and the replies' doorbells, the alarm
+        self._bells = (Mailbox.doorbell(), Mailbox.doorbell(), Mailbox.new_alarm())
         worker_fds = (request_r, reply_w, *self._bells)
         shm = os.memfd_create(f"walkassist-{self.name}")
         try:
@@ -331,7 +333,8 @@ class IsolatedSlave(Slave):
             for fd in (request_r, reply_w, shm):
                 os.close(fd)
         self._status: int | None = None
-        self._requests = Mailbox(self._memory, REQUESTS, self._bells[0], self._request)
+        self._requests = Mailbox(self._memory, REQUESTS, self._bells[0], self._request,
+                                 self._bells[2])
         self._replies = Mailbox(self._memory, REPLIES, self._bells[1], self._reply)
 
     def _fork(self, worker_fds: tuple[int, ...]) -> int:
@@ -379,7 +382,7 @@ class IsolatedSlave(Slave):
         if mutates:
             self._epoch += 1
 
-    def _send(self) -> None:
+    def _send(self, flags: bytes = _AWAKE) -> None:
         if self._broken:
             raise SimulationError("the worker process is gone", component=self.name,
                                   time=self.time_s)
@@ -389,7 +392,7 @@ class IsolatedSlave(Slave):
         self._pending, self._pending_names = [], []
         self._progress.value = NO_OPERATION
         try:
-            self._requests.post(b"".join(ops))
+            self._requests.post(flags + b"".join(ops))
         except BrokenPipeError:
             self._died()
 
@@ -503,9 +506,10 @@ class IsolatedSlave(Slave):
         self.begin_step(time_s, step_s)
         return self.end_step()
 
-    def begin_step(self, time_s: float, step_s: float) -> None:
+    def begin_step(self, time_s: float, step_s: float, *, stay_awake: bool = True) -> None:
         """Send the step (with the queued writes and the reads after it) and return at
-        once; :meth:`end_step` waits for it."""
+        once; :meth:`end_step` waits for it. ``stay_awake=False``: the worker blocks
+        after the step (another component steps next: :meth:`wake` wakes it in time)."""
         self.time_s = time_s
         self._step_args(self._memory, STEP_AT, time_s, step_s)
         self._pending.append(_STEP_OP)
@@ -513,8 +517,15 @@ class IsolatedSlave(Slave):
         self._pending += self._auto_ops
         self._pending_names += self._auto_names
         self._epoch += 1
-        self._send()
+        self._send(_AWAKE if stay_awake else _ASLEEP)
         _STEPPING.add(self)
+
+    def wake(self) -> None:
+        """Have the worker poll for a request that comes soon, instead of waking up
+        when it comes (a Gauss-Seidel step wakes the next component while the one before
+        steps). A worker that is gone is reported at its next call."""
+        if not self._broken:
+            self._requests.nudge()
 
     def end_step(self) -> bool:
         """Wait for the step sent by :meth:`begin_step`; returns ``True`` when the FMU
@@ -549,7 +560,7 @@ class IsolatedSlave(Slave):
             if not self._broken and self._wait(0) is None:
                 # a step in flight (the run failed elsewhere): its reply first
                 if self._in_flight is None or self._read_quietly():
-                    self._requests.post(encode(Op.CLOSE))
+                    self._requests.post(_AWAKE + encode(Op.CLOSE))
                     self._wait(CLOSE_TIMEOUT_S)
         except (OSError, SimulationError):
             pass

@@ -32,7 +32,7 @@ from typing import Callable
 
 from ..errors import SimulationError, WalkassistError
 from .channel import (OP_HEADER, REPLIES, REPLY_ERROR, REPLY_HEADER, REPLY_OK, REQUESTS,
-                      STEP_ARGS, STEP_AT, Mailbox, Op)
+                      STAY_AWAKE, STEP_ARGS, STEP_AT, Mailbox, Op)
 from .importer import load_slave
 
 __all__ = ["serve", "run", "main"]
@@ -152,7 +152,7 @@ def _execute(server: _Server, batch: bytes, progress, results: list) -> list | N
     path (the request can be executed again by calling them), else None."""
     unpack_op, op_size, fast = OP_HEADER.unpack_from, OP_HEADER.size, server.fast.get
     program: list | None = []
-    pos, n, index = 0, len(batch), 0
+    pos, n, index = 1, len(batch), 0  # after the request's flags
     while pos < n:
         op, argument, size = unpack_op(batch, pos)
         pos += op_size
@@ -172,25 +172,29 @@ def _execute(server: _Server, batch: bytes, progress, results: list) -> list | N
 
 
 def serve(memory: mmap.mmap, request_pipe: int, reply_pipe: int, request_bell: int,
-          reply_bell: int) -> None:
+          reply_bell: int, alarm: int) -> None:
     """Answer requests until the master is gone (end of file on the request pipe) or a
-    CLOSE operation. The pipes and doorbells are the worker's ends of the
-    :class:`~.channel.Mailbox` of each direction."""
+    CLOSE operation. The pipes, doorbells and alarm are the worker's ends of the
+    :class:`~.channel.Mailbox` of each direction. After a reply the worker polls for
+    the next request if the request said so (:data:`~.channel.STAY_AWAKE`), else it
+    blocks until the request or the master's nudge."""
     server = _Server(memory)
     progress = ctypes.c_uint32.from_buffer(memory, 0)
-    requests = Mailbox(memory, REQUESTS, request_bell, request_pipe)
+    requests = Mailbox(memory, REQUESTS, request_bell, request_pipe, alarm)
     replies = Mailbox(memory, REPLIES, reply_bell, reply_pipe)
     # a step's request is the same bytes at every step (its time is in the header): the
     # handlers of its operations, looked up once, are kept by request
     programs: dict[bytes, list] = {}
     done = REPLY_HEADER.pack(REPLY_OK, 0)
     wait, take, post = requests.wait, requests.take, replies.post
+    spin = None  # as the waits go: the first request comes at once
     try:
         while True:
-            wait()
+            wait(spin=spin)
             batch = take()
             if batch is None:
                 return
+            spin = None if batch[0] & STAY_AWAKE else False
             results: list = []
             server.terminate = False
             error = None
@@ -230,10 +234,10 @@ def serve(memory: mmap.mmap, request_pipe: int, reply_pipe: int, request_bell: i
         server.close()
 
 
-def run(memory: mmap.mmap, fds: tuple[int, int, int, int], parent_pid: int):
+def run(memory: mmap.mmap, fds: tuple[int, ...], parent_pid: int):
     """Be the worker: serve until told to close or the master is gone, then end the
     process (never returns). ``fds``: the request pipe, the reply pipe, the request
-    doorbell, the reply doorbell (see :func:`serve`)."""
+    doorbell, the reply doorbell, the alarm (see :func:`serve`)."""
     signal.signal(signal.SIGINT, signal.SIG_IGN)
     faulthandler.disable()  # a crash of the FMU is the master's to report, in one line
     _die_with_parent(parent_pid)
@@ -251,7 +255,8 @@ def run(memory: mmap.mmap, fds: tuple[int, int, int, int], parent_pid: int):
 
 def main(argv: list[str] | None = None) -> None:
     """Entry point of a spawned worker process (``python -m walkassist.cosim.worker
-    SHM_FD SHM_SIZE PARENT_PID REQUEST_PIPE REPLY_PIPE REQUEST_BELL REPLY_BELL``)."""
+    SHM_FD SHM_SIZE PARENT_PID REQUEST_PIPE REPLY_PIPE REQUEST_BELL REPLY_BELL
+    ALARM``)."""
     argv = sys.argv[1:] if argv is None else argv
     shm_fd, shm_size, parent_pid, *fds = (int(a) for a in argv)
     memory = mmap.mmap(shm_fd, shm_size)

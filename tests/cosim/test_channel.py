@@ -17,11 +17,11 @@ def link():
     """The two ends of one direction, in this process: (sender, receiver, pipe write end)."""
     memory = mmap.mmap(-1, 8192)
     r, w = os.pipe()
-    bell = Mailbox.doorbell()
-    sender = Mailbox(memory, REQUESTS, bell, w)
-    receiver = Mailbox(memory, REQUESTS, bell, r)
+    bell, alarm = Mailbox.doorbell(), Mailbox.new_alarm()
+    sender = Mailbox(memory, REQUESTS, bell, w, alarm)
+    receiver = Mailbox(memory, REQUESTS, bell, r, alarm)
     yield sender, receiver, w
-    for fd in (r, w, bell):
+    for fd in (r, w, bell, alarm):
         try:
             os.close(fd)
         except OSError:
@@ -68,6 +68,22 @@ def test_a_message_is_seen_while_polling_and_while_blocked(link):
         assert time.perf_counter() - t0 >= delay * 0.9
         timer.join()
         assert receiver.take() == b"x"
+
+
+def test_a_nudge_wakes_a_blocked_receiver_to_poll_for_the_message_not_to_return(link):
+    sender, receiver, _ = link
+    returned = []
+    thread = threading.Thread(target=lambda: returned.append(receiver.wait(5.0, spin=False)))
+    thread.start()
+    time.sleep(0.02)  # blocked by now
+    sender.nudge()
+    time.sleep(SPIN_S / 2)
+    assert not returned  # woken, it polls: a nudge is not a message
+    sender.post(b"soon")
+    thread.join(5.0)
+    assert returned == [True] and receiver.take() == b"soon"
+    sender.nudge()  # a nudge nobody waited for: the next wait still waits for a message
+    assert receiver.wait(0.05, spin=False) is False
 
 
 def test_the_receiver_learns_long_waits_and_comes_back_to_polling(link):
