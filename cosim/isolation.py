@@ -30,6 +30,7 @@ import itertools
 import mmap
 import os
 import pickle
+import select
 import signal
 import subprocess
 import sys
@@ -295,6 +296,8 @@ class IsolatedSlave(Slave):
         self._terminate_asked = False
         self._broken = False
         self._closed = False
+        self._closing = False    # begin_close called
+        self._close_sent = False
         self._instantiated = False
         self._terminated = False
         n_values = max(1, len(description.variables))
@@ -360,21 +363,28 @@ class IsolatedSlave(Slave):
         if it still runs after ``timeout`` [s] (None: wait as long as it takes)."""
         if self._status is not None:
             return self._status
-        deadline = None if timeout is None else time.monotonic() + timeout
-        while True:
+        if timeout:  # a pidfd is readable once the process has ended
             try:
-                pid, status = os.waitpid(self.pid, 0 if deadline is None else os.WNOHANG)
-            except ChildProcessError:  # pragma: no cover - reaped by someone else
-                self._status = 0
-                return 0
-            if pid:
-                self._status = os.waitstatus_to_exitcode(status)
-                if self._popen is not None:
-                    self._popen.returncode = self._status
-                return self._status
-            if time.monotonic() >= deadline:
-                return None
-            time.sleep(0.002)
+                pidfd = os.pidfd_open(self.pid)
+            except ProcessLookupError:  # pragma: no cover - reaped by someone else
+                pidfd = None
+            if pidfd is not None:
+                try:
+                    if not select.select([pidfd], [], [], timeout)[0]:
+                        return None
+                finally:
+                    os.close(pidfd)
+        try:
+            pid, status = os.waitpid(self.pid, 0 if timeout is None else os.WNOHANG)
+        except ChildProcessError:  # pragma: no cover - reaped by someone else
+            self._status = 0
+            return 0
+        if not pid:
+            return None
+        self._status = os.waitstatus_to_exitcode(status)
+        if self._popen is not None:
+            self._popen.returncode = self._status
+        return self._status
 
     def _queue(self, op: bytes, function: str, *, mutates: bool = True) -> None:
         self._pending.append(op)
@@ -549,20 +559,33 @@ class IsolatedSlave(Slave):
             self._queue(encode(Op.TERMINATE), _FUNCTIONS[Op.TERMINATE])
             self._flush()
 
-    def close(self) -> None:
-        """Free the instance and end the worker (killed if it does not end within
-        :data:`CLOSE_TIMEOUT_S`). Safe to call more than once, and after a failure."""
-        if self._closed:
+    def begin_close(self) -> None:
+        """Ask the worker to free the instance and end, and return at once; :meth:`close`
+        waits for it (the workers of a system end at the same time)."""
+        if self._closing:
             return
-        self._closed = True
+        self._closing = True
         _STEPPING.discard(self)
         try:
             if not self._broken and self._wait(0) is None:
                 # a step in flight (the run failed elsewhere): its reply first
                 if self._in_flight is None or self._read_quietly():
                     self._requests.post(_AWAKE + encode(Op.CLOSE))
-                    self._wait(CLOSE_TIMEOUT_S)
+                    self._close_sent = True
         except (OSError, SimulationError):
+            pass
+
+    def close(self) -> None:
+        """Free the instance and end the worker (killed if it does not end within
+        :data:`CLOSE_TIMEOUT_S`). Safe to call more than once, and after a failure."""
+        if self._closed:
+            return
+        self.begin_close()
+        self._closed = True
+        try:
+            if self._close_sent:
+                self._wait(CLOSE_TIMEOUT_S)
+        except OSError:  # pragma: no cover
             pass
         finally:
             self._broken = True
