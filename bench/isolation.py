@@ -16,9 +16,12 @@ Prints three figures:
 
     .venv/bin/python bench/isolation.py [--fmu-dir build/fmus] [--repeat 5]
                                         [--calls 20000] [--jacobi-steps 400]
+                                        [--pollute-mb 4]
 
 The C FMUs are built with gcc by ``tests/support/cfmu.py``. Timings on a shared machine
-are noisy: the figures are medians; the load average is printed with them.
+are noisy: the figures are medians; the load average is printed with them, and whether
+the CPU wake-up latency request holds (root; ``WALKASSIST_CPU_LATENCY=off`` measures
+without it).
 """
 
 from __future__ import annotations
@@ -39,7 +42,7 @@ sys.path.insert(0, str(ROOT / "tests" / "support"))
 from cfmu import CModel, CVar, build_fmu  # noqa: E402
 
 from walkassist.app import run_scenario  # noqa: E402
-from walkassist.cosim import run_system  # noqa: E402
+from walkassist.cosim import cpu_latency, run_system  # noqa: E402
 from walkassist.cosim.importer import load_slave  # noqa: E402
 from walkassist.cosim.isolation import Isolation, load_isolated_slave  # noqa: E402
 from walkassist.cosim.system import Component, Connection, System, VariableId  # noqa: E402
@@ -48,12 +51,16 @@ ALL = Isolation(isolate=("all",))
 NONE = Isolation(in_process=("all",))
 
 
-def round_trip(folder: Path, calls: int) -> dict[str, tuple[float, float]]:
-    """Median and p90 [us] of set input + doStep + get output, per loader."""
+def round_trip(folder: Path, calls: int, pollute_mb: int = 0) -> dict[str, tuple[float, float]]:
+    """Median and p90 [us] of set input + doStep + get output, per loader; with
+    ``pollute_mb``, the master writes that many MB of memory between steps (as a master
+    that steps other components does: the caches hold the step's code no more)."""
     fmu = build_fmu(CModel("gain", (CVar("u", causality="input", start=0.0),
                                     CVar("y", causality="output", start=0.0)),
                            step="V(y) = 2.0 * V(u);", dependencies={"y": []}), folder)
     out = {}
+    junk = bytearray(pollute_mb << 20)
+    page = range(0, len(junk), 64)
     for label, loader in (("in process", load_slave), ("isolated", load_isolated_slave)):
         with loader("gain", fmu, unpack_dir=str(folder / label)) as slave:
             u, y = slave.block(["u"], "Real"), slave.block(["y"], "Real")
@@ -63,6 +70,8 @@ def round_trip(folder: Path, calls: int) -> dict[str, tuple[float, float]]:
             times = []
             pc = time.perf_counter_ns
             for k in range(calls):
+                if pollute_mb:
+                    junk[k % 64::64] = bytes(len(page))  # one byte per cache line
                 t0 = pc()
                 u.values[0] = k
                 u.write()
@@ -140,10 +149,11 @@ def jacobi(folder: Path, steps: int, repeat: int) -> tuple[int, dict[str, list[f
     return iterations, out
 
 
-def _print_round_trip(rt: dict, calls: int) -> None:
+def _print_round_trip(rt: dict, calls: int, pollute_mb: int = 0) -> None:
+    polluted = f", {pollute_mb} MB written between steps" if pollute_mb else ""
     for label, (med, p90) in rt.items():
         print(f"one step (set input, doStep, get output), {label}: median {med:.1f} us, "
-              f"p90 {p90:.1f} us ({calls} steps)")
+              f"p90 {p90:.1f} us ({calls} steps{polluted})")
     print(f"  isolated round trip median {rt['isolated'][0]:.1f} us (goal <= 30 us)")
 
 
@@ -180,15 +190,26 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--repeat", type=int, default=5)
     parser.add_argument("--calls", type=int, default=20000)
     parser.add_argument("--jacobi-steps", type=int, default=400)
+    parser.add_argument("--pollute-mb", type=int, default=0,
+                        help="round trip: also with this many MB of memory written "
+                             "between steps (cold caches, as in a run of several components)")
     parser.add_argument("--part", choices=("all", "round-trip", "paper", "jacobi"),
                         default="all", help="run one of the three figures only")
     args = parser.parse_args(argv)
     parts = {"round-trip", "paper", "jacobi"} if args.part == "all" else {args.part}
     print(f"load average at start: {os.getloadavg()[0]:.2f} (2 cores, shared machine)")
+    held = cpu_latency.hold()
+    cpu_latency.release()
+    print("CPU wake-up latency request while isolated components run (cosim/cpu_latency.py):",
+          "held" if held else f"not held (needs root; {cpu_latency.OPT_OUT}=off turns it off)")
     with tempfile.TemporaryDirectory() as tmp:
         folder = Path(tmp)
         if "round-trip" in parts:
             _print_round_trip(round_trip(folder, args.calls), args.calls)
+            if args.pollute_mb:
+                calls = max(1, args.calls // 5)
+                _print_round_trip(round_trip(folder, calls, args.pollute_mb), calls,
+                                  args.pollute_mb)
         if "paper" in parts:
             _print_paper(paper(args.fmu_dir, args.repeat), args.repeat)
         if "jacobi" in parts:

@@ -411,6 +411,35 @@ def test_string_and_binary_outputs_follow_the_steps_of_an_isolated_slave(tmp_pat
     assert seen["out"] == seen["in"]
 
 
+def test_messages_longer_than_the_pipe_buffer_cross_both_ways(tmp_path):
+    """300 Strings of 255 characters in and out of a step: the request and the reply,
+    pickled, are longer than the shared memory's areas and than a pipe's buffer."""
+    n = 300
+    step = ("extern char *strncpy(char *, const char *, unsigned long); "
+            f"for (int k = 0; k < {n}; ++k) {{ strncpy(V(o)[k], V(i)[k], 255); "
+            "V(o)[k][0] = 'o'; }")
+    model = CModel("echo", (CVar("i", type="String", causality="input", start="", shape=(n,)),
+                            CVar("o", type="String", causality="output", start="",
+                                 shape=(n,))),
+                   step=step, dependencies={"o": []}, fmi_version=3)
+    fmu = build_fmu(model, tmp_path)
+    texts = [f"i{k:03d}" + "x" * 251 for k in range(n)]
+    seen = {}
+    for label, loader in (("in", load_slave), ("out", load_isolated_slave)):
+        with loader("echo", fmu, unpack_dir=str(tmp_path / label)) as slave:
+            inputs, outputs = slave.block(["i"], "String"), slave.block(["o"], "String")
+            slave.enter_initialization(0.0, 1.0)
+            slave.exit_initialization()
+            inputs.assign(0, texts)
+            inputs.write()
+            outputs.read()
+            slave.do_step(0.0, 0.1)
+            outputs.read()
+            seen[label] = outputs.python_values()
+    assert seen["in"] == [["o" + t[1:] for t in texts]]
+    assert seen["out"] == seen["in"]
+
+
 @pytest.fixture(scope="module")
 def paper_walker(tmp_path_factory) -> Path:
     from walkassist.fmu_build.build import ensure_built, is_up_to_date
