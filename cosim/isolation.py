@@ -35,7 +35,6 @@ import signal
 import subprocess
 import sys
 import threading
-import time
 from dataclasses import dataclass, replace
 from typing import Any, Iterable, Mapping, Sequence
 

@@ -3,9 +3,9 @@ FMI calls over the :mod:`.channel`.
 
 Started by :mod:`.isolation`, forked from the master (which then has the modules an
 FMU imports loaded already) or, when the master runs threads, as ``python -m
-walkassist.cosim.worker`` (see :func:`main`). It loads the FMU through the in-process binding
-(:func:`~walkassist.cosim.slave.load_slave`), so an isolated component makes the same
-FMI calls with the same values as an in-process one; a crash of the FMU's code ends
+walkassist.cosim.worker`` (see :func:`main`). It loads the FMU through the in-process
+binding (:func:`~walkassist.cosim.slave.load_slave`), so an isolated component makes the
+same FMI calls with the same values as an in-process one; a crash of the FMU's code ends
 only this process. The worker
 
 - dies with its parent (``PR_SET_PDEATHSIG``) and ends when the request pipe closes,
