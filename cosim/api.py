@@ -27,7 +27,7 @@ from .observer import Observer, ns_to_s, s_to_ns
 from .recorder import Recorder, Recording
 from .description import describe_fmu
 from .scenario import Scenario, read_scenario, system_scenario
-from .system import (Component, Connection, ParameterValue, System, VariableId,
+from .system import (Connection, ParameterValue, System, VariableId,
                      read_system)
 
 __all__ = [
