@@ -435,7 +435,10 @@ class IsolatedSlave(Slave):
 
     def _read(self, timeout: float | None) -> bytes:
         """The worker's next reply; it died or hung (``timeout`` [s]) otherwise."""
-        if not self._replies.wait(timeout, spin=len(_STEPPING) < _CORES):
+        # poll while the waits are short (learnt), block at once while as many steps
+        # are in flight as there are cores (the workers have them)
+        spin = None if len(_STEPPING) < _CORES else False
+        if not self._replies.wait(timeout, spin=spin):
             self._hung(timeout)
         reply = self._replies.take()
         if reply is None:
