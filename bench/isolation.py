@@ -60,7 +60,7 @@ def round_trip(folder: Path, calls: int, pollute_mb: int = 0) -> dict[str, tuple
                            step="V(y) = 2.0 * V(u);", dependencies={"y": []}), folder)
     out = {}
     junk = bytearray(pollute_mb << 20)
-    page = range(0, len(junk), 64)
+    zeros = bytes(len(junk) // 64)  # one byte for each 64-byte cache line
     for label, loader in (("in process", load_slave), ("isolated", load_isolated_slave)):
         with loader("gain", fmu, unpack_dir=str(folder / label)) as slave:
             u, y = slave.block(["u"], "Real"), slave.block(["y"], "Real")
@@ -71,7 +71,7 @@ def round_trip(folder: Path, calls: int, pollute_mb: int = 0) -> dict[str, tuple
             pc = time.perf_counter_ns
             for k in range(calls):
                 if pollute_mb:
-                    junk[k % 64::64] = bytes(len(page))  # one byte per cache line
+                    junk[k % 64::64] = zeros
                 t0 = pc()
                 u.values[0] = k
                 u.write()

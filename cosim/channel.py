@@ -27,7 +27,7 @@ Layout of the segment (little endian)::
             the same bytes at every step (the worker keeps its handlers by request)
     24  u32 request sequence number, u32 request length
     32  u32 reply sequence number, u32 reply length
-    64  the requests' area (REQUEST_AREA bytes), then the replies' (REPLY_AREA)
+    64  the requests' area (AREA_SIZE bytes), then the replies' (AREA_SIZE)
     HEADER_SIZE  the value regions, 8-byte aligned
 
 Each direction holds one message at a time: the master sends a request only when it
@@ -57,6 +57,7 @@ from enum import IntEnum
 __all__ = [
     "Op",
     "HEADER_SIZE",
+    "AREA_SIZE",
     "STEP_AT",
     "NO_OPERATION",
     "REQUESTS",
@@ -97,11 +98,13 @@ class Op(IntEnum):
 
 #: Offset of a STEP operation's :data:`STEP_ARGS` in the segment.
 STEP_AT = 8
+#: Bytes of a direction's area: a longer message goes through the pipe.
+AREA_SIZE = 2048
 #: The two directions: offsets of (sequence number, length, area) and the area's size.
-REQUESTS = (24, 28, 64, 2048)
-REPLIES = (32, 36, 64 + 2048, 2048)
+REQUESTS = (24, 28, 64, AREA_SIZE)
+REPLIES = (32, 36, 64 + AREA_SIZE, AREA_SIZE)
 #: Bytes before the first value region.
-HEADER_SIZE = 64 + 2 * 2048
+HEADER_SIZE = 64 + 2 * AREA_SIZE
 #: The progress index's value when no operation of a request has started.
 NO_OPERATION = 0xFFFFFFFF
 

@@ -415,9 +415,8 @@ class Execution:
 
     def _free(self) -> None:
         for slave in self.slaves.values():  # isolated ones: all their workers end at once
-            begin_close = getattr(slave, "begin_close", None)
-            if begin_close is not None:
-                begin_close()
+            if isinstance(slave, IsolatedSlave):
+                slave.begin_close()
         for slave in self.slaves.values():
             slave.close()
         shutil.rmtree(self._tmp, ignore_errors=True)

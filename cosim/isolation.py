@@ -64,6 +64,7 @@ _STEPPING: set = set()
 _CORES = len(os.sched_getaffinity(0))
 
 _STEP_OP = encode(Op.STEP)
+_STEP_ARGS = STEP_ARGS.pack_into
 _AWAKE, _ASLEEP = bytes((STAY_AWAKE,)), bytes((0,))  # a request's flags
 _STEP_NAME = "{p}DoStep"
 
@@ -279,7 +280,6 @@ class IsolatedSlave(Slave):
         self.unpack_dir = unpack_dir
         self.step_timeout = step_timeout
         self._accessors = BINDINGS[self.fmi_version].ACCESSORS
-        self._step_args = STEP_ARGS.pack_into
         self._prefix = "fmi2" if self.fmi_version == FMIVersion.FMI2 else "fmi3"
         self._pending: list[bytes] = []
         self._pending_names: list[str] = []
@@ -523,7 +523,7 @@ class IsolatedSlave(Slave):
         once; :meth:`end_step` waits for it. ``stay_awake=False``: the worker blocks
         after the step (another component steps next: :meth:`wake` wakes it in time)."""
         self.time_s = time_s
-        self._step_args(self._memory, STEP_AT, time_s, step_s)
+        _STEP_ARGS(self._memory, STEP_AT, time_s, step_s)
         self._pending.append(_STEP_OP)
         self._pending_names.append(_STEP_NAME)
         self._pending += self._auto_ops
