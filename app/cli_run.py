@@ -229,8 +229,8 @@ def format_summary(summary: dict) -> str:
         live = summary["live"]
         lines.append(f"live: {live['address']}, {live['clients']} client(s), "
                      f"{live['messages']} messages published")
-        if overflow_warning(live["overflows"]):
-            lines.append(f"warning: {overflow_warning(live['overflows'])}")
+        if warning := overflow_warning(live["overflows"]):
+            lines.append(f"warning: {warning}")
     if summary.get("recording"):
         lines.append(f"recording: {summary['recording']}")
     for w in summary["warnings"]:

@@ -100,6 +100,6 @@ def main(args: argparse.Namespace) -> int:
         print(f"{summary['recording']}: {live['messages']} messages to "
               f"{live['clients']} client(s) in {summary['wall_time']:.2f} s "
               f"(x{pace['factor']:g}; worst lag {pace['worst_lag'] * 1e3:.1f} ms)")
-        if overflow_warning(live["overflows"]):
-            print(f"warning: {overflow_warning(live['overflows'])}")
+        if warning := overflow_warning(live["overflows"]):
+            print(f"warning: {warning}")
     return 0

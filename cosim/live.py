@@ -4,8 +4,9 @@
 beside the MCAP file: the logger hands it the same channels and messages
 (``add_channel``, ``add_messages``; metadata records are not part of the protocol), and
 it publishes them to every connected client with the Foxglove WebSocket protocol,
-which Foxglove and Lichtblick speak. The protocol is foxglove-sdk's (the ``foxglove`` package): its server runs in
-its own threads, outside the GIL, and this module only hands it bytes.
+which Foxglove and Lichtblick speak. The protocol is foxglove-sdk's (the ``foxglove``
+package): its server runs in its own threads, outside the GIL, and this module only
+hands it bytes.
 
 What a client sees:
 
@@ -22,10 +23,10 @@ What a client sees:
   sender thread, which then competes with the master for a core);
 - the server's time (the protocol's *time* capability): before the messages of a
   burst, the first one's log time, at most every :data:`TIME_PERIOD_S` of wall clock.
-  Foxglove and Lichtblick stamp each live message with the latest server time they received, so
-  their plots and timeline run on simulation time, at any pace; without it they stamp
-  messages with the time they arrived, which at full speed squeezes a run into a
-  fraction of a second and under load turns bursts into steps. foxglove-sdk sends the
+  Foxglove and Lichtblick stamp each live message with the latest server time they
+  received, so their plots and timeline run on simulation time, at any pace; without
+  it they stamp messages with the time they arrived, which at full speed squeezes a
+  run into a fraction of a second and under load turns bursts into steps. foxglove-sdk sends the
   time through a client's control queue, drained in random order with its message
   queue (so a message may be stamped with the time sent before its own), and
   disconnects a client whose control queue (``backlog`` long) is full: the period
