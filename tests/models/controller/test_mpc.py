@@ -450,7 +450,10 @@ def test_a_start_at_rest_falls_back_only_before_its_first_plan():
     case = next(c for c in LIBRARY_CASES if c.name == "start-at-rest")
     res = run_closed_loop(case)
     planned = np.flatnonzero(res.mode != int(ControllerMode.FALLBACK))[0]
-    assert 0.5 < res.time[planned] < 1.0  # pushed from rest to 0.05 m/s, then planned
+    # pushed from rest to 0.05 m/s, then planned: the re-plan at which the first plan
+    # passes is a discrete choice that differs by one period between BLAS kernels (0.9 s
+    # or 1.0 s); the physics bounds it by the push's speed-up, well inside 1.5 s
+    assert 0.5 < res.time[planned] < 1.5
     assert np.all(res.mode[planned:] != int(ControllerMode.FALLBACK))
     assert res.done
 
