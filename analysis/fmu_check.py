@@ -10,7 +10,7 @@ restoring the state before every trial. That gives the one-step sensitivity
 (zero-order hold). FMI 2.0 offers no way to set an FMU's state to a perturbed value, so
 the state columns of the map cannot be taken from the FMU; the input columns can.
 
-Every FMI call goes through the master's slave bindings (:mod:`walkassist.cosim.importer`).
+Every FMI call goes through the master's slave bindings (:mod:`walkassist.cosim.fmi.importer`).
 """
 
 from __future__ import annotations
@@ -23,8 +23,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ..cosim.description import describe_fmu
-from ..cosim.importer import load_slave
+from ..cosim.fmi.description import describe_fmu
+from ..cosim.fmi.importer import load_slave
 from ..errors import FMUError
 from ..recording.reader import Run
 from .stability import (_STATE, LinearComponent, _central_difference, _is_speed_user,

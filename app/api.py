@@ -14,11 +14,11 @@ from typing import Any, Callable, Mapping, Sequence
 
 from ..cosim.algorithm import Algorithm
 from ..cosim.api import run_system
-from ..cosim.isolation import Isolation
+from ..cosim.isolation.master import Isolation
 from ..cosim.manipulator import Manipulator
 from ..cosim.observer import Observer
 from ..cosim.scenario import Scenario, read_scenario
-from ..cosim.system import System
+from ..cosim.ssp.system import System
 from .outcome import ModeTimer, WalkAssistResult, walk_assist_result
 from .scenarios import load_scenario, scenario_events
 

@@ -15,11 +15,13 @@ from __future__ import annotations
 import argparse
 from dataclasses import replace
 
-from ..cosim.description import describe_fmu
+from ..cosim.fmi.description import describe_fmu
+from ..cosim.isolation.master import Isolation, apply_isolation
 from ..cosim.observer import s_to_ns
 from ..cosim.scenario import check_scenario, read_scenario
-from ..cosim.isolation import Isolation, apply_isolation
-from ..cosim.system import check_system, system_units, write_ssp
+from ..cosim.ssp.checks import check_system
+from ..cosim.ssp.units import system_units
+from ..cosim.ssp.writer import write_ssp
 from .scenarios import load_scenario, scenario_events
 
 __all__ = ["add_arguments", "main"]

@@ -15,9 +15,9 @@ A progress bar on a terminal; at the end a summary (goal error, time in each con
 mode, wall time, real-time factor), or with ``--json`` that summary as one JSON object.
 Exit status 0 on success, 1 when the run failed, 2 for bad input.
 
-``--realtime`` paces the run to the wall clock (:mod:`walkassist.cosim.realtime`);
+``--realtime`` paces the run to the wall clock (:mod:`walkassist.cosim.live.realtime`);
 ``--live`` serves the logger's channels and messages to Foxglove WebSocket clients
-(:mod:`walkassist.cosim.live`), with or without a recording.
+(:mod:`walkassist.cosim.live.server`), with or without a recording.
 """
 
 from __future__ import annotations
@@ -30,12 +30,12 @@ import time
 from pathlib import Path
 
 from ..cosim.algorithm import Algorithm
-from ..cosim.isolation import Isolation
-from ..cosim.mcap_log import WallClock
-from ..cosim.scenario import (Scenario, StageKind, parse_short_event,
-                              parse_short_manipulator, read_scenario)
-from ..cosim.live import DEFAULT_PORT, LiveServer, overflow_warning, parse_address
-from ..cosim.realtime import RealTimePacer, check_factor
+from ..cosim.isolation.master import Isolation
+from ..cosim.live.realtime import RealTimePacer, check_factor
+from ..cosim.live.server import DEFAULT_PORT, LiveServer, overflow_warning, parse_address
+from ..cosim.observer.mcap_log import WallClock
+from ..cosim.scenario import (Scenario, StageKind, parse_short_event, parse_short_manipulator,
+                              read_scenario)
 from ..errors import ConfigurationError
 from .api import run_scenario, run_walkassist
 from .visualisation import walk_assist_logger

@@ -22,7 +22,8 @@ from pathlib import Path
 
 from ..cosim.scenario import Scenario as EventScenario
 from ..cosim.scenario import ValueEvent, read_scenario
-from ..cosim.system import System, read_parameter_set, read_system
+from ..cosim.ssp.reader import read_parameter_set, read_system
+from ..cosim.ssp.system import System
 from ..errors import ConfigurationError
 from ..fmu_build.cache import cached_fmu_dir
 

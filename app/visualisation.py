@@ -1,6 +1,6 @@
 """The walker's Foxglove visualisation, an extension of the master's MCAP logger.
 
-:class:`WalkerVisualisation` (a :class:`~walkassist.cosim.mcap_log.LoggerExtension`)
+:class:`WalkerVisualisation` (a :class:`~walkassist.cosim.observer.mcap_log.LoggerExtension`)
 writes, for a system that has the components it draws (default names ``walker``,
 ``human``, ``controller``; each topic only when its variables exist):
 
@@ -15,7 +15,7 @@ writes, for a system that has the components it draws (default names ``walker``,
 - controller mode changes and fallbacks as lines of ``/log``.
 
 :func:`walk_assist_logger` is the logger the application uses: the master's
-:class:`~walkassist.cosim.mcap_log.McapObserver` with this extension, the controller's
+:class:`~walkassist.cosim.observer.mcap_log.McapObserver` with this extension, the controller's
 wall-clock variable (:data:`WALL_CLOCK_VARIABLES`) and the plan preview's digits
 (:data:`DIGITS_OVERRIDES`).
 """
@@ -26,8 +26,8 @@ import math
 import os
 from typing import Any, Mapping, Sequence
 
-from ..cosim.mcap_log import LoggerExtension, McapObserver, Publisher, WallClock
 from ..cosim.observer import EventLevel, ExecutionView, reader
+from ..cosim.observer.mcap_log import LoggerExtension, McapObserver, Publisher, WallClock
 from ..models import slope as slope_models
 from ..models.controller.mpc import ControllerMode
 from ..recording import format as fmt
@@ -269,7 +269,7 @@ def walk_assist_logger(path: str | os.PathLike | None, *,
     """The application's MCAP logger: every component channel, ``/log``, the metadata,
     and the walker's Foxglove topics (:class:`WalkerVisualisation`).
 
-    The keywords are those of :class:`~walkassist.cosim.mcap_log.McapObserver` and of
+    The keywords are those of :class:`~walkassist.cosim.observer.mcap_log.McapObserver` and of
     :class:`WalkerVisualisation`; the wall-clock variables are
     :data:`WALL_CLOCK_VARIABLES`, the digits overrides :data:`DIGITS_OVERRIDES`.
     """

@@ -29,7 +29,7 @@ from walkassist.cosim.execution import Execution  # noqa: E402
 from walkassist.cosim.observer import s_to_ns  # noqa: E402
 from walkassist.app.scenarios import load_scenario  # noqa: E402
 from walkassist.app.visualisation import walk_assist_logger  # noqa: E402
-from walkassist.cosim.system import read_system  # noqa: E402
+from walkassist.cosim.ssp.reader import read_system  # noqa: E402
 
 
 def _system(args):

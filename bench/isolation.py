@@ -1,4 +1,4 @@
-"""Benchmark of isolated components (``cosim/isolation.py``, issue 12).
+"""Benchmark of isolated components (``cosim/isolation/master.py``, issue 12).
 
 Prints three figures:
 
@@ -42,10 +42,11 @@ sys.path.insert(0, str(ROOT / "tests" / "support"))
 from cfmu import CModel, CVar, build_fmu  # noqa: E402
 
 from walkassist.app import run_scenario  # noqa: E402
-from walkassist.cosim import cpu_latency, run_system  # noqa: E402
-from walkassist.cosim.importer import load_slave  # noqa: E402
-from walkassist.cosim.isolation import Isolation, load_isolated_slave  # noqa: E402
-from walkassist.cosim.system import Component, Connection, System, VariableId  # noqa: E402
+from walkassist.cosim import run_system  # noqa: E402
+from walkassist.cosim.isolation import cpu_latency  # noqa: E402
+from walkassist.cosim.fmi.importer import load_slave  # noqa: E402
+from walkassist.cosim.isolation.master import Isolation, load_isolated_slave  # noqa: E402
+from walkassist.cosim.ssp.system import Component, Connection, System, VariableId  # noqa: E402
 
 ALL = Isolation(isolate=("all",))
 NONE = Isolation(in_process=("all",))
@@ -200,7 +201,8 @@ def main(argv: list[str] | None = None) -> int:
     print(f"load average at start: {os.getloadavg()[0]:.2f} (2 cores, shared machine)")
     held = cpu_latency.hold()
     cpu_latency.release()
-    print("CPU wake-up latency request while isolated components run (cosim/cpu_latency.py):",
+    print("CPU wake-up latency request while isolated components run "
+          "(cosim/isolation/cpu_latency.py):",
           "held" if held else f"not held (needs root; {cpu_latency.OPT_OUT}=off turns it off)")
     with tempfile.TemporaryDirectory() as tmp:
         folder = Path(tmp)

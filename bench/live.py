@@ -1,7 +1,7 @@
 """Cost of the live view (``walkassist run --live``) at full speed on ``paper-flat-16``.
 
 Runs the scenario with the application's MCAP logger, alternately without and with a
-:class:`walkassist.cosim.live.LiveServer` as its second sink, one Foxglove WebSocket
+:class:`walkassist.cosim.live.server.LiveServer` as its second sink, one Foxglove WebSocket
 client connected (a child process on 127.0.0.1 that subscribes to every channel and
 reads everything), ``--repeat`` pairs, and prints
 
@@ -36,7 +36,7 @@ os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 from walkassist.app import run_scenario  # noqa: E402
 from walkassist.app.cli_run import LATCHED_TOPICS  # noqa: E402
 from walkassist.app.visualisation import walk_assist_logger  # noqa: E402
-from walkassist.cosim.live import LiveServer  # noqa: E402
+from walkassist.cosim.live.server import LiveServer  # noqa: E402
 from walkassist.cosim.observer import Observer  # noqa: E402
 
 REPO = Path(__file__).resolve().parents[1]

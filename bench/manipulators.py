@@ -25,7 +25,7 @@ os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 from walkassist.app.api import run_scenario  # noqa: E402
 from walkassist.cosim.manipulator import SignalChain  # noqa: E402
 from walkassist.cosim.scenario import SignalTarget, parse_scenario  # noqa: E402
-from walkassist.cosim.system import VariableId  # noqa: E402
+from walkassist.cosim.ssp.system import VariableId  # noqa: E402
 
 STEP_NS = 10_000_000
 TYPES = {

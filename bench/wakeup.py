@@ -1,5 +1,5 @@
 """How long a process that blocked takes to wake, with and without the CPU wake-up
-latency request of ``cosim/cpu_latency.py`` (what an isolated component's hand-over
+latency request of ``cosim/isolation/cpu_latency.py`` (what an isolated component's hand-over
 costs when the side it wakes has blocked).
 
 Two processes pass a byte back and forth through two pipes, each blocking in ``poll``
@@ -18,7 +18,7 @@ import statistics
 import sys
 import time
 
-from walkassist.cosim import cpu_latency
+from walkassist.cosim.isolation import cpu_latency
 
 
 def ping_pong(trips: int) -> float:

@@ -7,7 +7,7 @@ component every ``step_multiple`` steps (multirate).
 
 Lifecycle, in this order: ``FixedStepAlgorithm(...)``, :meth:`~FixedStepAlgorithm.initialize`,
 :meth:`~FixedStepAlgorithm.do_step` (repeated). Values move through precomputed
-:class:`~walkassist.cosim.slave.ValueBlock` buffers: per FMU and step, one write per
+:class:`~walkassist.cosim.fmi.slave.ValueBlock` buffers: per FMU and step, one write per
 input type and one read per observed type.
 """
 
@@ -21,9 +21,9 @@ from operator import itemgetter
 from typing import Callable, Mapping, Sequence
 
 from ..errors import ConfigurationError, NonFiniteValueError
-from .description import SlaveDescription
-from .slave import Slave
-from .system import Connection, System, VariableId
+from .fmi.description import SlaveDescription
+from .fmi.slave import Slave
+from .ssp.system import Connection, System, VariableId
 
 __all__ = ["Algorithm", "CouplingPlan", "plan_coupling", "FixedStepAlgorithm"]
 

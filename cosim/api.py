@@ -21,14 +21,14 @@ from typing import Any, Callable, Mapping, Sequence
 from ..errors import ConfigurationError
 from .algorithm import Algorithm
 from .execution import Execution
-from .isolation import Isolation, apply_isolation
+from .fmi.description import describe_fmu
+from .isolation.master import Isolation, apply_isolation
 from .manipulator import Manipulator
 from .observer import Observer, ns_to_s, s_to_ns
-from .recorder import Recorder, Recording
-from .description import describe_fmu
+from .observer.recorder import Recorder, Recording
 from .scenario import Scenario, read_scenario, system_scenario
-from .system import (Connection, ParameterValue, System, VariableId,
-                     read_system)
+from .ssp.reader import read_system
+from .ssp.system import Connection, ParameterValue, System, VariableId
 
 __all__ = [
     "RunResult",
@@ -211,7 +211,7 @@ def run_system(system: System | str | os.PathLike, *,
     Parameters
     ----------
     system : System or path-like
-        A :class:`~walkassist.cosim.system.System` or an ``.ssp``/``.ssd``/folder.
+        A :class:`~walkassist.cosim.ssp.system.System` or an ``.ssp``/``.ssd``/folder.
     parameters : mapping or sequence of str, optional
         ``{"human.f_m": 12}`` or ``["human.f_m=12"]``, applied last.
     replacements : mapping, optional
@@ -230,7 +230,7 @@ def run_system(system: System | str | os.PathLike, *,
     progress : callable(time_ns, stop_time_ns), optional
     isolation : Isolation, optional
         Which components run in worker processes (see
-        :func:`~walkassist.cosim.isolation.apply_isolation`); by default those the
+        :func:`~walkassist.cosim.isolation.master.apply_isolation`); by default those the
         system's annotations say and the replaced ones.
     events : Scenario or path-like, optional
         Signal manipulators and timed events (:mod:`.scenario`), or a TOML scenario

@@ -27,16 +27,17 @@ from typing import Any, Callable, Sequence
 from ..errors import (ConfigurationError, FMICallError, FMUError, ParameterError,
                       SimulationError, WalkassistError)
 from .algorithm import Algorithm, CouplingPlan, FixedStepAlgorithm, plan_coupling
+from .fmi.description import SlaveDescription, describe_fmu
+from .fmi.importer import load_slave
+from .fmi.slave import Slave
+from .isolation.master import IsolatedSlave, load_isolated_slave
 from .manipulator import Manipulator, scenario_manipulators
-from .observer import (ComponentInfo, EventLevel, Observer, ns_to_s, s_to_ns,
-                       values_reader)
-from .description import SlaveDescription, describe_fmu
-from .importer import load_slave
-from .isolation import IsolatedSlave, load_isolated_slave
+from .observer import ComponentInfo, EventLevel, Observer, ns_to_s, s_to_ns, values_reader
 from .scenario import Scenario, check_scenario
-from .slave import Slave
-from .system import (Connection, System, VariableId, check_bounds, check_system,
-                     connection_conversions, connector_unit, parse_value)
+from .ssp.checks import check_bounds, check_system
+from .ssp.reader import parse_value
+from .ssp.system import Connection, System, VariableId
+from .ssp.units import connection_conversions, connector_unit
 
 __all__ = ["StopReason", "Execution"]
 

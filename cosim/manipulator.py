@@ -33,9 +33,9 @@ from typing import Any, Callable, Protocol, Sequence
 import numpy as np
 
 from .observer import EventLevel
-from .scenario import (SETTINGS, Distribution, Event, EventAction, ManipulatorSpec,
-                       Scenario, SignalTarget, StageKind)
-from .system import VariableId
+from .scenario import (SETTINGS, Distribution, Event, EventAction, ManipulatorSpec, Scenario,
+                       SignalTarget, StageKind)
+from .ssp.system import VariableId
 
 __all__ = ["ValueWriter", "Manipulator", "ScheduledValues", "SignalChain", "ScenarioEvents",
            "Stage", "make_stage", "scenario_manipulators"]

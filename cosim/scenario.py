@@ -29,7 +29,7 @@ from pathlib import Path
 from typing import Any, Iterable, Mapping, Sequence
 
 from ..errors import ConfigurationError
-from .system import Connection, System, VariableId
+from .ssp.system import Connection, System, VariableId
 
 __all__ = [
     "read_toml",

@@ -2,7 +2,7 @@
 
 This module is the one place that knows how a recording is laid out
 (``docs/architecture.md``, "MCAP recording"); the master's logger
-(``cosim/mcap_log.py``) writes with it and :mod:`.reader` reads with it.
+(``cosim/observer/mcap_log.py``) writes with it and :mod:`.reader` reads with it.
 
 - **Topics and schemas.** One JSON channel per component, topic ``/<component>``
   (:func:`component_topic`), schema ``walkassist.<component>``

@@ -52,10 +52,10 @@ from ..app.scenarios import (LOCAL_FMU_DIR, SYSTEMS_DIR, default_fmu_dir, get_sc
                              load_scenario, scenario_events)
 from ..app.visualisation import walk_assist_logger
 from ..blas import BLAS_ENV
-from ..cosim.isolation import Isolation
-from ..cosim.description import describe_fmu
+from ..cosim.fmi.description import describe_fmu
+from ..cosim.isolation.master import Isolation
 from ..cosim.scenario import Scenario, parse_scenario, read_toml
-from ..cosim.system import read_system
+from ..cosim.ssp.reader import read_system
 from ..errors import ConfigurationError, WalkassistError
 
 __all__ = [
@@ -199,7 +199,7 @@ class Study:
         (``""``: none); axes over ``manipulator = "name.setting"`` change their settings.
     isolation : Isolation or None
         ``isolate``, ``in_process``, ``step_timeout`` of ``[study]``: which components
-        run in worker processes (see :func:`~walkassist.cosim.isolation.apply_isolation`).
+        run in worker processes (see :func:`~walkassist.cosim.isolation.master.apply_isolation`).
     """
 
     name: str

@@ -1,5 +1,6 @@
 """The package layers of docs/architecture.md: imports between the sub-packages of
-``walkassist`` are at module level and follow the DAG; the master names no application.
+``walkassist`` are at module level and follow the DAG; the master names no application;
+inside the master, its parts (``cosim/fmi/``, ``cosim/ssp/``, ...) form a DAG of their own.
 
 Read from the sources with :mod:`ast`, so that a new import anywhere is checked.
 """
@@ -27,6 +28,25 @@ ALLOWED = {
     "analysis": {"", "recording", "cosim", "models"},
     "app": {"", "cosim", "recording", "analysis", "fmu_build", "models"},
     "sweep": {"", "app", "analysis", "cosim", "recording", "models"},
+}
+
+#: The master's parts (a sub-package or module of ``cosim/``, named by its path under
+#: ``walkassist.cosim``; a module belongs to the longest name that is a prefix of its
+#: own) -> the parts it may import at module level. docs/architecture.md, "The master".
+COSIM_ALLOWED = {
+    "observer": set(),
+    "observer.mcap_log": {"observer"},
+    "observer.recorder": {"observer"},
+    "fmi": {"observer"},
+    "ssp": {"fmi"},
+    "isolation": {"fmi", "ssp"},
+    "scenario": {"ssp"},
+    "manipulator": {"observer", "scenario", "ssp"},
+    "algorithm": {"fmi", "ssp"},
+    "live": {"observer"},
+    "execution": {"algorithm", "fmi", "isolation", "manipulator", "observer", "scenario", "ssp"},
+    "api": {"algorithm", "execution", "fmi", "isolation", "manipulator", "observer",
+            "observer.recorder", "scenario", "ssp"},
 }
 
 #: The CLI dispatcher imports each subcommand when it runs (a fast ``--help``).
@@ -70,6 +90,45 @@ def _imported_package(node: ast.AST, path: Path, package: str) -> str | None:
     return None
 
 
+def _cosim_part(module: str) -> str | None:
+    """The part of the master (a key of :data:`COSIM_ALLOWED`) that the module
+    ``walkassist.cosim.X`` belongs to; "" for ``walkassist.cosim`` itself, None for a
+    module outside the master or of no declared part."""
+    if module == "walkassist.cosim":
+        return ""
+    if not module.startswith("walkassist.cosim."):
+        return None
+    rest = module[len("walkassist.cosim."):].split(".")
+    for n in range(len(rest), 0, -1):
+        if ".".join(rest[:n]) in COSIM_ALLOWED:
+            return ".".join(rest[:n])
+    return None
+
+
+def _module_name(path: Path) -> str:
+    """``cosim/fmi/slave.py`` -> ``walkassist.cosim.fmi.slave``."""
+    rel = path.relative_to(REPO)
+    parts = [PACKAGES[rel.parts[0]]] if PACKAGES[rel.parts[0]] else []
+    parts += list(rel.parts[1:-1]) + ([] if rel.name == "__init__.py" else [rel.stem])
+    return ".".join(["walkassist"] + parts)
+
+
+def _imported_modules(node: ast.AST, path: Path) -> list[str]:
+    """The absolute names of the modules (or packages) an import names, a name imported
+    from a package counted as its submodule (``from . import cpu_latency``)."""
+    if isinstance(node, ast.Import):
+        return [a.name for a in node.names]
+    if node.level == 0:
+        base = node.module or ""
+    else:
+        here = _module_name(path).split(".")
+        package = here if path.name == "__init__.py" else here[:-1]
+        up = node.level - 1
+        base = ".".join((package[:len(package) - up] if up else package) +
+                        ([node.module] if node.module else []))
+    return [f"{base}.{a.name}" for a in node.names]
+
+
 def _imports(tree: ast.Module):
     """(node, at_module_level) for every import of a module."""
     top = set(id(n) for n in tree.body)
@@ -109,6 +168,52 @@ def test_imports_between_packages_follow_the_layers():
     assert not unknown, "\n".join(unknown)
 
 
+def _cosim_violations():
+    problems = []
+    for path in sorted((REPO / "cosim").rglob("*.py")):
+        rel = path.relative_to(REPO).as_posix()
+        part = _cosim_part(_module_name(path))
+        if part is None:
+            problems.append(f"{rel}: belongs to no part of COSIM_ALLOWED (add its part)")
+            continue
+        if part == "":
+            continue  # the package's own exports may name every part
+        tree = ast.parse(path.read_text(encoding="utf-8"), filename=rel)
+        for node, at_top in _imports(tree):
+            for name in _imported_modules(node, path):
+                target = _cosim_part(name)
+                if target is None and name.startswith("walkassist.cosim."):
+                    target = _cosim_part(name.rsplit(".", 1)[0])  # a name, not a module
+                if target is None or target == part or target.startswith(part + "."):
+                    continue
+                if not at_top:
+                    problems.append(f"{rel}:{node.lineno}: imports walkassist.cosim.{target} "
+                                    "inside a function (import it at module level)")
+                elif target not in COSIM_ALLOWED[part]:
+                    problems.append(f"{rel}:{node.lineno}: cosim.{part} may not import "
+                                    f"cosim.{target or '(the package)'} (allowed: "
+                                    f"{', '.join(sorted(COSIM_ALLOWED[part])) or 'none'})")
+    return problems
+
+
+def test_the_masters_parts_import_each_other_along_their_dag():
+    problems = _cosim_violations()
+    assert not problems, "\n".join(problems)
+
+
+def test_the_checker_sees_a_violation_inside_the_master():
+    # fmi/ may not import the SSP reader, at module level or inside a function; the
+    # package's name is resolved like the real modules'
+    tree = ast.parse("from ..ssp.reader import read_system\n"
+                     "def f():\n    from ..algorithm import Algorithm\n")
+    path = REPO / "cosim" / "fmi" / "x.py"
+    found = [(_cosim_part(m), top) for n, top in _imports(tree)
+             for m in _imported_modules(n, path)]
+    assert sorted(found) == [("algorithm", False), ("ssp", True)]
+    assert _cosim_part(_module_name(path)) == "fmi"
+    assert "ssp" not in COSIM_ALLOWED["fmi"] and "algorithm" not in COSIM_ALLOWED["fmi"]
+
+
 def test_the_allowed_imports_form_a_dag():
     seen: dict[str, int] = {}
 
@@ -118,13 +223,15 @@ def test_the_allowed_imports_form_a_dag():
         if seen.get(p) == 2:
             return
         seen[p] = 1
-        for q in ALLOWED.get(p, ()):
+        for q in graph.get(p, ()):
             if q:
                 visit(q, stack + [p])
         seen[p] = 2
 
-    for p in ALLOWED:
-        visit(p, [])
+    for graph in (ALLOWED, COSIM_ALLOWED):
+        seen.clear()
+        for p in graph:
+            visit(p, [])
 
 
 def test_the_checker_sees_a_violation(tmp_path):

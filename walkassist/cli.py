@@ -33,7 +33,7 @@ SUBCOMMANDS: dict[str, tuple[str, str]] = {
     "run": ("walkassist.app.cli_run", "run a system or a named scenario"),
     "scenarios": ("walkassist.app.cli_scenarios", "list the named scenarios"),
     "export-ssp": ("walkassist.app.cli_export", "write a scenario as a self-contained .ssp"),
-    "serve": ("walkassist.cosim.cli_serve", "replay a recording to live Foxglove clients"),
+    "serve": ("walkassist.cosim.live.cli_serve", "replay a recording to live Foxglove clients"),
     "recover": ("walkassist.recording.recover", "rewrite a truncated MCAP run with indexes"),
     "export": ("walkassist.recording.export", "write a run's signals as CSV or Parquet"),
     "info": ("walkassist.recording.info",

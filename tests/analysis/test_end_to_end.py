@@ -88,7 +88,7 @@ def user_walker(fmu_dir, tmp_path_factory) -> Path:
 
 def _run(system: Path, out: Path, **kwargs) -> Path:
     from walkassist.cosim import run_system
-    from walkassist.cosim.mcap_log import McapObserver
+    from walkassist.cosim.observer.mcap_log import McapObserver
 
     run_system(system, parameters=dict(_PARAMS), observers=(McapObserver(out),), **kwargs)
     return out
@@ -164,7 +164,7 @@ def test_fmus_reproduce_the_log_and_the_linearisation(user_walker, tmp_path):
 @pytest.fixture(scope="module")
 def paper_flat_10(fmu_dir, tmp_path_factory):
     from walkassist.app import run_scenario
-    from walkassist.cosim.mcap_log import McapObserver
+    from walkassist.cosim.observer.mcap_log import McapObserver
 
     path = tmp_path_factory.mktemp("paper") / "paper-flat-10.mcap"
     result = run_scenario("paper-flat-10", fmu_dir=fmu_dir, observers=(McapObserver(path),))

@@ -14,7 +14,7 @@ from cfmu import build_fmu
 from cosim_fixtures import coupled_linear_system, linear_model, fmu_dir, linear_fmus  # noqa: F401 (fixtures)
 from walkassist import cli
 from walkassist.app.scenarios import SCENARIOS
-from walkassist.cosim.system import write_ssd
+from walkassist.cosim.ssp.writer import write_ssd
 
 
 @pytest.fixture()

@@ -1,4 +1,4 @@
-"""The paper scenarios with every component isolated (cosim/isolation.py) reach the
+"""The paper scenarios with every component isolated (cosim/isolation/master.py) reach the
 goal exactly as in process: identical recordings with the wall clock omitted."""
 
 from __future__ import annotations
@@ -9,8 +9,8 @@ import pytest
 
 from walkassist.app import run_scenario, run_walkassist
 from walkassist.app.visualisation import walk_assist_logger
-from walkassist.cosim.isolation import Isolation
-from walkassist.cosim.mcap_log import WallClock
+from walkassist.cosim.isolation.master import Isolation
+from walkassist.cosim.observer.mcap_log import WallClock
 
 REPO = Path(__file__).resolve().parents[2]
 
@@ -45,8 +45,9 @@ def test_paper_scenarios_isolated_give_identical_recordings(scenario, paper_fmus
 
 def test_export_ssp_writes_the_isolation_annotation_that_run_follows(paper_fmus, tmp_path):
     from walkassist.cli import main
-    from walkassist.cosim.isolation import apply_isolation
-    from walkassist.cosim.system import read_system, write_ssp
+    from walkassist.cosim.isolation.master import apply_isolation
+    from walkassist.cosim.ssp.reader import read_system
+    from walkassist.cosim.ssp.writer import write_ssp
 
     out = tmp_path / "iso.ssp"
     assert main(["export-ssp", "--scenario", "paper-flat-16", "--fmu-dir", str(paper_fmus),

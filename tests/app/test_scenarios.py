@@ -24,7 +24,7 @@ from cosim_fixtures import human_model
 from walkassist import cli
 from walkassist.app import run_scenario, run_walkassist
 from walkassist.cosim import run_system
-from walkassist.cosim.mcap_log import McapObserver
+from walkassist.cosim.observer.mcap_log import McapObserver
 from walkassist.recording.reader import load_run
 from walkassist.app.scenarios import SCENARIOS
 from walkassist.fmu_build.build import discover_slaves, ensure_built, is_up_to_date
@@ -112,7 +112,7 @@ def test_exported_archive_runs_like_the_scenario(paper_fmus, tmp_path):
 def test_paper_coupling_order_comes_from_the_declared_dependencies(paper_fmus):
     from walkassist.cosim.algorithm import plan_coupling
     from walkassist.app.scenarios import load_scenario
-    from walkassist.cosim.description import describe_fmu
+    from walkassist.cosim.fmi.description import describe_fmu
 
     system = load_scenario("paper-flat-16", fmu_dir=paper_fmus)
     plan = plan_coupling(system, {c.name: describe_fmu(c.source) for c in system.components})

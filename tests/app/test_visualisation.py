@@ -1,6 +1,6 @@
 """app/visualisation.py: the walker's Foxglove topics, an extension of the MCAP logger,
 driven by the small ExecutionView of mcap_fake_view.py (the real master and FMUs:
-test_foxglove.py, tests/cosim/test_mcap_run.py)."""
+test_foxglove.py, tests/cosim/observer/test_mcap_run.py)."""
 
 from __future__ import annotations
 
@@ -12,7 +12,7 @@ import pytest
 from walkassist.app.visualisation import (DIGITS_OVERRIDES, TOPICS, VIZ_DIGITS,
                                           WALL_CLOCK_VARIABLES, WalkerVisualisation,
                                           walk_assist_logger)
-from walkassist.cosim.mcap_log import McapObserver
+from walkassist.cosim.observer.mcap_log import McapObserver
 from walkassist.cosim.observer import ComponentInfo, EventLevel
 
 from mcap_checks import read_recording

@@ -13,8 +13,8 @@ from cfmu import CModel, CVar, build_fmu
 from cosim_fixtures import coupled_linear_system, linear_model, fmu_dir, linear_fmus  # noqa: F401 (fixtures)
 from walkassist.cosim import run_system
 from walkassist.cosim.algorithm import plan_coupling
-from walkassist.cosim.description import describe_fmu
-from walkassist.cosim.system import Component, Connection, ParameterValue, System, VariableId
+from walkassist.cosim.fmi.description import describe_fmu
+from walkassist.cosim.ssp.system import Component, Connection, ParameterValue, System, VariableId
 
 V = VariableId
 EXACT_MATRIX = np.array([[-1.0, 2.0], [1.0, -3.0]])
@@ -166,7 +166,7 @@ def test_the_recording_says_how_the_loop_was_run(fmu_dir, tmp_path, can_state):
 
     from mcap.reader import make_reader
 
-    from walkassist.cosim.mcap_log import McapObserver
+    from walkassist.cosim.observer.mcap_log import McapObserver
 
     system = _loop_system(fmu_dir, can_state=can_state)
     system = dataclasses.replace(system, components=(

@@ -13,7 +13,7 @@ from cosim_fixtures import fmu_dir  # noqa: F401 (fixture)
 from walkassist import cli
 from walkassist.app import run_scenario, run_walkassist
 from walkassist.cosim import run_system
-from walkassist.cosim.system import Component, Connection, ParameterValue, System, VariableId
+from walkassist.cosim.ssp.system import Component, Connection, ParameterValue, System, VariableId
 from walkassist.errors import FMUError
 
 V = VariableId

@@ -13,7 +13,8 @@ import pytest
 from cfmu import CModel, CVar, build_fmu
 from cosim_fixtures import coupled_linear_system, linear_model, fmu_dir, linear_fmus  # noqa: F401 (fixtures)
 from walkassist import cli
-from walkassist.cosim.system import Component, Connection, System, VariableId, write_ssd
+from walkassist.cosim.ssp.system import Component, Connection, System, VariableId
+from walkassist.cosim.ssp.writer import write_ssd
 
 V = VariableId
 

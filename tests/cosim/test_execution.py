@@ -10,7 +10,7 @@ from cfmu import CModel, CVar, build_fmu
 from cosim_fixtures import coupled_linear_system, fmu_dir, linear_fmus  # noqa: F401 (fixtures)
 from walkassist.cosim import Execution, Observer, Recorder, run_system
 from walkassist.cosim.manipulator import ScheduledValues
-from walkassist.cosim.system import Component, Connection, System, VariableId
+from walkassist.cosim.ssp.system import Component, Connection, System, VariableId
 from walkassist.errors import NonFiniteValueError
 
 V = VariableId

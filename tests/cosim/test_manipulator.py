@@ -15,7 +15,7 @@ from walkassist.cosim import Execution, Observer, run_system
 from walkassist.cosim.scenario import (Scenario, parse_scenario, parse_short_event,
                                        parse_short_manipulator)
 from walkassist.errors import ConfigurationError
-from walkassist.cosim.system import Component, Connection, ParameterValue, System, VariableId
+from walkassist.cosim.ssp.system import Component, Connection, ParameterValue, System, VariableId
 
 V = VariableId
 H = 0.01

@@ -17,7 +17,9 @@ from walkassist.cosim import run_system
 from walkassist.cosim.scenario import (EventAction, Scenario, StageKind, parse_scenario,
                                        parse_short_event, parse_short_manipulator,
                                        read_scenario, system_scenario)
-from walkassist.cosim.system import VariableId, read_system, write_ssd, write_ssp
+from walkassist.cosim.ssp.reader import read_system
+from walkassist.cosim.ssp.system import VariableId
+from walkassist.cosim.ssp.writer import write_ssd, write_ssp
 from walkassist.errors import ConfigurationError
 
 GOOD = """

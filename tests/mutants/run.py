@@ -43,7 +43,8 @@ ROOT = Path(__file__).resolve().parents[2]
 TESTS = {
     "cosim/algorithm.py": ("tests/cosim/test_algorithm.py", "tests/cosim/test_execution.py"),
     "cosim/manipulator.py": ("tests/cosim/test_execution.py",),
-    "cosim/mcap_log.py": ("tests/cosim/test_mcap_log.py", "tests/recording/test_recover.py"),
+    "cosim/observer/mcap_log.py": ("tests/cosim/observer/test_mcap_log.py",
+                                   "tests/recording/test_recover.py"),
     "recording/writer.py": ("tests/recording/test_writer.py", "tests/recording/test_recover.py"),
     "recording/reader.py": ("tests/recording/test_reader.py",),
     "models/controller/planner.py": ("tests/models/controller/test_planner.py",),
@@ -70,8 +71,9 @@ def _m(path, operator, old, new, **kw) -> Mutant:
     return Mutant(path, operator, old, new, **kw)
 
 
-ALG, MAN, LOG, WRI, REA = ("cosim/algorithm.py", "cosim/manipulator.py", "cosim/mcap_log.py",
-                           "recording/writer.py", "recording/reader.py")
+ALG, MAN, LOG, WRI, REA = ("cosim/algorithm.py", "cosim/manipulator.py",
+                           "cosim/observer/mcap_log.py", "recording/writer.py",
+                           "recording/reader.py")
 PLA, DYN, MET, STA, CLI = ("models/controller/planner.py", "models/walker/dynamics.py",
                            "analysis/metrics.py", "analysis/stability.py", "app/cli_run.py")
 

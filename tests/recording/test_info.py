@@ -13,7 +13,8 @@ from cfmu import CModel, CVar, build_fmu
 from cosim_fixtures import fmu_dir, linear_fmus  # noqa: F401 (fixtures)
 from fmu_support import fmu_paths  # noqa: F401 (fixture)
 from walkassist import cli
-from walkassist.cosim.system import Component, Connection, System, VariableId, write_ssd
+from walkassist.cosim.ssp.system import Component, Connection, System, VariableId
+from walkassist.cosim.ssp.writer import write_ssd
 from walkassist.recording.info import Ending, run_info
 from walkassist.recording.reader import load_run
 

@@ -1,4 +1,4 @@
-"""``Run.to_pandas`` (recording/reader.py) and ``Recording.to_pandas`` (cosim/recorder.py)
+"""``Run.to_pandas`` (recording/reader.py) and ``Recording.to_pandas`` (cosim/observer/recorder.py)
 with the pandas extra, on a real run."""
 
 from __future__ import annotations
@@ -9,7 +9,7 @@ import pytest
 from fmu_support import fmu_paths  # noqa: F401 (fixture)
 from needs import require_module
 from walkassist.app import run_scenario
-from walkassist.cosim.mcap_log import McapObserver
+from walkassist.cosim.observer.mcap_log import McapObserver
 from walkassist.recording.reader import load_run
 
 pd = require_module("pandas", "by to_pandas: the pandas extra (test extra)")

@@ -1,4 +1,4 @@
-"""recording/recover.py and crash safety of cosim/mcap_log.py (as the application uses it).
+"""recording/recover.py and crash safety of cosim/observer/mcap_log.py (as the application uses it).
 
 A writer process is killed with SIGKILL; the file it leaves must hold every message up
 to the last chunk flushed before the kill, and ``walkassist recover`` must turn it into
@@ -17,7 +17,7 @@ from mcap.reader import make_reader
 
 from walkassist import cli
 from walkassist.app.visualisation import walk_assist_logger
-from walkassist.cosim.mcap_log import WallClock
+from walkassist.cosim.observer.mcap_log import WallClock
 from walkassist.recording.reader import load_run
 from walkassist.recording.recover import recover, scan
 

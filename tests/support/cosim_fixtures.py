@@ -12,8 +12,8 @@ import pytest
 
 from cfmu import CModel, CVar, build_fmu  # noqa: E402
 
-from walkassist.cosim.system import (Component, Connection, ParameterValue, System,  # noqa: E402
-                                     VariableId)
+from walkassist.cosim.ssp.system import (Component, Connection, ParameterValue,  # noqa: E402
+                                         System, VariableId)
 
 
 

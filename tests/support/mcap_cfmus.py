@@ -18,8 +18,8 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 from cfmu import CModel, CVar, build_fmu  # noqa: E402
 
 from walkassist.cosim.observer import Observer  # noqa: E402
-from walkassist.cosim.system import (Component, Connection, ParameterValue,  # noqa: E402
-                                     System, VariableId)
+from walkassist.cosim.ssp.system import (Component, Connection, ParameterValue,  # noqa: E402
+                                         System, VariableId)
 
 N_PLAN = 3
 WALKER_OUT = ("x", "y", "z", "theta", "v", "omega", "alpha", "wheel_speed_r",
@@ -192,7 +192,7 @@ if __name__ == "__main__":
 
     from walkassist.cosim import run_system
     from walkassist.app.visualisation import walk_assist_logger
-    from walkassist.cosim.mcap_log import WallClock
+    from walkassist.cosim.observer.mcap_log import WallClock
 
     class _Slow(Observer):  # keeps the run going long enough to be killed mid-way
         def step_complete(self, view, step_size_ns, time_ns):

@@ -159,7 +159,7 @@ if __name__ == "__main__":
     # steps until killed, printing the simulated time [ns] once a simulated second (its
     # chunk flushed); at WAIT_AT_NS it prints and waits for the kill
     from walkassist.app.visualisation import walk_assist_logger
-    from walkassist.cosim.mcap_log import WallClock
+    from walkassist.cosim.observer.mcap_log import WallClock
 
     out, fmu_dir = sys.argv[1], Path(sys.argv[2])
     view = FakeView(fmu_dir, step_size_ns=int(sys.argv[3]) if len(sys.argv) > 3 else 10_000_000)

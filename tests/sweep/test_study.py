@@ -585,7 +585,7 @@ fmus = ["human_paper.fmu", "{crash}", "human_speed.fmu"]
 def test_a_study_of_an_ssp_archive(built_fmus, tmp_path):
     from walkassist.app.scenarios import load_scenario
     from walkassist.sweep.study import run_study
-    from walkassist.cosim.system import write_ssp
+    from walkassist.cosim.ssp.writer import write_ssp
 
     ssp = write_ssp(load_scenario("paper-flat-10", fmu_dir=built_fmus), tmp_path / "p.ssp",
                     name="paper-flat-10")

@@ -1,0 +1,108 @@
+"""The FMI 3.0 co-simulation binding: :class:`FMI3Slave`, through fmpy's ``FMU3Slave``.
+
+One of the modules that call FMI (with :mod:`.slave` and :mod:`.fmi2`); the lifecycle
+and the status checks are :class:`~walkassist.cosim.fmi.slave.Slave`'s and
+:class:`~walkassist.cosim.fmi.slave.FMUSlave`'s.
+"""
+
+from __future__ import annotations
+
+import ctypes
+
+from fmpy.fmi3 import FMU3Slave
+
+from .description import SlaveDescription
+from .slave import FMUSlave
+
+__all__ = ["FMI3Slave"]
+
+
+class FMI3Slave(FMUSlave):
+    """One FMI 3.0 co-simulation FMU instance (see :class:`~walkassist.cosim.fmi.slave.Slave`).
+
+    Parameters
+    ----------
+    name : str
+        Instance name in the system.
+    description : SlaveDescription
+        An FMI 3.0 FMU's, from :func:`~walkassist.cosim.fmi.description.describe_fmu`.
+    unpack_dir : str
+        Folder the FMU is (or will be) unpacked into.
+    """
+
+    PREFIX = "fmi3"
+    VR_TYPE = ctypes.c_uint32
+    ACCESSORS = {
+        **{t: (c, f"fmi3Get{t}", f"fmi3Set{t}") for t, c in (
+            ("Float32", ctypes.c_float), ("Float64", ctypes.c_double),
+            ("Int8", ctypes.c_int8), ("UInt8", ctypes.c_uint8),
+            ("Int16", ctypes.c_int16), ("UInt16", ctypes.c_uint16),
+            ("Int32", ctypes.c_int32), ("UInt32", ctypes.c_uint32),
+            ("Int64", ctypes.c_int64), ("UInt64", ctypes.c_uint64),
+            ("Boolean", ctypes.c_bool), ("String", ctypes.c_char_p),
+            ("Binary", ctypes.POINTER(ctypes.c_uint8)))},
+        "Enumeration": (ctypes.c_int64, "fmi3GetInt64", "fmi3SetInt64"),
+    }
+
+    def __init__(self, name: str, description: SlaveDescription, unpack_dir: str) -> None:
+        super().__init__(name, description, unpack_dir)
+        self._logger = None
+        self._do_step = None
+        self._terminate_requested = ctypes.c_bool()
+        self._step_refs = ()
+
+    def _load(self, unzip_dir: str):
+        d = self.description
+        return FMU3Slave(guid=d.guid, unzipDirectory=unzip_dir,
+                         modelIdentifier=d.model_identifier, instanceName=self.name)
+
+    def _instantiate(self, logging_on: bool) -> None:
+        def logger(env, status, category, message):
+            self._record(int(status), category, message)
+        self._logger = logger  # fmpy wraps it; kept alive with the instance
+        self._fmu.instantiate(loggingOn=logging_on, logMessage=logger)
+
+    def _bind_step(self) -> None:
+        self._do_step = self._fmu._functions["fmi3DoStep"]
+        event, early, last = ctypes.c_bool(), ctypes.c_bool(), ctypes.c_double()
+        self._step_refs = (ctypes.byref(event), ctypes.byref(self._terminate_requested),
+                           ctypes.byref(early), ctypes.byref(last))
+        self._last_successful_time = last
+        self._step_outputs = (event, early)  # alive as long as their references
+
+    def _block_args(self, vr_arr, block) -> tuple:
+        if block.lengths is not None:  # Binary: the lengths before the values
+            return (self._fmu.component, vr_arr, len(vr_arr), block.lengths, block.values,
+                    len(block.values))
+        return (self._fmu.component, vr_arr, len(vr_arr), block.values, len(block.values))
+
+    def enter_initialization(self, start_time_s: float, stop_time_s: float | None = None) -> None:
+        """``fmi3EnterInitializationMode`` with the experiment's times."""
+        self.time_s = start_time_s
+        self._call("enterInitializationMode", "fmi3EnterInitializationMode",
+                   startTime=start_time_s, stopTime=stop_time_s)
+
+    def do_step(self, time_s: float, step_s: float) -> bool:
+        """``fmi3DoStep``; ``True`` when the FMU sets ``terminateSimulation`` (at its
+        ``lastSuccessfulTime``)."""
+        self.time_s = time_s
+        status = self._do_step(self._fmu.component, time_s, step_s, True, *self._step_refs)
+        if status:
+            self._check(status, "fmi3DoStep")
+        if self._terminate_requested.value:
+            end_s = time_s + step_s
+            self.terminate_time_s = min(max(self._last_successful_time.value, time_s), end_s)
+            return True
+        return False
+
+    def get_state(self):
+        """``fmi3GetFMUState``."""
+        return self._call("getFMUState", "fmi3GetFMUState")
+
+    def set_state(self, state) -> None:
+        """``fmi3SetFMUState``."""
+        self._call("setFMUState", "fmi3SetFMUState", state)
+
+    def free_state(self, state) -> None:
+        """``fmi3FreeFMUState``."""
+        self._call("freeFMUState", "fmi3FreeFMUState", state)
