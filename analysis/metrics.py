@@ -27,7 +27,7 @@ from ..models.goal import goal_errors, within_tolerance
 from ..recording.reader import Run, load_run
 
 __all__ = ["MODE_NAMES", "WALK_ASSIST_COMPONENTS", "compute_metrics", "load_walk_assist_run",
-           "mode_intervals"]
+           "mode_intervals", "path_segments", "interval_energy", "format_value"]
 
 #: The components whose channels a walk-assist run is analysed from; the walker's is
 #: required.
@@ -82,6 +82,50 @@ def mode_intervals(run: Run) -> tuple[np.ndarray, np.ndarray]:
         return dt, np.full(dt.shape, -1, dtype=int)
     mode = run.at("controller.mode", t[:-1])
     return dt, np.where(np.isfinite(mode), np.round(mode), -1).astype(int)
+
+
+def format_value(value: Any) -> str:
+    """A metric value for a table: 4 significant digits, ``-`` for NaN."""
+    if isinstance(value, bool):
+        return "yes" if value else "no"
+    if isinstance(value, int):
+        return str(value)
+    if isinstance(value, float):
+        if math.isnan(value):
+            return "-"
+        if math.isinf(value):
+            return "inf"
+        return f"{value:.4g}"
+    return str(value)
+
+
+def path_segments(run: Run) -> np.ndarray:
+    """Length of each walker interval's path [m], shape (n_samples - 1,): the distance
+    between consecutive logged positions (x, y, z); zeros without positions."""
+    t = run.time("walker")
+    pos = [run[f"walker.{c}"] for c in ("x", "y") if f"walker.{c}" in run]
+    if "walker.z" in run:
+        pos.append(np.nan_to_num(run["walker.z"]))
+    if len(pos) < 2 or t.size < 2:
+        return np.zeros(max(t.size - 1, 0))
+    return np.sqrt(sum(np.diff(p) ** 2 for p in pos))
+
+
+def interval_energy(run: Run, *, injected: bool) -> np.ndarray | None:
+    """Energy the wheel motors inject (``injected``) or dissipate in each walker
+    interval [J], shape (n_samples - 1,); None when the run has neither.
+
+    From the walker's cumulative ``E_injected`` / ``E_dissipated`` where recorded, else
+    from its brake power ``P_brake`` [W] (positive: injected) held over the interval.
+    """
+    t = run.time("walker")
+    key = "walker.E_injected" if injected else "walker.E_dissipated"
+    if key in run:
+        return np.diff(run[key])
+    if "walker.P_brake" in run:
+        p = run["walker.P_brake"][:-1]
+        return np.maximum((1.0 if injected else -1.0) * p, 0.0) * np.diff(t)
+    return None
 
 
 def _weighted_stats(values: np.ndarray, dt: np.ndarray) -> dict[str, float]:
@@ -192,11 +236,7 @@ def compute_metrics(run: Run) -> dict[str, Any]:
 
     # -- modes, distance ------------------------------------------------------
     dt, mode = mode_intervals(run)
-    pos = [run[f"walker.{c}"] for c in ("x", "y") if f"walker.{c}" in run]
-    if "walker.z" in run:
-        pos.append(np.nan_to_num(run["walker.z"]))
-    seg = (np.sqrt(sum(np.diff(p) ** 2 for p in pos)) if len(pos) >= 2 and n > 1
-           else np.zeros(dt.shape))
+    seg = path_segments(run)
     m["path_length"] = float(np.sum(seg))
     for code, name in MODE_NAMES.items():
         sel = mode == code
@@ -208,16 +248,9 @@ def compute_metrics(run: Run) -> dict[str, Any]:
     m["passive_time_fraction"] = float(np.sum(dt[passive]) / t_before) if t_before > 0 else _NAN
 
     # -- energy ----------------------------------------------------------------
-    for key, name, sign in (("E_dissipated", "energy_dissipated", -1.0),
-                            ("E_injected", "energy_injected", 1.0)):
-        if f"walker.{key}" in run and n:
-            e = run[f"walker.{key}"]
-            m[name] = float(e[-1] - e[0])
-        elif "walker.P_brake" in run and n > 1:
-            p = run["walker.P_brake"][:-1]
-            m[name] = float(np.sum(np.maximum(sign * p, 0.0) * dt))
-        else:
-            m[name] = _NAN
+    for name, injected in (("energy_dissipated", False), ("energy_injected", True)):
+        energy = interval_energy(run, injected=injected)
+        m[name] = float(np.sum(energy)) if energy is not None and n else _NAN
 
     # -- torques ---------------------------------------------------------------
     tau_max = run.first("walker.tau_max")

@@ -18,7 +18,8 @@ import numpy as np
 from ..errors import RecordingError, WalkassistError
 from . import figures, stability
 from .fmu_check import fmu_cross_check
-from .metrics import MODE_NAMES, compute_metrics, load_walk_assist_run
+from .metrics import MODE_NAMES, compute_metrics, format_value, load_walk_assist_run
+from .safety import SAFETY_METRIC_UNITS, SAFETY_STATE_NAMES, let_gos, safety_metrics
 from ..recording.reader import Run
 
 __all__ = ["Report", "analyze", "stability_summary", "METRIC_UNITS", "format_value",
@@ -38,21 +39,7 @@ METRIC_UNITS = {
 for _name in MODE_NAMES.values():
     METRIC_UNITS[f"time_in_{_name}"] = "s"
     METRIC_UNITS[f"distance_in_{_name}"] = "m"
-
-
-def format_value(value: Any) -> str:
-    """A metric value for a table: 4 significant digits, ``-`` for NaN."""
-    if isinstance(value, bool):
-        return "yes" if value else "no"
-    if isinstance(value, int):
-        return str(value)
-    if isinstance(value, float):
-        if math.isnan(value):
-            return "-"
-        if math.isinf(value):
-            return "inf"
-        return f"{value:.4g}"
-    return str(value)
+METRIC_UNITS.update(SAFETY_METRIC_UNITS)
 
 
 def json_ready(value):
@@ -206,6 +193,39 @@ def _stability_section(details: dict) -> list[str]:
     return lines
 
 
+_SAFETY = ["n_let_go", "let_go_all_rest", "let_go_time_to_rest_max",
+           "let_go_distance_to_rest_max", "let_go_distance_max", "let_go_speed_rise_max",
+           "let_go_speed_after_rest_max", "energy_injected_unpushed", "v_max", "speed_max",
+           "speed_over_limit_max", "time_over_limit", "deceleration_max", "safety_recorded",
+           *(f"time_in_safety_{name}" for name in SAFETY_STATE_NAMES.values())]
+
+
+def _safety_section(run: Run, metrics: dict, others: Sequence[dict],
+                    names: Sequence[str]) -> list[str]:
+    """The safety case (``walkassist.analysis.safety``): each let-go, then the measures."""
+    lines = ["## Safety", "",
+             "A let-go: the push on the walker drops to 0.5 N or below (or the human's grip "
+             "opens); at rest: |v| < 0.05 m/s (`walkassist.analysis.safety`).", ""]
+    episodes = let_gos(run)
+    if episodes:
+        lines += ["| let-go at [s] | until [s] | speed then [m/s] | time to rest [s] | "
+                  "distance to rest [m] | distance [m] | speed-up [m/s] | "
+                  "speed once at rest [m/s] |", "|---|---|---|---|---|---|---|---|"]
+        for e in episodes:
+            cells = [e.time, e.end, e.speed, e.time_to_rest, e.distance_to_rest, e.distance,
+                     e.speed_rise, e.speed_after_rest]
+            lines.append("| " + " | ".join(format_value(float(c)) for c in cells) + " |")
+    else:
+        lines.append("No let-go in this run.")
+    if not metrics.get("safety_recorded"):
+        lines += ["", "The controller of this recording has no `safety` output: the time "
+                  "in each safety state is unknown."]
+    lines += [""]
+    lines += _metrics_table(metrics, _SAFETY, others, names)
+    lines.append("")
+    return lines
+
+
 def _tf_text(tf) -> str:
     num = np.atleast_1d(np.squeeze(tf.num[0][0]))
     den = np.atleast_1d(np.squeeze(tf.den[0][0]))
@@ -261,9 +281,10 @@ def analyze(run_path: str | os.PathLike | Run, out_dir: str | os.PathLike, *,
         raise RecordingError(f"cannot create the output folder ({err.strerror})",
                              path=out_dir) from err
     metrics = compute_metrics(run)
+    metrics.update(safety_metrics(run))
     flat, details = stability_summary(run)
     metrics.update(flat)
-    other_metrics = [compute_metrics(o) for o in others]
+    other_metrics = [{**compute_metrics(o), **safety_metrics(o)} for o in others]
     figs = {
         "path": figures.plot_path(run, os.path.join(out_dir, "path.png")),
         "states": figures.plot_states(run, os.path.join(out_dir, "states.png")),
@@ -298,6 +319,7 @@ def analyze(run_path: str | os.PathLike | Run, out_dir: str | os.PathLike, *,
     lines += ["## Metrics", ""]
     lines += _metrics_table(metrics, _HEADLINE, other_metrics, names)
     lines += [""]
+    lines += _safety_section(run, metrics, other_metrics, names)
     lines += _stability_section(details)
     report = os.path.join(out_dir, "report.md")
     with open(report, "w") as f:

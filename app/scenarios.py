@@ -20,6 +20,7 @@ import zipfile
 from dataclasses import dataclass, replace
 from pathlib import Path
 
+from ..cosim.api import apply_replacements
 from ..cosim.scenario import Scenario as EventScenario
 from ..cosim.scenario import ValueEvent, read_scenario
 from ..cosim.ssp.reader import read_parameter_set, read_system
@@ -53,6 +54,11 @@ class Scenario:
         more than its 40 s); None keeps it.
     events_file : str or None
         A scenario file (manipulators and events) under the system's ``scenarios/``.
+    replacements : tuple of (str, str)
+        Components whose FMU the scenario swaps, by component: (component, FMU file name
+        in the FMU folder), applied as ``--replace`` is
+        (:func:`~walkassist.cosim.api.apply_replacements`: parameters of the parameter set
+        that the new FMU lacks are dropped).
     """
 
     name: str
@@ -62,6 +68,7 @@ class Scenario:
     events: tuple[ValueEvent, ...] = ()
     stop_time: float | None = None
     events_file: str | None = None
+    replacements: tuple[tuple[str, str], ...] = ()
 
 
 SCENARIOS: dict[str, Scenario] = {s.name: s for s in (
@@ -95,6 +102,31 @@ SCENARIOS: dict[str, Scenario] = {s.name: s for s in (
              "quantised to 0.5 N", "paper", "paper-flat-10.ssv", events_file="noisy-sensor.toml"),
     Scenario("user-stops", "paper-flat-10, the user lets go at t = 3 s (push overridden to 0)",
              "paper", "paper-flat-10.ssv", events_file="user-stops.toml"),
+    # The hazards of the safety case (docs/safety.md, studies/safety.toml).
+    Scenario("let-go-flat", "hazard: paper-flat-16, the user lets go at t = 3 s",
+             "paper", "paper-flat-16.ssv", events_file="let-go.toml"),
+    Scenario("let-go-slope", "hazard: paper-slope-16, the user lets go at t = 3 s",
+             "paper", "paper-slope-16.ssv", events_file="let-go.toml"),
+    Scenario("let-go-downhill", "hazard: downhill, the user lets go at t = 3 s",
+             "paper", "downhill.ssv", events_file="let-go.toml"),
+    Scenario("pull-back", "hazard: paper-flat-16, the user pulls back with 10 N from t = 3 s",
+             "paper", "paper-flat-16.ssv", events_file="pull-back.toml"),
+    Scenario("stop-restart", "hazard: paper-flat-16, no push from t = 3 s to 8 s, then the "
+             "push again", "paper", "paper-flat-16.ssv", events_file="stop-restart.toml"),
+    Scenario("sensor-dead", "hazard: paper-flat-16, the force sensor reads 0 N from t = 3 s "
+             "while the user pushes", "paper", "paper-flat-16.ssv",
+             events_file="sensor-dead.toml"),
+    Scenario("sensor-stuck", "hazard: paper-flat-16, the force sensor stuck from t = 3 s, "
+             "the user lets go at 5 s", "paper", "paper-flat-16.ssv",
+             events_file="sensor-stuck.toml"),
+    Scenario("sensor-x3", "hazard: downhill, the force sensor reads three times the push",
+             "paper", "downhill.ssv", events_file="sensor-x3.toml"),
+    Scenario("weak-brakes-downhill", "hazard: downhill, the closed-loop user (human_speed), "
+             "brakes of 0.15 N m per wheel: too weak to hold v_max", "paper", "downhill.ssv", events_file="weak-brakes.toml",
+             replacements=(("human", "human_speed.fmu"),)),
+    Scenario("forced-fallback", "hazard: paper-flat-16, every re-plan falls back "
+             "(evaluation_budget = 1), the user lets go at t = 3 s", "paper",
+             "paper-flat-16.ssv", events_file="forced-fallback.toml"),
 )}
 
 
@@ -135,7 +167,8 @@ def scenario_events(name: str) -> EventScenario:
 
 def load_scenario(name: str, *, fmu_dir: str | os.PathLike | None = None) -> System:
     """The scenario's :class:`System`: the shipped SSD, its parameter set, and the
-    components' FMUs taken from ``fmu_dir`` by file name."""
+    components' FMUs taken from ``fmu_dir`` by file name (the scenario's
+    :attr:`~Scenario.replacements` swapped in)."""
     sc = get_scenario(name)
     folder = SYSTEMS_DIR / sc.system
     system = read_system(folder)
@@ -143,9 +176,14 @@ def load_scenario(name: str, *, fmu_dir: str | os.PathLike | None = None) -> Sys
     fmu_dir = Path(fmu_dir) if fmu_dir is not None else default_fmu_dir()
     comps = tuple(replace(c, source=str((fmu_dir / Path(c.source).name).resolve()))
                   for c in system.components)
-    return replace(system, name=sc.name, components=comps,
-                   parameters=system.parameters + values,
-                   stop_time=system.stop_time if sc.stop_time is None else sc.stop_time)
+    system = replace(system, name=sc.name, components=comps,
+                     parameters=system.parameters + values,
+                     stop_time=system.stop_time if sc.stop_time is None else sc.stop_time)
+    if sc.replacements:
+        # the drops and by-name connections are the scenario's design, not news
+        system, _warnings = apply_replacements(
+            system, {comp: fmu_dir / fmu for comp, fmu in sc.replacements})
+    return system
 
 
 def write_system_archives(fmu_dir: str | os.PathLike) -> list[Path]:

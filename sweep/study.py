@@ -46,7 +46,8 @@ from typing import Any, Iterable, Mapping, Sequence
 import dask
 from distributed import Client, LocalCluster, as_completed
 
-from ..analysis.metrics import compute_metrics, load_walk_assist_run
+from ..analysis.metrics import compute_metrics, format_value, load_walk_assist_run
+from ..analysis.safety import safety_metrics
 from ..app.api import run_walkassist
 from ..app.scenarios import (LOCAL_FMU_DIR, SYSTEMS_DIR, default_fmu_dir, get_scenario,
                              load_scenario, scenario_events)
@@ -71,6 +72,7 @@ __all__ = [
     "execute_run",
     "check_runs",
     "file_sha256",
+    "summary_table",
     "BLAS_ENV",
     "add_arguments",
     "main",
@@ -111,6 +113,9 @@ class Axis:
         replace axis.
     replace : str or None
         The component whose FMU this axis swaps (``--replace comp=PATH``).
+    scenario : bool
+        A scenarios axis: each point is ``(name,)``, the named scenario the run starts
+        from (``walkassist scenarios``) instead of the study's.
     joint : bool
         Linked variables drawn as joint random samples: each variable is a column.
     values : tuple of tuple
@@ -127,6 +132,7 @@ class Axis:
     replace: str | None
     values: tuple[tuple[Any, ...], ...]
     joint: bool = False
+    scenario: bool = False
 
     @property
     def columns(self) -> tuple[str, ...]:
@@ -138,7 +144,9 @@ class Axis:
         """The points of the axis as (parameters, replacements, renames, label)."""
         out = []
         for point in self.values:
-            if self.replace is not None:
+            if self.scenario:
+                out.append(_Point({}, {}, {}, [(self.name, point[0])], scenario=point[0]))
+            elif self.replace is not None:
                 path, params, rename = point
                 out.append(_Point(dict(params), {self.replace: path}, dict(rename),
                                   [(self.name, Path(path).name)]))
@@ -155,6 +163,7 @@ class _Point:
     replace: dict[str, str]
     rename: dict[str, str]
     labels: list[tuple[str, Any]]
+    scenario: str | None = None
 
 
 @dataclass(frozen=True)
@@ -200,6 +209,9 @@ class Study:
     isolation : Isolation or None
         ``isolate``, ``in_process``, ``step_timeout`` of ``[study]``: which components
         run in worker processes (see :func:`~walkassist.cosim.isolation.master.apply_isolation`).
+    summary : tuple of str
+        ``columns`` of ``[summary]``: the metrics of the study's summary table
+        (``summary.md``, one row per run beside the axis columns); empty: none.
     """
 
     name: str
@@ -216,6 +228,7 @@ class Study:
     cases: tuple[Case, ...] = ()
     events: str = ""
     isolation: Isolation | None = None
+    summary: tuple[str, ...] = ()
 
 
 @dataclass(frozen=True)
@@ -303,7 +316,7 @@ def _canonical(value: Any) -> Any:
 _STUDY_KEYS = {"name", "scenario", "system", "stop_time", "step_size", "algorithm",
                "fmu_dir", "isolate", "in_process", "step_timeout"}
 _AXIS_KEYS = {"name", "variable", "variables", "replace", "values", "range", "random",
-              "fmus", "manipulator"}
+              "fmus", "manipulator", "scenarios"}
 
 
 def read_study(path: str | os.PathLike) -> Study:
@@ -336,7 +349,7 @@ def read_study(path: str | os.PathLike) -> Study:
     for key in sorted(set(head) - _STUDY_KEYS):
         problems.append(f"[study]: unknown key {key!r}")
     for key in sorted(set(data) - {"study", "parameters", "replace", "axes", "cases",
-                                   "manipulator", "event"}):
+                                   "manipulator", "event", "summary"}):
         problems.append(f"unknown table {key!r}")
     events = parse_scenario({k: data[k] for k in ("manipulator", "event") if k in data},
                             source=str(path))
@@ -344,8 +357,16 @@ def read_study(path: str | os.PathLike) -> Study:
 
     scenario = head.get("scenario")
     system = head.get("system")
+    raw_axes = data.get("axes", [])
+    scenario_axes = [a.get("scenarios") for a in raw_axes
+                     if isinstance(raw_axes, list) and isinstance(a, dict) and "scenarios" in a]
+    if scenario is None and system is None and scenario_axes and \
+            isinstance(scenario_axes[0], list) and scenario_axes[0]:
+        scenario = scenario_axes[0][0]  # the base: the axis's first scenario
     if (scenario is None) == (system is None):
         problems.append("[study] needs exactly one of 'scenario' or 'system'")
+    elif scenario_axes and system is not None:
+        problems.append("[study]: a scenarios axis goes with a scenario, not a system")
     if system is not None:
         system_path = (base / str(system)).resolve()
         if not system_path.exists():
@@ -399,7 +420,6 @@ def read_study(path: str | os.PathLike) -> Study:
                            for comp, p in replace_tab.items()))
 
     axes = []
-    raw_axes = data.get("axes", [])
     if not isinstance(raw_axes, list):
         problems.append("axes must be an array of tables ([[axes]])")
         raw_axes = []
@@ -429,6 +449,12 @@ def read_study(path: str | os.PathLike) -> Study:
                 for comp, p in raw.get("replace", {}).items()}
         cases.append(Case(tuple(sorted(params.items())), tuple(sorted(repl.items()))))
 
+    summary = data.get("summary", {})
+    columns = summary.get("columns", []) if isinstance(summary, dict) else None
+    if not isinstance(summary, dict) or set(summary) - {"columns"} or \
+            not isinstance(columns, list) or not all(isinstance(c, str) for c in columns):
+        problems.append("[summary] has one key, columns: a list of metric names")
+        columns = []
     isolation = _read_isolation(head, problems)
     if problems:
         raise ConfigurationError("invalid study", path=str(path), problems=problems)
@@ -447,6 +473,7 @@ def read_study(path: str | os.PathLike) -> Study:
         cases=tuple(cases),
         events=events.to_toml() if events else "",
         isolation=isolation,
+        summary=tuple(columns),
     )
 
 
@@ -506,11 +533,25 @@ def _read_axis(raw, where, problems, fmu_path) -> Axis | None:
         return None
     for key in sorted(set(raw) - _AXIS_KEYS):
         problems.append(f"{where}: unknown key {key!r}")
-    kinds = [k for k in ("variable", "variables", "replace", "manipulator") if k in raw]
+    kinds = [k for k in ("variable", "variables", "replace", "manipulator", "scenarios")
+             if k in raw]
     if len(kinds) != 1:
         problems.append(f"{where}: needs exactly one of 'variable', 'variables', 'replace', "
-                        "'manipulator'")
+                        "'manipulator', 'scenarios'")
         return None
+    if "scenarios" in raw:  # named scenarios: the column "scenario"
+        names = raw["scenarios"]
+        if not isinstance(names, list) or not names or \
+                not all(isinstance(n, str) for n in names):
+            problems.append(f"{where}: 'scenarios' must be a non-empty list of scenario names")
+            return None
+        for n in names:
+            try:
+                get_scenario(n)
+            except ConfigurationError as err:
+                problems.append(f"{where}: {err.message}")
+        return Axis(str(raw.get("name", "scenario")), (), None, tuple((n,) for n in names),
+                    scenario=True)
     if "manipulator" in raw:  # a setting of a named manipulator: "name.setting"
         setting = raw["manipulator"]
         if not isinstance(setting, str) or "." not in setting.strip("."):
@@ -705,9 +746,17 @@ def expand_runs(study: Study, *, system_sha256: str | None = None) -> list[RunSp
         In a fixed order: the first axis varies slowest. A study without axes or cases
         has one run, the base.
     """
-    if system_sha256 is None:
-        system_sha256 = (file_sha256(study.system) if study.system is not None
-                         else _scenario_sha256(study.scenario, study.fmu_dir))
+    base_sha256 = system_sha256
+    system_hashes: dict[str | None, str] = {}
+
+    def system_sha(scenario: str | None) -> str:
+        if base_sha256 is not None and scenario == study.scenario:
+            return base_sha256
+        if scenario not in system_hashes:
+            system_hashes[scenario] = (file_sha256(study.system) if study.system is not None
+                                       else _scenario_sha256(scenario, study.fmu_dir))
+        return system_hashes[scenario]
+
     fmu_hashes: dict[str, str] = {}
 
     def sha(p: str) -> str:
@@ -715,7 +764,7 @@ def expand_runs(study: Study, *, system_sha256: str | None = None) -> list[RunSp
             fmu_hashes[p] = file_sha256(p)
         return fmu_hashes[p]
 
-    def spec(index, params, repl, labels, rename=None) -> RunSpec:
+    def spec(index, params, repl, labels, rename=None, scenario=None) -> RunSpec:
         merged = dict(study.parameters)
         merged.update(params)
         for old, new in (rename or {}).items():
@@ -725,9 +774,10 @@ def expand_runs(study: Study, *, system_sha256: str | None = None) -> list[RunSp
                     merged[new] = value
         replace = dict(study.replace)
         replace.update(repl)
+        scenario = scenario or study.scenario
         return RunSpec(
-            study=study.name, index=index, scenario=study.scenario, system=study.system,
-            system_sha256=system_sha256, stop_time=study.stop_time,
+            study=study.name, index=index, scenario=scenario, system=study.system,
+            system_sha256=system_sha(scenario), stop_time=study.stop_time,
             step_size=study.step_size, algorithm=study.algorithm,
             parameters=tuple(sorted(merged.items())),
             replace=tuple((c, p, sha(p)) for c, p in sorted(replace.items())),
@@ -741,12 +791,14 @@ def expand_runs(study: Study, *, system_sha256: str | None = None) -> list[RunSp
         repl: dict[str, str] = {}
         rename: dict[str, str] = {}
         labels: list[tuple[str, Any]] = []
+        scenario = None
         for point in combo:
             params.update(point.parameters)
             repl.update(point.replace)
             rename.update(point.rename)
             labels.extend(point.labels)
-        runs.append(spec(len(runs), params, repl, labels, rename))
+            scenario = point.scenario or scenario
+        runs.append(spec(len(runs), params, repl, labels, rename, scenario))
     if not study.axes and study.cases:
         runs.clear()
     for case in study.cases:
@@ -768,11 +820,15 @@ def check_runs(study: Study, runs: Sequence[RunSpec]) -> None:
         missing or unreadable FMU is not reported here: the runs that need it fail, each
         with its error.
     """
-    if study.scenario is not None:
-        base = load_scenario(study.scenario, fmu_dir=study.fmu_dir)
-    else:
-        base = read_system(study.system)
-    sources = {c.name: c.source for c in base.components}
+    bases: dict[str | None, dict[str, str]] = {}
+
+    def sources_of(scenario: str | None) -> dict[str, str]:
+        if scenario not in bases:
+            base = (load_scenario(scenario, fmu_dir=study.fmu_dir) if scenario is not None
+                    else read_system(study.system))
+            bases[scenario] = {c.name: c.source for c in base.components}
+        return bases[scenario]
+
     names: dict[str, set[str] | None] = {}
 
     def variables_of(path: str) -> set[str] | None:
@@ -785,6 +841,7 @@ def check_runs(study: Study, runs: Sequence[RunSpec]) -> None:
 
     problems: dict[str, None] = {}
     for spec in runs:
+        sources = sources_of(spec.scenario)
         fmus = dict(sources)
         fmus.update((comp, path) for comp, path, _sha in spec.replace)
         for comp, _path, _sha in spec.replace:
@@ -869,8 +926,10 @@ def _run_events(spec: RunSpec) -> Scenario | None:
 
 
 def _metrics(mcap_path: str) -> dict[str, Any]:
-    """The analysis metrics of a recorded run (flat dict of scalars)."""
-    return compute_metrics(load_walk_assist_run(mcap_path))
+    """The analysis metrics of a recorded run, its safety measures included (flat dict
+    of scalars)."""
+    run = load_walk_assist_run(mcap_path)
+    return {**compute_metrics(run), **safety_metrics(run)}
 
 
 # --------------------------------------------------------------------------------------
@@ -959,6 +1018,8 @@ class StudyResult:
     results_csv : str
     results_parquet : str or None
         None when pyarrow is not installed.
+    summary_md : str or None
+        The summary table (``[summary] columns``); None when the study has none.
     wall_time : float
         Wall time of the call [s].
     cluster_time : float
@@ -974,6 +1035,7 @@ class StudyResult:
     results_parquet: str | None
     wall_time: float = 0.0
     cluster_time: float = 0.0
+    summary_md: str | None = None
 
     @property
     def failed(self) -> list[dict[str, Any]]:
@@ -1069,9 +1131,11 @@ def run_study(study: Study, out_dir: str | os.PathLike, *, workers: int = 2,
         bar.close()
         ordered = [dict(rows[s.name], run=s.name) for s in _unique(specs) if rows[s.name]]
         csv_path, parquet_path = _write_table(out, ordered, label_order)
+        summary_md = (_write_summary(out, ordered, label_order, study.summary)
+                      if study.summary else None)
     return StudyResult(study, str(out), ordered, executed, skipped, csv_path, parquet_path,
                        wall_time=time.perf_counter() - started,
-                       cluster_time=timing["cluster"])
+                       cluster_time=timing["cluster"], summary_md=summary_md)
 
 
 def _unique(specs: Iterable[RunSpec]) -> list[RunSpec]:
@@ -1202,6 +1266,30 @@ def _write_table(out: Path, rows: list[dict[str, Any]],
     return str(csv_path), str(parquet_path)
 
 
+def summary_table(rows: Sequence[Mapping[str, Any]], labels: Sequence[str],
+                  columns: Sequence[str]) -> list[str]:
+    """The summary table as Markdown lines: one row per run, its axis values, then the
+    ``columns`` (4 significant digits; ``-``: no value, e.g. a failed run, whose error
+    ends the row)."""
+    head = [*labels, *columns, "error"]
+    lines = ["| " + " | ".join(f"`{c}`" if c in columns else c for c in head) + " |",
+             "|" + "---|" * len(head)]
+    for row in rows:
+        cells = [format_value(row.get(c, math.nan)) for c in (*labels, *columns)]
+        cells.append(str(row.get("error") or ""))
+        lines.append("| " + " | ".join(cells) + " |")
+    return lines
+
+
+def _write_summary(out: Path, rows: list[dict[str, Any]], labels: Sequence[str],
+                   columns: Sequence[str]) -> str:
+    path = out / "summary.md"
+    tmp = path.with_suffix(".md.tmp")
+    tmp.write_text("\n".join(summary_table(rows, labels, columns)) + "\n", encoding="utf-8")
+    os.replace(tmp, path)
+    return str(path)
+
+
 def _cell(value: Any) -> Any:
     if value is None:
         return ""
@@ -1281,6 +1369,8 @@ def main(args: argparse.Namespace) -> int:
     result = run_study(study, out, workers=args.workers, scheduler=args.scheduler,
                        retry_failed=args.retry_failed, runs=specs)
     n_failed = len(result.failed)
+    if result.summary_md:
+        print(Path(result.summary_md).read_text(encoding="utf-8"), end="")
     print(f"{len(result.rows)} runs ({len(result.executed)} executed, "
           f"{len(result.skipped)} already done), {len(result.rows) - n_failed} ok, "
           f"{n_failed} failed: {result.results_csv}")
