@@ -44,9 +44,10 @@ def main(args: argparse.Namespace) -> int:
     print(f"reached goal: {'yes' if m['reached_goal'] else 'no'}; final position error "
           f"{m['final_position_error']:.3g} m; passive {100 * m['passive_time_fraction']:.0f} %"
           f"; coupling: {'stable' if m['stability_coupling_ok'] else 'UNSTABLE'}")
-    print(f"safety: {m['n_let_go']} let-go(s), "
-          + (f"longest to rest {m['let_go_time_to_rest_max']:.3g} s; "
-             if m['n_let_go'] else "")
+    to_rest = ("" if not m["n_let_go"] else
+               f"longest to rest {m['let_go_time_to_rest_max']:.3g} s; " if m["let_go_all_rest"]
+               else "not at rest after every one; ")
+    print(f"safety: {m['n_let_go']} let-go(s), {to_rest}"
           + f"{m['energy_injected_unpushed']:.3g} J injected with nobody pushing; "
           f"{m['time_over_limit']:.3g} s over v_max (by up to "
           f"{m['speed_over_limit_max']:.3g} m/s); largest deceleration "

@@ -1269,14 +1269,16 @@ def _write_table(out: Path, rows: list[dict[str, Any]],
 def summary_table(rows: Sequence[Mapping[str, Any]], labels: Sequence[str],
                   columns: Sequence[str]) -> list[str]:
     """The summary table as Markdown lines: one row per run, its axis values, then the
-    ``columns`` (4 significant digits; ``-``: no value, e.g. a failed run, whose error
-    ends the row)."""
-    head = [*labels, *columns, "error"]
+    ``columns`` (4 significant digits; ``-``: no value, e.g. a failed run), then, when a
+    run failed, an ``error`` column."""
+    errors = any(row.get("error") for row in rows)
+    head = [*labels, *columns, *(["error"] if errors else [])]
     lines = ["| " + " | ".join(f"`{c}`" if c in columns else c for c in head) + " |",
              "|" + "---|" * len(head)]
     for row in rows:
         cells = [format_value(row.get(c, math.nan)) for c in (*labels, *columns)]
-        cells.append(str(row.get("error") or ""))
+        if errors:
+            cells.append(str(row.get("error") or ""))
         lines.append("| " + " | ".join(cells) + " |")
     return lines
 

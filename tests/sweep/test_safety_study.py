@@ -51,13 +51,13 @@ def test_two_rows_of_the_study_give_the_safety_table(study_file, tmp_path):
     assert [r["status"] for r in result.rows] == ["ok", "ok"], result.rows
     lines = Path(result.summary_md).read_text(encoding="utf-8").splitlines()
     head = [c.strip().strip("`") for c in lines[0].strip("|").split("|")]
-    assert head == ["scenario", *study.summary, "error"]
+    assert head == ["scenario", *study.summary]  # no run failed: no error column
     assert len(lines) == 4
     for line, row in zip(lines[2:], result.rows):
         cells = [c.strip() for c in line.strip("|").split("|")]
         expected = safety_metrics(load_walk_assist_run(row["mcap"]))
         assert cells[0] == row["scenario"]
-        assert cells[1:-1] == [format_value(expected[c]) for c in study.summary]
+        assert cells[1:] == [format_value(expected[c]) for c in study.summary]
     # the let-go row: found at 3 s, so its measures are numbers (inf: not at rest yet)
     let_go = safety_metrics(load_walk_assist_run(result.rows[0]["mcap"]))
     assert let_go["n_let_go"] == 1 and not math.isnan(let_go["let_go_time_to_rest_max"])
@@ -80,3 +80,14 @@ def test_a_scenarios_axis_names_shipped_scenarios(tmp_path, fmu_paths):  # noqa:
                     encoding="utf-8")
     with pytest.raises(ConfigurationError, match="scenarios axis goes with a scenario"):
         read_study(path)
+
+
+def test_the_summary_table_shows_a_failed_run_with_its_error():
+    from walkassist.sweep.study import summary_table
+
+    rows = [{"scenario": "a", "x": 0.123456, "error": ""},
+            {"scenario": "b", "error": "FMUError: boom"}]
+    assert summary_table(rows, ["scenario"], ["x"]) == [
+        "| scenario | `x` | error |", "|---|---|---|", "| a | 0.1235 |  |",
+        "| b | - | FMUError: boom |"]
+    assert summary_table(rows[:1], ["scenario"], ["x"])[0] == "| scenario | `x` |"
