@@ -1,8 +1,11 @@
-"""The safety measures (``walkassist.analysis.safety``) on real recordings: the hazard
-scenarios through the real FMUs and the real master, logged by the real MCAP observer,
-read back by the project's reader. The references come from the recorded signals by
-other routes (the walker's cumulative energy at the let-go, the path between two
-samples, the mean deceleration), and hold whatever the controller does about the hazard.
+"""analysis/safety.py on real recordings (named test_safety_measures.py: the basename
+test_safety is tests/models/controller/'s, and the tests are not packages).
+
+The hazard scenarios run through the real FMUs and the real master, logged by the real
+MCAP observer, read back by the project's reader. The references come from the recorded
+signals by other routes (the walker's cumulative energy at the let-go, the path between
+two samples, the mean deceleration), and hold whatever the controller does about the
+hazard.
 """
 
 from __future__ import annotations
