@@ -9,8 +9,9 @@ component whose messages stopped) the cell is empty (CSV) or null (Parquet); a r
 non-finite Real (JSON ``null``) is ``nan``.
 
 CSV cells: Reals as the shortest text that reads back as the same double (so a CSV read
-back with :mod:`csv` and ``float`` equals the recording), Integers and Booleans as
-integers (``0``/``1``), Strings as they are. The units go to a sidecar
+back with :mod:`csv` and ``float`` equals the recording), ``nan`` for a recorded
+non-finite Real, Integers and Booleans as integers (``0``/``1``; 64-bit integers beyond
+2**53 exactly), Strings as they are; a cell without a sample is empty. The units go to a sidecar
 ``<name>.units.csv`` (columns ``column``, ``unit``, ``causality``, ``description``;
 empty where the schema has none), so the table itself stays one header row that
 ``pandas.read_csv`` or a spreadsheet reads as it is. Parquet keeps the unit, causality
@@ -124,7 +125,7 @@ def run_table(run: Run, *, topics: Sequence[str] | None = None) -> Table:
             meta = series.meta.get(variable)
             kind = (meta.type if meta is not None and meta.type else
                     "string" if values.dtype == object else "number")
-            full = np.full(time.size, None if values.dtype == object else math.nan,
+            full = np.full(time.size, _FILL.get(values.dtype.kind, math.nan),
                            dtype=values.dtype)
             full[rows] = values
             columns.append(Column(
@@ -135,9 +136,16 @@ def run_table(run: Run, *, topics: Sequence[str] | None = None) -> Table:
     return Table(tuple(columns))
 
 
+#: The placeholder of a cell without a sample, by NumPy dtype kind (``present`` tells
+#: it from a value): objects None, 64-bit integers 0 (exact integers have no NaN).
+_FILL = {"O": None, "i": 0, "u": 0}
+
+
 def _cell(value, kind: str) -> str:
     if kind == "string":
         return "" if value is None else str(value)
+    if isinstance(value, (int, np.integer)) and not isinstance(value, bool):
+        return str(int(value))  # exact, also beyond a double's 53 bits
     value = float(value)
     if not math.isfinite(value):
         return repr(value)  # nan, inf, -inf: float() reads them back
@@ -196,7 +204,8 @@ def write_csv(table: Table, path: str | os.PathLike) -> tuple[Path, Path]:
 def write_parquet(table: Table, path: str | os.PathLike) -> Path:
     """Write ``path`` as Parquet (needs pyarrow: the ``parquet`` extra).
 
-    Reals are ``double`` (NaN where recorded non-finite), Integers ``int64``, Booleans
+    Reals are ``double`` (NaN where recorded non-finite), Integers ``int64`` (``uint64``
+    for a column the reader holds as uint64: a value beyond int64's range), Booleans
     ``bool``, Strings ``string``; cells without a sample are null. Each field's metadata
     holds ``unit``, ``causality`` and ``description`` where the schema has them.
 
@@ -216,6 +225,8 @@ def write_parquet(table: Table, path: str | os.PathLike) -> Path:
         mask = ~c.present
         if c.kind == "string":
             array = pa.array(list(c.values), type=pa.string(), mask=mask)
+        elif c.kind == "integer" and c.values.dtype.kind in "iu":  # beyond 2**53: exact
+            array = pa.array(c.values, type=pa.from_numpy_dtype(c.values.dtype), mask=mask)
         elif c.kind in ("integer", "boolean"):
             finite = np.isfinite(c.values)
             raw = np.where(finite, c.values, 0)
