@@ -7,13 +7,12 @@ import math
 
 import numpy as np
 import pytest
-from mcap.reader import make_reader
-from mcap.writer import Writer
 
 from cfmu import CModel, CVar, build_fmu
 from cosim_fixtures import fmu_dir  # noqa: F401 (fixture)
 from fmu_support import fmu_paths  # noqa: F401 (fixture)
 from needs import require_module
+from recordings import rewrite_recording
 from walkassist import cli
 from walkassist.cosim import run_system
 from walkassist.cosim.mcap_log import McapObserver
@@ -162,23 +161,8 @@ def cells(fmu_dir, tmp_path_factory):  # noqa: F811
     system = System("cells", "cells", (Component("C", str(source)), Component("B", str(other))),
                     (), stop_time=0.05, step_size=0.01)
     run_system(system, observers=[McapObserver(whole, significant_digits=None)])
-    with open(whole, "rb") as src, open(cut, "wb") as dst:
-        reader, writer = make_reader(src), Writer(dst)
-        writer.start(profile="", library="test")
-        channels = {}
-        for schema, channel, message in reader.iter_messages(log_time_order=True):
-            if channel.id not in channels:
-                channels[channel.id] = writer.register_channel(
-                    channel.topic, channel.message_encoding,
-                    writer.register_schema(schema.name, schema.encoding, schema.data)
-                    if schema else 0, channel.metadata)
-            if channel.topic == "/B" and message.log_time > 20_000_000:
-                continue
-            writer.add_message(channels[channel.id], message.log_time, message.data,
-                               message.publish_time)
-        for record in reader.iter_metadata():
-            writer.add_metadata(record.name, record.metadata)
-        writer.finish()
+    rewrite_recording(whole, cut, lambda topic, t, data:
+                      None if topic == "/B" and t > 20_000_000 else data)
     return cut
 
 

@@ -4,14 +4,14 @@ from __future__ import annotations
 
 import csv
 import json
+import re
 
 import pytest
-from mcap.reader import make_reader
-from mcap.writer import Writer
 
 from cfmu import CModel, CVar, build_fmu
 from cosim_fixtures import fmu_dir, linear_fmus  # noqa: F401 (fixtures)
 from fmu_support import fmu_paths  # noqa: F401 (fixture)
+from recordings import rewrite_recording
 from walkassist import cli
 from walkassist.cosim.ssp.system import Component, Connection, System, VariableId
 from walkassist.cosim.ssp.writer import write_ssd
@@ -62,32 +62,23 @@ def test_info_json_of_a_run_to_its_stop_time(runs, capsys):
     assert record["provenance"]["algorithm"] == "gauss-seidel"
 
 
-def test_info_of_a_file_that_did_not_record_its_stop_reason(runs, tmp_path):
+def _as_earlier_version(path, out):
+    """``path`` as files of earlier versions end: a bare ``simulation ended``."""
+    return rewrite_recording(path, out, lambda topic, t, data: re.sub(
+        rb"simulation ended \(\w+\)", b"simulation ended", data))
+
+
+@pytest.mark.parametrize("kind, ending", [("early", Ending.STOPPED_EARLY),
+                                          ("stop_time", Ending.STOP_TIME)])
+def test_info_of_a_file_that_did_not_record_its_stop_reason(runs, tmp_path, kind, ending):
     # files of earlier versions end with a bare "simulation ended": the ending is then
     # inferred from the last sample and the recorded stop time
-    old = tmp_path / "old.mcap"
-    with open(runs["early"], "rb") as src, open(old, "wb") as dst:
-        reader = make_reader(src)
-        writer = Writer(dst)
-        writer.start(profile="", library="test")
-        channels = {}
-        for schema, channel, message in reader.iter_messages(log_time_order=False):
-            if channel.id not in channels:
-                schema_id = writer.register_schema(schema.name, schema.encoding,
-                                                   schema.data) if schema else 0
-                channels[channel.id] = writer.register_channel(
-                    channel.topic, channel.message_encoding, schema_id, channel.metadata)
-            data = message.data.replace(b"simulation ended (stop_signal)",
-                                        b"simulation ended")
-            writer.add_message(channels[channel.id], message.log_time, data,
-                               message.publish_time)
-        for record in reader.iter_metadata():
-            writer.add_metadata(record.name, record.metadata)
-        writer.finish()
-    assert b"stop_signal" not in old.read_bytes()
+    old = _as_earlier_version(runs[kind], tmp_path / "old.mcap")
+    assert b"simulation ended (" not in old.read_bytes()
     info = run_info(old)
-    assert info.ending is Ending.STOPPED_EARLY and info.stop_reason is None
-    assert info.end_time == run_info(runs["early"]).end_time
+    assert info.ending is ending and info.stop_reason is None
+    assert info.end_time == run_info(runs[kind]).end_time
+    assert info.end_message == "simulation ended"
 
 
 def test_info_of_a_cut_recording(runs, tmp_path, capsys):

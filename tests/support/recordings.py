@@ -74,6 +74,34 @@ def write_recording(path, components: dict, *, metadata=None, chunk_size=4096,
     return path
 
 
+def rewrite_recording(src, dst, edit):
+    """Copy the MCAP ``src`` to ``dst`` (channels, metadata, messages in file order),
+    each message's data replaced by ``edit(topic, log_time, data)``: bytes, or None to
+    leave the message out (a recording of an earlier version, a component whose
+    messages stopped)."""
+    from mcap.reader import make_reader
+    from mcap.writer import Writer
+
+    with open(src, "rb") as fin, open(dst, "wb") as fout:
+        reader, writer = make_reader(fin), Writer(fout)
+        writer.start(profile="", library="walkassist-test")
+        channels = {}
+        for schema, channel, message in reader.iter_messages(log_time_order=False):
+            if channel.id not in channels:
+                schema_id = writer.register_schema(schema.name, schema.encoding,
+                                                   schema.data) if schema else 0
+                channels[channel.id] = writer.register_channel(
+                    channel.topic, channel.message_encoding, schema_id, channel.metadata)
+            data = edit(channel.topic, message.log_time, message.data)
+            if data is not None:
+                writer.add_message(channels[channel.id], message.log_time, data,
+                                   message.publish_time)
+        for record in reader.iter_metadata():
+            writer.add_metadata(record.name, record.metadata)
+        writer.finish()
+    return dst
+
+
 def logged_inputs(walker: list) -> list:
     """Shift the walker's inputs to the logger's convention: a step message holds the
     inputs the component was stepped with to reach its time, so the inputs of the
