@@ -56,7 +56,7 @@ demo: fmus
 test: fmus
 	$(BIN)/python -m pytest
 
-# The mutation check (not part of `make test`, a few minutes): plants chosen bugs in the
+# The mutation check (CI runs it after `make test`, a few minutes): plants chosen bugs in the
 # core modules one at a time and runs the matching test modules against each.
 mutants: $(STAMP)
 	$(BIN)/python tests/mutants/run.py

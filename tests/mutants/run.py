@@ -1,23 +1,29 @@
 """Mutation check: plant chosen bugs in the core modules, one at a time, and run the
 matching test modules against each; a mutant is *killed* when they fail.
 
-    make mutants                           # every mutant
+    make mutants                           # every mutant (CI runs it: .ci/run)
     .venv/bin/python tests/mutants/run.py -k metrics      # mutants of matching modules
     .venv/bin/python tests/mutants/run.py --list
+    .venv/bin/python tests/mutants/run.py -j 1            # one mutant at a time
 
 Each mutant is one operator (a relational or arithmetic operator swapped, a sign
 flipped, a statement removed, a constant changed, ...) applied to one chosen line of a
-core module: the coupling algorithm, the manipulators, the planner's constraints, the
-walker's braking law and integrator, the MCAP logger, writer and reader, the metrics and
-the stability checks. The seven bugs planted by hand in issue 15 are among them
-(``planted``). A mutant no test can tell from the original is marked ``equivalent``,
-with the reason; it is run anyway, and reported if a test kills it after all.
+core module: the coupling algorithm, the manipulators and scenarios, the isolation
+worker and its master side, the SSP units, the planner's constraints, the walker's
+braking law and integrator, the MCAP logger, writer and reader, the export and info
+commands, the metrics and the stability checks. The bugs planted by hand in issues 15
+and 26 are among them (``planted``). A mutant no test can tell from the original is
+marked ``equivalent``, with the reason; it is run anyway, and reported if a test kills
+it after all.
 
 The mutated code lives in a copy of the package in a temporary folder, first on
 ``PYTHONPATH`` (with ``PYTHONSAFEPATH`` so that the working directory does not come
 first): the worktree is never modified, and an interrupted run leaves nothing behind.
-The test modules of a mutant must not build the project's FMUs (an FMU vendors its
-model sources when it is built, so a mutant would end up in ``build/fmus``).
+``--jobs`` mutants are tested side by side, each job in its own copy and with its own
+pytest ``--basetemp``. The test modules of a mutant must not build the project's FMUs
+(an FMU vendors its model sources when it is built, so a mutant would end up in
+``build/fmus``): they use ``build/fmus`` (current after ``make test``) or C FMUs
+compiled in the test.
 
 Exit status: 0 when every mutant not marked equivalent was killed, 1 otherwise (or when
 a mutant's line is no longer in its module: the table below is stale), 2 when the tests
@@ -28,12 +34,14 @@ from __future__ import annotations
 
 import argparse
 import os
+import queue
 import shutil
 import subprocess
 import sys
 import tempfile
 import time
 import tomllib
+from concurrent.futures import ThreadPoolExecutor, as_completed
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -52,6 +60,8 @@ TESTS = {
     "analysis/metrics.py": ("tests/analysis/test_metrics.py",),
     "analysis/stability.py": ("tests/analysis/test_stability.py",),
     "app/cli_run.py": ("tests/app/test_cli_run.py",),
+    "recording/export.py": ("tests/recording/test_export.py",),
+    "recording/info.py": ("tests/recording/test_info.py", "tests/cosim/test_fmi2.py"),
 }
 
 
@@ -65,6 +75,8 @@ class Mutant:
     new: str
     planted: bool = False
     equivalent: str = ""
+    #: the tests to run (pytest arguments) when not all of ``TESTS[path]`` are needed
+    tests: tuple[str, ...] = ()
 
 
 def _m(path, operator, old, new, **kw) -> Mutant:
@@ -76,6 +88,8 @@ ALG, MAN, LOG, WRI, REA = ("cosim/algorithm.py", "cosim/manipulator.py",
                            "recording/reader.py")
 PLA, DYN, MET, STA, CLI = ("models/controller/planner.py", "models/walker/dynamics.py",
                            "analysis/metrics.py", "analysis/stability.py", "app/cli_run.py")
+EXP, INF = "recording/export.py", "recording/info.py"
+_CELLS = ("tests/recording/test_export.py", "-k", "cell")
 
 MUTANTS = (
     # -- the coupling algorithm -------------------------------------------------------
@@ -268,6 +282,52 @@ MUTANTS = (
        "common = dict(parameters=args.param, replacements={},"),
     _m(CLI, "--param ignored", "common = dict(parameters=args.param, replacements=replacements,",
        "common = dict(parameters=[], replacements=replacements,"),
+    # -- export (issue 26): the cell tests run C FMUs only ---------------------------------
+    _m(EXP, "a missing cell written as nan, not empty",
+       'writer.writerow([_cell(c.values[i], c.kind) if c.present[i] else ""',
+       'writer.writerow([_cell(c.values[i], c.kind) if c.present[i] else "nan"',
+       planted=True, tests=_CELLS),
+    _m(EXP, "a recorded non-finite Real written empty, as if missing",
+       "return repr(value)  # nan, inf, -inf: float() reads them back",
+       'return ""  # nan, inf, -inf: float() reads them back',
+       tests=_CELLS),
+    _m(EXP, "64-bit integers go through a double (2**53 + 1 written 2**53)", """\
+    if isinstance(value, (int, np.integer)) and not isinstance(value, bool):""", """\
+    if False:""",
+       tests=_CELLS),
+    _m(EXP, "Integers written as Reals (-7.0)",
+       'if kind in ("integer", "boolean") and value.is_integer():', "if False:",
+       tests=_CELLS),
+    _m(EXP, "the rows are the first component's times, not the union",
+       "time = np.unique(np.concatenate(times)) if times else np.zeros(0)",
+       "time = np.asarray(times[-1]) if times else np.zeros(0)",
+       tests=_CELLS),
+    _m(EXP, "Parquet: a missing Real is NaN, not null",
+       "array = pa.array(c.values, type=pa.float64(), mask=mask)",
+       "array = pa.array(c.values, type=pa.float64())",
+       tests=_CELLS),
+    _m(EXP, "Parquet: a UInt64 column written as int64 (2**64 - 1 as -1)",
+       "array = pa.array(c.values, type=pa.from_numpy_dtype(c.values.dtype), mask=mask)",
+       "array = pa.array(c.values.astype(np.int64), mask=mask)",
+       tests=_CELLS),
+    # -- info (issue 26) ----------------------------------------------------------------
+    _m(INF, "an earlier version's file that ran to its stop time reads as stopped early",
+       "early = stop is not None and end < stop - 0.5 * step",
+       "early = stop is not None and end < stop + 0.5 * step"),
+    _m(INF, "a component's terminate request reads as the stop time",
+       'early = stop_reason != "stop_time"', 'early = stop_reason == "stop_signal"'),
+    _m(INF, "a failed run reads as ended", "elif last[1].startswith(RUN_FAILED):",
+       "elif False:"),
+    _m(INF, "a cut file reads as finished", """\
+    footer = False
+    with open(path, "rb") as stream:""", """\
+    footer = True
+    with open(path, "rb") as stream:"""),
+    _m(INF, "the recorded stop time read in microseconds",
+       'stop = _float(prov.get("stop_time_ns"), 1e-9)',
+       'stop = _float(prov.get("stop_time_ns"), 1e-6)'),
+    _m(INF, "samples counted as variables", '"n_samples": len(series)}',
+       '"n_samples": len(series.signals)}'),
 )
 
 
@@ -303,11 +363,12 @@ def _env(shadow: Path) -> dict[str, str]:
     return env
 
 
-def _pytest(tests, env, timeout) -> tuple[str, float]:
-    """Run ``tests``; return ("pass" | "fail" | "timeout" | "error <code>", seconds)."""
+def _pytest(tests, env, timeout, basetemp: Path) -> tuple[str, float]:
+    """Run ``tests`` (temporary files under ``basetemp``); return ("pass" | "fail" |
+    "timeout" | "error <code>", seconds)."""
     start = time.perf_counter()
     cmd = [sys.executable, "-m", "pytest", "-x", "-q", "--no-header", "-p", "no:cacheprovider",
-           "-o", "addopts=", *tests]
+           "-o", "addopts=", f"--basetemp={basetemp}", *tests]
     try:
         done = subprocess.run(cmd, cwd=ROOT, env=env, capture_output=True, text=True,
                               timeout=timeout)
@@ -319,6 +380,35 @@ def _pytest(tests, env, timeout) -> tuple[str, float]:
     return status, time.perf_counter() - start
 
 
+class _Copy:
+    """One copy of the package (a job's own: jobs run side by side)."""
+
+    def __init__(self, root: Path) -> None:
+        self.root = root
+        self.copies = _shadow(root / "pkg")
+        self.env = _env(root / "pkg")
+        self.basetemp = root / "tmp"
+
+    def run(self, tests, timeout) -> tuple[str, float]:
+        return _pytest(tests, self.env, timeout, self.basetemp)
+
+    def run_mutant(self, m: Mutant, timeout) -> tuple[str, float]:
+        target = self.copies[m.path]
+        original = target.read_text()
+        target.write_text(original.replace(m.old, m.new))
+        try:
+            return self.run(m.tests or TESTS[m.path], timeout)
+        finally:
+            target.write_text(original)
+
+
+def _verdict(m: Mutant, status: str) -> str:
+    killed = status != "pass"
+    if killed and m.equivalent:
+        return "killed (marked equivalent)"
+    return "killed" if killed else "equivalent" if m.equivalent else "SURVIVED"
+
+
 def main(argv=None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("-k", default="", help="only the mutants of modules whose path "
@@ -326,6 +416,9 @@ def main(argv=None) -> int:
     parser.add_argument("--list", action="store_true", help="list the mutants and exit")
     parser.add_argument("--timeout", type=float, default=600.0,
                         help="seconds per test run; a mutant that hangs counts as killed")
+    parser.add_argument("-j", "--jobs", type=int, default=min(4, os.cpu_count() or 1),
+                        help="mutants tested side by side, each in its own copy of the "
+                        "package (default: the cores, at most 4)")
     args = parser.parse_args(argv)
     if sys.version_info < (3, 11):
         parser.error("needs Python 3.11 or later (PYTHONSAFEPATH)")
@@ -337,39 +430,47 @@ def main(argv=None) -> int:
         for m in mutants:
             print(f"{m.path:32s} {'planted ' if m.planted else ''}{m.operator}")
         return 1 if stale else 0
+    started = time.perf_counter()
     results = {}
+    jobs = max(1, args.jobs)
     with tempfile.TemporaryDirectory(prefix="walkassist-mutants-") as tmp:
-        shadow = Path(tmp)
-        copies = _shadow(shadow)
-        env = _env(shadow)
+        copies: queue.Queue[_Copy] = queue.Queue()
+        for k in range(jobs):
+            copies.put(_Copy(Path(tmp) / f"job{k}"))
+        first = copies.queue[0]
         where = subprocess.run([sys.executable, "-c", "import walkassist.cosim.algorithm as m;"
-                                "print(m.__file__)"], env=env, cwd=ROOT, capture_output=True,
-                               text=True).stdout.strip()
-        if not where.startswith(str(shadow)):
+                                "print(m.__file__)"], env=first.env, cwd=ROOT,
+                               capture_output=True, text=True).stdout.strip()
+        if not where.startswith(str(first.root)):
             print(f"the copy of the package is not the one imported ({where})")
             return 2
         modules = sorted({m.path for m in mutants}, key=list(TESTS).index)
-        for path in modules:
-            status, seconds = _pytest(TESTS[path], env, args.timeout)
-            print(f"baseline {path}: {status} ({seconds:.1f} s)", flush=True)
-            if status != "pass":
-                return 2
-        for m in mutants:
-            target = copies[m.path]
-            original = target.read_text()
-            target.write_text(original.replace(m.old, m.new))
+
+        def on_a_copy(work):
+            copy = copies.get()
             try:
-                status, seconds = _pytest(TESTS[m.path], env, args.timeout)
+                return work(copy)
             finally:
-                target.write_text(original)
-            killed = status != "pass"
-            verdict = ("killed" if killed else "equivalent" if m.equivalent else "SURVIVED")
-            if killed and m.equivalent:
-                verdict = "killed (marked equivalent)"
-            results[m] = verdict
-            tag = "[planted] " if m.planted else ""
-            print(f"{verdict:10s} {m.path}: {tag}{m.operator} ({status}, {seconds:.1f} s)",
-                  flush=True)
+                copies.put(copy)
+
+        with ThreadPoolExecutor(jobs) as pool:
+            baselines = pool.map(lambda path: (path, on_a_copy(
+                lambda c: c.run(TESTS[path], args.timeout))), modules)
+            for path, (status, seconds) in baselines:
+                print(f"baseline {path}: {status} ({seconds:.1f} s)", flush=True)
+                if status != "pass":
+                    pool.shutdown(cancel_futures=True)
+                    return 2
+            futures = {pool.submit(on_a_copy, lambda c, m=m: c.run_mutant(m, args.timeout)): m
+                       for m in mutants}
+            for future in as_completed(futures):
+                m = futures[future]
+                status, seconds = future.result()
+                verdict = results[m] = _verdict(m, status)
+                tag = "[planted] " if m.planted else ""
+                print(f"{verdict:10s} {m.path}: {tag}{m.operator} ({status}, {seconds:.1f} s)",
+                      flush=True)
+    results = {m: results[m] for m in mutants}
     print()
     print(f"{'module':32s} {'killed':>6s} {'of':>3s}  survived  equivalent")
     total_killed = total = 0
@@ -382,12 +483,15 @@ def main(argv=None) -> int:
         total += len(rows)
     planted = [v for m, v in results.items() if m.planted]
     print(f"{'total':32s} {total_killed:6d} {total:3d}  "
-          f"(planted bugs of issue 15: {sum(v == 'killed' for v in planted)} of "
-          f"{len(planted)} killed)")
+          f"(planted bugs of issues 15 and 26: {sum(v == 'killed' for v in planted)} of "
+          f"{len(planted)} killed; {time.perf_counter() - started:.0f} s, {jobs} job(s))")
     for m, v in results.items():
         if v == "equivalent":
             print(f"equivalent: {m.path}: {m.operator}: {m.equivalent}")
-    return 1 if any(v == "SURVIVED" for v in results.values()) else 0
+    survivors = [m for m, v in results.items() if v == "SURVIVED"]
+    for m in survivors:
+        print(f"SURVIVED: {m.path}: {m.operator}")
+    return 1 if survivors else 0
 
 
 if __name__ == "__main__":
