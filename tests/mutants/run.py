@@ -61,7 +61,7 @@ TESTS = {
     "analysis/stability.py": ("tests/analysis/test_stability.py",),
     "app/cli_run.py": ("tests/app/test_cli_run.py",),
     "recording/export.py": ("tests/recording/test_export.py",),
-    "recording/info.py": ("tests/recording/test_info.py", "tests/cosim/test_fmi2.py"),
+    "recording/info.py": ("tests/recording/test_info.py", "tests/cosim/fmi/test_fmi2.py"),
 }
 
 

@@ -15,8 +15,8 @@ from needs import require_module
 from recordings import rewrite_recording
 from walkassist import cli
 from walkassist.cosim import run_system
-from walkassist.cosim.mcap_log import McapObserver
-from walkassist.cosim.system import Component, System
+from walkassist.cosim.observer.mcap_log import McapObserver
+from walkassist.cosim.ssp.system import Component, System
 from walkassist.recording.export import load_all_components, run_table, units_path
 from walkassist.recording.reader import load_run
 
