@@ -395,13 +395,13 @@ class FMUSlave(Slave):
 
     def exit_initialization(self) -> None:
         """Leave initialisation mode (FMI 3.0: enter step mode)."""
-        self._call("exitInitializationMode", f"{self.PREFIX}ExitInitializationMode")
+        self._call_status(f"{self.PREFIX}ExitInitializationMode")
 
     def terminate(self) -> None:
         """End the simulation of this instance (once)."""
         if self._instantiated and not self._terminated:
             self._terminated = True
-            self._call("terminate", f"{self.PREFIX}Terminate")
+            self._call_status(f"{self.PREFIX}Terminate")
 
     def close(self) -> None:
         """Free the instance and unload the binary. Safe to call more than once, and
@@ -459,15 +459,28 @@ class FMUSlave(Slave):
 
     # -- status checks ------------------------------------------------------------
     def _call(self, method: str, fmi_name: str, *args, **kwargs):
-        """Call fmpy's ``method`` of the FMU (which calls ``fmi_name``), checked."""
+        """Call fmpy's ``method`` of the FMU (which calls ``fmi_name``), checked: fmpy
+        raises for the statuses above warning; a warning comes back as the method's
+        result where fmpy returns the status (FMI 2.0's setup and initialisation; not the
+        state calls, whose status it drops) and is logged as :meth:`_check` logs it."""
         try:
-            return getattr(self._fmu, method)(*args, **kwargs)
+            result = getattr(self._fmu, method)(*args, **kwargs)
+            if type(result) is int and result == _WARNING:
+                self._check(result, fmi_name)
+            return result
         except FMICallException as err:
             self._raise(int(err.status), fmi_name)
         except Exception as err:
             raise FMICallError(f"{fmi_name} failed ({err}){self._log_tail()}",
                                function=fmi_name, status="exception",
                                component=self.name, time=self.time_s) from err
+
+    def _call_status(self, fmi_name: str) -> None:
+        """Call the FMI function ``fmi_name(instance)`` itself, checked (fmpy's FMI 3.0
+        methods drop a warning)."""
+        status = self._fmu._functions[fmi_name](self._fmu.component)
+        if status:
+            self._check(status, fmi_name)
 
     def _check(self, status: int, fmi_name: str) -> None:
         """Handle a status other than OK returned by ``fmi_name``."""
