@@ -54,7 +54,7 @@ import logging
 import threading
 import time
 from dataclasses import dataclass
-from typing import Collection, Iterable, Mapping
+from typing import Callable, Collection, Iterable, Mapping
 
 import foxglove
 from foxglove.websocket import Capability, ServerListener
@@ -199,6 +199,9 @@ class LiveServer:
         Topics whose last message a late subscriber gets at once.
     backlog : int, default 1024
         Messages queued per client; a client further behind loses the oldest.
+    clock : callable, default ``time.perf_counter``
+        The wall clock [s] that spaces the bursts and the time messages (a test gives
+        one it advances itself).
 
     Raises
     ------
@@ -208,7 +211,8 @@ class LiveServer:
 
     def __init__(self, host: str = DEFAULT_HOST, port: int = DEFAULT_PORT, *,
                  name: str = "walkassist", latched_topics: Collection[str] = (),
-                 backlog: int = DEFAULT_BACKLOG) -> None:
+                 backlog: int = DEFAULT_BACKLOG,
+                 clock: Callable[[], float] = time.perf_counter) -> None:
         if backlog < 1:
             raise LiveServerError(f"backlog {backlog}: must be >= 1")
         self.host = host
@@ -216,6 +220,7 @@ class LiveServer:
         self.name = name
         self.latched_topics = frozenset(latched_topics)
         self.backlog = int(backlog)
+        self._clock = clock
         self.stats = LiveStats()
         self._context = foxglove.Context()
         self._server = None
@@ -230,11 +235,11 @@ class LiveServer:
         self._last: dict[int, bytes] = {}
         #: the latest log time handed to the server [ns]
         self._latest_ns = 0
-        #: the last time sent [ns] (-1: none yet) and when the next may go [perf_counter s]
+        #: the last time sent [ns] (-1: none yet) and when the next may go [s of the clock]
         self._time_ns = -1
         self._next_time_wall = 0.0
         #: (channel id, data, log time [ns]) not handed to the server yet, and when the
-        #: next burst may go [perf_counter s]
+        #: next burst may go [s of the clock]
         self._pending: list[tuple[int, bytes, int]] = []
         self._next_burst = 0.0
         self._subscribed = threading.Event()
@@ -292,7 +297,7 @@ class LiveServer:
         """Stop the server and disconnect the clients. Idempotent."""
         if self._closed:
             return
-        self._hand_over(time.perf_counter())
+        self._hand_over(self._clock())
         self._closed = True
         server, self._server = self._server, None
         if server is not None:
@@ -352,7 +357,7 @@ class LiveServer:
             if channel_id in latched:
                 self._last[channel_id] = data
             pending.append((channel_id, data, time_ns))
-        now = time.perf_counter()
+        now = self._clock()
         if now >= self._next_burst:
             self._next_burst = now + BURST_S
             self._hand_over(now)
@@ -383,7 +388,7 @@ class LiveServer:
     def flush(self) -> None:
         """Publish the messages waiting for the next burst."""
         if not self._closed:
-            self._hand_over(time.perf_counter())
+            self._hand_over(self._clock())
 
     # -- latching ----------------------------------------------------------------
 

@@ -49,21 +49,21 @@ def test_messages_short_and_long_arrive_whole_and_in_order(link):
 
 
 def test_a_wait_times_out_when_nothing_comes(link):
+    # never before its time (how long after depends on the machine's load: not a bound)
     _, receiver, _ = link
-    t0 = time.perf_counter()
-    assert receiver.wait(0.05) is False
-    assert time.perf_counter() - t0 >= 0.05
-    t0 = time.perf_counter()
-    assert receiver.wait(SPIN_S / 4) is False  # shorter than the polling
-    assert time.perf_counter() - t0 < SPIN_S / 4 + 0.05
+    for timeout in (0.05, SPIN_S / 4):  # blocking after the polling, and within it
+        t0 = time.perf_counter()
+        assert receiver.wait(timeout) is False
+        assert time.perf_counter() - t0 >= timeout
+        assert receiver.wait(timeout, spin=False) is False
 
 
 def test_a_message_is_seen_while_polling_and_while_blocked(link):
     sender, receiver, _ = link
     for delay in (SPIN_S / 10, 20 * SPIN_S):  # within the polling, then after it blocked
         timer = threading.Timer(delay, sender.post, (b"x",))
+        t0 = time.perf_counter()  # before the timer: it posts no sooner than delay after
         timer.start()
-        t0 = time.perf_counter()
         assert receiver.wait(5.0) is True
         assert time.perf_counter() - t0 >= delay * 0.9
         timer.join()

@@ -131,7 +131,7 @@ def test_a_crash_names_the_call_in_progress_and_frees_the_others(fmus, tmp_path,
 
 @pytest.mark.parametrize("crash", [False, True], ids=["load", "crash"])
 def test_workers_load_at_once_and_a_crash_while_loading_names_the_instantiation(
-        crash, fmus, monkeypatch):
+        crash, fmus, monkeypatch, tmp_path):
     # instantiate() sends the request and returns: every worker loads at the same time,
     # and the outcome comes with the next call that needs an answer
     from walkassist.cosim.isolation import worker
@@ -139,7 +139,9 @@ def test_workers_load_at_once_and_a_crash_while_loading_names_the_instantiation(
     def slow_loading(name, *args, **kwargs):  # runs in the forked worker
         if crash and name == "human":
             os.abort()
+        begin = time.monotonic()  # the system's clock: the same in every process
         time.sleep(0.5)
+        (tmp_path / f"{name}.load").write_text(f"{begin!r} {time.monotonic()!r}")
         return original(name, *args, **kwargs)
 
     original = worker.load_slave
@@ -153,10 +155,13 @@ def test_workers_load_at_once_and_a_crash_while_loading_names_the_instantiation(
         assert (err.component, err.function, err.signal, err.time) == (
             "human", "fmi2Instantiate", "SIGABRT", 0.0)
         return
-    t0 = time.perf_counter()
     result = run_system(system)
     assert result.stop_reason == "stop_time"
-    assert time.perf_counter() - t0 < 1.2  # three loads of 0.5 s: at once, not in turn
+    # three loads of 0.5 s at once, not in turn: each began before any had ended (an
+    # order of events, whatever the machine's speed)
+    loads = [tuple(map(float, p.read_text().split())) for p in tmp_path.glob("*.load")]
+    assert len(loads) == 3
+    assert max(begin for begin, _ in loads) < min(end for _, end in loads)
 
 
 def _messages(path: Path) -> list:

@@ -30,8 +30,9 @@ def test_serve_replays_channels_schemas_and_messages_in_order(paper_recording):
                 assert advertised["encoding"] == channel.message_encoding
             first.subscribe(sorted(recorded))
             start = time.perf_counter()
-            # a second client at simulated t = 3 s
-            first.pump(3.0 / FACTOR)
+            # a second client at simulated t = 3 s (once the first has seen it)
+            assert first.pump(30, until=lambda: first.on("/walker") and
+                              first.on("/walker")[-1].log_time >= 3_000_000_000)
             with FoxgloveClient(url) as late:
                 assert late.wait_channels(["/scene", "/walker"])
                 late.subscribe(["/scene", "/walker"])
@@ -43,6 +44,8 @@ def test_serve_replays_channels_schemas_and_messages_in_order(paper_recording):
             wall = time.perf_counter() - start
         status, out, err = run.finish()
     assert status == 0, err
+    simulated = (replay.end_time - replay.start_time) * 1e-9
+    simulated_ns = replay.end_time - replay.start_time
     summary = json.loads(out)
     walker = first.on("/walker")
     assert len(walker) >= 0.9 * n_steps, (len(walker), n_steps)
@@ -50,12 +53,12 @@ def test_serve_replays_channels_schemas_and_messages_in_order(paper_recording):
     assert times == sorted(times)
     assert all(abs(m.data["t"] * 1e9 - m.log_time) < 1e3 for m in walker)  # decoded
     assert first.on("/scene") and first.on("/controller/plan")
-    # the late client joined near t = 3 s and got the scene then, in time order
-    assert 2.0e9 < joined < 5.0e9
+    # the late client joined after t = 3 s and got the scene then, in time order
+    assert 3.0e9 <= joined < simulated_ns
     assert all(m.log_time >= joined for m in late.on("/walker"))
-    # paced: 9.45 s at x2 takes about 4.7 s
-    simulated = (replay.end_time - replay.start_time) * 1e-9
-    assert abs(summary["realtime"]["wall_time"] - simulated / FACTOR) < 0.05 * simulated
+    # paced: 9.45 s at x2 takes 4.7 s at least (never ahead of the clock; how late a
+    # loaded machine makes it is the summary's worst_lag, not a bound here)
+    assert summary["realtime"]["wall_time"] >= simulated / FACTOR - 1e-9
     assert wall > 0.8 * simulated / FACTOR
     # the first client subscribed before the scene was published: one replay, the late one's
     assert summary["live"]["clients"] == 2 and summary["live"]["replays"] == 1

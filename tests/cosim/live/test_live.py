@@ -6,7 +6,6 @@ import json
 import socket
 import subprocess
 import sys
-import time
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -31,6 +30,16 @@ class Channel:
 
 
 STEP, SCENE = 1, 2
+
+
+class FakeClock:
+    """A wall clock for the server that moves only when the test moves it [s]."""
+
+    def __init__(self) -> None:
+        self.now = 1000.0
+
+    def __call__(self) -> float:
+        return self.now
 
 
 def _server(**kw) -> LiveServer:
@@ -77,7 +86,7 @@ def test_channels_schemas_and_messages_in_order():
         assert advertised["encoding"] == "json"
         assert client.server_info["name"] == "walkassist"
         client.subscribe(["/a"])
-        client.pump(0.5)
+        assert live.wait_for_subscriber(10)
         for i in range(200):
             live.add_messages(i * 10_000_000, [(STEP, b'{"t":%.2f}' % (i * 0.01))])
         live.flush()  # the last burst (BURST_S)
@@ -90,65 +99,71 @@ def test_channels_schemas_and_messages_in_order():
 
 def test_a_fast_run_hands_its_messages_over_in_bursts():
     # faster than real time the sink holds messages for at most BURST_S of wall clock:
-    # the next message after that takes the held ones along, without a flush
-    with _server() as live, FoxgloveClient(live.url) as client:
+    # the next message after that takes the held ones along, without a flush (the
+    # server's clock is the test's: nothing here depends on the machine's speed)
+    clock = FakeClock()
+    with _server(clock=clock) as live, FoxgloveClient(live.url) as client:
         assert client.wait_channels(["/a"])
         client.subscribe(["/a"])
-        client.pump(0.5)
+        assert live.wait_for_subscriber(10)
         live.add_messages(0, [(STEP, b'{"t":0}')])  # the first goes at once
         for i in range(1, 20):
+            clock.now += BURST_S / 20  # still within the burst
             live.add_messages(i, [(STEP, b'{"t":%d}' % i)])
-        assert client.pump(2, until=lambda: len(client.on("/a")) >= 1)
-        assert live.stats.messages < 20  # the rest wait for the next burst
-        time.sleep(2 * BURST_S)
+        assert client.pump(10, until=lambda: len(client.on("/a")) >= 1)
+        assert live.stats.messages == 1  # the rest wait for the next burst
+        clock.now += BURST_S  # past it
         live.add_messages(20, [(STEP, b'{"t":20}')])
-        assert client.pump(5, until=lambda: len(client.on("/a")) == 21)
-        assert [m.log_time for m in client.on("/a")] == list(range(21))
         assert live.stats.messages == 21
+        assert client.pump(10, until=lambda: len(client.on("/a")) == 21)
+        assert [m.log_time for m in client.on("/a")] == list(range(21))
 
 
 def test_clients_get_the_simulation_time_with_its_messages():
     """The time capability: a viewer stamps each message with the latest server time it
     received, so a live plot runs on simulation time, not on the time of arrival.
 
+    The server sends a step's time before its messages, at most once a TIME_PERIOD_S of
+    its clock (here the test's, moved 1.5 periods a step: every step's time goes).
     foxglove-sdk sends the time and the messages through two queues that it drains in
-    random order, so a message may come just before its step's time (and is stamped
-    with the step before): here a run paced slower than the time's period, within a
-    few steps.
+    random order, so a message may come just before its step's time and is stamped with
+    the step before: the test sends the next step once the client has this one's
+    message and time (bound by what arrived, not by how long the machine took), so a
+    stamp is the message's own step or the one before, never a later one.
     """
     step_ns = 10_000_000
-    with _server() as live, FoxgloveClient(live.url) as client:
+    clock = FakeClock()
+    with _server(clock=clock) as live, FoxgloveClient(live.url) as client:
         assert client.wait_channels(["/a"])
         assert "time" in client.server_info["capabilities"]
         client.subscribe(["/a"])
-        client.pump(0.5)
+        assert live.wait_for_subscriber(10)
         for i in range(100):
+            clock.now += 1.5 * TIME_PERIOD_S
             live.add_messages(i * step_ns, [(STEP, b'{"t":%.2f}' % (i * 0.01))])
-            time.sleep(1.5 * TIME_PERIOD_S)
-        assert client.pump(10, until=lambda: len(client.on("/a")) == 100
-                           and client.times[-1:] == [99 * step_ns])
-        assert client.times == sorted(set(client.times))
-        assert set(client.times) == {i * step_ns for i in range(100)}
+            assert client.pump(10, until=lambda: len(client.on("/a")) == i + 1
+                               and client.times[-1:] == [i * step_ns])
+        assert client.times == [i * step_ns for i in range(100)]
         offsets = [(m.log_time - stamp) // step_ns
                    for m, stamp in zip(client.received, client.stamps) if stamp is not None]
-        assert len(offsets) >= 99
-        assert max(map(abs, offsets)) <= 10
-        assert sum(o == 0 for o in offsets) >= 50
+        assert len(offsets) >= 99 and set(offsets) <= {0, 1}, offsets
 
 
 def test_the_time_goes_at_most_once_a_period_so_a_burst_disconnects_no_one():
-    with _server(backlog=64) as live, FoxgloveClient(live.url) as client:
+    clock = FakeClock()
+    with _server(backlog=64, clock=clock) as live, FoxgloveClient(live.url) as client:
         assert client.wait_channels(["/a"])
         client.subscribe(["/a"])
-        client.pump(0.5)
-        start = time.perf_counter()
-        for i in range(3000):  # far more steps than the control queue holds
+        assert live.wait_for_subscriber(10)
+        # far more steps than the control queue holds (64), in 30 periods of the clock:
+        # at most 31 times go, however slowly the client reads, and it stays connected
+        for i in range(3000):
+            clock.now += TIME_PERIOD_S / 100
             live.add_messages(i * 1_000_000, [(STEP, b'{"t":0}')])
         live.flush()
-        wall = time.perf_counter() - start
-        assert client.pump(10, until=lambda: client.on("/a")
+        assert client.pump(30, until=lambda: client.on("/a")
                            and client.on("/a")[-1].log_time == 2999 * 1_000_000)
-        assert 1 <= len(client.times) <= wall / TIME_PERIOD_S + 2
+        assert 1 <= len(client.times) <= 31
 
 
 def test_late_subscriber_gets_the_latched_topic_in_time_order():
@@ -180,15 +195,14 @@ def test_a_client_that_stops_reading_does_not_block_the_publisher():
                 c.subscribe(["/a"])
             reader.pump(0.5)
             payload = b'{"t":0,"pad":"' + b"x" * 4000 + b'"}'
-            start = time.perf_counter()
             for i in range(5000):  # 20 MB: far more than the sockets' buffers
                 live.add_messages(i, [(STEP, payload)])
             live.flush()
-            publish = time.perf_counter() - start
-            reader.pump(5, until=lambda: reader.on("/a") and reader.on("/a")[-1].log_time == 4999)
-        # the publisher never waited for the stalled client: 5000 messages well within
-        # the time a blocked send would take (the stalled client read nothing at all)
-        assert publish < 5.0, publish
+            reader.pump(30, until=lambda: reader.on("/a") and
+                        reader.on("/a")[-1].log_time == 4999)
+        # the publisher never waited for the stalled client: a send blocked on it would
+        # never have returned (it read nothing at all), so publishing 5000 messages to
+        # the end is the proof; how fast is bench/live.py's business
         assert not stalled.received
         assert reader.on("/a")[-1].log_time == 4999
         assert live.stats.messages == 5000
@@ -201,9 +215,11 @@ def test_a_client_that_vanishes_mid_stream_breaks_nothing():
               "with FoxgloveClient(sys.argv[1]) as c:\n"
               "    c.wait_channels(['/a']); c.subscribe(['/a']); print('in', flush=True)\n"
               "    c.pump(60)\n" % support)
-    with _server() as live, FoxgloveClient(live.url) as reader:
+    # a backlog above the 3000 messages: the reader loses none, however slowly it reads
+    with _server(backlog=4096) as live, FoxgloveClient(live.url) as reader:
         assert reader.wait_channels(["/a"])
         reader.subscribe(["/a"])
+        assert live.wait_for_subscriber(10)
         doomed = subprocess.Popen([sys.executable, "-c", script, live.url],
                                   stdout=subprocess.PIPE, text=True)
         try:
@@ -223,7 +239,7 @@ def test_a_client_that_vanishes_mid_stream_breaks_nothing():
                 doomed.kill()
                 doomed.wait(10)
     got = [m.log_time for m in reader.on("/a")]
-    assert got == sorted(got) and len(got) >= 2700
+    assert got == list(range(3000))
     assert live.stats.messages == 3000 and live.stats.clients == 2
 
 

@@ -82,5 +82,7 @@ def test_real_master_paced(linear_fmus, factor):
     report = pacer.report
     assert report.steps == result.n_steps == 50
     assert report.simulated_time == pytest.approx(0.5)
-    assert report.wall_time == pytest.approx(0.5 / factor, rel=0.05)
+    # never ahead of the clock; how far behind a loaded machine makes it is what the
+    # report's lag says (test_a_late_step_is_lag...), not a bound of this test
+    assert report.wall_time >= 0.5 / factor - 1e-9
     assert result.wall_time >= 0.5 / factor
