@@ -48,6 +48,14 @@ class Slope:
         """Height z(y) [m]."""
         return self.derivatives(y)[0]
 
+    def fourth_derivative(self, y):
+        """z''''(y) [1/m^3], an ndarray of the shape of ``y`` (the planner's exact
+        derivatives of the flat map need it). This default differentiates z''' by
+        central differences (step 1e-4 m); the profiles here override it exactly."""
+        y = np.asarray(y, dtype=float)
+        step = 1e-4
+        return (self.derivatives(y + step)[3] - self.derivatives(y - step)[3]) / (2.0 * step)
+
 
 @dataclass(frozen=True)
 class FlatSlope(Slope):
@@ -60,6 +68,9 @@ class FlatSlope(Slope):
         if zero.ndim == 0:
             return 0.0, 0.0, 0.0, 0.0
         return zero, zero, zero, zero
+
+    def fourth_derivative(self, y):
+        return np.zeros_like(np.asarray(y, dtype=float))
 
 
 @dataclass(frozen=True)
@@ -102,6 +113,11 @@ class LogisticSlope(Slope):
             return float(z), float(dz), float(d2z), float(d3z)
         return z, dz, d2z, d3z
 
+    def fourth_derivative(self, y):
+        c = 0.5 * self.k
+        t = np.tanh(c * (np.asarray(y, dtype=float) - self.y0))
+        return 0.5 * self.h * c ** 4 * 8.0 * t * (1.0 - t * t) * (2.0 - 3.0 * t * t)
+
 
 @dataclass(frozen=True)
 class CubicSlope(Slope):
@@ -127,6 +143,9 @@ class CubicSlope(Slope):
         if u.ndim == 0:
             return float(z), float(dz), float(d2z), float(d3z)
         return z, dz, d2z, d3z
+
+    def fourth_derivative(self, y):
+        return np.zeros_like(np.asarray(y, dtype=float))  # a cubic
 
 
 class PiecewiseCubicSlope(Slope):
@@ -189,6 +208,9 @@ class PiecewiseCubicSlope(Slope):
         if y_arr.ndim == 0:
             return float(z), float(dz), float(d2z), float(d3z)
         return z, dz, d2z, d3z
+
+    def fourth_derivative(self, y):
+        return np.zeros_like(np.asarray(y, dtype=float))  # piecewise cubic: z''' is piecewise constant
 
     @classmethod
     def from_text(cls, text: str) -> "PiecewiseCubicSlope":

@@ -118,6 +118,8 @@ class ClosedLoopResult:
     replan_evaluations : list of float
         Evaluations of every re-planning cascade, as its budget counts them [-].
     events : list of ControllerEvent
+    plans : list of Plan
+        Every plan the controller adopted, in order (``record_plans``; else empty).
     """
 
     time: np.ndarray
@@ -133,6 +135,7 @@ class ClosedLoopResult:
     replan_cpu_times: list
     replan_evaluations: list
     events: list = field(default_factory=list)
+    plans: list = field(default_factory=list)
 
     def final_error(self, goal: Goal) -> tuple:
         """(distance [m], heading error [rad]) of the last state from the goal."""
@@ -143,7 +146,8 @@ class ClosedLoopResult:
 
 def run_closed_loop(case: PaperCase, *, settings: ControllerSettings | None = None,
                     dt: float = 0.01, t_max: float | None = None, ripple: float = 0.2,
-                    start=None, plant: WalkerParameters | None = None) -> ClosedLoopResult:
+                    start=None, plant: WalkerParameters | None = None,
+                    record_plans: bool = False) -> ClosedLoopResult:
     """Run the controller against the walker model until done or ``t_max``.
 
     Parameters
@@ -163,6 +167,8 @@ def run_closed_loop(case: PaperCase, *, settings: ControllerSettings | None = No
     plant : WalkerParameters, optional
         The walker's parameters and model (default: the defaults); the controller's copy
         is ``settings.params``, default the same.
+    record_plans : bool
+        Keep every plan the controller adopted in ``plans`` (default False).
 
     Returns
     -------
@@ -176,6 +182,8 @@ def run_closed_loop(case: PaperCase, *, settings: ControllerSettings | None = No
     start = case.start if start is None else start
     t_max = case.t_max if t_max is None else t_max
     ctrl = MPCController(settings)
+    if record_plans:
+        ctrl.plan_log = []
     state = tuple(start) + (0.0, 0.0)
     n_max = int(round(t_max / dt))
     times, states, Kr, Kl, taur, taul, modes = [], [], [], [], [], [], []
@@ -205,5 +213,5 @@ def run_closed_loop(case: PaperCase, *, settings: ControllerSettings | None = No
         mode_time={m.name.lower(): ctrl.mode_time[m] for m in ControllerMode},
         replan_times=list(ctrl.replan_times), replan_cpu_times=list(ctrl.replan_cpu_times),
         replan_evaluations=list(ctrl.replan_evaluations),
-        events=list(ctrl.events),
+        events=list(ctrl.events), plans=ctrl.plan_log or [],
     )

@@ -193,7 +193,7 @@ class ControllerSettings:
     evaluation_budget: int = 40
     time_budget: float = 0.0
     max_resumes: int = 3
-    replan_iterations: int = 2
+    replan_iterations: int = 1
 
     def validate(self) -> "ControllerSettings":
         """Raise :class:`~walkassist.errors.ParameterError` naming every bad value."""
@@ -370,6 +370,9 @@ class MPCController:
         self.replan_times: list = []
         self.replan_cpu_times: list = []
         self.replan_evaluations: list = []
+        #: Every plan a re-plan adopted, in order, when set to a list (default None:
+        #: not kept); ``bench/planner.py`` solves their programmes again.
+        self.plan_log: list | None = None
         self.mode_time = {m: 0.0 for m in ControllerMode}
         self._plan: Plan | None = None
         self._plan_t0 = 0.0
@@ -610,6 +613,8 @@ class MPCController:
         if self._plan is not None and new_plan.mode != self._plan.mode:
             self.events.append(ControllerEvent(
                 t, "info", f"mode {ControllerMode(int(new_plan.mode)).name.lower()}"))
+        if self.plan_log is not None:
+            self.plan_log.append(new_plan)
         if plan_t0 > t:
             self._pending = (plan_t0, new_plan, plan_t0)
         else:  # a continued solve's plan starts where its measurement was taken

@@ -173,7 +173,12 @@ class PlannerSettings:
         Limit of objective/constraint evaluations (line-search steps included), 0 for
         none (default).
     ftol : float
-        SLSQP tolerance on the objective, default 1e-6.
+        SLSQP tolerance on the objective relative to its value where the solve started
+        (the programme is scaled, :class:`_SlsqpRun`), and on the scaled constraints'
+        violation, default 1e-6.
+    ftol_cold : float
+        The same for a solve without a warm start, default 1e-3 (the warm solves that
+        follow converge its plan).
     effort_weight : float
         Weight of the scaled torque effort in the objective, default 0.01.
     objective : Objective
@@ -202,6 +207,7 @@ class PlannerSettings:
     max_iter_cold: int = 100
     max_evaluations: int = 0
     ftol: float = 1e-6
+    ftol_cold: float = 1e-3
     effort_weight: float = 0.01
     objective: Objective = Objective.WALKING_SPEED
     tf_min: float = 0.2
@@ -218,7 +224,7 @@ class PlannerSettings:
             problems.append(f"n_grid = {self.n_grid!r} must be an integer in 6..400")
         if not (isinstance(self.n_check, int) and self.n_check >= 2 * max(self.n_grid, 6)):
             problems.append(f"n_check = {self.n_check!r} must be >= 2 n_grid")
-        for name in ("K_max", "v_min", "tf_min", "ftol"):
+        for name in ("K_max", "v_min", "tf_min", "ftol", "ftol_cold"):
             value = getattr(self, name)
             if not (math.isfinite(value) and value > 0.0):
                 problems.append(f"{name} = {value!r} must be finite and > 0")
@@ -309,14 +315,53 @@ def _flat_boundary(x, y, v, v_dot, cos_t, sin_t, omega, dz, d2z, tf, tf2) -> tup
              * tf2))
 
 
+class _ComplexStepSlope:
+    """A slope that also takes complex positions y + i e (e of the order of a complex
+    step): z(y + i e) = z(y) + i e dz/dy(y) to first order, and so for the first three
+    derivatives (with :meth:`Slope.fourth_derivative`), which is all a complex-step
+    derivative needs (the slopes themselves work on real arrays)."""
+
+    def __init__(self, slope) -> None:
+        self.slope = slope
+
+    def derivatives(self, y):
+        if not np.iscomplexobj(y):
+            return self.slope.derivatives(y)
+        yr, e = y.real, y.imag
+        z, dz, d2z, d3z = self.slope.derivatives(yr)
+        d4z = self.slope.fourth_derivative(yr)
+        return (z + 1j * e * dz, dz + 1j * e * d2z, d2z + 1j * e * d3z, d3z + 1j * e * d4z)
+
+
+def _cmin(a, b):
+    """np.minimum that keeps a complex step's derivative (compares real parts)."""
+    if np.iscomplexobj(a) or np.iscomplexobj(b):
+        return np.where(np.real(a) <= np.real(b), a, b)
+    return np.minimum(a, b)
+
+
+def _cabs(a):
+    """np.abs that keeps a complex step's derivative."""
+    if np.iscomplexobj(a):
+        return a * np.sign(a.real)
+    return np.abs(a)
+
+
 class _Problem:
-    """One nonlinear program: boundary data, grids, batched evaluation."""
+    """One nonlinear program: boundary data, grids, batched evaluation.
+
+    Every evaluation broadcasts over a batch of decision vectors, real or complex: a
+    complex batch x + i h d gives the directional derivative along d of every value as
+    its imaginary part over h, exact to rounding (the complex-step derivative: the flat
+    map is analytic, and its two kinks, min and abs, compare real parts).
+    """
 
     def __init__(self, start, goal, F, slope, params, mode, settings) -> None:
         self.start = start
         self.goal = goal
         self.F = float(F)
         self.slope = slope
+        self._cs_slope = _ComplexStepSlope(slope)
         self.params = params
         self.mode = PlanMode(mode)
         self.settings = settings
@@ -367,7 +412,7 @@ class _Problem:
         xf, yf, vf, wf, dzf, d2zf = self._sf
         B = P.shape[0]
         tf2 = tf * tf
-        bc = np.empty((2, B, 6))
+        bc = np.empty((2, B, 6), dtype=P.dtype)
         # goal: v-dot(tf) and, with a free heading, theta(tf) vary; start: only v-dot(0)
         if self.mode == PlanMode.PASSIVE_FREE_HEADING:
             cf, sf = np.cos(thf), np.sin(thf)
@@ -390,14 +435,15 @@ class _Problem:
             Y += np.concatenate([a, b]) @ Ms
         Y = Y.reshape(2, B, 4, n)
         inv = 1.0 / tf
-        scale = np.empty((B, 4, 1))
+        scale = np.empty((B, 4, 1), dtype=P.dtype)
         scale[:, 0, 0] = 1.0
         scale[:, 1, 0] = inv
         scale[:, 2, 0] = inv * inv
         scale[:, 3, 0] = inv * inv * inv
         Y = Y * scale
+        slope = self._cs_slope if np.iscomplexobj(P) else self.slope
         return flat_to_state(Y[0].transpose(1, 0, 2), Y[1].transpose(1, 0, 2),
-                             self.slope, self.params, self.F)
+                             slope, self.params, self.F)
 
     # -- objective and constraints --------------------------------------------------
     def objective(self, tr: FlatTrajectory, P):
@@ -410,7 +456,7 @@ class _Problem:
         if s.objective == Objective.MINIMUM_TIME:
             J = tf / 10.0 + s.effort_weight * effort
         elif s.objective == Objective.MINIMUM_ACTIVE_ENERGY:
-            p_in = np.maximum(tr.tau_r * tr.w_r, 0.0) + np.maximum(tr.tau_l * tr.w_l, 0.0)
+            p_in = -_cmin(-tr.tau_r * tr.w_r, 0.0) - _cmin(-tr.tau_l * tr.w_l, 0.0)
             J = tf * (p_in @ w) / (self.tau_max * self.w_ref) + 0.1 * speed + s.effort_weight * effort
         else:
             J = speed + s.effort_weight * effort
@@ -421,6 +467,23 @@ class _Problem:
             J = J + 0.1 * (1.0 - np.cos(P[:, -1] - self.goal.theta))
         return J
 
+    def residuals(self, tr: FlatTrajectory, P):
+        """Residuals r (B, n_r) of the sum-of-squares part of the objective, whose
+        Gauss-Newton matrix 2 J_r^T J_r scales the optimiser's variables (for the
+        default objective J = |r|^2 exactly; the others add terms that are not squares:
+        the duration, the positive motor power)."""
+        s = self.settings
+        _, w, _, _ = _grid(self.k, tr.v.shape[-1])
+        sw = np.sqrt(w)
+        speed = {Objective.WALKING_SPEED: 1.0, Objective.MINIMUM_TIME: 0.0,
+                 Objective.MINIMUM_ACTIVE_ENERGY: 0.1}[Objective(s.objective)]
+        ew = math.sqrt(s.effort_weight) / self.tau_max
+        parts = [(math.sqrt(speed) / self.v_ref) * (tr.v - self.goal.v) * sw,
+                 ew * tr.tau_r * sw, ew * tr.tau_l * sw, 1e-2 * P[:, :2 * self.k]]
+        if self.mode == PlanMode.PASSIVE_FREE_HEADING:
+            parts.append(math.sqrt(0.2) * np.sin(0.5 * (P[:, -1:] - self.goal.theta)))
+        return np.concatenate(parts, axis=-1)
+
     def constraints(self, tr: FlatTrajectory, margin: float):
         """Scaled inequality constraints (>= 0 when met), shape (B, m)."""
         tm2 = self.tau_max ** 2
@@ -428,7 +491,7 @@ class _Problem:
         parts = []
         for tau, wh in ((tr.tau_r, tr.w_r), (tr.tau_l, tr.w_l)):
             # |tau| <= min(tau_max, K_max |w|) in one constraint
-            parts.append(np.minimum(1.0, K2 * wh * wh) - tau * tau / tm2)
+            parts.append(_cmin(1.0, K2 * wh * wh) - tau * tau / tm2)
             if self.mode != PlanMode.ACTIVE:
                 parts.append(-tau * wh / (self.tau_max * self.w_ref))
             parts.append((wh - self.w_lo) / self.w_ref)
@@ -436,7 +499,7 @@ class _Problem:
         if math.isfinite(self.v_hi):
             parts.append((self.v_hi - tr.v) / self.v_ref)
         if math.isfinite(self.band):
-            parts.append((self.band - np.abs(tr.v - self.goal.v)) / self.v_ref)
+            parts.append((self.band - _cabs(tr.v - self.goal.v)) / self.v_ref)
         parts.append(tr.theta_cos * self.cg + tr.theta_sin * self.sg - self.heading_lo)
         return np.concatenate(parts, axis=-1) - margin
 
@@ -479,6 +542,11 @@ class Plan:
     #: SLSQP converged, or the plan is the iterate of a real-time iteration warm-started
     #: from a settled plan (so near an optimum: the next re-plan may be one too).
     settled: bool = True
+    #: Points of the optimiser's grid the plan was solved on (n_grid, or finer after a
+    #: refinement) and the margin of its constraints there: with ``_problem`` the
+    #: programme the plan solves (to solve it again, ``bench/planner.py``).
+    grid: int = 0
+    grid_margin: float = 0.0
     #: (Horner coefficients, preview matrix), made on first use by :meth:`_polynomials`.
     _poly: tuple | None = field(default=None, init=False, repr=False, compare=False)
 
@@ -782,7 +850,10 @@ class Solve:
         self._max_iter = settings.max_iter if self.warm else settings.max_iter_cold
         self._refinements = 2 if refine else 0
         self._grid, self._margin = settings.n_grid, settings.margin
-        self._run = _SlsqpRun(problem, x0, self._grid, self._margin, self._max_iter)
+        # a cold solve stops earlier (its plan is polished by the warm solves after it)
+        self._ftol = settings.ftol if self.warm else max(settings.ftol, settings.ftol_cold)
+        self._run = _SlsqpRun(problem, x0, self._grid, self._margin, self._max_iter,
+                              self._ftol)
 
     def advance(self, *, budget: Budget | None = None, iterations: int | None = None) -> Plan:
         """Continue the solve within ``budget`` and at most ``iterations`` SLSQP
@@ -841,11 +912,11 @@ class Solve:
                         return self._plan(x, run, check, settled=self.parent_settled)
                 iterations = 1
                 continue
-            check = _verify(problem, x)
             if iterations is not None:
                 iterations -= run.iterations_done
             if not np.all(np.isfinite(x)):
                 raise PlanningError(f"{name}: optimiser diverged ({run.message})")
+            check = _verify(problem, x)
             if (self._refinements > 0 and -1.0 < check < 0.0
                     and 2 * self._grid <= settings.n_check // 2):
                 # violated between the optimiser's grid points: again on a grid twice as
@@ -854,7 +925,7 @@ class Solve:
                 self._closed_iterations += run.nit
                 self._grid, self._margin = 2 * self._grid, self._margin - 1.5 * check
                 run = self._run = _SlsqpRun(problem, x, self._grid, self._margin,
-                                            self._max_iter)
+                                            self._max_iter, self._ftol)
                 continue
             if not check >= 0.0:
                 raise PlanningError(
@@ -881,7 +952,7 @@ class Solve:
                     iterations=self.iterations, margin=check, settled=settled,
                     solve_time=self.solve_time + _time.perf_counter() - self._t_advance,
                     theta_final=float(problem.split(x[None, :])[5][0]), decision=x,
-                    _problem=problem)
+                    _problem=problem, grid=run._G, grid_margin=run._margin)
 
 
 class _BudgetExhausted(Exception):
@@ -924,24 +995,41 @@ _EXIT_MESSAGES = {0: "Optimization terminated successfully",
                   9: "Iteration limit reached"}
 
 
+#: Complex step [-] of the derivatives (along the scaled directions, of order one).
+_COMPLEX_STEP = 1e-20
+
+
 class _SlsqpRun:
     """SLSQP on a G-point grid with constraints tightened by ``margin``, driven by
     SciPy's reverse-communication step (:func:`scipy.optimize._slsqplib.slsqp`, the
     loop of :func:`scipy.optimize.minimize` with ``method="SLSQP"`` written out) so that
     it can stop before any evaluation and continue later with its whole state.
 
-    The iterates are those of ``minimize``: the same evaluations in the same order
-    (objective and constraints at a point from one batch-1 evaluation, their
-    Jacobian from one finite-difference batch), the same caching, the same bounds.
-    The optimiser sees the duration divided by its initial value, so that all
-    decision variables are of order one. When a budget runs out an evaluation raises
-    :class:`_BudgetExhausted` before it changes anything; the next :meth:`advance`
-    performs it.
+    The programme SLSQP sees is scaled so that its stopping test means what it says:
+
+    - the objective is divided by its value J_ref at the starting point, so SLSQP's
+      tolerance ``ftol`` on it is relative (the objective is of order 1e-4);
+    - the variables are z with x = x0 + T z, T = D L^-T where D scales the duration by
+      its initial value and L L^T is the Gauss-Newton matrix of the scaled objective
+      at x0 (from the Jacobian of its residuals, :meth:`_Problem.residuals`): SLSQP's
+      quasi-Newton matrix starts at the identity, so its first steps are Gauss-Newton
+      steps instead of steepest descent;
+    - first derivatives are exact: complex-step derivatives along the columns of T, one
+      batched evaluation of the flat map (:class:`_Problem`);
+    - the bounds on the duration (and the free heading) are linear constraints (in z
+      they are no longer bounds).
+
+    The iterates are those of ``minimize`` on this programme: the same evaluations in
+    the same order (objective and constraints at a point from one batch-1 evaluation,
+    their Jacobian with the values from one complex batch), the same caching. When a
+    budget runs out an evaluation raises :class:`_BudgetExhausted` before it changes
+    anything; the next :meth:`advance` performs it.
     """
 
     def __init__(self, problem: _Problem, x0: np.ndarray, G: int, margin: float,
-                 max_iter: int) -> None:
+                 max_iter: int, ftol: float | None = None) -> None:
         settings = problem.settings
+        self._ftol = settings.ftol if ftol is None else ftol
         n = problem.n_var
         self._problem = problem
         self._G, self._margin = G, margin
@@ -953,15 +1041,20 @@ class _SlsqpRun:
         i_tf = 2 * problem.k + 2
         D = np.ones(n)
         D[i_tf] = max(float(x0[i_tf]), 1.0)
-        self._D = D
         lb = np.full(n, -np.inf)
         ub = np.full(n, np.inf)
-        lb[i_tf], ub[i_tf] = settings.tf_min / D[i_tf], problem.tf_hi / D[i_tf]
+        lb[i_tf], ub[i_tf] = settings.tf_min, problem.tf_hi
         if problem.mode == PlanMode.PASSIVE_FREE_HEADING:
             lb[-1], ub[-1] = problem.goal.theta - math.pi / 2, problem.goal.theta + math.pi / 2
-        self._xl = np.where(np.isfinite(lb), lb, np.nan)
-        self._xu = np.where(np.isfinite(ub), ub, np.nan)
-        self.x = np.clip(np.asarray(x0, dtype=float) / D, lb, ub)
+        # bounds as rows (x_i - lb_i) / D_i >= 0 and (ub_i - x_i) / D_i >= 0
+        bounded = np.flatnonzero(np.isfinite(lb))
+        self._bounds = (bounded, lb[bounded], ub[bounded], D[bounded])
+        self._xc = np.clip(np.asarray(x0, dtype=float), lb, ub)
+        self._T = np.diag(D)  # until the Gauss-Newton scaling at the first Jacobian
+        self._J_ref = None
+        self._xl = np.full(n, np.nan)
+        self._xu = np.full(n, np.nan)
+        self.x = np.zeros(n)
         self.evaluations = 0.0  # weighted as the budget charges them
         self._values = 0  # objective evaluations (PlannerSettings.max_evaluations)
         self.iterations_done = 0  # in the last advance
@@ -970,7 +1063,35 @@ class _SlsqpRun:
         self._state = None
         self._need = "start"
         self._max_iter = max_iter
-        self.fun = math.nan
+        self._fun = math.nan
+
+    # -- the scaled programme ---------------------------------------------------------
+    def _physical(self, z: np.ndarray) -> np.ndarray:
+        return self._xc + self._T @ z
+
+    def _bound_rows(self, x: np.ndarray) -> np.ndarray:
+        idx, lo, hi, d = self._bounds
+        return np.concatenate([(x[idx] - lo) / d, (hi - x[idx]) / d])
+
+    def _bound_jacobian(self) -> np.ndarray:
+        idx, _, _, d = self._bounds
+        rows = self._T[idx] / d[:, None]
+        return np.concatenate([rows, -rows])
+
+    def _scale(self, J: float, gJ: np.ndarray, gC: np.ndarray, gR: np.ndarray) -> None:
+        """Fix J_ref and T from the first Jacobian (taken along the columns of D):
+        T = D L^-T with L L^T = 2 gR^T gR / J_ref (plus a small ridge)."""
+        self._J_ref = max(abs(J), 1e-12)
+        H = 2.0 * (gR.T @ gR) / self._J_ref
+        n = H.shape[0]
+        H += (1e-6 * np.trace(H) / n + 1e-12) * np.eye(n)
+        try:
+            L = np.linalg.cholesky(H)
+        except np.linalg.LinAlgError:
+            L = np.diag(np.sqrt(np.maximum(np.diag(H), 1e-12)))
+        Linv = np.linalg.solve(L, np.eye(n))  # L^-1, lower triangular
+        self._T = self._T @ Linv.T
+        return Linv
 
     # -- evaluations (as minimize's: ScalarFunction in front of cached batches) ------
     def _value(self, z: np.ndarray, budget: Budget | None) -> dict:
@@ -981,12 +1102,13 @@ class _SlsqpRun:
                 raise _BudgetExhausted(max_evaluations)  # of the objective (a retry's cap)
             self._charge(z, budget)
             self._values += 1
-            x = (z * self._D)[None, :]
+            x = self._physical(z)
             pr = self._problem
             with np.errstate(all="ignore"):
-                tr = pr.trajectory(x, self._G)
-                cache["J"] = float(pr.objective(tr, x)[0])
-                cache["c"] = pr.constraints(tr, self._margin)[0]
+                tr = pr.trajectory(x[None, :], self._G)
+                cache["J"] = float(pr.objective(tr, x[None, :])[0]) / self._J_ref
+                cache["c"] = np.concatenate([pr.constraints(tr, self._margin)[0],
+                                             self._bound_rows(x)])
             cache["x"] = z.copy()
         return cache
 
@@ -994,27 +1116,31 @@ class _SlsqpRun:
         cache = self._cache
         if cache["xj"] is None or not np.array_equal(cache["xj"], z):
             self._charge(z, budget)
-            n = self._problem.n_var
-            h = 1e-7 * np.maximum(1.0, np.abs(z))
-            Z = np.repeat(z[None, :], n + 1, axis=0)
-            Z[1:] += np.diag(h)
-            P = Z * self._D
+            x = self._physical(z)
+            h = _COMPLEX_STEP
+            P = x[None, :] + (1j * h) * self._T.T  # row j: x + i h T[:, j]
             pr = self._problem
             with np.errstate(all="ignore"):
                 tr = pr.trajectory(P, self._G)
                 J = pr.objective(tr, P)
                 C = pr.constraints(tr, self._margin)
-                cache["gJ"] = (J[1:] - J[0]) / h
-                cache["gC"] = ((C[1:] - C[0]) / h[:, None]).T
+                first = self._J_ref is None
+                gJ, gC = J.imag / h, C.imag.T / h
+                if first:
+                    gR = pr.residuals(tr, P).imag.T / h
+                    Linv = self._scale(float(J[0].real), gJ, gC, gR)
+                    gJ, gC = Linv @ gJ, gC @ Linv.T
+                cache["gJ"] = gJ / self._J_ref
+                cache["gC"] = np.concatenate([gC, self._bound_jacobian()])
             cache["xj"] = z.copy()
             cache["x"] = z.copy()
-            cache["J"] = float(J[0])
-            cache["c"] = C[0]
+            cache["J"] = float(J[0].real) / self._J_ref
+            cache["c"] = np.concatenate([C[0].real, self._bound_rows(x)])
         return cache
 
     def _charge(self, z: np.ndarray, budget: Budget | None) -> None:
         if budget is not None and budget.charge(self._weight):
-            raise _BudgetExhausted(round(budget.used), z * self._D,
+            raise _BudgetExhausted(round(budget.used), self._physical(z),
                                    timed_out=True)
         self.evaluations += self._weight
 
@@ -1043,7 +1169,12 @@ class _SlsqpRun:
     @property
     def decision(self) -> np.ndarray:
         """The current point in physical units (a trial point inside a line search)."""
-        return np.asarray(self.x, dtype=float) * self._D
+        return self._physical(np.asarray(self.x, dtype=float))
+
+    @property
+    def fun(self) -> float:
+        """The objective J at the last point SLSQP was given (not scaled)."""
+        return self._fun if self._J_ref is None else self._fun * self._J_ref
 
     @property
     def converged(self) -> bool:
@@ -1065,7 +1196,9 @@ class _SlsqpRun:
         if self._need == "done":
             return _RunStatus.FINISHED
         if self._need == "start":
-            # as minimize: f and g at x0, then the constraints' normals and values
+            # the Jacobian first (it fixes the scaling), then as minimize: f and g at
+            # x0, then the constraints' normals and values
+            self._jac(x, budget)
             self._fx = self._f(x, budget)
             self._gx = self._g(x, budget)
             self._setup(budget)
@@ -1084,7 +1217,7 @@ class _SlsqpRun:
                 self._need = "call"
             _slsqp_step(self._state, self._fx, self._gx, self._C, self._d, x, self._mult,
                         self._xl, self._xu, self._buffer, self._indices)
-            self.fun = float(self._fx)
+            self._fun = float(self._fx)
             mode = self._state["mode"]
             if abs(mode) != 1:
                 self.iterations_done = self.nit - iter0
@@ -1102,7 +1235,7 @@ class _SlsqpRun:
         n = self._problem.n_var
         C = self._jac(self.x, budget)["gC"]
         m = C.shape[0]
-        acc = self._problem.settings.ftol
+        acc = self._ftol
         self._state = {"acc": acc, "alpha": 0.0, "f0": 0.0, "gs": 0.0, "h1": 0.0, "h2": 0.0,
                        "h3": 0.0, "h4": 0.0, "t": 0.0, "t0": 0.0, "tol": 10.0 * acc,
                        "exact": 0, "inconsistent": 0, "reset": 0, "iter": 0,

@@ -267,13 +267,15 @@ def test_a_nan_force_measurement_brakes_safely_and_recovers():
 
 @pytest.mark.parametrize("v_max, f_m", [(1.5, 60.0), (1.05, 60.0), (1.05, 80.0)])
 def test_downhill_with_a_strong_push_holds_the_speed_limit(v_max, f_m):
-    """The paper's hill mirrored (0.5 m down, up to 14 deg) with a 60-80 N push."""
+    """The paper's hill mirrored (0.5 m down, up to 14 deg) with a 60-80 N push. With
+    converged plans the walker traverses the hill (less braking) and at 1.05 m/s, 80 N
+    takes about 21 s instead of 10 (docs/controller.md), hence the 30 s."""
     slope = LogisticSlope(-0.5, 2.0, 3.0)
     z, dz, _, _ = slope.derivatives(6.0)
     goal = Goal(6.0, 6.0, math.pi / 2, 1.0, z, math.atan(dz))
     settings = ControllerSettings(goal=goal, safety=SafetySettings(v_max=v_max))
     rows, ctrl = _loop_with_measurement(lambda t, F: F, settings=settings, slope=slope,
-                                        f_m=f_m, t_max=20.0)
+                                        f_m=f_m, t_max=30.0)
     v, K_r, K_l, mode = rows[:, 4], rows[:, 6], rows[:, 7], rows[:, 8]
     assert np.max(v) <= v_max
     passive = mode <= int(ControllerMode.PASSIVE_FREE_HEADING)
@@ -366,16 +368,17 @@ def test_the_receding_target_is_one_horizon_ahead_on_the_line_to_the_goal():
 # -- the walker model: the paper's printed equations or the corrected ones --------------
 
 def test_the_paper_model_reproduces_the_closed_loop_on_the_hill():
-    """walker and controller with WalkerModel.PAPER: the hill-16 closed loop of before the
-    erratum, to rounding (final state recorded with the code before it)."""
+    """walker and controller with WalkerModel.PAPER: the hill-16 closed loop, to rounding
+    (final state recorded with the converged planner of issue 25; before it, with plans
+    stopped after one SLSQP iteration, the run ended at 9.46 s)."""
     paper = WalkerParameters(model=WalkerModel.PAPER)
     case = PAPER_CASES[3]
     res = run_closed_loop(case, plant=paper,
                           settings=ControllerSettings(goal=case.goal_state(), params=paper))
-    assert res.time[-1] == pytest.approx(9.46, abs=1e-9)
-    assert_allclose(res.state[-1], [5.999877909743989, 6.00559092506138, 1.5715916180805418,
-                                    0.9986727393071274, -0.0012715134081272726,
-                                    106.09686402800268, 0.0], rtol=1e-9, atol=1e-9)
+    assert res.time[-1] == pytest.approx(9.41, abs=1e-9)
+    assert_allclose(res.state[-1], [5.999950148856907, 6.004151407935089, 1.5712262263223904,
+                                    0.9997623674820962, -0.0006156048520151735,
+                                    105.00963702047976, 0.0], rtol=1e-9, atol=1e-9)
 
 
 def test_the_corrected_model_on_the_hill_reaches_the_goal_passively():
@@ -396,18 +399,19 @@ def test_a_cpu_time_budget_runs_out_too():
 # -- bounded work per re-plan: budget, continuation, real-time iterations --------------
 
 def test_a_solve_out_of_budget_is_continued_to_the_plan_it_would_have_given():
-    """Ten evaluations per cascade: the first plan comes a few re-plans late, and it is
-    the plan of the unbounded solve from the first measurement, to the bit."""
+    """One evaluation per cascade: the first plan (4 evaluations) comes a few re-plans
+    late, and it is the plan of the unbounded solve from the first measurement, to the
+    bit."""
     whole = MPCController(ControllerSettings(goal=GOAL, evaluation_budget=0))
     whole.step(0.0, START)
-    ctrl = MPCController(ControllerSettings(goal=GOAL, evaluation_budget=10, max_resumes=10))
+    ctrl = MPCController(ControllerSettings(goal=GOAL, evaluation_budget=1, max_resumes=10))
     k = 0
     while ctrl.plan is None:
         out = ctrl.step(0.1 * k, START)
         assert out.mode == ControllerMode.FALLBACK or ctrl.plan is not None
         k += 1
     assert 3 <= k <= 5 and out.overrun_count == k - 1
-    assert max(ctrl.replan_evaluations) <= 10
+    assert max(ctrl.replan_evaluations) <= 1
     assert np.array_equal(ctrl.plan.decision, whole.plan.decision)
     assert ctrl.plan.start == BoundaryState(START.x, START.y, START.theta, START.v, START.omega)
     # it starts where its measurement was taken (t = 0), not at the re-plan that ended it
@@ -440,7 +444,7 @@ def test_a_goal_close_beside_and_behind_is_reached():
     dist, dtheta = res.final_error(case.goal_state())
     print(f"beside-behind: {res.time[-1]:.2f} s, {dist * 100:.2f} cm, modes {res.mode_time}")
     assert res.done and dist < 0.05 and dtheta < math.radians(2.0)
-    assert 0.0 < res.mode_time["fallback"] < 1.5
+    assert 0.0 < res.mode_time["fallback"] < 2.5  # 1.5 s measured (issue 25's planner)
     assert max(res.replan_evaluations) <= ControllerSettings().evaluation_budget
 
 

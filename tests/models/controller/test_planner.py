@@ -1,6 +1,7 @@
 """Tests of models/controller/planner.py: boundary conditions, open-loop replay, passivity."""
 
 import math
+from dataclasses import replace
 
 import numpy as np
 import pytest
@@ -9,6 +10,7 @@ from numpy.testing import assert_allclose
 from scipy.optimize import minimize
 
 from walkassist.errors import ParameterError, PlanningError, PlanningTimeout
+from walkassist.models.controller.closed_loop import PAPER_CASES, run_closed_loop
 from walkassist.models.controller.planner import (BoundaryState, Budget, Objective, PlanMode,
                                                   PlannerSettings, Solve, _cold_start,
                                                   _Problem, _SlsqpRun, plan_trajectory)
@@ -194,7 +196,8 @@ def test_warm_start_needs_fewer_iterations():
     tr = first.sample(0.1)
     moved = BoundaryState(float(tr.x[0]), float(tr.y[0]), float(tr.theta[0]),
                           float(tr.v[0]), float(tr.omega[0]))
-    cold = plan_trajectory(moved, GOAL, **kw)
+    # the same tolerance (a cold solve stops at ftol_cold by default)
+    cold = plan_trajectory(moved, GOAL, settings=PlannerSettings(ftol_cold=1e-6), **kw)
     warm = plan_trajectory(moved, GOAL, warm_start=(first, 0.1), **kw)
     assert warm.iterations < cold.iterations
     assert_allclose(warm.tf, first.tf - 0.1, atol=0.05)
@@ -284,6 +287,7 @@ def test_the_slsqp_driver_takes_the_iterates_of_minimize(mode):
     ours = _SlsqpRun(problem, x0, 20, 1e-3, 100)
     ours.advance(None, None)
     ref = _SlsqpRun(problem, x0, 20, 1e-3, 100)  # its cached functions, minimize's loop
+    ref._jac(ref.x, None)  # the first Jacobian fixes the scaling, as advance does
     bounds = [(None if np.isnan(lo) else lo, None if np.isnan(hi) else hi)
               for lo, hi in zip(ref._xl, ref._xu)]
     res = minimize(lambda z: ref._value(z, None)["J"], ref.x.copy(),
@@ -291,25 +295,27 @@ def test_the_slsqp_driver_takes_the_iterates_of_minimize(mode):
                    constraints=[{"type": "ineq", "fun": lambda z: ref._value(z, None)["c"],
                                  "jac": lambda z: ref._jac(z, None)["gC"]}],
                    options={"maxiter": 100, "ftol": PlannerSettings().ftol})
+    assert np.all(np.isnan(ref._xl)) and bounds == [(None, None)] * problem.n_var
     assert ours.nit == res.nit and ours.nit > 3
     assert np.array_equal(ours.x, res.x)
-    assert ours.fun == res.fun
+    assert ours._fun == res.fun  # the scaled objective (ours.fun: the objective itself)
 
 
 def test_a_solve_stopped_by_its_budget_continues_exactly():
-    """Five evaluations at a time: the same plan, to the bit, as one unbounded solve."""
-    kw = dict(F=10.0, slope=LogisticSlope(0.2, 2.0, 3.0), params=PARAMS)
+    """Two evaluations at a time: the same plan, to the bit, as one unbounded solve."""
+    kw = dict(F=10.0, slope=LogisticSlope(0.2, 2.0, 3.0), params=PARAMS,
+              settings=PlannerSettings(ftol_cold=1e-6))
     whole = plan_trajectory(START, GOAL, **kw)
     solve = Solve(START, GOAL, **kw)
     stops = 0
     while True:
         try:
-            plan = solve.advance(budget=Budget(evaluations=5))
+            plan = solve.advance(budget=Budget(evaluations=2))
             break
         except PlanningTimeout as err:
             assert err.solve is solve
             stops += 1
-    assert stops >= 4  # about 28 evaluations
+    assert stops >= 4  # about 12 evaluations
     assert np.array_equal(plan.decision, whole.decision)
     assert plan.iterations == whole.iterations
     assert round(solve.evaluations) == round(whole_evaluations(kw))
@@ -344,3 +350,90 @@ def test_a_real_time_iteration_takes_a_feasible_iterate_of_a_warm_solve():
     assert rti.margin >= 0.0
     _assert_meets_constraints(rti, start, goal)
     assert rti.cost < 1.05 * full.cost  # near the optimum already
+
+
+# -- exact derivatives and converged plans (issue 25) ----------------------------------
+
+def _complex_step(problem, x, grid, residuals=False):
+    """(J, c, dJ/dx, dc/dx[, dr/dx]) on ``grid`` from one complex batch (as the driver
+    does; r: the objective's residuals)."""
+    h = 1e-20
+    P = x[None, :] + 1j * h * np.eye(problem.n_var)
+    tr = problem.trajectory(P, grid)
+    J, C = problem.objective(tr, P), problem.constraints(tr, 0.0)
+    out = (J[0].real, C[0].real, J.imag / h, C.imag.T / h)
+    return out + (problem.residuals(tr, P).imag.T / h,) if residuals else out
+
+
+@pytest.mark.parametrize("objective", list(Objective))
+@pytest.mark.parametrize("mode", list(PlanMode))
+@pytest.mark.parametrize("slope", [LogisticSlope(0.2, 2.0, 3.0),
+                                   fit_cubic_slope(0.0, 0.0, 0.1, 6.0, 0.2, 0.0)],
+                         ids=["logistic", "cubic"])
+def test_the_complex_step_derivatives_match_finite_differences(objective, mode, slope):
+    """The exact first derivatives of objective and constraints with respect to the
+    decision vector (mode coefficients, accelerations, duration, heading) against
+    central differences, at a point away from the start's straight line."""
+    problem = _Problem(START, GOAL, 10.0, slope, PARAMS, mode,
+                       PlannerSettings(objective=objective, v_max=1.5, speed_band=0.3))
+    x = _cold_start(problem)
+    x[:2 * problem.k] = np.linspace(-0.3, 0.4, 2 * problem.k)
+    x[2 * problem.k:2 * problem.k + 2] = (0.05, -0.04)
+    J, c, gJ, gC = _complex_step(problem, x, 20)
+    d = 1e-6
+    fd_J, fd_C = np.empty_like(gJ), np.empty_like(gC)
+    for j in range(problem.n_var):
+        e = np.zeros_like(x)
+        e[j] = d
+        tp, tm = problem.trajectory((x + e)[None, :], 20), problem.trajectory((x - e)[None, :], 20)
+        fd_J[j] = (problem.objective(tp, (x + e)[None, :])[0]
+                   - problem.objective(tm, (x - e)[None, :])[0]) / (2 * d)
+        fd_C[:, j] = (problem.constraints(tp, 0.0)[0] - problem.constraints(tm, 0.0)[0]) / (2 * d)
+    assert np.all(np.isfinite(gJ)) and np.abs(gC).max() > 0.1
+    assert_allclose(gJ, fd_J, rtol=1e-5, atol=1e-8 * max(1.0, np.abs(fd_J).max()))
+    assert_allclose(gC, fd_C, rtol=1e-5, atol=1e-6)
+
+
+def _kkt_residual(plan) -> tuple:
+    """(stationarity residual, smallest constraint) of a plan on its grid. The residual
+    is what is left of the gradient of J after the best non-negative combination of the
+    gradients of the (nearly) active constraints and bounds, measured as the relative
+    decrease of J a Gauss-Newton step along it would give: r^T H^-1 r / (2 J), H =
+    2 J_r^T J_r (an estimate of the relative optimality gap)."""
+    from scipy.optimize import nnls
+
+    pr = plan._problem
+    J, c, gJ, gC, gR = _complex_step(pr, plan.decision, plan.grid, residuals=True)
+    c = c - plan.grid_margin
+    active = c < 1e-5
+    A = gC[active]
+    i_tf = 2 * pr.k + 2
+    tf = plan.decision[i_tf]
+    for bound, sign in ((tf - pr.settings.tf_min, 1.0), (pr.tf_hi - tf, -1.0)):
+        if bound < 1e-6:
+            row = np.zeros(pr.n_var)
+            row[i_tf] = sign
+            A = np.vstack([A, row])
+    r = gJ - A.T @ nnls(A.T, gJ)[0] if A.size else gJ
+    H = 2.0 * gR.T @ gR
+    H += 1e-6 * np.trace(H) / H.shape[0] * np.eye(H.shape[0])
+    return float(r @ np.linalg.solve(H, r)) / (2.0 * J), float(c.min())
+
+
+def test_a_used_plan_of_the_closed_loop_meets_the_kkt_conditions():
+    """A plan the controller used mid-run (flat, 10 N, a real-time iteration from the
+    previous plan): feasible on its grid and stationary, the objective's gradient a
+    non-negative combination of the active constraints' gradients up to what would gain
+    0.1 % of J (measured: 2e-8); the same plan with its mode coefficients 10 %
+    larger is not (the measure can fail)."""
+    res = run_closed_loop(PAPER_CASES[1], record_plans=True)
+    assert len(res.plans) == len(res.replan_times)
+    plan = res.plans[40]
+    assert plan.grid == 20 and plan.settled
+    residual, c_min = _kkt_residual(plan)
+    print(f"KKT residual {residual:.2e}, smallest constraint {c_min:.2e}")
+    assert residual < 1e-3 and c_min > -1e-6
+    moved = replace(plan, decision=plan.decision * np.r_[np.full(2 * plan._problem.k, 1.1),
+                                                         np.ones(3)])
+    print(f"moved: {_kkt_residual(moved)[0]:.2e}")
+    assert _kkt_residual(moved)[0] > 1e-2
