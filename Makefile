@@ -96,6 +96,9 @@ paper: fmus
 	  $(BIN)/walkassist run --scenario $$s --param controller.speed_band=$(SPEED_BAND) \
 	    --out runs/paper/$$s-band.mcap || exit 1; done
 	$(BIN)/python -m walkassist.analysis.paper runs/paper --out runs/paper/report
+	# how converged the plans are: the gap of every used plan against reference solves
+	$(BIN)/python bench/planner.py --paper --figure runs/paper/report/plan-gap.png \
+	  > runs/paper/report/plan-gap.txt
 
 clean:
 	rm -rf build runs .pytest_cache

@@ -502,8 +502,10 @@ class MPCController:
     def _replan(self, t: float, meas: Measurement) -> None:
         s = self.settings
         g = s.goal
-        t_wall = _time.perf_counter()
+        # the CPU clock first: a CPU-clock call can take milliseconds here (measured up
+        # to 17 ms on a loaded machine), which the wall time must not include
         t_cpu = _time.process_time()
+        t_wall = _time.perf_counter()
         budget = Budget(evaluations=s.evaluation_budget, cpu_time=s.time_budget)
         slope = fit_cubic_slope(meas.y, meas.z, meas.alpha, g.y, g.z, g.alpha)
         delay = s.compute_latency if (self._plan is not None and

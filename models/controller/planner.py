@@ -598,6 +598,16 @@ class Plan:
         N m s/rad) at a few microseconds instead of many numpy calls. NaN where the
         planned speed is zero (as :meth:`gains` gives).
         """
+        try:
+            tr = self._state_at(t)
+        except ZeroDivisionError:
+            return math.nan, math.nan
+        K_r, K_l = tr.gains(self._problem.settings.K_max)
+        return float(K_r), float(K_l)  # numpy scalars where the slope has them
+
+    def _state_at(self, t: float) -> FlatTrajectory:
+        """The plan at one plan time ``t`` [s] (clipped to [0, tf]) as floats, by Horner's
+        rule (:meth:`gains_at`); ZeroDivisionError where the planned speed is zero."""
         horner, _ = self._polynomials()
         u = float(t) / self.tf
         u = 0.0 if u < 0.0 else (1.0 if u > 1.0 else u)  # as np.clip, NaN kept
@@ -608,12 +618,7 @@ class Plan:
                 acc = acc * u + cj
             Y.append(acc)
         pr = self._problem
-        try:
-            tr = flat_to_state(Y[:4], Y[4:], pr.slope, pr.params, pr.F)
-        except ZeroDivisionError:
-            return math.nan, math.nan
-        K_r, K_l = tr.gains(pr.settings.K_max)
-        return float(K_r), float(K_l)  # numpy scalars where the slope has them
+        return flat_to_state(Y[:4], Y[4:], pr.slope, pr.params, pr.F)
 
     def preview(self, t: float, n: int) -> tuple:
         """Positions and headings at ``n`` plan times equally spaced from ``t`` to ``tf``.
@@ -679,7 +684,7 @@ class Plan:
         if problem.goal != self._problem.goal and pk == problem.k:
             P = np.zeros(problem.n_var)
             P[:2 * pk] = old[:2 * pk]
-            P[2 * pk] = float(self.sample(elapsed).v_dot[0])
+            P[2 * pk] = float(self._state_at(elapsed).v_dot)
             P[2 * pk + 1] = old[2 * pk + 1]
             P[2 * pk + 2] = min(max(self.tf, s.tf_min * 1.01), problem.tf_hi * 0.99)
             if problem.mode == PlanMode.PASSIVE_FREE_HEADING:
@@ -687,9 +692,12 @@ class Plan:
             return P
         tf_new = min(max(self.tf - elapsed, s.tf_min * 1.01), problem.tf_hi * 0.99)
         n = s.n_grid
-        u = np.linspace(0.0, 1.0, n)
-        ref = self.sample(elapsed + u * tf_new)
-        vd0 = float(ref.v_dot[0])
+        # positions of the remainder from the plan's polynomials (as sample() up to
+        # rounding), v-dot at its start from the scalar path
+        _, poly = self._polynomials()
+        u_old = np.clip((elapsed + _unit_grid(n) * tf_new) / self.tf, 0.0, 1.0)
+        ref = (u_old[:, None] ** _basis(pk).powers) @ poly[:, :2]
+        vd0 = float(self._state_at(elapsed).v_dot)
         vdf = float(old[2 * pk + 1])
         P = np.zeros((1, problem.n_var))
         P[0, 2 * problem.k:2 * problem.k + 3] = (vd0, vdf, tf_new)
@@ -701,8 +709,8 @@ class Plan:
             base1 = (bc1 @ Hs[:, :n])[0]
             base2 = (bc2 @ Hs[:, :n])[0]
             M0 = Ms[:, :n].T
-            sol, *_ = np.linalg.lstsq(M0, np.stack([ref.x - base1, ref.y - base2], axis=1),
-                                      rcond=None)
+            sol, *_ = np.linalg.lstsq(M0, np.stack([ref[:, 0] - base1, ref[:, 1] - base2],
+                                                   axis=1), rcond=None)
             P[0, :problem.k] = sol[:, 0]
             P[0, problem.k:2 * problem.k] = sol[:, 1]
         return P[0]
@@ -832,7 +840,7 @@ class Solve:
             prev, elapsed = warm_start
             try:
                 x0 = prev._warm_start(elapsed, problem)
-            except (ValueError, np.linalg.LinAlgError):
+            except (ValueError, ZeroDivisionError, np.linalg.LinAlgError):
                 x0 = None
             if x0 is not None and not np.all(np.isfinite(x0)):
                 x0 = None

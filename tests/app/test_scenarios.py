@@ -138,7 +138,10 @@ def test_jacobi_and_a_slower_controller_through_the_real_fmus(paper_fmus):
         replace(c, step_multiple=10) if c.name == "controller" else c
         for c in system.components))
     r = run_walkassist(system, record=True)
-    assert r.stop_reason == "stop_signal" and r.goal_error_position < 0.1
+    # done comes at one of the controller's 0.1 s steps, predicted a step ahead while the
+    # master stops at the next 0.01 s point: up to 1.5 steps of travel (15 cm) short
+    # (11.4 cm measured with the converged plans of issue 25, 4.3 cm before)
+    assert r.stop_reason == "stop_signal" and r.goal_error_position < 0.16
     k = r.recording.signal("controller.K_r")[1:]
     blocks = k[: len(k) // 10 * 10].reshape(-1, 10)
     assert np.all(blocks == blocks[:, :1])           # held between its steps
