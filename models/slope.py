@@ -210,7 +210,7 @@ class PiecewiseCubicSlope(Slope):
         return z, dz, d2z, d3z
 
     def fourth_derivative(self, y):
-        return np.zeros_like(np.asarray(y, dtype=float))  # piecewise cubic: z''' is piecewise constant
+        return np.zeros_like(np.asarray(y, dtype=float))  # z''' is piecewise constant
 
     @classmethod
     def from_text(cls, text: str) -> "PiecewiseCubicSlope":

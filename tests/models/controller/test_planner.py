@@ -14,7 +14,7 @@ from walkassist.models.controller.closed_loop import PAPER_CASES, run_closed_loo
 from walkassist.models.controller.planner import (BoundaryState, Budget, Objective, PlanMode,
                                                   PlannerSettings, Solve, _cold_start,
                                                   _Problem, _SlsqpRun, plan_trajectory)
-from walkassist.models.slope import FlatSlope, LogisticSlope, fit_cubic_slope
+from walkassist.models.slope import FlatSlope, LogisticSlope, PiecewiseCubicSlope, fit_cubic_slope
 from walkassist.models.walker.dynamics import WalkerParameters, derivatives
 
 PARAMS = WalkerParameters()
@@ -437,3 +437,18 @@ def test_a_used_plan_of_the_closed_loop_meets_the_kkt_conditions():
                                                          np.ones(3)])
     print(f"moved: {_kkt_residual(moved)[0]:.2e}")
     assert _kkt_residual(moved)[0] > 1e-2
+
+
+@pytest.mark.parametrize("slope", [FlatSlope(), LogisticSlope(0.5, 2.0, 3.0),
+                                   fit_cubic_slope(0.0, 0.0, 0.1, 6.0, 0.2, 0.0),
+                                   PiecewiseCubicSlope.from_text("0 0; 2 0.3; 4 0.1")],
+                         ids=["flat", "logistic", "cubic", "table"])
+def test_the_slopes_fourth_derivative_is_that_of_the_third(slope):
+    """The complex-step derivatives of the flat map need z''''(y) (for the change of
+    z''' along a perturbed path): against central differences of z''', away from the
+    table's knots (where z''' jumps)."""
+    y = np.array([-1.0, 0.7, 1.3, 2.9, 3.3, 5.5])
+    d = 1e-4
+    fd = (slope.derivatives(y + d)[3] - slope.derivatives(y - d)[3]) / (2 * d)
+    assert_allclose(slope.fourth_derivative(y), fd, rtol=1e-6, atol=1e-8)
+    assert slope.fourth_derivative(y).shape == y.shape
