@@ -13,7 +13,7 @@ import os
 from typing import Any, Callable, Mapping, Sequence
 
 from ..cosim.algorithm import Algorithm
-from ..cosim.api import run_system
+from ..cosim.api import Interfaces, run_system
 from ..cosim.isolation.master import Isolation
 from ..cosim.manipulator import Manipulator
 from ..cosim.observer import Observer
@@ -35,7 +35,8 @@ def run_walkassist(system: System | str | os.PathLike, *,
                    record: bool = False, scenario: str | None = None,
                    progress: Callable[[int, int], None] | None = None,
                    isolation: Isolation | None = None,
-                   events: Scenario | str | os.PathLike | None = None) -> WalkAssistResult:
+                   events: Scenario | str | os.PathLike | None = None,
+                   interfaces: Interfaces | None = None) -> WalkAssistResult:
     """Run a system through the master and add the walk-assist outcome.
 
     The keywords are those of :func:`walkassist.cosim.api.run_system`. A system without
@@ -51,7 +52,7 @@ def run_walkassist(system: System | str | os.PathLike, *,
                      stop_time=stop_time, step_size=step_size, algorithm=algorithm,
                      observers=(*observers, timer), manipulators=manipulators,
                      record=record, scenario=scenario, progress=progress,
-                     isolation=isolation, events=events)
+                     isolation=isolation, events=events, interfaces=interfaces)
     return walk_assist_result(run, timer)
 
 
@@ -65,7 +66,8 @@ def run_scenario(name: str, *, fmu_dir: str | os.PathLike | None = None,
                  record: bool = False,
                  progress: Callable[[int, int], None] | None = None,
                  isolation: Isolation | None = None,
-                 events: Scenario | str | os.PathLike | None = None) -> WalkAssistResult:
+                 events: Scenario | str | os.PathLike | None = None,
+                 interfaces: Interfaces | None = None) -> WalkAssistResult:
     """Run a named scenario (:data:`walkassist.app.scenarios.SCENARIOS`).
 
     ``fmu_dir`` defaults to ``$WALKASSIST_FMU_DIR``, else ``./build/fmus``, else the
@@ -84,4 +86,5 @@ def run_scenario(name: str, *, fmu_dir: str | os.PathLike | None = None,
                               stop_time=stop_time, step_size=step_size,
                               algorithm=algorithm, observers=observers,
                               manipulators=manipulators, record=record, scenario=name,
-                              progress=progress, isolation=isolation, events=script or None)
+                              progress=progress, isolation=isolation, events=script or None,
+                              interfaces=interfaces)

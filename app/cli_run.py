@@ -4,6 +4,7 @@
         [--step S] [--algorithm gauss-seidel|jacobi] [--param comp.var=value ...]
         [--replace comp=PATH.fmu ...] [--out RUN.mcap | --no-log] [--json]
         [--isolate COMP|all ...] [--in-process COMP|all ...] [--step-timeout S|COMP=S]
+        [--implementation COMP=me|cs ...] [--solver COMP=cvode[:rtol=R]|euler[:step=S] ...]
         [--realtime [FACTOR]] [--live [[HOST:]PORT]]
         [--events FILE.toml ...] [--delay TARGET=S ...] [--noise TARGET=DIST:LEVEL[:seed=N] ...]
         [--manipulate TYPE:TARGET=ARGS ...] [--at TIME:comp.var=VALUE ...]
@@ -30,6 +31,7 @@ import time
 from pathlib import Path
 
 from ..cosim.algorithm import Algorithm
+from ..cosim.api import Interfaces
 from ..cosim.isolation.master import Isolation
 from ..cosim.live.realtime import RealTimePacer, check_factor
 from ..cosim.live.server import DEFAULT_PORT, LiveServer, overflow_warning, parse_address
@@ -88,6 +90,16 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="fail the run when an FMI call takes more than S s of wall "
                              "time: of every isolated component (all components when "
                              "none is), or of COMP (which it isolates)")
+    parser.add_argument("--implementation", action="append", default=[],
+                        metavar="COMP=me|cs",
+                        help="run COMP's FMU through its Model Exchange interface, the master "
+                             "integrating it (me), or its co-simulation interface (cs); "
+                             "default: the system's, else co-simulation where the FMU has it "
+                             "(repeatable)")
+    parser.add_argument("--solver", action="append", default=[], metavar="COMP=SOLVER",
+                        help="how the master integrates a Model Exchange component: "
+                             "cvode[:rtol=R][:atol=A][:max_step=S] (default cvode:rtol=1e-05) "
+                             "or euler[:step=S] (repeatable)")
     parser.add_argument("--json", action="store_true", help="print the summary as JSON")
     parser.add_argument("--no-progress", action="store_true", help="no progress bar")
     # -- pacing and the live view (issue 16) --
@@ -286,7 +298,9 @@ def main(args: argparse.Namespace) -> int:
                   isolation=Isolation.from_options(isolate=args.isolate,
                                                    in_process=args.in_process,
                                                    step_timeout=args.step_timeout),
-                  events=events)
+                  events=events,
+                  interfaces=Interfaces.from_options(implementation=args.implementation,
+                                                     solver=args.solver))
     result = None
     try:
         if args.scenario is not None:

@@ -16,12 +16,13 @@ import os
 import time as _time
 from dataclasses import dataclass, field, replace
 from pathlib import Path
-from typing import Any, Callable, Mapping, Sequence
+from typing import Any, Callable, Iterable, Mapping, Sequence
 
 from ..errors import ConfigurationError
 from .algorithm import Algorithm
 from .execution import Execution
-from .fmi.description import describe_fmu
+from .fmi.description import Implementation, describe_fmu
+from .fmi.solvers import SolverSpec
 from .isolation.master import Isolation, apply_isolation
 from .manipulator import Manipulator
 from .observer import Observer, ns_to_s, s_to_ns
@@ -31,6 +32,7 @@ from .ssp.reader import read_system
 from .ssp.system import Connection, ParameterValue, System, VariableId
 
 __all__ = [
+    "Interfaces",
     "RunResult",
     "run_system",
     "apply_replacements",
@@ -195,6 +197,68 @@ def _drop_unknown(items: list, variable_of, component: str, known: set, warnings
     return kept
 
 
+@dataclass(frozen=True)
+class Interfaces:
+    """Which FMI interface components run through, and how the master integrates those
+    it runs as Model Exchange FMUs; over the system's own (SSP ``implementation``,
+    ``<wa:Solver/>``).
+
+    Attributes
+    ----------
+    implementation : tuple of (component, Implementation)
+    solver : tuple of (component, SolverSpec)
+    """
+
+    implementation: tuple[tuple[str, Implementation], ...] = ()
+    solver: tuple[tuple[str, SolverSpec], ...] = ()
+
+    @classmethod
+    def from_options(cls, *, implementation: Iterable[str] = (),
+                     solver: Iterable[str] = ()) -> "Interfaces":
+        """From ``--implementation COMP=me|cs|any`` and ``--solver COMP=cvode:rtol=1e-6``
+        style items.
+
+        Raises
+        ------
+        ConfigurationError
+            Naming the option and the item.
+        """
+        impl, solvers = [], []
+        for option, items, out in (("--implementation", implementation, impl),
+                                   ("--solver", solver, solvers)):
+            for item in items:
+                comp, sep, text = str(item).partition("=")
+                if not sep or not comp.strip():
+                    raise ConfigurationError(f"{option} {item!r}: expected COMPONENT=VALUE")
+                where = f"{option} {item}: "
+                if option == "--solver":
+                    out.append((comp.strip(), SolverSpec.parse(text, where=where)))
+                    continue
+                try:
+                    out.append((comp.strip(), Implementation.parse(text)))
+                except ValueError as err:
+                    raise ConfigurationError(f"{where}{err}") from None
+        return cls(tuple(impl), tuple(solvers))
+
+    def apply(self, system: System) -> System:
+        """``system`` with these settings on its components.
+
+        Raises
+        ------
+        ConfigurationError
+            A component the system does not have.
+        """
+        comps = {c.name: c for c in system.components}
+        for option, items, key in (("--implementation", self.implementation, "implementation"),
+                                   ("--solver", self.solver, "solver")):
+            for name, value in items:
+                if name not in comps:
+                    raise ConfigurationError(f"{option} {name}=...: no component {name} in "
+                                             "the system", path=system.path)
+                comps[name] = replace(comps[name], **{key: value})
+        return replace(system, components=tuple(comps[c.name] for c in system.components))
+
+
 def run_system(system: System | str | os.PathLike, *,
                parameters: Mapping[str, Any] | Sequence[str] | None = None,
                replacements: Mapping[str, str | os.PathLike] | None = None,
@@ -205,7 +269,8 @@ def run_system(system: System | str | os.PathLike, *,
                record: bool = False, scenario: str | None = None,
                progress: Callable[[int, int], None] | None = None,
                isolation: Isolation | None = None,
-               events: Scenario | str | os.PathLike | None = None) -> RunResult:
+               events: Scenario | str | os.PathLike | None = None,
+               interfaces: Interfaces | None = None) -> RunResult:
     """Run a system to its stop time or stop signal.
 
     Parameters
@@ -235,6 +300,9 @@ def run_system(system: System | str | os.PathLike, *,
     events : Scenario or path-like, optional
         Signal manipulators and timed events (:mod:`.scenario`), or a TOML scenario
         file; applied after those the system carries (its SSP annotation).
+    interfaces : Interfaces, optional
+        Components' FMI interfaces (Model Exchange or co-simulation) and Model
+        Exchange solvers, over the system's.
 
     Returns
     -------
@@ -256,6 +324,8 @@ def run_system(system: System | str | os.PathLike, *,
         if replacements:
             system, warnings = apply_replacements(system, replacements)
         system = apply_isolation(system, isolation, foreign=replacements or ())
+        if interfaces is not None:
+            system = interfaces.apply(system)
         if parameters:
             system = system.with_parameters(parameter_values(system, parameters))
         script = Scenario()

@@ -135,7 +135,8 @@ class Execution:
         problems: list[WalkassistError] = []
         for comp in system.components:
             try:
-                self.descriptions[comp.name] = describe_fmu(comp.source, component=comp.name)
+                self.descriptions[comp.name] = describe_fmu(
+                    comp.source, component=comp.name, implementation=comp.implementation)
             except FMUError as err:
                 problems.append(err)
         if len(problems) == 1:
@@ -158,10 +159,11 @@ class Execution:
             if comp.isolated:  # the workers start at once; their answers come later
                 self.slaves[comp.name] = load_isolated_slave(
                     comp.name, self.descriptions[comp.name], unpack_dir=unpack_dir,
-                    step_timeout=comp.step_timeout)
+                    step_timeout=comp.step_timeout, solver=comp.solver)
             else:
                 self.slaves[comp.name] = load_slave(
-                    comp.name, self.descriptions[comp.name], unpack_dir=unpack_dir)
+                    comp.name, self.descriptions[comp.name], unpack_dir=unpack_dir,
+                    solver=comp.solver)
         params = system.parameter_map()
         by_comp: dict[str, dict[str, Any]] = {}
         for vid, p in params.items():

@@ -1,9 +1,10 @@
 """What the master knows of an FMU before loading it: its modelDescription, checked.
 
-:func:`describe_fmu` reads an FMI 2.0 or 3.0 co-simulation FMU's modelDescription
-(through fmpy's reader; no binary is loaded, no FMI function called) into plain frozen
-dataclasses, :class:`SlaveDescription` and :class:`SlaveVariable`. The bindings
-(:mod:`.fmi2`, :mod:`.fmi3`) instantiate from it.
+:func:`describe_fmu` reads an FMI 2.0 or 3.0 FMU's modelDescription (through fmpy's
+reader; no binary is loaded, no FMI function called) into plain frozen dataclasses,
+:class:`SlaveDescription` and :class:`SlaveVariable`, for the interface the master will
+use (:class:`Implementation`: co-simulation where the FMU has it, else Model Exchange,
+unless one is asked for). The bindings (:mod:`.fmi2`, :mod:`.fmi3`) instantiate from it.
 """
 
 from __future__ import annotations
@@ -14,6 +15,7 @@ import platform
 import sys
 import zipfile
 from dataclasses import dataclass, field
+from enum import StrEnum
 from typing import Mapping
 from xml.etree import ElementTree
 
@@ -24,6 +26,7 @@ from ..observer import VariableInfo
 
 __all__ = [
     "FMIVersion",
+    "Implementation",
     "INTEGER_RANGES",
     "SlaveVariable",
     "SlaveDescription",
@@ -62,6 +65,31 @@ class FMIVersion:
 
     FMI2 = "2.0"
     FMI3 = "3.0"
+
+
+class Implementation(StrEnum):
+    """The FMI interface a component runs through: SSP's ``implementation`` attribute of
+    an ``ssd:Component`` (and ``--implementation COMP=me|cs``)."""
+
+    ANY = "any"
+    CO_SIMULATION = "CoSimulation"
+    MODEL_EXCHANGE = "ModelExchange"
+
+    @classmethod
+    def parse(cls, text: str) -> "Implementation":
+        """``any``, ``CoSimulation``/``cs``, ``ModelExchange``/``me`` (any case).
+
+        Raises
+        ------
+        ValueError
+            For any other text.
+        """
+        key = text.strip().lower()
+        for item, short in ((cls.ANY, "any"), (cls.CO_SIMULATION, "cs"),
+                            (cls.MODEL_EXCHANGE, "me")):
+            if key in (item.value.lower(), short):
+                return item
+        raise ValueError(f"{text!r} is not one of any, ModelExchange (me), CoSimulation (cs)")
 
 
 @dataclass(frozen=True)
@@ -131,14 +159,27 @@ class SlaveDescription:
     path : str
     fmi_version : str
         ``"2.0"`` or ``"3.0"``.
-    model_name, guid, generation_tool, model_identifier : str
+    model_name, guid, generation_tool : str
+    model_identifier : str
+        Of the interface in use.
     can_get_and_set_state : bool
+        Of the interface in use.
     variables : tuple of SlaveVariable
         In modelDescription order.
     units : Mapping[str, Mapping[str, float]]
         The ``UnitDefinitions``: unit name -> its base unit (``kg``, ``m``, ``s``, ``A``,
         ``K``, ``mol``, ``cd``, ``rad`` exponents, ``factor``, ``offset``; the SSP
         ``ssc:BaseUnit`` attributes).
+    implementation : Implementation
+        The interface the master uses: ``CO_SIMULATION`` or ``MODEL_EXCHANGE``.
+    interfaces : tuple of Implementation
+        Those the FMU has.
+    n_states, n_event_indicators : int
+        Model Exchange: the numbers of continuous states and event indicators the
+        modelDescription declares (FMI 3.0 arrays counted by their sizes).
+    needs_completed_integrator_step : bool
+        Model Exchange: whether ``completedIntegratorStep`` must be called after every
+        accepted solver step.
     """
 
     path: str
@@ -150,6 +191,16 @@ class SlaveDescription:
     can_get_and_set_state: bool
     variables: tuple[SlaveVariable, ...]
     units: Mapping[str, Mapping[str, float]] = field(default_factory=dict)
+    implementation: Implementation = Implementation.CO_SIMULATION
+    interfaces: tuple[Implementation, ...] = (Implementation.CO_SIMULATION,)
+    n_states: int = 0
+    n_event_indicators: int = 0
+    needs_completed_integrator_step: bool = False
+
+    @property
+    def model_exchange(self) -> bool:
+        """Whether the master integrates this FMU (Model Exchange)."""
+        return self.implementation is Implementation.MODEL_EXCHANGE
 
     def variable(self, name: str) -> SlaveVariable | None:
         """The variable called ``name``, or ``None``."""
@@ -187,11 +238,13 @@ def platform_binary(fmi_version: str, model_identifier: str) -> str:
     return f"binaries/{_platform_dir(fmi_version)}/{model_identifier}{ext}"
 
 
-def describe_fmu(path: str | os.PathLike, *, component: str | None = None) -> SlaveDescription:
+def describe_fmu(path: str | os.PathLike, *, component: str | None = None,
+                 implementation: Implementation | str = Implementation.ANY) -> SlaveDescription:
     """Read and check an FMU's modelDescription without loading its binary.
 
-    Checks that the file exists and is a ZIP archive, that it is an FMI 2.0 or 3.0
-    co-simulation FMU and that it carries a binary for this platform.
+    Checks that the file exists and is a ZIP archive, that it is an FMI 2.0 or 3.0 FMU
+    with the interface asked for (co-simulation or Model Exchange) and that it carries a
+    binary of that interface for this platform.
 
     Parameters
     ----------
@@ -199,6 +252,9 @@ def describe_fmu(path: str | os.PathLike, *, component: str | None = None) -> Sl
         The ``.fmu`` file (or an unpacked FMU folder).
     component : str, optional
         Instance name, used in error messages.
+    implementation : Implementation, optional
+        The interface to use; ``ANY`` (default): co-simulation where the FMU has it,
+        else Model Exchange.
 
     Raises
     ------
@@ -239,13 +295,22 @@ def describe_fmu(path: str | os.PathLike, *, component: str | None = None) -> Sl
     else:
         raise FMUError(f"FMI version {md.fmiVersion} is not supported (2.0 and 3.0 are)",
                        **ctx)
-    if md.coSimulation is None:
-        kinds = [k for k, v in (("model exchange", md.modelExchange),
-                                ("scheduled execution", md.scheduledExecution)) if v]
-        raise FMUError("not a co-simulation FMU (it supports only "
-                       f"{' and '.join(kinds) or 'no interface'}); the master steps "
-                       "co-simulation FMUs", **ctx)
-    ident = md.coSimulation.modelIdentifier
+    interfaces = tuple(i for i, kind in ((Implementation.CO_SIMULATION, md.coSimulation),
+                                         (Implementation.MODEL_EXCHANGE, md.modelExchange))
+                       if kind is not None)
+    wanted = Implementation(implementation)
+    if wanted is Implementation.ANY:
+        if not interfaces:
+            kinds = ["scheduled execution"] if md.scheduledExecution else []
+            raise FMUError("neither a co-simulation nor a Model Exchange FMU (it supports "
+                           f"{' and '.join(kinds) or 'no interface'})", **ctx)
+        wanted = interfaces[0]
+    elif wanted not in interfaces:
+        raise FMUError(f"implementation {wanted.value} asked for, but the FMU has "
+                       + (" and ".join(i.value for i in interfaces) or "no such interface")
+                       + " only", **ctx)
+    kind = md.coSimulation if wanted is Implementation.CO_SIMULATION else md.modelExchange
+    ident = kind.modelIdentifier
     binary = platform_binary(version, ident)
     if binary not in names:
         have = sorted(n for n in names if n.startswith("binaries/") and not n.endswith("/"))
@@ -260,8 +325,8 @@ def describe_fmu(path: str | os.PathLike, *, component: str | None = None) -> Sl
         deps[id(unknown.variable)] = None if d is None else tuple(x.name for x in d)
     clocked = [v.name for v in md.modelVariables if v.type == "Clock" or v.clocks]
     if clocked:
-        raise FMUError("clocks are not supported (the master steps co-simulation FMUs "
-                       "without clocks or scheduled execution); clocked variables: "
+        raise FMUError("clocks are not supported (the master steps FMUs without clocks "
+                       "or scheduled execution); clocked variables: "
                        + ", ".join(clocked[:5]) + (" ..." if len(clocked) > 5 else ""), **ctx)
     for v in md.modelVariables:
         declared = v.declaredType
@@ -281,10 +346,16 @@ def describe_fmu(path: str | os.PathLike, *, component: str | None = None) -> Sl
         path=path, fmi_version=version, model_name=md.modelName or ident,
         guid=(md.guid if version == FMIVersion.FMI2 else md.instantiationToken) or "",
         generation_tool=md.generationTool or "", model_identifier=ident,
-        can_get_and_set_state=bool(md.coSimulation.canGetAndSetFMUstate),
+        can_get_and_set_state=bool(kind.canGetAndSetFMUstate),
         variables=tuple(variables),
         units={u.name: {k: getattr(u.baseUnit, k) for k in _BASE_UNIT}
                for u in md.unitDefinitions if u.baseUnit is not None},
+        implementation=wanted, interfaces=interfaces,
+        n_states=int(md.numberOfContinuousStates or 0),
+        n_event_indicators=int(md.numberOfEventIndicators or 0),
+        needs_completed_integrator_step=bool(
+            getattr(kind, "needsCompletedIntegratorStep", False))
+        if wanted is Implementation.MODEL_EXCHANGE else False,
     )
 
 

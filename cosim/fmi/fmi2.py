@@ -1,6 +1,8 @@
-"""The FMI 2.0 co-simulation binding: :class:`FMI2Slave`, through fmpy's ``FMU2Slave``.
+"""The FMI 2.0 binding: :class:`FMI2Slave` (co-simulation, through fmpy's ``FMU2Slave``)
+and :class:`FMI2ModelExchange` (Model Exchange, ``FMU2Model``, stepped by the master).
 
-One of the modules that call FMI (with :mod:`.slave` and :mod:`.fmi3`); the lifecycle
+One of the modules that call FMI (with :mod:`.slave`, :mod:`.model_exchange` and
+:mod:`.fmi3`); the lifecycle
 and the status checks are :class:`~walkassist.cosim.fmi.slave.Slave`'s and
 :class:`~walkassist.cosim.fmi.slave.FMUSlave`'s.
 
@@ -18,14 +20,16 @@ import logging
 import weakref
 
 from fmpy import calloc, free
-from fmpy.fmi2 import (FMU2Slave, fmi2CallbackAllocateMemoryTYPE, fmi2CallbackFreeMemoryTYPE,
-                       fmi2CallbackFunctions, fmi2CallbackLoggerTYPE)
+from fmpy.fmi2 import (FMU2Model, FMU2Slave, fmi2CallbackAllocateMemoryTYPE,
+                       fmi2CallbackFreeMemoryTYPE, fmi2CallbackFunctions, fmi2CallbackLoggerTYPE,
+                       fmi2EventInfo)
 from fmpy.logging import addLoggerProxy
 
 from .description import SlaveDescription
+from .model_exchange import ModelExchangeSlave
 from .slave import DISCARD, FMUSlave
 
-__all__ = ["FMI2Slave"]
+__all__ = ["FMI2Slave", "FMI2ModelExchange"]
 
 _log = logging.getLogger(__name__)
 
@@ -127,6 +131,38 @@ class FMI2Slave(FMUSlave):
     def free_state(self, state) -> None:
         """``fmi2FreeFMUstate``."""
         self._call("freeFMUstate", "fmi2FreeFMUstate", state)
+
+
+class FMI2ModelExchange(ModelExchangeSlave, FMI2Slave):
+    """One FMI 2.0 Model Exchange FMU instance, stepped by the master
+    (:class:`~walkassist.cosim.fmi.model_exchange.ModelExchangeSlave`), through fmpy's
+    ``FMU2Model``."""
+
+    CALLS = {"set_time": "fmi2SetTime", "set_states": "fmi2SetContinuousStates",
+             "get_states": "fmi2GetContinuousStates", "derivatives": "fmi2GetDerivatives",
+             "indicators": "fmi2GetEventIndicators",
+             "nominals": "fmi2GetNominalsOfContinuousStates",
+             "enter_event_mode": "fmi2EnterEventMode",
+             "enter_continuous_time_mode": "fmi2EnterContinuousTimeMode",
+             "completed_integrator_step": "fmi2CompletedIntegratorStep"}
+    EVENT_INFO = fmi2EventInfo
+
+    def _load(self, unzip_dir: str):
+        d = self.description
+        return FMU2Model(guid=d.guid, unzipDirectory=unzip_dir,
+                         modelIdentifier=d.model_identifier, instanceName=self.name)
+
+    def _me_counts(self) -> tuple[int, int]:
+        return self.description.n_states, self.description.n_event_indicators
+
+    def _me_update_discrete_states(self):
+        """``fmi2NewDiscreteStates``."""
+        info = self._event_info
+        self._me_call_named("fmi2NewDiscreteStates", ctypes.byref(info))
+        return (bool(info.newDiscreteStatesNeeded), bool(info.terminateSimulation),
+                bool(info.valuesOfContinuousStatesChanged
+                     or info.nominalsOfContinuousStatesChanged),
+                info.nextEventTime if info.nextEventTimeDefined else None)
 
 
 _LOG_TARGETS: dict[int, "weakref.ref[FMI2Slave]"] = {}

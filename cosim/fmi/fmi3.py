@@ -1,6 +1,8 @@
-"""The FMI 3.0 co-simulation binding: :class:`FMI3Slave`, through fmpy's ``FMU3Slave``.
+"""The FMI 3.0 binding: :class:`FMI3Slave` (co-simulation, through fmpy's ``FMU3Slave``)
+and :class:`FMI3ModelExchange` (Model Exchange, ``FMU3Model``, stepped by the master).
 
-One of the modules that call FMI (with :mod:`.slave` and :mod:`.fmi2`); the lifecycle
+One of the modules that call FMI (with :mod:`.slave`, :mod:`.model_exchange` and
+:mod:`.fmi2`); the lifecycle
 and the status checks are :class:`~walkassist.cosim.fmi.slave.Slave`'s and
 :class:`~walkassist.cosim.fmi.slave.FMUSlave`'s.
 """
@@ -9,12 +11,13 @@ from __future__ import annotations
 
 import ctypes
 
-from fmpy.fmi3 import FMU3Slave
+from fmpy.fmi3 import FMU3Model, FMU3Slave
 
 from .description import SlaveDescription
+from .model_exchange import ModelExchangeSlave
 from .slave import FMUSlave
 
-__all__ = ["FMI3Slave"]
+__all__ = ["FMI3Slave", "FMI3ModelExchange"]
 
 
 class FMI3Slave(FMUSlave):
@@ -106,3 +109,40 @@ class FMI3Slave(FMUSlave):
     def free_state(self, state) -> None:
         """``fmi3FreeFMUState``."""
         self._call("freeFMUState", "fmi3FreeFMUState", state)
+
+
+class FMI3ModelExchange(ModelExchangeSlave, FMI3Slave):
+    """One FMI 3.0 Model Exchange FMU instance, stepped by the master
+    (:class:`~walkassist.cosim.fmi.model_exchange.ModelExchangeSlave`), through fmpy's
+    ``FMU3Model``."""
+
+    CALLS = {"set_time": "fmi3SetTime", "set_states": "fmi3SetContinuousStates",
+             "get_states": "fmi3GetContinuousStates",
+             "derivatives": "fmi3GetContinuousStateDerivatives",
+             "indicators": "fmi3GetEventIndicators",
+             "nominals": "fmi3GetNominalsOfContinuousStates",
+             "enter_event_mode": "fmi3EnterEventMode",
+             "enter_continuous_time_mode": "fmi3EnterContinuousTimeMode",
+             "completed_integrator_step": "fmi3CompletedIntegratorStep"}
+
+    def _load(self, unzip_dir: str):
+        d = self.description
+        return FMU3Model(guid=d.guid, unzipDirectory=unzip_dir,
+                         modelIdentifier=d.model_identifier, instanceName=self.name)
+
+    def _me_counts(self) -> tuple[int, int]:
+        """``fmi3GetNumberOfContinuousStates``, ``fmi3GetNumberOfEventIndicators`` (they
+        may depend on structural parameters)."""
+        nx, nz = ctypes.c_size_t(), ctypes.c_size_t()
+        self._me_call_named("fmi3GetNumberOfContinuousStates", ctypes.byref(nx))
+        self._me_call_named("fmi3GetNumberOfEventIndicators", ctypes.byref(nz))
+        return nx.value, nz.value
+
+    def _me_update_discrete_states(self):
+        """``fmi3UpdateDiscreteStates``."""
+        more, terminate, nominals, values, defined, = (ctypes.c_bool() for _ in range(5))
+        nxt = ctypes.c_double()
+        self._me_call_named("fmi3UpdateDiscreteStates", *map(ctypes.byref, (
+            more, terminate, nominals, values, defined, nxt)))
+        return (more.value, terminate.value, nominals.value or values.value,
+                nxt.value if defined.value else None)

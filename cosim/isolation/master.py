@@ -41,8 +41,9 @@ from typing import Any, Iterable, Mapping, Sequence
 from ...errors import (ComponentCrashError, ConfigurationError, SimulationError,
                       StepTimeoutError)
 from ..fmi.description import FMIVersion, SlaveDescription, describe_fmu
-from ..fmi.importer import BINDINGS
+from ..fmi.importer import binding
 from ..fmi.slave import Slave, ValueBlock
+from ..fmi.solvers import SolverSpec
 from ..ssp.system import System
 from . import cpu_latency
 from .channel import (HEADER_SIZE, NO_OPERATION, REPLIES, REPLY_ERROR, REQUESTS, STAY_AWAKE,
@@ -258,6 +259,8 @@ class IsolatedSlave(Slave):
         Folder the worker unpacks the FMU into.
     step_timeout : float, optional
         [s] of wall time each FMI call may take; default: no limit.
+    solver : SolverSpec, optional
+        Model Exchange: how the worker integrates it.
 
     Attributes
     ----------
@@ -275,11 +278,12 @@ class IsolatedSlave(Slave):
     """
 
     def __init__(self, name: str, description: SlaveDescription, unpack_dir: str, *,
-                 step_timeout: float | None = None) -> None:
+                 step_timeout: float | None = None, solver: SolverSpec | None = None) -> None:
         super().__init__(name, description)
         self.unpack_dir = unpack_dir
         self.step_timeout = step_timeout
-        self._accessors = BINDINGS[self.fmi_version].ACCESSORS
+        self.solver = solver
+        self._accessors = binding(description).ACCESSORS
         self._prefix = "fmi2" if self.fmi_version == FMIVersion.FMI2 else "fmi3"
         self._pending: list[bytes] = []
         self._pending_names: list[str] = []
@@ -490,7 +494,8 @@ class IsolatedSlave(Slave):
         the workers of a system load at the same time, and while the master sets up;
         the outcome is known at the next call that needs an answer."""
         self._queue(encode(Op.INSTANTIATE, 0, pickle.dumps(
-            (self.name, self.description, self.unpack_dir))), _FUNCTIONS[Op.INSTANTIATE])
+            (self.name, self.description, self.unpack_dir, self.solver))),
+            _FUNCTIONS[Op.INSTANTIATE])
         self._instantiated = True
         self._send()
 
@@ -670,7 +675,8 @@ class IsolatedSlave(Slave):
 
 
 def load_isolated_slave(name: str, path: str | os.PathLike | SlaveDescription, *,
-                        unpack_dir: str, step_timeout: float | None = None) -> IsolatedSlave:
+                        unpack_dir: str, step_timeout: float | None = None,
+                        solver: SolverSpec | None = None) -> IsolatedSlave:
     """Describe and check an FMU, start its worker process and instantiate it there.
 
     Parameters are those of :func:`~walkassist.cosim.fmi.importer.load_slave`, and
@@ -683,7 +689,7 @@ def load_isolated_slave(name: str, path: str | os.PathLike | SlaveDescription, *
         The caller owns it (``with`` or :meth:`IsolatedSlave.close`).
     """
     desc = path if isinstance(path, SlaveDescription) else describe_fmu(path, component=name)
-    slave = IsolatedSlave(name, desc, unpack_dir, step_timeout=step_timeout)
+    slave = IsolatedSlave(name, desc, unpack_dir, step_timeout=step_timeout, solver=solver)
     try:
         slave.instantiate()
     except BaseException:

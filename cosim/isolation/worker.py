@@ -95,8 +95,8 @@ class _Server:
             self.fast[(Op.SET, argument)] = blk.write
             self.fast[(Op.GET, argument)] = blk.read
         elif op == Op.INSTANTIATE:
-            name, description, unpack_dir = pickle.loads(payload)
-            self.slave = load_slave(name, description, unpack_dir=unpack_dir)
+            name, description, unpack_dir, solver = pickle.loads(payload)
+            self.slave = load_slave(name, description, unpack_dir=unpack_dir, solver=solver)
             self.fast[(Op.STEP, 0)] = _stepper(self)
         elif op == Op.ENTER_INIT:
             self.slave.enter_initialization(*pickle.loads(payload))

@@ -22,8 +22,10 @@ from typing import Any, Mapping
 from xml.etree import ElementTree as ET
 
 from ...errors import ConfigurationError, SystemStructureError
-from .system import (_TYPES, ANNOTATION_TYPE, NS, Component, Connection, Connector, ParameterValue,
-                     System, VariableId, _q)
+from ..fmi.description import Implementation
+from ..fmi.solvers import Method, SolverSpec
+from .system import (_TYPES, ANNOTATION_TYPE, NS, SOLVER_ATTRIBUTES, Component, Connection,
+                     Connector, ParameterValue, System, VariableId, _q)
 
 __all__ = ["read_system", "read_parameter_set", "parse_value"]
 
@@ -290,6 +292,46 @@ def _read_isolation(component: ET.Element, where: str,
     return True, timeout
 
 
+def _read_implementation(component: ET.Element, where: str,
+                         problems: list[str]) -> Implementation:
+    """SSP's ``implementation`` attribute of an ``ssd:Component`` (default ``any``)."""
+    text = component.get("implementation", "any")
+    try:
+        return Implementation(text)
+    except ValueError:
+        problems.append(f"{where}: implementation {text!r} is not one of "
+                        + ", ".join(i.value for i in Implementation))
+        return Implementation.ANY
+
+
+#: ``<wa:Solver>`` attributes -> SolverSpec fields
+_SOLVER_FIELDS = {attribute: name for name, attribute in SOLVER_ATTRIBUTES.items()}
+
+
+def _read_solver(component: ET.Element, where: str, problems: list[str]) -> SolverSpec | None:
+    """``<wa:Solver method="cvode" rtol="1e-6" atol=".." maxStep=".." step=".."/>`` of an
+    ``ssd:Component`` (how the master integrates a Model Exchange FMU), or None."""
+    el = _annotation(component, "Solver")
+    if el is None:
+        return None
+    unknown = sorted(set(el.attrib) - set(_SOLVER_FIELDS) - {"method"})
+    if unknown:
+        problems.append(f"{where}: Solver attribute {unknown[0]!r} is not one of method, "
+                        + ", ".join(_SOLVER_FIELDS))
+        return None
+    try:
+        method = Method(el.get("method", Method.CVODE.value))
+        return SolverSpec.from_settings(method, {_SOLVER_FIELDS[k]: v for k, v in
+                                                 el.attrib.items() if k != "method"},
+                                        where=f"{where}: ")
+    except ValueError:
+        problems.append(f"{where}: solver {el.get('method')!r} is not one of "
+                        + ", ".join(m.value for m in Method))
+    except ConfigurationError as err:
+        problems.append(err.message)
+    return None
+
+
 def _bindings(elem: ET.Element, base: Path, component: str | None, where: str,
               problems: list[str]) -> list[ParameterValue]:
     out: list[ParameterValue] = []
@@ -459,7 +501,9 @@ def read_system(path: str | os.PathLike, *, ssd_name: str = "SystemStructure.ssd
                 multiple = 1
         isolated, timeout = _read_isolation(c, where, problems)
         components.append(Component(name, str((base / src).resolve()), tuple(connectors),
-                                    multiple, isolated, timeout))
+                                    multiple, isolated, timeout,
+                                    _read_implementation(c, where, problems),
+                                    _read_solver(c, where, problems)))
         parameters.extend(_bindings(c, base, name, where, problems))
 
     # system-level bindings come after the components' (they override them)

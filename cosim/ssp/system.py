@@ -20,9 +20,11 @@ from typing import Any, Iterable, Mapping
 from xml.etree import ElementTree as ET
 
 from ...errors import ConfigurationError
+from ..fmi.description import Implementation
+from ..fmi.solvers import SolverSpec
 
-__all__ = ["NS", "ANNOTATION_TYPE", "VariableId", "Connector", "Connection", "ParameterValue",
-           "Component", "System"]
+__all__ = ["NS", "ANNOTATION_TYPE", "SOLVER_ATTRIBUTES", "VariableId", "Connector",
+           "Connection", "ParameterValue", "Component", "System"]
 
 #: XML namespaces of SSP 1.0, and walkassist's annotation namespace.
 NS = {
@@ -34,6 +36,8 @@ NS = {
 }
 #: ``type`` of the ``ssc:Annotation`` elements holding walkassist's settings.
 ANNOTATION_TYPE = "org.walkassist.cosim"
+#: The attributes of a component's ``<wa:Solver method=".."/>`` by SolverSpec field.
+SOLVER_ATTRIBUTES = {"rtol": "rtol", "atol": "atol", "max_step": "maxStep", "step": "step"}
 _TYPES = ("Real", "Integer", "Boolean", "String", "Enumeration", "Binary")
 
 for _p, _u in NS.items():
@@ -135,6 +139,11 @@ class Component:
         Its FMU runs in a worker process of its own (:mod:`.isolation`).
     step_timeout : float or None
         [s] of wall time an FMI call of it may take (isolated components only).
+    implementation : Implementation
+        The FMI interface it runs through (SSP's ``implementation``; ``ANY``:
+        co-simulation where the FMU has it, else Model Exchange).
+    solver : SolverSpec or None
+        Model Exchange: how the master integrates it (``<wa:Solver/>``; default CVODE).
     """
 
     name: str
@@ -143,6 +152,8 @@ class Component:
     step_multiple: int = 1
     isolated: bool = False
     step_timeout: float | None = None
+    implementation: Implementation = Implementation.ANY
+    solver: SolverSpec | None = None
 
     def connector(self, name: str) -> Connector | None:
         """The connector called ``name``, or ``None``."""

@@ -14,7 +14,8 @@ from typing import Any, Iterable, Mapping
 from xml.etree import ElementTree as ET
 
 from ...errors import FMUError, SystemStructureError
-from .system import ANNOTATION_TYPE, ParameterValue, System, _q
+from ..fmi.description import Implementation
+from .system import ANNOTATION_TYPE, SOLVER_ATTRIBUTES, ParameterValue, System, _q
 from .units import base_unit
 
 __all__ = ["write_ssd", "write_parameter_set", "write_ssp"]
@@ -125,16 +126,18 @@ def write_ssd(system: System, path: str | os.PathLike, *,
     # ssd:System sequence: Connectors?, ElementGeometry?, ParameterBindings?, Elements?, ...
     elements = ET.SubElement(sysel, _q("ssd", "Elements"))
     for c in system.components:
-        ce = ET.SubElement(elements, _q("ssd", "Component"), {
-            "name": c.name, "type": "application/x-fmu-sharedlibrary",
-            "source": sources.get(c.name, c.source)})
+        attrs = {"name": c.name, "type": "application/x-fmu-sharedlibrary",
+                 "source": sources.get(c.name, c.source)}
+        if c.implementation is not Implementation.ANY:
+            attrs["implementation"] = c.implementation.value
+        ce = ET.SubElement(elements, _q("ssd", "Component"), attrs)
         if c.connectors:
             ks = ET.SubElement(ce, _q("ssd", "Connectors"))
             for k in c.connectors:
                 ke = ET.SubElement(ks, _q("ssd", "Connector"), {"name": k.name, "kind": k.kind})
                 if k.type:
                     ET.SubElement(ke, _q("ssc", k.type), {"unit": k.unit} if k.unit else {})
-        if c.step_multiple != 1 or c.isolated or c.step_timeout is not None:
+        if c.step_multiple != 1 or c.isolated or c.step_timeout is not None or c.solver:
             an = ET.SubElement(ET.SubElement(ce, _q("ssd", "Annotations")),
                                _q("ssc", "Annotation"), {"type": ANNOTATION_TYPE})
             if c.step_multiple != 1:
@@ -142,6 +145,11 @@ def write_ssd(system: System, path: str | os.PathLike, *,
             if c.isolated or c.step_timeout is not None:
                 ET.SubElement(an, _q("wa", "Isolation"), {} if c.step_timeout is None
                               else {"stepTimeout": repr(float(c.step_timeout))})
+            if c.solver is not None:
+                ET.SubElement(an, _q("wa", "Solver"), {
+                    "method": c.solver.method.value,
+                    **{SOLVER_ATTRIBUTES[k]: repr(float(v))
+                       for k, v in c.solver.settings().items()}})
     if system.connections:
         cs = ET.SubElement(sysel, _q("ssd", "Connections"))
         for k in system.connections:

@@ -19,11 +19,12 @@ import pytest
 from mcap.reader import make_reader
 from numpy.testing import assert_allclose
 
-from cfmu import build_fmu
+from cfmu import CModel, CVar, build_fmu
 from cosim_fixtures import human_model
 from walkassist import cli
 from walkassist.app import run_scenario, run_walkassist
 from walkassist.cosim import run_system
+from walkassist.cosim.fmi.description import Implementation, describe_fmu
 from walkassist.cosim.observer.mcap_log import McapObserver
 from walkassist.recording.reader import load_run
 from walkassist.app.scenarios import SCENARIOS
@@ -80,6 +81,34 @@ def test_human_model_from_c_swapped_in(fmi_version, paper_fmus, tmp_path):
         push = 16 * (1 + 0.2 * math.sin(2 * math.pi * 0.25 * t[k]))
         assert f[k] == pytest.approx(push * (0.5 if v_seen[k] > 1.2 else 1.0), rel=1e-12)
     assert r.final["human.f_m"] == 16.0
+
+
+def test_a_model_exchange_only_human_model_from_c_brings_the_walker_to_the_goal(
+        paper_fmus, tmp_path):
+    # a push that builds up with a lag, F' = (f_m (1 + ripple sin(w t)) - F) / tau: a Model
+    # Exchange FMU only (no co-simulation interface), integrated by the master with CVODE
+    model = CModel("me_human", (
+        CVar("f_m", causality="parameter", start=10.0, unit="N"),
+        CVar("ripple", causality="parameter", start=0.2),
+        CVar("frequency", causality="parameter", start=0.25, unit="Hz"),
+        CVar("tau", causality="parameter", start=0.2, unit="s"),
+        CVar("F", causality="output", start=10.0, unit="N"), CVar("der_F")),
+        model_exchange=True, co_simulation=False, states=(("F", "der_F"),),
+        deriv="V(der_F) = (V(f_m) * (1.0 + V(ripple) * sin(2.0 * M_PI * V(frequency) * t))"
+              " - V(F)) / V(tau);",
+        init="V(F) = V(f_m);", dependencies={"F": []})
+    fmu = build_fmu(model, tmp_path)
+    assert describe_fmu(fmu).implementation is Implementation.MODEL_EXCHANGE
+    r = run_scenario("paper-flat-16", fmu_dir=paper_fmus, replacements={"human": fmu},
+                     record=True)
+    _assert_reached(r)
+    # the recorded push is the ODE's solution: A + A r (sin wt - wT cos wt) / (1 + (wT)^2)
+    # + A r wT / (1 + (wT)^2) exp(-t / T)
+    a, rip, w, tau = 16.0, 0.2, 2 * math.pi * 0.25, 0.2
+    t = r.recording.time
+    k = rip * a / (1 + (w * tau) ** 2)
+    exact = a + k * (np.sin(w * t) - w * tau * np.cos(w * t)) + k * w * tau * np.exp(-t / tau)
+    assert_allclose(r.recording.signal("human.F"), exact, rtol=1e-4)
 
 
 def test_walkassist_run_from_the_command_line(paper_fmus, tmp_path):

@@ -114,10 +114,12 @@ def test_problems_are_gathered_into_one_error(tmp_path, capsys, linear_fmus):
     assert "B.speed: unknown variable" in err and "A.nope: unknown variable" in err
 
 
-def test_model_exchange_only_fmu(tmp_path, capsys, linear_fmus, odd_fmus):
+def test_co_simulation_asked_of_a_model_exchange_only_fmu(tmp_path, capsys, linear_fmus,
+                                                           odd_fmus):
     path = _ssd(tmp_path, _pair(linear_fmus[0], odd_fmus["me_only"], []))
-    status, _, err = _run(capsys, path, "--no-log")
-    assert status == 2 and "B: not a co-simulation FMU (it supports only model exchange)" in err
+    status, _, err = _run(capsys, path, "--no-log", "--implementation", "B=cs")
+    assert status == 2
+    assert "B: implementation CoSimulation asked for, but the FMU has ModelExchange only" in err
 
 
 def test_fmu_without_binary_for_this_platform(tmp_path, capsys, linear_fmus, odd_fmus):

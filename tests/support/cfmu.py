@@ -12,10 +12,22 @@ pointer to the first value for an array) and arrays (``CVar.shape``).
 FMI 2.0 termination: a step may set ``c->terminated = 1`` and ``c->time`` (the last
 successful time) and ``return fmi2Discard;``; ``fmi2GetBooleanStatus(fmi2Terminated)``
 and ``fmi2GetRealStatus(fmi2LastSuccessfulTime)`` report them.
+
+Model Exchange (both versions; ``CModel.model_exchange``): ``states`` pairs each
+continuous state with its derivative variable (FMI 3.0: arrays too), ``deriv`` computes
+the derivatives from the states and ``t``; ``indicators`` names the event indicators
+(Real variables that ``calc`` computes); ``event`` is the C run at every event (in
+``fmi2NewDiscreteStates``/``fmi3UpdateDiscreteStates``, also at the end of
+initialisation): it may change states (then set ``c->states_changed = 1``), schedule the
+next time event (``c->next_time``, ``HUGE_VAL`` for none) and end the run
+(``c->terminated = 1``). A model with both interfaces steps its co-simulation interface
+with one explicit Euler step per ``doStep`` followed by ``event`` (as the Reference FMUs
+do), unless it has a ``step`` of its own.
 """
 
 from __future__ import annotations
 
+import dataclasses
 import re
 import subprocess
 import sysconfig
@@ -67,6 +79,14 @@ class CModel:
     set_check: str = ""
     #: FMI 3.0 enumeration types: name -> ((item, value), ...)
     enumerations: dict = field(default_factory=dict)
+    #: Model Exchange (see the module docstring): the interface, (state, derivative) pairs,
+    #: the derivatives' C, event indicator names, the C run at events
+    model_exchange: bool = False
+    states: tuple = ()
+    deriv: str = ""
+    indicators: tuple = ()
+    event: str = ""
+    needs_completed_integrator_step: bool = False
 
 
 #: C statements that end a process the ways foreign code does, by name.
@@ -82,10 +102,7 @@ def with_fault(model: CModel, kind: str, at: float, *, name: str | None = None) 
     """``model`` whose ``doStep`` from ``t >= at`` [s] does the fault ``kind`` of
     :data:`FAULTS` (segfault, abort, exit(3), hang) before its own step."""
     step = f"if (t >= {float(at)!r} - 1e-9) {FAULTS[kind]}\n" + model.step
-    return CModel(name or f"{model.name}_{kind}", model.variables, step=step,
-                  calc=model.calc, init=model.init, fmi_version=model.fmi_version,
-                  dependencies=model.dependencies,
-                  can_get_set_state=model.can_get_set_state)
+    return dataclasses.replace(model, name=name or f"{model.name}_{kind}", step=step)
 
 
 def _index(model: CModel):
@@ -146,7 +163,7 @@ DEFINES
 
 typedef struct {
     double r[NR + 1]; int i[NI + 1]; int b[NB + 1];
-    double time; int terminated;
+    double time; int terminated; double next_time; int states_changed; int cs;
     fmi2CallbackFunctions cb;
     char name[128];
 } Comp;
@@ -155,17 +172,20 @@ static void logerr(Comp *c, const char *msg) {
     if (c->cb.logger) c->cb.logger(c->cb.componentEnvironment, c->name, fmi2Error, "error", msg);
 }
 static void calc(Comp *c) { double t = c->time; (void)t; CALC }
+static void deriv(Comp *c) { double t = c->time; (void)t; calc(c); DERIV }
+static void event(Comp *c) { double t = c->time; (void)t; calc(c); EVENT }
 
 const char* fmi2GetTypesPlatform(void) { return fmi2TypesPlatform; }
 const char* fmi2GetVersion(void) { return fmi2Version; }
 fmi2Status fmi2SetDebugLogging(fmi2Component c, fmi2Boolean l, size_t n, const fmi2String x[]) { return fmi2OK; }
 fmi2Component fmi2Instantiate(fmi2String name, fmi2Type type, fmi2String guid, fmi2String res,
                               const fmi2CallbackFunctions* f, fmi2Boolean vis, fmi2Boolean log) {
-    if (type != fmi2CoSimulation) return NULL;
+    if (type == fmi2CoSimulation ? !CS_OK : !ME_OK) return NULL;
     if (strcmp(guid, "GUID") != 0) return NULL;
     Comp *c = (Comp*)calloc(1, sizeof(Comp));
     c->cb = *f;
     strncpy(c->name, name, 127);
+    c->next_time = HUGE_VAL; c->cs = type == fmi2CoSimulation;
     START
     return c;
 }
@@ -173,7 +193,26 @@ void fmi2FreeInstance(fmi2Component c) { free(c); }
 fmi2Status fmi2SetupExperiment(fmi2Component x, fmi2Boolean tolDef, fmi2Real tol, fmi2Real t0,
                                fmi2Boolean stopDef, fmi2Real t1) { ((Comp*)x)->time = t0; return fmi2OK; }
 fmi2Status fmi2EnterInitializationMode(fmi2Component x) { return fmi2OK; }
-fmi2Status fmi2ExitInitializationMode(fmi2Component x) { Comp *c = (Comp*)x; INIT return fmi2OK; }
+fmi2Status fmi2ExitInitializationMode(fmi2Component x) {
+    Comp *c = (Comp*)x; INIT if (c->cs) event(c); return fmi2OK; }
+fmi2Status fmi2EnterEventMode(fmi2Component x) { return fmi2OK; }
+fmi2Status fmi2NewDiscreteStates(fmi2Component x, fmi2EventInfo *e) {
+    Comp *c = (Comp*)x;
+    c->states_changed = 0;
+    event(c);
+    e->newDiscreteStatesNeeded = fmi2False;
+    e->terminateSimulation = c->terminated ? fmi2True : fmi2False;
+    e->nominalsOfContinuousStatesChanged = fmi2False;
+    e->valuesOfContinuousStatesChanged = c->states_changed ? fmi2True : fmi2False;
+    e->nextEventTimeDefined = isfinite(c->next_time) ? fmi2True : fmi2False;
+    e->nextEventTime = isfinite(c->next_time) ? c->next_time : 0.0;
+    return fmi2OK;
+}
+fmi2Status fmi2EnterContinuousTimeMode(fmi2Component x) { return fmi2OK; }
+fmi2Status fmi2CompletedIntegratorStep(fmi2Component x, fmi2Boolean nosp, fmi2Boolean *ev,
+                                       fmi2Boolean *term) {
+    *ev = fmi2False; *term = ((Comp*)x)->terminated ? fmi2True : fmi2False; return fmi2OK; }
+ME_STATES
 fmi2Status fmi2Terminate(fmi2Component c) { return fmi2OK; }
 fmi2Status fmi2Reset(fmi2Component c) { return fmi2OK; }
 fmi2Status fmi2GetReal(fmi2Component x, const fmi2ValueReference vr[], size_t n, fmi2Real v[]) {
@@ -249,6 +288,31 @@ fmi2Status fmi2GetBooleanStatus(fmi2Component x, const fmi2StatusKind s, fmi2Boo
     if (s != fmi2Terminated) return fmi2Error; *v = ((Comp*)x)->terminated; return fmi2OK; }
 fmi2Status fmi2GetStringStatus(fmi2Component c, const fmi2StatusKind s, fmi2String* v) { return fmi2Error; }
 """
+
+#: The Model Exchange functions on the continuous states, both versions (``@``: the
+#: version's prefix, ``INSTANCE``/``REAL``: its types, ``DERIVATIVES``: its name).
+_ME_STATES_C = r"""
+@Status @SetTime(INSTANCE x, REAL t) { ((Comp*)x)->time = t; return @OK; }
+@Status @SetContinuousStates(INSTANCE x, const REAL v[], size_t n) {
+    Comp *c = (Comp*)x; size_t k = 0; if (n != NX) return @Error; SET_X return @OK; }
+@Status @GetContinuousStates(INSTANCE x, REAL v[], size_t n) {
+    Comp *c = (Comp*)x; size_t k = 0; if (n != NX) return @Error; GET_X return @OK; }
+@Status @DERIVATIVES(INSTANCE x, REAL v[], size_t n) {
+    Comp *c = (Comp*)x; size_t k = 0; if (n != NX) return @Error; deriv(c); GET_DX return @OK; }
+@Status @GetEventIndicators(INSTANCE x, REAL v[], size_t n) {
+    Comp *c = (Comp*)x; size_t k = 0; if (n != NZ) return @Error; calc(c); GET_Z return @OK; }
+@Status @GetNominalsOfContinuousStates(INSTANCE x, REAL v[], size_t n) {
+    for (size_t j = 0; j < n; j++) v[j] = 1.0; return n == NX ? @OK : @Error; }
+"""
+
+
+def _me_states_c(fmi_version: int) -> str:
+    if fmi_version == 3:
+        return (_ME_STATES_C.replace("INSTANCE", "fmi3Instance").replace("REAL", "fmi3Float64")
+                .replace("DERIVATIVES", "GetContinuousStateDerivatives").replace("@", "fmi3"))
+    return (_ME_STATES_C.replace("INSTANCE", "fmi2Component").replace("REAL", "fmi2Real")
+            .replace("DERIVATIVES", "GetDerivatives").replace("@", "fmi2"))
+
 
 #: FMI 3.0 variable types: the C type and the get/set function family each one uses
 #: (Enumeration goes through the Int64 calls). "Real"/"Integer" are FMI 2.0 names, mapped.
@@ -404,12 +468,14 @@ DEFINES
 
 typedef struct {
     STORAGE
-    double time;
+    double time; int terminated; double next_time; int states_changed; int cs;
     fmi3LogMessageCallback log; fmi3InstanceEnvironment env;
 } Comp;
 
 static void logerr(Comp *c, const char *msg) { if (c->log) c->log(c->env, fmi3Error, "error", msg); }
 static void calc(Comp *c) { double t = c->time; (void)t; CALC }
+static void deriv(Comp *c) { double t = c->time; (void)t; calc(c); DERIV }
+static void event(Comp *c) { double t = c->time; (void)t; calc(c); EVENT }
 
 const char* fmi3GetVersion(void) { return fmi3Version; }
 fmi3Status fmi3SetDebugLogging(fmi3Instance c, fmi3Boolean l, size_t n, const fmi3String x[]) { return fmi3OK; }
@@ -417,16 +483,45 @@ fmi3Instance fmi3InstantiateCoSimulation(fmi3String name, fmi3String token, fmi3
     fmi3Boolean vis, fmi3Boolean log, fmi3Boolean evm, fmi3Boolean early,
     const fmi3ValueReference req[], size_t nreq, fmi3InstanceEnvironment env,
     fmi3LogMessageCallback logMessage, fmi3IntermediateUpdateCallback iu) {
-    if (strcmp(token, "GUID") != 0) return NULL;
+    if (!CS_OK || strcmp(token, "GUID") != 0) return NULL;
     Comp *c = (Comp*)calloc(1, sizeof(Comp));
-    c->log = logMessage; c->env = env;
+    c->log = logMessage; c->env = env; c->next_time = HUGE_VAL; c->cs = 1;
     START
     return c;
 }
+fmi3Instance fmi3InstantiateModelExchange(fmi3String name, fmi3String token, fmi3String res,
+    fmi3Boolean vis, fmi3Boolean log, fmi3InstanceEnvironment env,
+    fmi3LogMessageCallback logMessage) {
+    if (!ME_OK || strcmp(token, "GUID") != 0) return NULL;
+    Comp *c = (Comp*)calloc(1, sizeof(Comp));
+    c->log = logMessage; c->env = env; c->next_time = HUGE_VAL;
+    START
+    return c;
+}
+fmi3Status fmi3EnterEventMode(fmi3Instance x) { return fmi3OK; }
+fmi3Status fmi3UpdateDiscreteStates(fmi3Instance x, fmi3Boolean *more, fmi3Boolean *term,
+    fmi3Boolean *nominals, fmi3Boolean *values, fmi3Boolean *defined, fmi3Float64 *next) {
+    Comp *c = (Comp*)x;
+    c->states_changed = 0;
+    event(c);
+    *more = fmi3False; *term = c->terminated ? fmi3True : fmi3False; *nominals = fmi3False;
+    *values = c->states_changed ? fmi3True : fmi3False;
+    *defined = isfinite(c->next_time) ? fmi3True : fmi3False;
+    *next = isfinite(c->next_time) ? c->next_time : 0.0;
+    return fmi3OK;
+}
+fmi3Status fmi3EnterContinuousTimeMode(fmi3Instance x) { return fmi3OK; }
+fmi3Status fmi3CompletedIntegratorStep(fmi3Instance x, fmi3Boolean nosp, fmi3Boolean *ev,
+                                       fmi3Boolean *term) {
+    *ev = fmi3False; *term = ((Comp*)x)->terminated ? fmi3True : fmi3False; return fmi3OK; }
+ME_STATES
+fmi3Status fmi3GetNumberOfContinuousStates(fmi3Instance x, size_t *n) { *n = NX; return fmi3OK; }
+fmi3Status fmi3GetNumberOfEventIndicators(fmi3Instance x, size_t *n) { *n = NZ; return fmi3OK; }
 void fmi3FreeInstance(fmi3Instance c) { free(c); }
 fmi3Status fmi3EnterInitializationMode(fmi3Instance x, fmi3Boolean tolDef, fmi3Float64 tol,
     fmi3Float64 t0, fmi3Boolean stopDef, fmi3Float64 t1) { ((Comp*)x)->time = t0; return fmi3OK; }
-fmi3Status fmi3ExitInitializationMode(fmi3Instance x) { Comp *c = (Comp*)x; INIT return fmi3OK; }
+fmi3Status fmi3ExitInitializationMode(fmi3Instance x) {
+    Comp *c = (Comp*)x; INIT if (c->cs) event(c); return fmi3OK; }
 fmi3Status fmi3Terminate(fmi3Instance c) { return fmi3OK; }
 fmi3Status fmi3Reset(fmi3Instance c) { return fmi3OK; }
 ACCESSORS
@@ -446,12 +541,55 @@ fmi3Status fmi3DoStep(fmi3Instance x, fmi3Float64 t, fmi3Float64 h, fmi3Boolean 
 """
 
 
+def _me_slots(model: CModel):
+    """(state slots, derivative slots, indicator slots): C lvalues of each scalar in
+    order, a state array's elements one by one."""
+    if model.fmi_version == 3:
+        lay, _ = _layout3(model)
+
+        def slots(name):
+            fam, off, size, _arr = lay[name]
+            return [f"c->s_{fam}[{off + e}]" for e in range(size)]
+    else:
+        index, _ = _index(model)
+
+        def slots(name):
+            return [f"c->r[{index[name][1]}]"]
+    xs = [s for x, _ in model.states for s in slots(x)]
+    dxs = [s for _, dx in model.states for s in slots(dx)]
+    zs = [s for z in model.indicators for s in slots(z)]
+    return xs, dxs, zs
+
+
+def _me_parts(model: CModel) -> dict[str, str]:
+    """The Model Exchange placeholders of the C templates."""
+    xs, dxs, zs = _me_slots(model)
+    step = model.step
+    if not step and model.states:  # co-simulation of a state model: one Euler step
+        step = ("deriv(c);\n    " + " ".join(f"{x} += h * {dx};" for x, dx in zip(xs, dxs))
+                + "\n    c->time = t + h; event(c);")
+    return {
+        "NX": str(len(xs)), "NZ": str(len(zs)),
+        "SET_X": " ".join(f"{x} = v[k++];" for x in xs),
+        "GET_X": " ".join(f"v[k++] = {x};" for x in xs),
+        "GET_DX": " ".join(f"v[k++] = {dx};" for dx in dxs),
+        "GET_Z": " ".join(f"v[k++] = {z};" for z in zs),
+        "DERIV": model.deriv, "EVENT": model.event, "STEP": step,
+        "CS_OK": "1" if model.co_simulation else "0",
+        "ME_OK": "1" if (model.model_exchange or not model.co_simulation) else "0",
+    }
+
+
+_ME_KEYS = ("SET_X", "GET_X", "GET_DX", "GET_Z", "DERIV", "EVENT", "CS_OK", "ME_OK", "NX", "NZ")
+
+
 def _c_source3(model: CModel) -> str:
+    me = _me_parts(model)
     rep = {"DEFINES": _defines3(model), "STORAGE": _storage3(model),
            "ACCESSORS": _accessors3(model), "START": _start_values3(model),
-           "CALC": model.calc, "INIT": model.init, "STEP": model.step}
-    src = _FMI3_C
-    for k in ("DEFINES", "STORAGE", "ACCESSORS", "START", "CALC", "INIT", "STEP"):
+           "CALC": model.calc, "INIT": model.init, "STEP": me["STEP"], **me}
+    src = _FMI3_C.replace("ME_STATES", _me_states_c(3).strip())
+    for k in ("DEFINES", "STORAGE", "ACCESSORS", "START", "CALC", "INIT", "STEP") + _ME_KEYS:
         src = src.replace(k, rep[k])
     return src
 
@@ -459,16 +597,18 @@ def _c_source3(model: CModel) -> str:
 def _c_source(model: CModel) -> str:
     if model.fmi_version == 3:
         return _c_source3(model)
-    src = _FMI2_C
+    src = _FMI2_C.replace("ME_STATES", _me_states_c(2).strip())
     _, n = _index(model)
     b = "(v[j] != 0)"
+    me = _me_parts(model)
     rep = {
+        **me,
         "DEFINES": _defines(model) + f"\n#define NR {n['Real']}\n#define NI {n['Integer']}"
                                      f"\n#define NB {n['Boolean']}",
         "START": _start_values(model),
         "CALC": model.calc,
         "INIT": model.init,
-        "STEP": model.step,
+        "STEP": me["STEP"],
         "SET_CHECK": model.set_check,
         "GET_REAL": _switch(model, "Real", "v[j] = c->{arr}[{k}];"),
         "GET_INT": _switch(model, "Integer", "v[j] = c->{arr}[{k}];"),
@@ -478,20 +618,27 @@ def _c_source(model: CModel) -> str:
         "SET_BOOL": _switch(model, "Boolean", "c->{arr}[{k}] = " + b + ";"),
     }
     for k in ("DEFINES", "GET_REAL", "GET_INT", "GET_BOOL", "SET_REAL", "SET_INT", "SET_BOOL",
-              "START", "CALC", "INIT", "SET_CHECK", "STEP"):
+              "START", "CALC", "INIT", "SET_CHECK", "STEP") + _ME_KEYS:
         src = src.replace(k, rep[k])
     return src
 
 
 def _stubs3(model: CModel) -> str:
-    from fmpy.fmi3 import FMU3Slave
+    from fmpy.fmi3 import FMU3Model, FMU3Slave
     implemented = set(re.findall(r"^\S[^(]*?\b(fmi3\w+)\(", _c_source3(model), re.M))
-    names = sorted(n for n in dir(FMU3Slave) if n.startswith("fmi3") and n not in implemented)
+    names = sorted(n for n in set(dir(FMU3Slave)) | set(dir(FMU3Model))
+                   if n.startswith("fmi3") and n not in implemented)
     return "\n".join(f"int {n}(void) {{ return 3; }}" for n in names)
+
+
+def _derivative_of(model: CModel) -> dict[str, str]:
+    """derivative variable name -> its state's name."""
+    return {dx: x for x, dx in model.states}
 
 
 def _xml2(model: CModel) -> str:
     vars_xml, outputs = [], []
+    derivative_of = _derivative_of(model)
     for k, v in enumerate(model.variables, start=1):
         variability = v.variability or ("fixed" if v.causality == "parameter" else
                                         ("discrete" if v.type != "Real" else "continuous"))
@@ -499,9 +646,13 @@ def _xml2(model: CModel) -> str:
                 f'variability="{variability}"'
         if v.causality in ("parameter",) or (v.causality == "output" and v.start is not None):
             attrs += ' initial="exact"'
+        elif v.causality == "local" and v.start is not None and model.model_exchange:
+            attrs += ' initial="exact"'
         if v.causality == "output" and v.start is None:
             attrs += ' initial="calculated"'
         t_attrs = ""
+        if v.name in derivative_of:
+            t_attrs += f' derivative="{_vr(model, derivative_of[v.name])}"'
         if v.start is not None and not (v.causality == "output" and False):
             val = ("true" if v.start else "false") if v.type == "Boolean" else v.start
             t_attrs += f' start="{val}"'
@@ -513,16 +664,23 @@ def _xml2(model: CModel) -> str:
             else:
                 deps = " ".join(str(_vr(model, d)) for d in model.dependencies.get(v.name, ()))
                 outputs.append(f'      <Unknown index="{k}" dependencies="{deps}"/>')
-    cs = (f'  <CoSimulation modelIdentifier="{model.name}" '
-          f'canHandleVariableCommunicationStepSize="true" '
-          f'canGetAndSetFMUstate="{str(model.can_get_set_state).lower()}"/>'
-          if model.co_simulation else
-          f'  <ModelExchange modelIdentifier="{model.name}"/>')
+    state = str(model.can_get_set_state).lower()
+    me = (f'  <ModelExchange modelIdentifier="{model.name}" canGetAndSetFMUstate="{state}" '
+          f'completedIntegratorStepNotNeeded='
+          f'"{str(not model.needs_completed_integrator_step).lower()}"/>\n'
+          if model.model_exchange or not model.co_simulation else "")
+    cs = me + (f'  <CoSimulation modelIdentifier="{model.name}" '
+               f'canHandleVariableCommunicationStepSize="true" '
+               f'canGetAndSetFMUstate="{state}"/>\n' if model.co_simulation else "")
     outs = ("    <Outputs>\n" + "\n".join(outputs) + "\n    </Outputs>\n") if outputs else ""
+    if model.states:
+        outs += ("    <Derivatives>\n" + "\n".join(
+            f'      <Unknown index="{_vr(model, dx)}"/>' for _, dx in model.states)
+            + "\n    </Derivatives>\n")
     return (f'<?xml version="1.0" encoding="UTF-8"?>\n'
             f'<fmiModelDescription fmiVersion="2.0" modelName="{model.name}" guid="GUID" '
             f'generationTool="walkassist tests (C)" variableNamingConvention="flat" '
-            f'numberOfEventIndicators="0">\n{cs}\n  <ModelVariables>\n'
+            f'numberOfEventIndicators="{len(model.indicators)}">\n{cs}  <ModelVariables>\n'
             + "\n".join(vars_xml) +
             f"\n  </ModelVariables>\n  <ModelStructure>\n{outs}  </ModelStructure>\n"
             f"</fmiModelDescription>\n")
@@ -548,6 +706,7 @@ def _xml3(model: CModel) -> str:
     vars_xml = ['    <Float64 name="time" valueReference="0" causality="independent" '
                 'variability="continuous"/>']
     outputs = []
+    derivative_of = _derivative_of(model)
     for k, v in enumerate(model.variables, start=1):
         t = fmi3_type(v)
         discrete = t not in ("Float32", "Float64")
@@ -565,6 +724,10 @@ def _xml3(model: CModel) -> str:
             attrs += f' start="{_xml_start3(v)}"'
         if v.declared_type:
             attrs += f' declaredType="{v.declared_type}"'
+        if model.model_exchange and v.start is not None and v.causality in ("output", "local"):
+            attrs += ' initial="exact"'
+        if v.name in derivative_of:
+            attrs += f' derivative="{_vr(model, derivative_of[v.name])}"'
         attrs += _unit_and_bounds(v)
         for d in v.shape:
             inner.append(f'<Dimension valueReference="{_vr(model, d)}"/>' if isinstance(d, str)
@@ -577,6 +740,10 @@ def _xml3(model: CModel) -> str:
             else:
                 deps = " ".join(str(_vr(model, d)) for d in model.dependencies.get(v.name, ()))
                 outputs.append(f'    <Output valueReference="{k}" dependencies="{deps}"/>')
+    state = str(model.can_get_set_state).lower()
+    structure = outputs + [f'    <ContinuousStateDerivative valueReference="{_vr(model, dx)}"/>'
+                           for _, dx in model.states] \
+        + [f'    <EventIndicator valueReference="{_vr(model, z)}"/>' for z in model.indicators]
     types = ""
     if model.enumerations:
         items = []
@@ -587,12 +754,17 @@ def _xml3(model: CModel) -> str:
     return (f'<?xml version="1.0" encoding="UTF-8"?>\n'
             f'<fmiModelDescription fmiVersion="3.0" modelName="{model.name}" '
             f'instantiationToken="GUID" generationTool="walkassist tests (C, FMI 3)">\n'
-            f'  <CoSimulation modelIdentifier="{model.name}" '
-            f'canHandleVariableCommunicationStepSize="true" '
-            f'canGetAndSetFMUState="{str(model.can_get_set_state).lower()}"/>\n'
-            f"{types}"
+            + (f'  <ModelExchange modelIdentifier="{model.name}" '
+               f'needsCompletedIntegratorStep='
+               f'"{str(model.needs_completed_integrator_step).lower()}" '
+               f'canGetAndSetFMUState="{state}"/>\n'
+               if model.model_exchange or not model.co_simulation else "")
+            + (f'  <CoSimulation modelIdentifier="{model.name}" '
+               f'canHandleVariableCommunicationStepSize="true" '
+               f'canGetAndSetFMUState="{state}"/>\n' if model.co_simulation else "")
+            + f"{types}"
             f"  <ModelVariables>\n" + "\n".join(vars_xml) + "\n  </ModelVariables>\n"
-            f"  <ModelStructure>\n" + "\n".join(outputs) + "\n  </ModelStructure>\n"
+            f"  <ModelStructure>\n" + "\n".join(structure) + "\n  </ModelStructure>\n"
             f"</fmiModelDescription>\n")
 
 

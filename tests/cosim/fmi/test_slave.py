@@ -99,7 +99,8 @@ def test_fmi2_log_messages_reach_their_own_instance(fmu_dir, tmp_path):
 
 
 def test_only_the_bindings_call_fmi():
-    """FMI is called in cosim/fmi/slave.py, fmi2.py and fmi3.py and nowhere else."""
+    """FMI is called in cosim/fmi/slave.py, model_exchange.py (the calls the bindings name),
+    fmi2.py and fmi3.py and nowhere else."""
     import re
     from pathlib import Path
 
@@ -113,7 +114,8 @@ def test_only_the_bindings_call_fmi():
         text = path.read_text()
         if re.search(r"from fmpy\.fmi[123] import|FMU[23]Slave|_functions\[", text):
             calling.add(rel)
-    assert calling == {"cosim/fmi/slave.py", "cosim/fmi/fmi2.py", "cosim/fmi/fmi3.py"}
+    assert calling == {"cosim/fmi/slave.py", "cosim/fmi/model_exchange.py", "cosim/fmi/fmi2.py",
+                       "cosim/fmi/fmi3.py"}
 
 
 def test_the_bindings_implement_the_whole_interface():
