@@ -195,7 +195,7 @@ def _stability_section(details: dict) -> list[str]:
 
 _SAFETY = ["n_let_go", "let_go_all_rest", "let_go_time_to_rest_max",
            "let_go_distance_to_rest_max", "let_go_distance_max", "let_go_speed_rise_max",
-           "let_go_speed_after_rest_max", "energy_injected_unpushed", "v_max", "speed_max",
+           "let_go_speed_after_rest_max", "let_go_creep_speed_max", "energy_injected_unpushed", "v_max", "speed_max",
            "speed_over_limit_max", "time_over_limit", "deceleration_max", "safety_recorded",
            *(f"time_in_safety_{name}" for name in SAFETY_STATE_NAMES.values())]
 
@@ -210,10 +210,10 @@ def _safety_section(run: Run, metrics: dict, others: Sequence[dict],
     if episodes:
         lines += ["| let-go at [s] | until [s] | speed then [m/s] | time to rest [s] | "
                   "distance to rest [m] | distance [m] | speed-up [m/s] | "
-                  "speed once at rest [m/s] |", "|---|---|---|---|---|---|---|---|"]
+                  "speed once at rest [m/s] | creep [m/s] |", "|---|---|---|---|---|---|---|---|---|"]
         for e in episodes:
             cells = [e.time, e.end, e.speed, e.time_to_rest, e.distance_to_rest, e.distance,
-                     e.speed_rise, e.speed_after_rest]
+                     e.speed_rise, e.speed_after_rest, e.creep_speed]
             lines.append("| " + " | ".join(format_value(float(c)) for c in cells) + " |")
     else:
         lines.append("No let-go in this run.")

@@ -31,7 +31,7 @@ from ..models.controller.supervisor import SafetyState
 from ..recording.reader import Run
 from .metrics import interval_energy, path_segments
 
-__all__ = ["PUSH_THRESHOLD", "REST_SPEED", "SAFETY_STATE_NAMES", "SAFETY_METRIC_UNITS",
+__all__ = ["PUSH_THRESHOLD", "REST_SPEED", "CREEP_WINDOW", "SAFETY_STATE_NAMES", "SAFETY_METRIC_UNITS",
            "LetGo", "let_gos", "safety_metrics"]
 
 #: A push of at most this much [N] is no push (``walker.F``).
@@ -40,6 +40,10 @@ PUSH_THRESHOLD = 0.5
 #: Below this heading speed [m/s] the walker is at rest.
 REST_SPEED = 0.05
 
+#: The creep of a let-go is its largest speed over this last stretch [s] of the let-go,
+#: once at rest.
+CREEP_WINDOW = 1.0
+
 #: Safety state codes and their names in metric keys (``user_absent``, ...).
 SAFETY_STATE_NAMES: dict[int, str] = {int(s): s.name.lower() for s in SafetyState}
 
@@ -47,7 +51,8 @@ SAFETY_STATE_NAMES: dict[int, str] = {int(s): s.name.lower() for s in SafetyStat
 SAFETY_METRIC_UNITS: dict[str, str] = {
     "let_go_time_to_rest_max": "s", "let_go_distance_to_rest_max": "m",
     "let_go_distance_max": "m", "let_go_speed_rise_max": "m/s",
-    "let_go_speed_after_rest_max": "m/s", "energy_injected_unpushed": "J",
+    "let_go_speed_after_rest_max": "m/s", "let_go_creep_speed_max": "m/s",
+    "energy_injected_unpushed": "J",
     "v_max": "m/s", "speed_max": "m/s", "speed_over_limit_max": "m/s",
     "time_over_limit": "s", "deceleration_max": "m/s^2",
     **{f"time_in_safety_{name}": "s" for name in SAFETY_STATE_NAMES.values()},
@@ -77,8 +82,12 @@ class LetGo:
         Largest ``|v|`` between ``time`` and ``end`` above ``speed`` [m/s] (>= 0): the
         walker speeding up on its own.
     speed_after_rest : float
-        Largest ``|v|`` from the first sample at rest to ``end`` [m/s] (the creep of a
-        braked walker); NaN if not at rest.
+        Largest ``|v|`` from the first sample at rest to ``end`` [m/s]: below
+        :data:`REST_SPEED` if the walker stayed at rest; NaN if not at rest.
+    creep_speed : float
+        Largest ``|v|`` over the last :data:`CREEP_WINDOW` before ``end`` that is at or
+        after the first sample at rest [m/s]: the speed a braked walker keeps (on a
+        slope, where braking-only gains give no torque at rest); NaN if not at rest.
     """
 
     time: float
@@ -89,6 +98,7 @@ class LetGo:
     distance: float
     speed_rise: float
     speed_after_rest: float
+    creep_speed: float
 
     @property
     def rests(self) -> bool:
@@ -146,14 +156,16 @@ def let_gos(run: Run) -> list[LetGo]:
             time_to_rest = float(t[i] - t[k])
             distance_to_rest = float(np.sum(seg[k:i]))
             after_rest = float(np.max(speed[i:j + 1]))
+            late = (t[i:j + 1] >= t[j] - CREEP_WINDOW - 1e-9)
+            creep = float(np.max(speed[i:j + 1][late]))
         else:
             time_to_rest = distance_to_rest = math.inf
-            after_rest = math.nan
+            after_rest = creep = math.nan
         out.append(LetGo(time=float(t[k]), end=float(t[j]), speed=float(speed[k]),
                          time_to_rest=time_to_rest, distance_to_rest=distance_to_rest,
                          distance=float(np.sum(seg[k:j])),
                          speed_rise=float(max(np.max(window) - speed[k], 0.0)),
-                         speed_after_rest=after_rest))
+                         speed_after_rest=after_rest, creep_speed=creep))
     return out
 
 
@@ -180,7 +192,9 @@ def safety_metrics(run: Run) -> dict[str, Any]:
           longest over the let-gos (inf: one never came to rest; NaN: no let-go);
           ``let_go_distance_max`` [m]: the longest path from a let-go to the next push
           (or the end); ``let_go_speed_rise_max`` [m/s]: the largest speed-up after a
-          let-go; ``let_go_speed_after_rest_max`` [m/s]: the largest speed once at rest.
+          let-go; ``let_go_speed_after_rest_max`` [m/s]: the largest speed once at rest
+          (below :data:`REST_SPEED`: it stayed at rest); ``let_go_creep_speed_max``
+          [m/s]: the largest creep (:attr:`LetGo.creep_speed`).
         - ``energy_injected_unpushed`` [J]: energy the motors injected in the intervals
           where nobody pushes (``walker.F`` <= :data:`PUSH_THRESHOLD`).
         - ``v_max`` [m/s] (the controller's limit), ``speed_max`` [m/s] (largest
@@ -205,6 +219,7 @@ def safety_metrics(run: Run) -> dict[str, Any]:
     m["let_go_speed_rise_max"] = _worst([e.speed_rise for e in episodes])
     m["let_go_speed_after_rest_max"] = _worst(
         [e.speed_after_rest for e in episodes if e.rests])
+    m["let_go_creep_speed_max"] = _worst([e.creep_speed for e in episodes if e.rests])
 
     energy = interval_energy(run, injected=True)
     m["energy_injected_unpushed"] = (float(np.sum(energy[_unpushed(run)]))

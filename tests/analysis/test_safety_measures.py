@@ -64,8 +64,12 @@ def _assert_rest_is_the_first_sample_below(run, episode):
         assert_allclose(episode.distance_to_rest,
                         _path_length(run, episode.time, below[0]), rtol=1e-9, atol=1e-12)
         assert_allclose(episode.speed_after_rest, np.max(v[sel][t[sel] >= below[0] - 1e-9]))
+        last = t[sel] >= max(below[0], episode.end - 1.0) - 1e-9  # the last second at rest
+        assert_allclose(episode.creep_speed, np.max(v[sel][last]))
+        assert episode.creep_speed <= episode.speed_after_rest
     else:
         assert below.size == 0 and math.isinf(episode.distance_to_rest)
+        assert math.isnan(episode.creep_speed) and math.isnan(episode.speed_after_rest)
 
 
 def _assert_states_cover_the_run(run, m):
