@@ -36,7 +36,8 @@ def run_walkassist(system: System | str | os.PathLike, *,
                    progress: Callable[[int, int], None] | None = None,
                    isolation: Isolation | None = None,
                    events: Scenario | str | os.PathLike | None = None,
-                   interfaces: Interfaces | None = None) -> WalkAssistResult:
+                   interfaces: Interfaces | None = None,
+                   loop_solver: str | None = None) -> WalkAssistResult:
     """Run a system through the master and add the walk-assist outcome.
 
     The keywords are those of :func:`walkassist.cosim.api.run_system`. A system without
@@ -52,7 +53,8 @@ def run_walkassist(system: System | str | os.PathLike, *,
                      stop_time=stop_time, step_size=step_size, algorithm=algorithm,
                      observers=(*observers, timer), manipulators=manipulators,
                      record=record, scenario=scenario, progress=progress,
-                     isolation=isolation, events=events, interfaces=interfaces)
+                     isolation=isolation, events=events, interfaces=interfaces,
+                     loop_solver=loop_solver)
     return walk_assist_result(run, timer)
 
 
@@ -67,7 +69,8 @@ def run_scenario(name: str, *, fmu_dir: str | os.PathLike | None = None,
                  progress: Callable[[int, int], None] | None = None,
                  isolation: Isolation | None = None,
                  events: Scenario | str | os.PathLike | None = None,
-                 interfaces: Interfaces | None = None) -> WalkAssistResult:
+                 interfaces: Interfaces | None = None,
+                 loop_solver: str | None = None) -> WalkAssistResult:
     """Run a named scenario (:data:`walkassist.app.scenarios.SCENARIOS`).
 
     ``fmu_dir`` defaults to ``$WALKASSIST_FMU_DIR``, else ``./build/fmus``, else the
@@ -87,4 +90,4 @@ def run_scenario(name: str, *, fmu_dir: str | os.PathLike | None = None,
                               algorithm=algorithm, observers=observers,
                               manipulators=manipulators, record=record, scenario=name,
                               progress=progress, isolation=isolation, events=script or None,
-                              interfaces=interfaces)
+                              interfaces=interfaces, loop_solver=loop_solver)

@@ -5,6 +5,7 @@
         [--replace comp=PATH.fmu ...] [--out RUN.mcap | --no-log] [--json]
         [--isolate COMP|all ...] [--in-process COMP|all ...] [--step-timeout S|COMP=S]
         [--implementation COMP=me|cs ...] [--solver COMP=cvode[:rtol=R]|euler[:step=S] ...]
+        [--loop-solver fixed-point|newton]
         [--realtime [FACTOR]] [--live [[HOST:]PORT]]
         [--events FILE.toml ...] [--delay TARGET=S ...] [--noise TARGET=DIST:LEVEL[:seed=N] ...]
         [--manipulate TYPE:TARGET=ARGS ...] [--at TIME:comp.var=VALUE ...]
@@ -30,7 +31,7 @@ import sys
 import time
 from pathlib import Path
 
-from ..cosim.algorithm import Algorithm
+from ..cosim.algorithm import Algorithm, LoopSolver
 from ..cosim.api import Interfaces
 from ..cosim.isolation.master import Isolation
 from ..cosim.live.realtime import RealTimePacer, check_factor
@@ -100,6 +101,10 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="how the master integrates a Model Exchange component: "
                              "cvode[:rtol=R][:atol=A][:max_step=S] (default cvode:rtol=1e-05) "
                              "or euler[:step=S] (repeatable)")
+    parser.add_argument("--loop-solver", choices=[s.value for s in LoopSolver], default=None,
+                        help="how algebraic loops are solved in each step: fixed-point "
+                             "iteration (default) or Newton's method with a "
+                             "finite-difference Jacobian")
     parser.add_argument("--json", action="store_true", help="print the summary as JSON")
     parser.add_argument("--no-progress", action="store_true", help="no progress bar")
     # -- pacing and the live view (issue 16) --
@@ -228,6 +233,13 @@ def format_summary(summary: dict) -> str:
     if summary["mode_time"]:
         lines.append("time in mode: " + ", ".join(
             f"{k} {v:.2f} s" for k, v in summary["mode_time"].items()))
+    if summary.get("loop"):
+        loop = summary["loop"]
+        lines.append(f"algebraic loop ({loop['solver']}): {loop['iterations']} iterations, "
+                     f"{loop['evaluations']} FMU passes over {loop['steps']} steps, largest "
+                     f"residual {loop['max_residual']:.2g}"
+                     + (f", {loop['unconverged_steps']} steps NOT converged"
+                        if loop["unconverged_steps"] else ""))
     rtf = summary["real_time_factor"]
     lines.append(f"wall time {summary['wall_time']:.2f} s, real-time factor "
                  f"{rtf:.1f}" if math.isfinite(rtf) else "real-time factor inf")
@@ -300,7 +312,8 @@ def main(args: argparse.Namespace) -> int:
                                                    step_timeout=args.step_timeout),
                   events=events,
                   interfaces=Interfaces.from_options(implementation=args.implementation,
-                                                     solver=args.solver))
+                                                     solver=args.solver),
+                  loop_solver=args.loop_solver)
     result = None
     try:
         if args.scenario is not None:

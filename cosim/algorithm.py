@@ -13,19 +13,22 @@ input type and one read per observed type.
 
 from __future__ import annotations
 
+import ctypes
 import functools
 from array import array
 from dataclasses import dataclass
-from enum import Enum
+from enum import Enum, StrEnum
 from operator import itemgetter
 from typing import Callable, Mapping, Sequence
+
+import numpy as np
 
 from ..errors import ConfigurationError, NonFiniteValueError
 from .fmi.description import SlaveDescription
 from .fmi.slave import Slave
 from .ssp.system import Connection, System, VariableId
 
-__all__ = ["Algorithm", "CouplingPlan", "plan_coupling", "FixedStepAlgorithm"]
+__all__ = ["Algorithm", "LoopSolver", "CouplingPlan", "plan_coupling", "FixedStepAlgorithm"]
 
 #: The order of the observed blocks: by the type's kind (Real, Integer, Enumeration,
 #: Boolean, String, Binary), FMI 3.0's types of a kind in this order.
@@ -46,11 +49,32 @@ class Algorithm(str, Enum):
     @classmethod
     def parse(cls, value: "Algorithm | str") -> "Algorithm":
         """``"jacobi"`` -> ``Algorithm.JACOBI``; :class:`ConfigurationError` otherwise."""
-        try:
-            return cls(value)
-        except ValueError:
-            raise ConfigurationError(f"unknown algorithm {value!r}; choose "
-                                     f"{' or '.join(a.value for a in cls)}") from None
+        return _parse(cls, value, "algorithm")
+
+
+def _parse(cls, value, what: str):
+    """The member of the Enum ``cls`` of ``value``, or a ConfigurationError naming
+    ``what`` and the choices."""
+    try:
+        return cls(value)
+    except ValueError:
+        raise ConfigurationError(f"unknown {what} {value!r}; choose "
+                                 f"{' or '.join(m.value for m in cls)}") from None
+
+
+class LoopSolver(StrEnum):
+    """How an algebraic loop's coupled inputs are solved within a communication step."""
+
+    #: Gauss-Seidel repeated from the saved states until the inputs stop changing
+    FIXED_POINT = "fixed-point"
+    #: Newton's method on the residual "input - the value its connection gives", with a
+    #: Jacobian by forward differences (one step of the loop's FMUs per coupled input)
+    NEWTON = "newton"
+
+    @classmethod
+    def parse(cls, value: "LoopSolver | str") -> "LoopSolver":
+        """``"newton"`` -> ``LoopSolver.NEWTON``; :class:`ConfigurationError` otherwise."""
+        return _parse(cls, value, "loop solver")
 
 
 @dataclass(frozen=True)
@@ -181,6 +205,20 @@ def plan_coupling(system: System, descriptions: Mapping[str, SlaveDescription]) 
     return CouplingPlan(tuple(order), tuple(loops), tuple(undeclared_loops), iterate)
 
 
+def _relative(current: Sequence[float], previous: Sequence[float]) -> float:
+    """The largest change from ``previous`` to ``current``, relative as the loop
+    tolerance is (``|a - b| / (1 + |b|)``)."""
+    return max((abs(a - b) / (1.0 + abs(b)) for a, b in zip(current, previous)), default=0.0)
+
+
+def _is_float(buffer) -> bool:
+    return getattr(buffer, "_type_", None) in (ctypes.c_double, ctypes.c_float)
+
+
+def _converted(src, j: int, factor: float, offset: float) -> float:
+    return src[j] * factor + offset
+
+
 def _single(buffer, position: int) -> tuple:
     return (buffer[position],)
 
@@ -242,12 +280,33 @@ class FixedStepAlgorithm:
     conversions : Mapping[Connection, (float, float)], optional
         Connections whose value is converted on the way (units, SSP 1.0):
         ``end = factor * start + offset`` (see :func:`.system.connection_conversions`).
+    loop_solver : LoopSolver
+        How algebraic loops are solved (when the plan iterates them).
+    max_iterations, tolerance
+        Of the loop solver: at most this many iterations per step; converged when every
+        coupled input changes by at most ``tolerance * (1 + |value|)`` (fixed point) or
+        its residual is that small (Newton).
+
+    Attributes
+    ----------
+    iterations : int
+        Iterations of the loop solver over the run (fixed point: passes; Newton: Newton
+        steps).
+    evaluations : int
+        Steps of the loop's FMUs the loop solver made (a Newton step costs one per
+        coupled input more than a pass).
+    loop_steps, unconverged_steps : int
+        Communication steps in which the loop was solved, and those of them that ended
+        at ``max_iterations`` without converging.
+    max_residual : float
+        The largest residual (relative, as ``tolerance``) a step ended with.
     """
 
     def __init__(self, system: System, slaves: Mapping[str, Slave], plan: CouplingPlan, *,
                  algorithm: Algorithm, step_size_ns: int, max_iterations: int = 20,
                  tolerance: float = 1e-10,
-                 conversions: Mapping[Connection, tuple[float, float]] | None = None) -> None:
+                 conversions: Mapping[Connection, tuple[float, float]] | None = None,
+                 loop_solver: LoopSolver | str = LoopSolver.FIXED_POINT) -> None:
         self.system = system
         self.algorithm = Algorithm.parse(algorithm)
         self.step_size_ns = int(step_size_ns)
@@ -255,7 +314,10 @@ class FixedStepAlgorithm:
         conversions = conversions or {}
         self.max_iterations = max_iterations
         self.tolerance = tolerance
-        self.iterations = 0
+        self.loop_solver = LoopSolver.parse(loop_solver)
+        self.iterations = self.evaluations = 0
+        self.loop_steps = self.unconverged_steps = 0
+        self.max_residual = 0.0
         mult = {c.name: c.step_multiple for c in system.components}
         order = plan.order if self.algorithm is Algorithm.GAUSS_SEIDEL else \
             tuple(c.name for c in system.components)
@@ -351,6 +413,8 @@ class FixedStepAlgorithm:
         k = self._index
         self._index += 1
         if self.plan.iterate:
+            if self.loop_solver is LoopSolver.NEWTON:
+                return self._newton_step(time_ns, k)
             return self._iterated_step(time_ns, k)
         t = time_ns * 1e-9
         terminate = False
@@ -414,29 +478,128 @@ class FixedStepAlgorithm:
         states = [(p, p.slave.get_state()) for p in active]
         try:
             previous = None
+            change = 0.0
             for it in range(self.max_iterations):
-                terminate = False
-                for port in active:
-                    self._transfer(port, t)
-                    terminate |= port.slave.do_step(t, (self.step_size_ns * port.multiple) * 1e-9)
-                    for blk in port.observed:
-                        blk.read()
-                    port.value_time = (time_ns + self.step_size_ns * port.multiple) * 1e-9
+                terminate = self._pass(active, time_ns)
                 current = [v for p in active for blk in p.inputs if blk.type in _FLOATS
                            for v in blk.values]
                 self.iterations += 1
-                if previous is not None and all(
-                        abs(a - b) <= self.tolerance * (1.0 + abs(b))
-                        for a, b in zip(current, previous)):
-                    break
+                self.evaluations += 1
+                if previous is not None:
+                    change = _relative(current, previous)
+                    if change <= self.tolerance:
+                        break
                 previous = current
                 if it + 1 < self.max_iterations:
                     for p, s in states:
                         p.slave.set_state(s)
+            self._solved(change)
             return terminate
         finally:
             for p, s in states:
                 p.slave.free_state(s)
+
+    def _pass(self, active: Sequence[_Port], time_ns: int, values=None) -> bool:
+        """Step ``active`` once from ``time_ns`` in order, each with its inputs
+        transferred, and the coupled ones of ``values`` (``{port: [(buffer, index,
+        value)]}``) over them."""
+        t = time_ns * 1e-9
+        terminate = False
+        for port in active:
+            self._transfer(port, t)
+            if values and port in values:
+                for dst, i, value in values[port]:
+                    dst[i] = value
+                for write in port.writes:
+                    write()
+            terminate |= port.slave.do_step(t, (self.step_size_ns * port.multiple) * 1e-9)
+            for blk in port.observed:
+                blk.read()
+            port.value_time = (time_ns + self.step_size_ns * port.multiple) * 1e-9
+        return terminate
+
+    def _coupled(self, active: Sequence[_Port]) -> list[tuple]:
+        """The coupled inputs of an algebraic loop: the float inputs of the loops'
+        components whose connection starts at another of them, as ``(port, buffer,
+        index, value)`` with ``value()`` what the connection gives it now."""
+        in_loops = {n for lp in self.plan.loops for n in lp}
+        ports = [p for p in active if p.name in in_loops]
+        sources = {id(blk.values) for p in ports for blk in p.observed}
+        out = []
+        for port in ports:
+            for dst, i, src, j in port.copies:
+                if id(src) in sources and _is_float(dst):
+                    out.append((port, dst, i, functools.partial(src.__getitem__, j)))
+            for dst, i, src, j, factor, offset in port.conversions:
+                if id(src) in sources and _is_float(dst):
+                    out.append((port, dst, i, functools.partial(_converted, src, j, factor,
+                                                                offset)))
+        return out
+
+    def _newton_step(self, time_ns: int, k: int) -> bool:
+        """Newton's method on the coupled inputs ``u``: ``r(u) = G(u) - u``, ``G`` the
+        values the connections give after a step of every active component with the
+        inputs ``u``; the Jacobian of ``G`` by forward differences."""
+        active = [p for p in self._order if not k % p.multiple]
+        coupled = self._coupled(active)
+        states = [(p, p.slave.get_state()) for p in active]
+
+        def evaluate(u, restore: bool):
+            if restore:
+                for p, s in states:
+                    p.slave.set_state(s)
+            values: dict = {}
+            for (port, dst, i, _), value in zip(coupled, u):
+                values.setdefault(port, []).append((dst, i, value))
+            self.evaluations += 1
+            terminate = self._pass(active, time_ns, values)
+            return terminate, np.array([get() for *_, get in coupled])
+
+        try:
+            u = np.array([get() for *_, get in coupled])  # the outputs at the step's start
+            n = len(u)
+            restore = False
+            residual = 0.0
+            for it in range(self.max_iterations):
+                terminate, g = evaluate(u, restore)
+                restore = True
+                self.iterations += 1
+                r = g - u
+                residual = float(np.max(np.abs(r) / (1.0 + np.abs(u)))) if n else 0.0
+                if residual <= self.tolerance or it + 1 == self.max_iterations:
+                    break
+                jac = np.empty((n, n))
+                for j in range(n):
+                    du = 1e-7 * max(1.0, abs(u[j]))
+                    up = u.copy()
+                    up[j] += du
+                    jac[:, j] = (evaluate(up, True)[1] - g) / du
+                try:
+                    u = u + np.linalg.solve(np.eye(n) - jac, r)
+                except np.linalg.LinAlgError:  # singular: a fixed-point update instead
+                    u = g
+            self._solved(residual)
+            return terminate
+        finally:
+            for p, s in states:
+                p.slave.free_state(s)
+
+    def _solved(self, residual: float) -> None:
+        """Count a step whose loop ended with ``residual``."""
+        self.loop_steps += 1
+        self.max_residual = max(self.max_residual, residual)
+        if residual > self.tolerance:
+            self.unconverged_steps += 1
+
+    def loop_report(self) -> dict | None:
+        """The loop solver's figures over the run (JSON-ready), or None without an
+        iterated loop."""
+        if not self.plan.iterate:
+            return None
+        return {"solver": self.loop_solver.value, "steps": self.loop_steps,
+                "iterations": self.iterations, "evaluations": self.evaluations,
+                "unconverged_steps": self.unconverged_steps,
+                "max_residual": self.max_residual}
 
     # -- values ---------------------------------------------------------------------
     @staticmethod

@@ -19,7 +19,7 @@ from pathlib import Path
 from typing import Any, Callable, Iterable, Mapping, Sequence
 
 from ..errors import ConfigurationError
-from .algorithm import Algorithm
+from .algorithm import Algorithm, LoopSolver
 from .execution import Execution
 from .fmi.description import Implementation, describe_fmu
 from .fmi.solvers import SolverSpec
@@ -65,6 +65,10 @@ class RunResult:
         Simulated time / wall time.
     warnings : tuple of str
     recording : Recording or None
+    loop : Mapping or None
+        With an iterated algebraic loop: the loop solver's figures (``solver``,
+        ``steps``, ``iterations``, ``evaluations``, ``unconverged_steps``,
+        ``max_residual``; :meth:`~.algorithm.FixedStepAlgorithm.loop_report`).
     """
 
     scenario: str | None
@@ -79,6 +83,7 @@ class RunResult:
     real_time_factor: float
     warnings: tuple[str, ...] = ()
     recording: Recording | None = field(default=None, repr=False)
+    loop: Mapping[str, Any] | None = None
 
     def summary(self) -> dict[str, Any]:
         """JSON-ready dict (what ``walkassist run --json`` prints)."""
@@ -93,6 +98,7 @@ class RunResult:
             "wall_time": self.wall_time,
             "real_time_factor": self.real_time_factor,
             "warnings": list(self.warnings),
+            **({"loop": dict(self.loop)} if self.loop is not None else {}),
         }
 
 
@@ -270,7 +276,8 @@ def run_system(system: System | str | os.PathLike, *,
                progress: Callable[[int, int], None] | None = None,
                isolation: Isolation | None = None,
                events: Scenario | str | os.PathLike | None = None,
-               interfaces: Interfaces | None = None) -> RunResult:
+               interfaces: Interfaces | None = None,
+               loop_solver: LoopSolver | str | None = None) -> RunResult:
     """Run a system to its stop time or stop signal.
 
     Parameters
@@ -303,6 +310,8 @@ def run_system(system: System | str | os.PathLike, *,
     interfaces : Interfaces, optional
         Components' FMI interfaces (Model Exchange or co-simulation) and Model
         Exchange solvers, over the system's.
+    loop_solver : LoopSolver or str, optional
+        How algebraic loops are solved: ``"fixed-point"`` (default) or ``"newton"``.
 
     Returns
     -------
@@ -339,7 +348,8 @@ def run_system(system: System | str | os.PathLike, *,
                        algorithm=algorithm,
                        step_size_ns=None if step_size is None else s_to_ns(step_size),
                        stop_time_ns=None if stop_time is None else s_to_ns(stop_time),
-                       scenario=scenario, extra_warnings=warnings, events=script or None)
+                       scenario=scenario, extra_warnings=warnings, events=script or None,
+                       loop_solver=loop_solver or LoopSolver.FIXED_POINT)
         stack.enter_context(ex)
         wall0 = _time.perf_counter()
         reason = ex.run(progress=progress)
@@ -349,6 +359,13 @@ def run_system(system: System | str | os.PathLike, *,
             for n, v in zip(ex.algorithm.observed_names(comp), ex.values(comp)):
                 final[f"{comp}.{n}"] = v
         sim = ns_to_s(ex.time_ns - ex.start_time_ns)
+        loop = ex.algorithm.loop_report()
+        if loop and loop["unconverged_steps"]:
+            ex.warnings.append(
+                f"algebraic loop ({loop['solver']}): {loop['unconverged_steps']} of "
+                f"{loop['steps']} steps did not converge within "
+                f"{ex.algorithm.max_iterations} iterations (largest residual "
+                f"{loop['max_residual']:.3g})")
         return RunResult(
             scenario=scenario, system_path=system.path, stop_reason=reason,
             end_time=ns_to_s(ex.time_ns), n_steps=ex.n_steps,
@@ -356,4 +373,4 @@ def run_system(system: System | str | os.PathLike, *,
             final=final, wall_time=wall,
             real_time_factor=sim / wall if wall > 0 else math.inf,
             warnings=tuple(ex.warnings),
-            recording=recorder.recording if recorder else None)
+            recording=recorder.recording if recorder else None, loop=loop)

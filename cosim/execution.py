@@ -26,7 +26,7 @@ from typing import Any, Callable, Sequence
 
 from ..errors import (ConfigurationError, FMICallError, FMUError, ParameterError,
                       SimulationError, WalkassistError)
-from .algorithm import Algorithm, CouplingPlan, FixedStepAlgorithm, plan_coupling
+from .algorithm import Algorithm, CouplingPlan, FixedStepAlgorithm, LoopSolver, plan_coupling
 from .fmi.description import SlaveDescription, describe_fmu
 from .fmi.importer import load_slave
 from .fmi.slave import Slave
@@ -80,13 +80,15 @@ class Execution:
                  algorithm: Algorithm | str | None = None, step_size_ns: int | None = None,
                  stop_time_ns: int | None = None, scenario: str | None = None,
                  extra_warnings: Sequence[str] = (),
-                 events: Scenario | None = None) -> None:
+                 events: Scenario | None = None,
+                 loop_solver: LoopSolver | str = LoopSolver.FIXED_POINT) -> None:
         self.system = system
         self.system_path = system.path
         self.scenario = scenario
         self.observers = list(observers)
         self.manipulators = list(manipulators)
         self.algorithm_kind = Algorithm.parse(algorithm or system.algorithm)
+        self.loop_solver = LoopSolver.parse(loop_solver)
         self.step_size_ns = int(step_size_ns) if step_size_ns else s_to_ns(system.step_size)
         if self.step_size_ns <= 0:
             raise ConfigurationError("the step size must be positive")
@@ -182,7 +184,8 @@ class Execution:
         self.algorithm = FixedStepAlgorithm(system, self.slaves, self.plan,
                                             algorithm=self.algorithm_kind,
                                             step_size_ns=self.step_size_ns,
-                                            conversions=conversions)
+                                            conversions=conversions,
+                                            loop_solver=self.loop_solver)
         for comp in system.components:
             d = self.descriptions[comp.name]
             names = self.algorithm.observed_names(comp.name)

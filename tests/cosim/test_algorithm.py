@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import json
 import math
 
 import numpy as np
@@ -15,6 +16,7 @@ from walkassist.cosim import run_system
 from walkassist.cosim.algorithm import plan_coupling
 from walkassist.cosim.fmi.description import describe_fmu
 from walkassist.cosim.ssp.system import Component, Connection, ParameterValue, System, VariableId
+from walkassist.cosim.ssp.writer import write_ssd
 
 V = VariableId
 EXACT_MATRIX = np.array([[-1.0, 2.0], [1.0, -3.0]])
@@ -179,3 +181,66 @@ def test_the_recording_says_how_the_loop_was_run(fmu_dir, tmp_path, can_state):
     assert json.loads(prov["algebraic_loops"]) == {"loops": [["S", "H"]],
                                                    "iterated": can_state}
     assert json.loads(prov["step_multiples"]) == {"S": 1, "H": 2}
+
+
+def _stiff_loop_system(fmu_dir, stop_time=0.5):
+    # A loop whose gain around is -2: y_A = x - 2 u_A (x a lag, x' = 1 - x), y_B = u_B,
+    # u_A = y_B, u_B = y_A. Its solution is u_A = x / 3; the fixed-point iteration
+    # u <- x - 2 u moves away from it by a factor 2 per pass.
+    a = build_fmu(CModel("loop_gain", (CVar("u", causality="input", start=0.0),
+                                       CVar("x", causality="output", start=0.0),
+                                       CVar("y", causality="output")),
+                         step="V(x) += h * (1.0 - V(x));", calc="V(y) = V(x) - 2.0 * V(u);",
+                         dependencies={"y": ["u"], "x": []}), fmu_dir)
+    b = build_fmu(CModel("loop_echo", (CVar("u", causality="input", start=0.0),
+                                       CVar("y", causality="output")),
+                         calc="V(y) = V(u);", dependencies={"y": ["u"]}), fmu_dir)
+    return System("stiff-loop", "stiff-loop", (Component("A", str(a)), Component("B", str(b))),
+                  (Connection(V("A", "y"), V("B", "u")), Connection(V("B", "y"), V("A", "u"))),
+                  stop_time=stop_time, step_size=0.05)
+
+
+def test_newton_solves_a_loop_the_fixed_point_iteration_cannot(fmu_dir):
+    system = _stiff_loop_system(fmu_dir)
+    fixed = run_system(system, record=True)
+    loop = fixed.loop
+    assert loop["solver"] == "fixed-point" and loop["steps"] == 10
+    assert loop["unconverged_steps"] == 10 and loop["max_residual"] > 1.0
+    assert any("algebraic loop (fixed-point): 10 of 10 steps did not converge" in w
+               for w in fixed.warnings)
+    newton = run_system(system, record=True, loop_solver="newton")
+    loop = newton.loop
+    assert loop["solver"] == "newton" and loop["steps"] == 10
+    assert loop["unconverged_steps"] == 0 and loop["max_residual"] <= 1e-10
+    # linear: one Newton step (two where the finite-difference Jacobian's rounding
+    # leaves more than 1e-10) and the check; 2 coupled inputs make each Jacobian 2 passes
+    assert 20 <= loop["iterations"] <= 30
+    assert loop["evaluations"] == loop["iterations"] + 2 * (loop["iterations"] - 10)
+    rec = newton.recording
+    x, ua, ya, yb = (rec.signal(n)[1:] for n in ("A.x", "A.u", "A.y", "B.y"))
+    assert_allclose(ua, x / 3, rtol=1e-9)         # the loop's solution
+    assert_allclose(ua, yb, rtol=1e-9)            # and its equations hold
+    assert_allclose(ya, x - 2 * ua, rtol=1e-9)
+    assert_allclose(x, 1 - 0.95 ** np.arange(1, 11), rtol=1e-12)  # the lag: Euler
+    assert not any("did not converge" in w for w in newton.warnings)
+    # where the fixed point converges, Newton finds the same values
+    plain = _loop_system(fmu_dir, can_state=True)
+    a, b = run_system(plain, record=True), run_system(plain, record=True, loop_solver="newton")
+    assert_allclose(b.recording.signal("S.y"), a.recording.signal("S.y"), rtol=1e-9)
+    assert a.loop["unconverged_steps"] == b.loop["unconverged_steps"] == 0
+
+
+def test_the_loop_solver_from_the_command_line(fmu_dir, tmp_path, capsys):
+    from walkassist import cli
+    path = tmp_path / "loop.ssd"
+    write_ssd(_stiff_loop_system(fmu_dir), path)
+    assert cli.main(["run", str(path), "--no-log", "--loop-solver", "newton", "--json"]) == 0
+    loop = json.loads(capsys.readouterr().out)["loop"]
+    assert loop["solver"] == "newton" and loop["unconverged_steps"] == 0
+    assert cli.main(["run", str(path), "--no-log"]) == 0
+    out = capsys.readouterr().out
+    assert ("algebraic loop (fixed-point): 200 iterations, 200 FMU passes over 10 steps"
+            in out and "10 steps NOT converged" in out)
+    with pytest.raises(SystemExit) as err:
+        cli.main(["run", str(path), "--no-log", "--loop-solver", "secant"])
+    assert err.value.code == 2 and "invalid choice: 'secant'" in capsys.readouterr().err
