@@ -111,6 +111,7 @@ class ModelExchangeSlave(FMUSlave):
         self._start_s = 0.0
         self._stop_s: float | None = None
         self._error: tuple[int, str] | None = None
+        self._nominals_changed = False
         #: counts of the run (for the summary and the tests)
         self.events = {"time": 0, "state": 0, "step": 0, "input": 0}
 
@@ -249,7 +250,8 @@ class ModelExchangeSlave(FMUSlave):
         """In event mode at ``t``: iterate to a fixed point, enter continuous-time mode.
         Returns whether the model asks to terminate."""
         for _ in range(_MAX_EVENT_ITERATIONS):
-            more, terminate, _changed, nxt = self._me_update_discrete_states()
+            more, terminate, changed, nxt = self._me_update_discrete_states()
+            self._nominals_changed |= changed
             if terminate:
                 return True
             if not more:
@@ -273,6 +275,10 @@ class ModelExchangeSlave(FMUSlave):
 
     def _start_solver(self, t: float) -> None:
         self._me_get_states(self.x)
+        if self._nominals_changed and self._solver is not None:
+            self._me_nominals(self.nominals)  # the tolerances follow them, as fmpy's
+            self._solver.set_nominals(self.nominals)
+        self._nominals_changed = False
         if self._solver is None:
             length = None if self._stop_s is None else self._stop_s - self._start_s
             self._solver = make_solver(self.solver_spec, self, t, self.x, self.nominals,

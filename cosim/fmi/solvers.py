@@ -166,10 +166,8 @@ class CVode:
         self._y = sd.N_VNew_Serial(self.nx, self._ctx)
         self._abstol = sd.N_VNew_Serial(self.nx, self._ctx)
         self._py = sd.NV_DATA_S(self._y)
-        tol = sd.NV_DATA_S(self._abstol)
-        for i in range(self.nx):
-            nominal = 1.0 if self.dummy else abs(nominals[i]) or 1.0
-            tol[i] = atol if atol is not None else rtol * nominal
+        self._rtol, self._atol = rtol, atol
+        self._tolerances(nominals)
         self._load()
         self._mem = sd.CVodeCreate(sd.CV_BDF, self._ctx)
         self._f = sd.CVRhsFn(self._rhs)
@@ -191,6 +189,19 @@ class CVode:
         self._stop = math.inf
         self._cvode, self._memmove = sd.CVode, ctypes.memmove
         self._copy, self._nbytes = not self.dummy, 8 * self.nx
+
+    def _tolerances(self, nominals) -> None:
+        """The absolute tolerances: ``atol``, else ``rtol`` times each nominal."""
+        tol = self._sd.NV_DATA_S(self._abstol)
+        for i in range(self.nx):
+            nominal = 1.0 if self.dummy else abs(nominals[i]) or 1.0
+            tol[i] = self._atol if self._atol is not None else self._rtol * nominal
+
+    def set_nominals(self, nominals) -> None:
+        """The states' nominal values changed (an event said so): new tolerances."""
+        self._tolerances(nominals)
+        _ok(self._sd.CVodeSVtolerances(self._mem, self._rtol, self._abstol),
+            "CVodeSVtolerances")
 
     def _load(self) -> None:
         """The solver's vector from the states buffer."""
@@ -276,6 +287,9 @@ class Euler:
 
     def stop_at(self, t: float) -> None:
         self._stop = t
+
+    def set_nominals(self, nominals) -> None:
+        pass
 
     def _call(self, status: int) -> None:
         if status:
