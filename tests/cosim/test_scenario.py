@@ -245,3 +245,93 @@ def test_the_json_schema_accepts_the_shipped_files_and_what_we_write():
     bad = {"manipulator": [{"target": "a.u", "type": "delay", "delay": -1.0}],
            "event": [{"time": 1.0, "set": "a.b"}]}
     assert len(list(validator.iter_errors(bad))) == 2
+
+
+#: Settings at their edges: (table, accepted by the reader, what the JSON Schema says or
+#: None where it cannot say it: an order between two settings).
+EDGES = [
+    ({"type": "delay", "delay": 0.0}, True, True),
+    ({"type": "delay", "delay": -0.01}, False, False),
+    ({"type": "delay", "delay": 0.02, "initial": 0}, True, True),
+    ({"type": "noise", "distribution": "gaussian", "std": 0.0}, True, True),
+    ({"type": "noise", "distribution": "gaussian"}, True, True),  # std defaults to 0
+    ({"type": "noise", "distribution": "gaussian", "std": -1.0}, False, False),
+    ({"type": "noise", "distribution": "uniform", "half_width": -0.5}, False, False),
+    ({"type": "noise", "distribution": "uniform", "seed": -1}, False, False),
+    ({"type": "noise", "distribution": "uniform", "seed": 1.5}, False, False),
+    ({"type": "noise", "distribution": "poisson", "std": 1.0}, False, False),
+    ({"type": "quantize", "step": 0.0}, False, False),
+    ({"type": "quantize", "step": -0.5}, False, False),
+    ({"type": "quantize", "step": 1e-9}, True, True),
+    ({"type": "saturate", "min": 0.0}, True, True),
+    ({"type": "saturate", "max": 0.0}, True, True),
+    ({"type": "saturate", "min": 2.0, "max": 2.0}, True, True),
+    ({"type": "saturate", "min": 2.0, "max": 1.0}, False, None),
+    ({"type": "saturate"}, False, False),
+    ({"type": "bias", "offset": 0}, True, True),
+    ({"type": "bias"}, False, False),
+    ({"type": "gain", "factor": 0.0}, True, True),
+    ({"type": "gain", "factor": -1.0}, True, True),
+    ({"type": "rate-limit", "rate": 0.0}, False, False),
+    ({"type": "rate-limit", "rate": -1.0}, False, False),
+    ({"type": "dropout", "probability": 0.0}, True, True),
+    ({"type": "dropout", "probability": 1.0}, True, True),
+    ({"type": "dropout", "probability": 1.5}, False, False),
+    ({"type": "dropout", "probability": -0.1}, False, False),
+    ({"type": "dropout", "period": 0.0}, False, False),
+    ({"type": "dropout", "period": 0.1, "duration": 0.0, "value": 0.0}, True, True),
+    ({"type": "dropout", "period": 0.1, "duration": -0.01}, False, False),
+    ({"type": "dropout", "period": 0.1, "probability": 0.5}, False, False),
+    ({"type": "dropout"}, False, False),
+    ({"type": "stuck"}, True, True),
+    ({"type": "stuck", "value": 0.0}, True, True),
+    ({"type": "override", "value": 0.0}, True, True),
+    ({"type": "override"}, False, False),
+    ({"type": "bias", "offset": 1.0, "start": 0.0, "stop": 0.5}, True, True),
+    ({"type": "bias", "offset": 1.0, "start": -0.1}, False, False),
+    ({"type": "bias", "offset": 1.0, "start": 0.5, "stop": 0.5}, False, None),
+    ({"type": "bias", "offset": 1.0, "enabled": False}, True, True),
+    ({"type": "bias", "offset": 1.0, "enabled": 0}, False, False),
+]
+EVENT_EDGES = [
+    ({"time": 0.0, "set": "A.b", "value": 0}, True, True),
+    ({"time_ns": 0, "set": "A.b", "value": 0}, True, True),
+    ({"time_ns": -1, "set": "A.b", "value": 0}, False, False),
+    ({"time": 0.1, "time_ns": 100_000_000, "set": "A.b", "value": 0}, False, False),
+    ({"time": 0.1, "set": "A.b"}, False, False),
+    ({"time": 0.1, "ramp": "A.b", "to": 1.0, "duration": 0.0}, False, False),
+    ({"time": 0.1, "ramp": "A.b", "to": 1.0, "duration": 0.1, "from": 0.0}, True, True),
+    ({"time": 0.1, "ramp": "A.b", "duration": 0.1}, False, False),
+    ({"time": 0.1, "retune": "s"}, False, False),
+    ({"time": 0.1, "retune": "s", "offset": 0.0}, True, True),
+    ({"time": 0.1, "start": "s"}, True, True),
+]
+
+
+def _validator():
+    """The JSON Schema of docs/scenario.schema.json, as a validator."""
+    jsonschema = pytest.importorskip("jsonschema")
+    root = Path(__file__).resolve().parents[2]
+    return jsonschema.Draft202012Validator(
+        json.loads((root / "docs" / "scenario.schema.json").read_text()))
+
+
+@pytest.mark.parametrize("table, accepted, schema", EDGES,
+                         ids=[f"{t['type']}-{i}" for i, (t, _, _) in enumerate(EDGES)])
+def test_settings_at_their_edges_read_as_the_schema_says(table, accepted, schema):
+    validator = _validator()
+    doc = {"manipulator": [{"target": "A.u", **table}]}
+    problems = parse_scenario(doc).problems
+    assert (problems == ()) is accepted, problems
+    if schema is not None:
+        assert (list(validator.iter_errors(doc)) == []) is schema
+
+
+@pytest.mark.parametrize("event, accepted, schema", EVENT_EDGES)
+def test_events_at_their_edges_read_as_the_schema_says(event, accepted, schema):
+    validator = _validator()
+    doc = {"manipulator": [{"name": "s", "target": "A.u", "type": "bias", "offset": 1.0}],
+           "event": [event]}
+    problems = parse_scenario(doc).problems
+    assert (problems == ()) is accepted, problems
+    assert (list(validator.iter_errors(doc)) == []) is schema

@@ -36,6 +36,7 @@ import argparse
 import os
 import queue
 import shutil
+import signal
 import subprocess
 import sys
 import tempfile
@@ -50,7 +51,15 @@ ROOT = Path(__file__).resolve().parents[2]
 #: The test modules run against the mutants of each module (repository paths).
 TESTS = {
     "cosim/algorithm.py": ("tests/cosim/test_algorithm.py", "tests/cosim/test_execution.py"),
-    "cosim/manipulator.py": ("tests/cosim/test_execution.py",),
+    # (the manipulators' tests but their long noise statistics, 100 000 steps)
+    "cosim/manipulator.py": ("tests/cosim/test_execution.py", "tests/cosim/test_manipulator.py",
+                             "-k", "not seeded_noise"),
+    "cosim/scenario.py": ("tests/cosim/test_scenario.py", "tests/cosim/test_manipulator.py",
+                          "-k", "not seeded_noise"),
+    "cosim/isolation/worker.py": ("tests/cosim/isolation/test_worker.py",),
+    "cosim/isolation/master.py": ("tests/cosim/isolation/test_worker.py",),
+    "cosim/ssp/units.py": ("tests/cosim/ssp/test_units.py",),
+    "cosim/ssp/reader.py": ("tests/cosim/ssp/test_units.py",),
     "cosim/observer/mcap_log.py": ("tests/cosim/observer/test_mcap_log.py",
                                    "tests/recording/test_recover.py"),
     "recording/writer.py": ("tests/recording/test_writer.py", "tests/recording/test_recover.py"),
@@ -89,6 +98,10 @@ ALG, MAN, LOG, WRI, REA = ("cosim/algorithm.py", "cosim/manipulator.py",
 PLA, DYN, MET, STA, CLI = ("models/controller/planner.py", "models/walker/dynamics.py",
                            "analysis/metrics.py", "analysis/stability.py", "app/cli_run.py")
 EXP, INF = "recording/export.py", "recording/info.py"
+SCE, WOR, MAS = "cosim/scenario.py", "cosim/isolation/worker.py", "cosim/isolation/master.py"
+UNI, SSR = "cosim/ssp/units.py", "cosim/ssp/reader.py"
+#: the manipulators' tests (C FMUs) but the long noise statistics
+_EDGES = ("tests/cosim/test_manipulator.py", "-k", "not seeded_noise")
 _CELLS = ("tests/recording/test_export.py", "-k", "cell")
 
 MUTANTS = (
@@ -134,6 +147,154 @@ MUTANTS = (
        "self._events[self._next][0] <= time_ns", "self._events[self._next][0] < time_ns"),
     _m(MAN, "events kept in the scenario's order, not in time order",
        "self._events = sorted(events, key=lambda e: e[0])", "self._events = list(events)"),
+    # (issue 26: the manipulators at the edges of their settings)
+    _m(MAN, "a bound of exactly 0 treated as unset (min)",
+       "self.lo = -math.inf if lo is None else float(lo)",
+       "self.lo = -math.inf if not lo else float(lo)", planted=True, tests=_EDGES),
+    _m(MAN, "a bound of exactly 0 treated as unset (max)",
+       "self.hi = math.inf if hi is None else float(hi)",
+       "self.hi = math.inf if not hi else float(hi)", tests=_EDGES),
+    _m(MAN, "a periodic dropout counted from t = 0, not from its start",
+       "self.origin_ns = spec.start_ns or 0", "self.origin_ns = 0", planted=True,
+       tests=_EDGES),
+    _m(MAN, "a ramp's from ignored", """\
+            start = ev.start_value
+            if start is None:""", """\
+            start = None
+            if start is None:""", planted=True, tests=_EDGES),
+    _m(MAN, "a stuck value of 0 treated as unset", """\
+        self.value = None if value is None else float(value)
+        if not hasattr(self, "at"):""", """\
+        self.value = None if not value else float(value)
+        if not hasattr(self, "at"):""", tests=_EDGES),
+    _m(MAN, "a dropout's value of 0 treated as unset", """\
+            if self.value is not None:
+                y = self.value""", """\
+            if self.value:
+                y = self.value""", tests=_EDGES),
+    _m(MAN, "quantisation rounds half to even (round), not up",
+       "return self.step * math.floor(x / self.step + 0.5)",
+       "return self.step * round(x / self.step)", tests=_EDGES),
+    _m(MAN, "a delay keeps no history while it is not active", """\
+        buf[self.idx] = x
+        if not self.active:
+            return x""", """\
+        if not self.active:
+            return x
+        buf[self.idx] = x""", tests=_EDGES),
+    _m(MAN, "stages advance only while active (noise draws and delays stand still)", """\
+            for s in self._stateful:
+                s.advance(now)""", """\
+            for s in self._stateful:
+                if s.active:
+                    s.advance(now)""", tests=_EDGES),
+    _m(MAN, "a retune of the noise draws afresh",
+       'if old is None or old.setting("seed") != spec.setting("seed") or \\',
+       "if True or \\", tests=_EDGES),
+    _m(MAN, "a retune changes nothing",
+       "        self.configure(self.spec.with_settings(settings))", "        pass",
+       tests=_EDGES),
+    _m(MAN, "a rate limit started late jumps to the value (no history while inactive)",
+       """\
+            y = prev + d if x > prev + d else prev - d if x < prev - d else x
+        self.last = y""", """\
+            y = prev + d if x > prev + d else prev - d if x < prev - d else x
+        if self.active:
+            self.last = y""", tests=_EDGES),
+    _m(MAN, "enabled = false ignored", "self.enabled = spec.enabled", "self.enabled = True",
+       tests=_EDGES),
+    _m(MAN, "a stage acts in the step at its stop time (< to <=)",
+       "and (spec.stop_ns is None or time_ns < spec.stop_ns))",
+       "and (spec.stop_ns is None or time_ns <= spec.stop_ns))", tests=_EDGES),
+    _m(MAN, "a set event at the start time waits for the first step",
+       "while (self._next < len(self._events) and self._events[self._next].time_ns <= time_ns",
+       "while (self._next < len(self._events) and self._events[self._next].time_ns < time_ns",
+       tests=_EDGES),
+    # -- scenarios (issue 26) ------------------------------------------------------------
+    _m(SCE, "a ramp's optional from ignored when read", 'start_value = item.get("from")',
+       "start_value = None", tests=_EDGES),
+    _m(SCE, "an event's time_ns read as seconds", """\
+    elif "time_ns" in item:
+        time_ns = item["time_ns"]""", """\
+    elif "time_ns" in item:
+        time_ns = int(item["time_ns"] * 1e9)""", tests=_EDGES),
+    _m(SCE, "a manipulator's enabled = false ignored when read",
+       'enabled = item.get("enabled", True)', "enabled = True", tests=_EDGES),
+    _m(SCE, "the default name is the type alone",
+       'name = item.get("name", f"{kind.value}:{target}")',
+       'name = item.get("name", f"{kind.value}")', tests=_EDGES),
+    _m(SCE, "a delay of 0 rejected as negative",
+       'elif key in ("delay", "std", "half_width", "duration") and value < 0:',
+       'elif key in ("delay", "std", "half_width", "duration") and value <= 0:'),
+    _m(SCE, "equal saturation bounds rejected (> to >=)",
+       "lo is not None and hi is not None and _number(lo) and _number(hi) and lo > hi:",
+       "lo is not None and hi is not None and _number(lo) and _number(hi) and lo >= hi:"),
+    _m(SCE, "a step, rate or period of 0 accepted",
+       'elif key in ("step", "rate", "period") and not value > 0:',
+       'elif key in ("step", "rate", "period") and not value >= 0:'),
+    # (issue 26: a unit conversion on a manipulated connection)
+    _m(ALG, "a manipulated connection loses its unit conversion",
+       "port.modified.append((dst, i, src, j, lambda x: modify(x * factor + offset)))",
+       "port.modified.append((dst, i, src, j, lambda x: modify(x)))",
+       tests=("tests/cosim/ssp/test_units.py",)),
+    _m(ALG, "a unit conversion without its offset", "dst[i] = src[j] * factor + offset",
+       "dst[i] = src[j] * factor", tests=("tests/cosim/ssp/test_units.py",)),
+    # -- the isolation worker and the master's side of its replies (issue 26) ------------
+    _m(WOR, "a terminate request in a quiet step is lost",
+       "if error is None and not results and not messages and not terminate:",
+       "if error is None and not results and not messages:", planted=True),
+    _m(WOR, "the FMU's log messages are not sent", "messages = server.drain_messages()",
+       "messages = []"),
+    _m(WOR, "the time a terminating FMU computed to is not sent", """\
+                                 "terminate_time_s": getattr(server.slave, "terminate_time_s",
+                                                             None)},""", """\
+                                 "terminate_time_s": None},"""),
+    _m(WOR, "doStep's terminate request is not noted", "server.terminate = True",
+       "server.terminate = False"),
+    _m(WOR, "an FMI error crosses as a plain simulation error", """\
+            except WalkassistError as err:
+                error = err""", """\
+            except WalkassistError as err:
+                error = SimulationError(str(err))"""),
+    _m(WOR, "an error is replied as OK",
+       "kind = REPLY_OK if error is None else REPLY_ERROR", "kind = REPLY_OK"),
+    _m(MAS, "the worker's terminate flag is ignored", """\
+        if reply[1]:
+            self._terminate_asked = True""", """\
+        if False:
+            self._terminate_asked = True"""),
+    _m(MAS, "the worker's log messages are dropped", """\
+        if body["messages"]:
+            self.messages.extend(body["messages"])""", """\
+        if False:
+            self.messages.extend(body["messages"])"""),
+    _m(MAS, "the terminate time is dropped", """\
+        if body.get("terminate_time_s") is not None:""", """\
+        if False:"""),
+    _m(MAS, "the worker's error is not raised", """\
+        if kind == REPLY_ERROR:
+            raise body["error"]""", """\
+        if False:
+            raise body["error"]"""),
+    # -- SSP units and .ssm mappings (issue 26) -------------------------------------------
+    _m(UNI, "the offset not divided by the target's factor",
+       "factor, offset = ka[0] / kb[0], (ka[1] - kb[1]) / kb[0]",
+       "factor, offset = ka[0] / kb[0], (ka[1] - kb[1])"),
+    _m(UNI, "the factor inverted", "factor, offset = ka[0] / kb[0], (ka[1] - kb[1]) / kb[0]",
+       "factor, offset = kb[0] / ka[0], (ka[1] - kb[1]) / kb[0]"),
+    _m(UNI, "the radian exponent ignored (Hz fed to rad/s)",
+       "if not (isinstance(ka, tuple) and isinstance(kb, tuple)) or ka[2:] != kb[2:]:",
+       "if not (isinstance(ka, tuple) and isinstance(kb, tuple)) or ka[2:-1] != kb[2:-1]:"),
+    _m(UNI, "a defined unit's offset ignored", 'float(bu.get("offset", 0))', "0.0"),
+    _m(UNI, "equal unknown units are a mismatch",
+       "if a is None or b is None or a == b:", "if a is None or b is None:"),
+    _m(SSR, "a LinearTransformation without its offset",
+       "return self.factor * float(value) + self.offset",
+       "return self.factor * float(value)"),
+    _m(SSR, "a mapping table ignored", "return self.table.get(value, value)", "return value"),
+    _m(SSR, "a Boolean mapping's targets read as integers",
+       'table[key] = parse_value("Boolean" if kind == "Boolean" else "Integer",',
+       'table[key] = parse_value("Integer",'),
     # -- the MCAP logger, writer and reader --------------------------------------------
     _m(LOG, "chunk closing >= to >", """\
         if time_ns >= self._next_flush_ns:
@@ -363,21 +524,36 @@ def _env(shadow: Path) -> dict[str, str]:
     return env
 
 
+#: The test runs in progress (killed when the check is interrupted).
+_RUNNING: set[subprocess.Popen] = set()
+_STOPPING: list[bool] = []
+
+
 def _pytest(tests, env, timeout, basetemp: Path) -> tuple[str, float]:
     """Run ``tests`` (temporary files under ``basetemp``); return ("pass" | "fail" |
     "timeout" | "error <code>", seconds)."""
     start = time.perf_counter()
     cmd = [sys.executable, "-m", "pytest", "-x", "-q", "--no-header", "-p", "no:cacheprovider",
            "-o", "addopts=", f"--basetemp={basetemp}", *tests]
-    try:
-        done = subprocess.run(cmd, cwd=ROOT, env=env, capture_output=True, text=True,
-                              timeout=timeout)
-    except subprocess.TimeoutExpired:
-        return "timeout", time.perf_counter() - start
-    status = {0: "pass", 1: "fail"}.get(done.returncode, f"error {done.returncode}")
-    if status.startswith("error"):
-        sys.stderr.write(done.stdout[-2000:] + done.stderr[-2000:])
+    with subprocess.Popen(cmd, cwd=ROOT, env=env, stdout=subprocess.PIPE,
+                          stderr=subprocess.PIPE, text=True) as proc:
+        _RUNNING.add(proc)
+        try:
+            out, err = proc.communicate(timeout=timeout)
+        except subprocess.TimeoutExpired:
+            proc.kill()
+            proc.communicate()
+            return "timeout", time.perf_counter() - start
+        finally:
+            _RUNNING.discard(proc)
+    status = {0: "pass", 1: "fail"}.get(proc.returncode, f"error {proc.returncode}")
+    if status.startswith("error") and not _STOPPING:
+        sys.stderr.write(out[-2000:] + err[-2000:])
     return status, time.perf_counter() - start
+
+
+def _interrupted(signum, frame):
+    raise KeyboardInterrupt
 
 
 class _Copy:
@@ -430,6 +606,16 @@ def main(argv=None) -> int:
         for m in mutants:
             print(f"{m.path:32s} {'planted ' if m.planted else ''}{m.operator}")
         return 1 if stale else 0
+    signal.signal(signal.SIGTERM, _interrupted)  # CI cancelling: as Ctrl-C
+    try:
+        return _check(mutants, args)
+    except KeyboardInterrupt:
+        print("interrupted", file=sys.stderr)
+        return 130
+
+
+def _check(mutants: list[Mutant], args) -> int:
+    """Run the baselines and the mutants; print the table; the exit status."""
     started = time.perf_counter()
     results = {}
     jobs = max(1, args.jobs)
@@ -454,22 +640,28 @@ def main(argv=None) -> int:
                 copies.put(copy)
 
         with ThreadPoolExecutor(jobs) as pool:
-            baselines = pool.map(lambda path: (path, on_a_copy(
-                lambda c: c.run(TESTS[path], args.timeout))), modules)
-            for path, (status, seconds) in baselines:
-                print(f"baseline {path}: {status} ({seconds:.1f} s)", flush=True)
-                if status != "pass":
-                    pool.shutdown(cancel_futures=True)
-                    return 2
-            futures = {pool.submit(on_a_copy, lambda c, m=m: c.run_mutant(m, args.timeout)): m
-                       for m in mutants}
-            for future in as_completed(futures):
-                m = futures[future]
-                status, seconds = future.result()
-                verdict = results[m] = _verdict(m, status)
-                tag = "[planted] " if m.planted else ""
-                print(f"{verdict:10s} {m.path}: {tag}{m.operator} ({status}, {seconds:.1f} s)",
-                      flush=True)
+            try:
+                baselines = pool.map(lambda path: (path, on_a_copy(
+                    lambda c: c.run(TESTS[path], args.timeout))), modules)
+                for path, (status, seconds) in baselines:
+                    print(f"baseline {path}: {status} ({seconds:.1f} s)", flush=True)
+                    if status != "pass":
+                        return 2
+                futures = {pool.submit(on_a_copy, lambda c, m=m: c.run_mutant(m, args.timeout)): m
+                           for m in mutants}
+                for future in as_completed(futures):
+                    m = futures[future]
+                    status, seconds = future.result()
+                    verdict = results[m] = _verdict(m, status)
+                    tag = "[planted] " if m.planted else ""
+                    print(f"{verdict:10s} {m.path}: {tag}{m.operator} ({status}, {seconds:.1f} s)",
+                          flush=True)
+            except KeyboardInterrupt:  # the running tests first, then the pool
+                pool.shutdown(wait=False, cancel_futures=True)
+                _STOPPING.append(True)
+                for proc in list(_RUNNING):
+                    proc.kill()
+                raise
     results = {m: results[m] for m in mutants}
     print()
     print(f"{'module':32s} {'killed':>6s} {'of':>3s}  survived  equivalent")

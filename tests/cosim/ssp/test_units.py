@@ -77,6 +77,7 @@ def test_conversion_factor_and_offset_of_one_unit_into_another():
     assert (f, o) == pytest.approx((5 / 9, 459.67 * 5 / 9), rel=1e-14)
     assert unit_conversion("N", "kN") == pytest.approx((0.001, 0.0))
     assert unit_conversion("J", "N.m") == (1.0, 0.0)
+    assert unit_conversion("furlong", "furlong") == (1.0, 0.0)  # unknown, but the same
     for a, b in (("Hz", "rad/s"), ("m", "N"), ("kg", "m"), ("K", "s"), ("m", "furlong")):
         assert unit_conversion(a, b, units) is None, (a, b)
 
