@@ -359,10 +359,10 @@ MUTANTS = (
                 parts.append(-tau * wh / (self.tau_max * self.w_ref))""", """\
             if self.mode != PlanMode.ACTIVE and tau is tr.tau_r:
                 parts.append(-tau * wh / (self.tau_max * self.w_ref))""", planted=True),
-    _m(PLA, "torque limit sqrt(2) tau_max", "parts.append(np.minimum(1.0, K2 * wh * wh)",
-       "parts.append(np.minimum(2.0, K2 * wh * wh)"),
-    _m(PLA, "gain limit dropped", "parts.append(np.minimum(1.0, K2 * wh * wh)",
-       "parts.append(np.minimum(1.0, 1e6 * wh * wh)"),
+    _m(PLA, "torque limit sqrt(2) tau_max", "parts.append(_cmin(1.0, K2 * wh * wh)",
+       "parts.append(_cmin(2.0, K2 * wh * wh)"),
+    _m(PLA, "gain limit dropped", "parts.append(_cmin(1.0, K2 * wh * wh)",
+       "parts.append(_cmin(1.0, 1e6 * wh * wh)"),
     _m(PLA, "speed floor sign (- to +)", "parts.append((tr.v - self.v_lo) / self.v_ref)",
        "parts.append((tr.v + self.v_lo) / self.v_ref)"),
     _m(PLA, "wheel speed floor dropped", "parts.append((wh - self.w_lo) / self.w_ref)",
