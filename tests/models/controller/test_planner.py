@@ -11,6 +11,7 @@ from scipy.optimize import minimize
 
 from walkassist.errors import ParameterError, PlanningError, PlanningTimeout
 from walkassist.models.controller.closed_loop import PAPER_CASES, run_closed_loop
+from walkassist.models.controller.flatness import FlatTrajectory
 from walkassist.models.controller.planner import (BoundaryState, Budget, Objective, PlanMode,
                                                   PlannerSettings, Solve, _cold_start,
                                                   _Problem, _SlsqpRun, plan_trajectory)
@@ -452,3 +453,40 @@ def test_the_slopes_fourth_derivative_is_that_of_the_third(slope):
     fd = (slope.derivatives(y + d)[3] - slope.derivatives(y - d)[3]) / (2 * d)
     assert_allclose(slope.fourth_derivative(y), fd, rtol=1e-6, atol=1e-8)
     assert slope.fourth_derivative(y).shape == y.shape
+
+
+def test_the_programme_holds_the_gain_limit_and_the_wheel_speed_floor():
+    """The plans above keep clear of the gain limit and of the wheel speed floor (the
+    converged plans of issue 25 came no closer than 4.9e-3 N m resp. 0.058 rad/s to them
+    in 161 straight walks: start 0.05-0.3 m/s, goal 1-3 m ahead at 0.5-1.2 m/s, F 5-20 N,
+    active and passive), so the programme's constraints themselves: a state that breaks only
+    the gain limit (slow wheels, a torque below tau_max but above K_max w), or only the
+    wheel speed floor (a turn that slows one wheel below w_lo while the walker's speed
+    stays above its floor), is infeasible; the same state within the limit is not."""
+    settings = PlannerSettings()
+    start = BoundaryState(0.0, 0.0, math.pi / 2, 0.05)
+    goal = BoundaryState(0.0, 3.0, math.pi / 2, 1.0)
+    problem = _Problem(start, goal, 10.0, FlatSlope(), PARAMS, PlanMode.ACTIVE, settings)
+    r, b, K = PARAMS.r, PARAMS.b, settings.K_max
+    w_gain = PARAMS.tau_max / K  # below this wheel speed the gain law limits the torque
+    assert problem.w_lo < w_gain
+
+    def worst(v, omega, tau):
+        """The smallest constraint of walking straight up at v [m/s] turning at omega
+        [rad/s] with torque tau [N m] on both wheels (< 0: infeasible)."""
+        one = np.ones((1, 1))
+        tr = FlatTrajectory(
+            x=0 * one, y=one, theta_cos=0 * one, theta_sin=one, v=v * one, v_dot=0 * one,
+            omega=omega * one, omega_dot=0 * one, alpha_sin=0 * one, alpha_dot=0 * one,
+            tau_r=tau * one, tau_l=tau * one, w_r=(v + b * omega) / r * one,
+            w_l=(v - b * omega) / r * one)
+        return float(np.min(problem.constraints(tr, 0.0)))
+
+    w = 0.5 * (problem.w_lo + w_gain)  # above the floor, below the gain law's torque
+    assert worst(w * r, 0.0, 0.9 * K * w) > 0.0
+    assert worst(w * r, 0.0, 1.1 * K * w) < 0.0 and 1.1 * K * w < PARAMS.tau_max
+    v = 4.0 * problem.v_lo  # the walker fast enough, its left wheel too slow ...
+    omega_slow = (v - 0.5 * problem.w_lo * r) / b
+    omega_fine = (v - 2.0 * problem.w_lo * r) / b  # ... or not
+    assert worst(v, omega_fine, 0.0) > 0.0
+    assert worst(v, omega_slow, 0.0) < 0.0
