@@ -14,9 +14,10 @@ start at rest: ``LIBRARY_CASES``) at the controller's defaults, and prints per c
 - the optimality gap (J_used - J_ref) / J_ref of every plan the controller used, where
   J_ref is a tightly converged reference solve of the same recorded programme (the
   plan's start, goal, force, slope, mode, grid and margin): the planner's SLSQP at a
-  relative tolerance of 1e-12 from several starts (the used plan, the cold start),
+  relative tolerance of 1e-10 from several starts (the used plan, the cold start, the
+  optimum of the programme without its margin),
   each run again from its result until it stops improving, the best feasible
-  (constraints met on the grid to 1e-9); with ``--independent`` also SciPy's
+  (constraints met on the grid to 1e-6, SLSQP's own tolerance); with ``--independent`` also SciPy's
   ``minimize(method="SLSQP")`` on the unscaled programme with its own finite
   differences (ftol 1e-15) from the used plan.
 
@@ -51,7 +52,8 @@ from walkassist.models.controller import planner as _planner  # noqa: E402
 
 MEDIAN_GOAL, MAX_GOAL = 1.5e-3, 10e-3  # [s], wall, per case
 GAP_GOALS = (0.1, 1.0, 5.0)  # [%] median, p95, max, per case
-FEASIBLE = -1e-9  # smallest grid constraint (margin included) of a feasible reference
+FEASIBLE = -1e-6  # smallest grid constraint (margin included) of a feasible reference
+REFERENCE_FTOL = 1e-10  # the reference solves' relative tolerance
 
 
 def _stats(values_s) -> str:
@@ -73,7 +75,7 @@ def _grid_value(problem, x, grid: int, margin: float) -> tuple:
 
 
 def _tight_runs(problem, x0, grid, margin) -> np.ndarray | None:
-    """The planner's SLSQP at ftol 1e-12 from x0, again from its result while that
+    """The planner's SLSQP at REFERENCE_FTOL from x0, again from its result while that
     improves the objective (each run scaled where it starts)."""
     best, best_J = None, math.inf
     x = x0
@@ -116,26 +118,32 @@ def _independent(problem, x0, grid, margin) -> np.ndarray | None:
     return res.x if np.all(np.isfinite(res.x)) else None
 
 
-def reference_gap(plan, *, independent: bool = False) -> float:
-    """Relative gap (J_used - J_ref) / J_ref of a used plan against the best feasible
-    of the reference solves of its programme (NaN when none is feasible)."""
+def reference_gap(plan, *, independent: bool = False) -> tuple:
+    """Relative gap (J_used - J_ref) / J_ref of a used plan against the best feasible of
+    the reference solves of its programme, and whether that programme is the plan's own
+    (True) or, where the reference solves find none feasible with the margin, the one
+    without the margin (False: the verification's constraints on the optimiser's grid;
+    its optimum is lower, so the gap is an upper bound). NaN when neither is feasible."""
     pr = plan._problem
     problem = _planner._Problem(pr.start, pr.goal, pr.F, pr.slope, pr.params, pr.mode,
-                                replace(pr.settings, ftol=1e-12))
+                                replace(pr.settings, ftol=REFERENCE_FTOL, max_evaluations=0))
     grid, margin = plan.grid, plan.grid_margin
     J_used, _ = _grid_value(problem, plan.decision, grid, margin)
-    best = math.inf
-    candidates = [_tight_runs(problem, x0, grid, margin)
-                  for x0 in (plan.decision, _planner._cold_start(problem))]
+    cold = _planner._cold_start(problem)
+    # the optimum without the margin is a start too: near the programme's feasibility
+    # limit SLSQP can stall at an infeasible point of the tightened programme
+    loose = [_tight_runs(problem, x0, grid, 0.0) for x0 in (plan.decision, cold)]
+    starts = [plan.decision, cold] + [x for x in loose if x is not None]
+    candidates = [_tight_runs(problem, x0, grid, margin) for x0 in starts]
     if independent:
         candidates.append(_independent(problem, plan.decision, grid, margin))
-    for x in candidates:
-        if x is None:
-            continue
-        J, c = _grid_value(problem, x, grid, margin)
-        if c >= FEASIBLE:
-            best = min(best, J)
-    return (J_used - best) / best if math.isfinite(best) else math.nan
+    for m, xs in ((margin, candidates), (0.0, loose)):
+        values = [_grid_value(problem, x, grid, m) for x in xs if x is not None]
+        feasible = [J for J, c in values if c >= FEASIBLE]
+        if feasible:
+            best = min(feasible)
+            return (J_used - best) / best, m == margin
+    return math.nan, False
 
 
 def _figure(path: str, rows: list) -> None:
@@ -192,7 +200,9 @@ def main() -> int:
             plans += res.plans
         loads.append(os.getloadavg()[0])
         t_ref = time.perf_counter()
-        gaps = np.array([reference_gap(p, independent=args.independent) for p in plans])
+        refs = [reference_gap(p, independent=args.independent) for p in plans]
+        gaps = np.array([g for g, _ in refs])
+        n_loose = sum(1 for g, own in refs if not own and math.isfinite(g))
         t_ref = time.perf_counter() - t_ref
         all_wall += wall
         all_cpu += cpu
@@ -209,6 +219,7 @@ def main() -> int:
         g = gaps[np.isfinite(gaps)] * 100.0
         print(f"{'':15s} gap of {len(plans)} used plans: median {np.median(g):.2g} %  "
               f"p95 {np.percentile(g, 95):.2g} %  max {g.max():.2g} %  (min {g.min():.2g} %; "
+              f"{n_loose} against the programme without its margin, "
               f"{len(plans) - g.size} without a feasible reference; references "
               f"{t_ref:.1f} s; load average {loads[-1]:.1f})")
         if not (np.median(wall) <= MEDIAN_GOAL and max(wall) <= MAX_GOAL):

@@ -178,7 +178,14 @@ class PlannerSettings:
         violation, default 1e-6.
     ftol_cold : float
         The same for a solve without a warm start, default 1e-3 (the warm solves that
-        follow converge its plan).
+        follow converge its plan). A solve that converges at an objective below a
+        quarter of the one it started from is run once more from there (at most twice),
+        scaled where it is.
+    settle_tol : float
+        A real-time iterate (:meth:`Solve.advance` with ``iterations``) becomes the plan
+        only when its iteration changed the objective by at most this fraction of it,
+        default 0.01; else the solve goes on an iteration at a time (the warm start was
+        far from the new optimum).
     effort_weight : float
         Weight of the scaled torque effort in the objective, default 0.01.
     objective : Objective
@@ -208,6 +215,7 @@ class PlannerSettings:
     max_evaluations: int = 0
     ftol: float = 1e-6
     ftol_cold: float = 1e-3
+    settle_tol: float = 0.01
     effort_weight: float = 0.01
     objective: Objective = Objective.WALKING_SPEED
     tf_min: float = 0.2
@@ -224,7 +232,7 @@ class PlannerSettings:
             problems.append(f"n_grid = {self.n_grid!r} must be an integer in 6..400")
         if not (isinstance(self.n_check, int) and self.n_check >= 2 * max(self.n_grid, 6)):
             problems.append(f"n_check = {self.n_check!r} must be >= 2 n_grid")
-        for name in ("K_max", "v_min", "tf_min", "ftol", "ftol_cold"):
+        for name in ("K_max", "v_min", "tf_min", "ftol", "ftol_cold", "settle_tol"):
             value = getattr(self, name)
             if not (math.isfinite(value) and value > 0.0):
                 problems.append(f"{name} = {value!r} must be finite and > 0")
@@ -857,6 +865,7 @@ class Solve:
         self._problem = problem
         self._max_iter = settings.max_iter if self.warm else settings.max_iter_cold
         self._refinements = 2 if refine else 0
+        self._rescales = 2
         self._grid, self._margin = settings.n_grid, settings.margin
         # a cold solve stops earlier (its plan is polished by the warm solves after it)
         self._ftol = settings.ftol if self.warm else max(settings.ftol, settings.ftol_cold)
@@ -909,8 +918,11 @@ class Solve:
             if status is _RunStatus.STOPPED:
                 # the iterations allowed are done: the first accepted iterate that passes
                 # the verification is the plan (checked only where the optimiser's grid
-                # is already feasible; each check counts as an evaluation)
-                if run.grid_feasible():
+                # is already feasible and the last iteration changed the objective by
+                # less than settle_tol of it: a warm start far from the new optimum, as
+                # when the receding horizon's target becomes the goal, goes on; each
+                # check counts as an evaluation)
+                if run.grid_feasible() and run.last_change <= settings.settle_tol:
                     if budget is not None and budget.charge(1.0):
                         raise self._timeout(f"{name}: out of budget after "
                                             f"{round(self.evaluations)} evaluations")
@@ -924,6 +936,14 @@ class Solve:
                 iterations -= run.iterations_done
             if not np.all(np.isfinite(x)):
                 raise PlanningError(f"{name}: optimiser diverged ({run.message})")
+            if run.converged and run.stale and self._rescales > 0:
+                # converged relative to an objective far above the one reached (a cold
+                # start): once more from here, scaled where it is
+                self._rescales -= 1
+                self._closed_iterations += run.nit
+                run = self._run = _SlsqpRun(problem, x, self._grid, self._margin,
+                                            self._max_iter, self._ftol)
+                continue
             check = _verify(problem, x)
             if (self._refinements > 0 and -1.0 < check < 0.0
                     and 2 * self._grid <= settings.n_check // 2):
@@ -1072,6 +1092,8 @@ class _SlsqpRun:
         self._need = "start"
         self._max_iter = max_iter
         self._fun = math.nan
+        self._f_iterate = math.nan  # the scaled objective at the last accepted iterate
+        self._last_change = math.inf
 
     # -- the scaled programme ---------------------------------------------------------
     def _physical(self, z: np.ndarray) -> np.ndarray:
@@ -1185,6 +1207,18 @@ class _SlsqpRun:
         return self._fun if self._J_ref is None else self._fun * self._J_ref
 
     @property
+    def stale(self) -> bool:
+        """The objective fell below a quarter of the J_ref it is scaled by (a cold
+        start, a warm start far off): its convergence test is loose relative to the
+        objective reached."""
+        return self._J_ref is not None and self._fun < 0.25
+
+    @property
+    def last_change(self) -> float:
+        """|f_k - f_(k-1)| / |f_k| of the last iteration (inf before one)."""
+        return self._last_change
+
+    @property
     def converged(self) -> bool:
         """SLSQP terminated by its convergence test."""
         return self._state is not None and self._state["mode"] == 0
@@ -1210,6 +1244,7 @@ class _SlsqpRun:
             self._fx = self._f(x, budget)
             self._gx = self._g(x, budget)
             self._setup(budget)
+            self._f_iterate = self._fx
             self._need = "call"
         while True:
             if self._need == 1:
@@ -1217,6 +1252,10 @@ class _SlsqpRun:
                 self._d[:] = self._value(x, budget)["c"]
                 self._need = "call"
             elif self._need == -1:
+                if self._f_iterate != self._fx:  # a new accepted iterate
+                    self._last_change = (abs(self._fx - self._f_iterate)
+                                         / max(abs(self._fx), 1e-300))
+                    self._f_iterate = self._fx
                 if iterations is not None and self.nit - iter0 >= iterations:
                     self.iterations_done = self.nit - iter0
                     return _RunStatus.STOPPED
