@@ -866,6 +866,7 @@ class Solve:
         self._max_iter = settings.max_iter if self.warm else settings.max_iter_cold
         self._refinements = 2 if refine else 0
         self._rescales = 2
+        self._relaxed = False
         self._grid, self._margin = settings.n_grid, settings.margin
         # a cold solve stops earlier (its plan is polished by the warm solves after it)
         self._ftol = settings.ftol if self.warm else max(settings.ftol, settings.ftol_cold)
@@ -943,6 +944,15 @@ class Solve:
                 self._closed_iterations += run.nit
                 run = self._run = _SlsqpRun(problem, x, self._grid, self._margin,
                                             self._max_iter, self._ftol)
+                continue
+            if run.stalled() and run.margin > 0.0 and not self._relaxed:
+                # the margin cannot be met here: once more without it (the verification
+                # and the refinements below still guard the grid's gaps)
+                self._relaxed = True
+                self._closed_iterations += run.nit
+                self._margin = 0.0
+                run = self._run = _SlsqpRun(problem, x, self._grid, 0.0, self._max_iter,
+                                            self._ftol)
                 continue
             check = _verify(problem, x)
             if (self._refinements > 0 and -1.0 < check < 0.0
@@ -1276,6 +1286,18 @@ class _SlsqpRun:
         """The current point meets the constraints (without the margin) on the
         optimiser's grid."""
         return self._state is not None and float(np.min(self._d)) >= -self._margin
+
+    @property
+    def margin(self) -> float:
+        """The margin of the constraints on this run's grid."""
+        return self._margin
+
+    def stalled(self) -> bool:
+        """SLSQP stopped short of convergence at a point that violates the tightened
+        constraints (near the programme's feasibility limit: the margin cannot be met
+        there)."""
+        return (self._state is not None and not self.converged
+                and float(np.min(self._d)) < -self._ftol)
 
     def _setup(self, budget) -> None:
         """Workspace of the SLSQP step (as minimize allocates it)."""

@@ -376,9 +376,9 @@ def test_the_paper_model_reproduces_the_closed_loop_on_the_hill():
     res = run_closed_loop(case, plant=paper,
                           settings=ControllerSettings(goal=case.goal_state(), params=paper))
     assert res.time[-1] == pytest.approx(9.41, abs=1e-9)
-    assert_allclose(res.state[-1], [5.999950148856907, 6.004151407935089, 1.5712262263223904,
-                                    0.9997623674820962, -0.0006156048520151735,
-                                    105.00963702047976, 0.0], rtol=1e-9, atol=1e-9)
+    assert_allclose(res.state[-1], [5.999950300240325, 6.002336080557725, 1.5712297567115487,
+                                    0.9996242960648768, 0.0006208684112547994,
+                                    105.00461012575045, 0.0], rtol=1e-9, atol=1e-9)
 
 
 def test_the_corrected_model_on_the_hill_reaches_the_goal_passively():
@@ -399,7 +399,7 @@ def test_a_cpu_time_budget_runs_out_too():
 # -- bounded work per re-plan: budget, continuation, real-time iterations --------------
 
 def test_a_solve_out_of_budget_is_continued_to_the_plan_it_would_have_given():
-    """One evaluation per cascade: the first plan (4 evaluations) comes a few re-plans
+    """One evaluation per cascade: the first plan (6 evaluations) comes a few re-plans
     late, and it is the plan of the unbounded solve from the first measurement, to the
     bit."""
     whole = MPCController(ControllerSettings(goal=GOAL, evaluation_budget=0))
@@ -410,7 +410,7 @@ def test_a_solve_out_of_budget_is_continued_to_the_plan_it_would_have_given():
         out = ctrl.step(0.1 * k, START)
         assert out.mode == ControllerMode.FALLBACK or ctrl.plan is not None
         k += 1
-    assert 3 <= k <= 5 and out.overrun_count == k - 1
+    assert 3 <= k <= 10 and out.overrun_count == k - 1  # 7 measured
     assert max(ctrl.replan_evaluations) <= 1
     assert np.array_equal(ctrl.plan.decision, whole.plan.decision)
     assert ctrl.plan.start == BoundaryState(START.x, START.y, START.theta, START.v, START.omega)
@@ -456,8 +456,9 @@ def test_a_start_at_rest_falls_back_only_before_its_first_plan():
     planned = np.flatnonzero(res.mode != int(ControllerMode.FALLBACK))[0]
     # pushed from rest to 0.05 m/s, then planned: the re-plan at which the first plan
     # passes is a discrete choice that differs by one period between BLAS kernels (0.9 s
-    # or 1.0 s); the physics bounds it by the push's speed-up, well inside 1.5 s
-    assert 0.5 < res.time[planned] < 1.5
+    # or 1.0 s; 0.5 s with the planner of issue 25); the physics bounds it below by the
+    # plannable speed, above by the push's speed-up, well inside 1.5 s
+    assert res.state[planned, 3] >= 0.05 and res.time[planned] < 1.5
     assert np.all(res.mode[planned:] != int(ControllerMode.FALLBACK))
     assert res.done
 
