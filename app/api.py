@@ -37,7 +37,9 @@ def run_walkassist(system: System | str | os.PathLike, *,
                    isolation: Isolation | None = None,
                    events: Scenario | str | os.PathLike | None = None,
                    interfaces: Interfaces | None = None,
-                   loop_solver: str | None = None) -> WalkAssistResult:
+                   loop_solver: str | None = None,
+                   checkpoint_every: float | None = None, resume: Any = None,
+                   branch: bool = False) -> WalkAssistResult:
     """Run a system through the master and add the walk-assist outcome.
 
     The keywords are those of :func:`walkassist.cosim.api.run_system`. A system without
@@ -54,7 +56,8 @@ def run_walkassist(system: System | str | os.PathLike, *,
                      observers=(*observers, timer), manipulators=manipulators,
                      record=record, scenario=scenario, progress=progress,
                      isolation=isolation, events=events, interfaces=interfaces,
-                     loop_solver=loop_solver)
+                     loop_solver=loop_solver,
+                     checkpoint_every=checkpoint_every, resume=resume, branch=branch)
     return walk_assist_result(run, timer)
 
 
@@ -70,7 +73,9 @@ def run_scenario(name: str, *, fmu_dir: str | os.PathLike | None = None,
                  isolation: Isolation | None = None,
                  events: Scenario | str | os.PathLike | None = None,
                  interfaces: Interfaces | None = None,
-                 loop_solver: str | None = None) -> WalkAssistResult:
+                 loop_solver: str | None = None,
+                 checkpoint_every: float | None = None, resume: Any = None,
+                 branch: bool = False) -> WalkAssistResult:
     """Run a named scenario (:data:`walkassist.app.scenarios.SCENARIOS`).
 
     ``fmu_dir`` defaults to ``$WALKASSIST_FMU_DIR``, else ``./build/fmus``, else the
@@ -90,4 +95,6 @@ def run_scenario(name: str, *, fmu_dir: str | os.PathLike | None = None,
                               algorithm=algorithm, observers=observers,
                               manipulators=manipulators, record=record, scenario=name,
                               progress=progress, isolation=isolation, events=script or None,
-                              interfaces=interfaces, loop_solver=loop_solver)
+                              interfaces=interfaces, loop_solver=loop_solver,
+                              checkpoint_every=checkpoint_every, resume=resume,
+                              branch=branch)

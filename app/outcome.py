@@ -44,6 +44,15 @@ class ModeTimer(Observer):
             m = int(self._read()[0])
             self.counts[m] = self.counts.get(m, 0) + step_size_ns
 
+    def checkpoint_state(self) -> dict:
+        """The time counted in each mode so far (for a checkpoint)."""
+        return dict(self.counts)
+
+    def resumed(self, view: ExecutionView, checkpoint, state) -> None:
+        """A resumed run counts on from the checkpoint's counts."""
+        if state is not None:
+            self.counts = dict(state)
+
     @property
     def mode_time(self) -> dict[str, float]:
         """Simulated time in each mode [s] by :data:`MODE_NAMES`; ``{}`` if no mode

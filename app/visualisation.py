@@ -146,6 +146,17 @@ class WalkerVisualisation(LoggerExtension):
         if self._scene:
             out.publish("/scene", time_ns, self._scene_update(view, time_ns))
 
+    def checkpoint_state(self) -> tuple:
+        """The next tick and the mode and plan last seen (for a checkpoint)."""
+        return (self._next_viz_ns, self._mode, self._mode_raw, self._fallbacks, self._plan)
+
+    def restore(self, view: ExecutionView, state) -> None:
+        """A resumed run: take up :meth:`checkpoint_state`'s state (the scene is in the
+        recording already)."""
+        if state is not None:
+            (self._next_viz_ns, self._mode, self._mode_raw, self._fallbacks,
+             self._plan) = state
+
     def sampled(self, view: ExecutionView, time_ns: int, out: Publisher) -> None:
         """Log mode changes; every ``viz_period_ns`` the pose, push and a new plan."""
         if self._read_mode is not None:

@@ -601,6 +601,32 @@ class FixedStepAlgorithm:
                 "unconverged_steps": self.unconverged_steps,
                 "max_residual": self.max_residual}
 
+    # -- checkpoints ----------------------------------------------------------------
+    def save_state(self) -> dict:
+        """The algorithm's own state between two steps (for a checkpoint; the slaves'
+        states are saved by their FMUs): the step counter of multirate, every
+        component's observed values (the outputs the next step hands on) and their
+        time. Plain Python values."""
+        return {"index": self._index, "iterations": self.iterations,
+                "ports": {port.name: (port.value_time,
+                                      [None if blk.type in _POINTERS else list(blk.values)
+                                       for blk in port.observed])
+                          for port in self._order}}
+
+    def restore_state(self, state: dict) -> None:
+        """Restore :meth:`save_state`'s state, after the slaves' states were restored
+        (String and Binary values are read from the slaves again)."""
+        self._index = int(state["index"])
+        self.iterations = int(state["iterations"])
+        for port in self._order:
+            value_time, blocks = state["ports"][port.name]
+            port.value_time = value_time
+            for blk, values in zip(port.observed, blocks):
+                if values is None:
+                    blk.read()
+                else:
+                    blk.values[:] = values
+
     # -- values ---------------------------------------------------------------------
     @staticmethod
     def _read(port: _Port) -> None:

@@ -19,6 +19,8 @@ from pathlib import Path
 from typing import Any, Callable, Iterable, Mapping, Sequence
 
 from ..errors import ConfigurationError
+from ..recording.format import Checkpoint
+from ..recording.reader import CheckpointRef, load_checkpoint
 from .algorithm import Algorithm, LoopSolver
 from .execution import Execution
 from .fmi.description import Implementation, describe_fmu
@@ -277,7 +279,10 @@ def run_system(system: System | str | os.PathLike, *,
                isolation: Isolation | None = None,
                events: Scenario | str | os.PathLike | None = None,
                interfaces: Interfaces | None = None,
-               loop_solver: LoopSolver | str | None = None) -> RunResult:
+               loop_solver: LoopSolver | str | None = None,
+               checkpoint_every: float | None = None,
+               resume: Checkpoint | CheckpointRef | str | None = None,
+               branch: bool = False) -> RunResult:
     """Run a system to its stop time or stop signal.
 
     Parameters
@@ -312,6 +317,17 @@ def run_system(system: System | str | os.PathLike, *,
         Exchange solvers, over the system's.
     loop_solver : LoopSolver or str, optional
         How algebraic loops are solved: ``"fixed-point"`` (default) or ``"newton"``.
+    checkpoint_every : float, optional
+        Take a checkpoint every this many seconds of simulation time (the MCAP logger
+        stores them in the recording). Default none.
+    resume : Checkpoint or str, optional
+        Continue from a checkpoint (or ``"RUN.mcap"`` / ``"RUN.mcap@T"``: the last one
+        of that recording, or the one at T [s]); the run's recording starts with the
+        messages of the run it was taken in up to then.
+    branch : bool, default False
+        With ``resume``: start this run's own events, manipulators and tunable
+        parameters from the checkpoint instead of continuing the checkpoint's
+        (see :class:`~walkassist.cosim.execution.Execution`).
 
     Returns
     -------
@@ -349,7 +365,11 @@ def run_system(system: System | str | os.PathLike, *,
                        step_size_ns=None if step_size is None else s_to_ns(step_size),
                        stop_time_ns=None if stop_time is None else s_to_ns(stop_time),
                        scenario=scenario, extra_warnings=warnings, events=script or None,
-                       loop_solver=loop_solver or LoopSolver.FIXED_POINT)
+                       loop_solver=loop_solver or LoopSolver.FIXED_POINT,
+                       checkpoint_every_ns=(None if checkpoint_every is None
+                                            else s_to_ns(checkpoint_every)),
+                       resume=(load_checkpoint(resume) if isinstance(resume, (str, CheckpointRef))
+                               else resume), branch=branch)
         stack.enter_context(ex)
         wall0 = _time.perf_counter()
         reason = ex.run(progress=progress)

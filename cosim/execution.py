@@ -13,11 +13,24 @@ Lifecycle, in this order::
 ``step_commencing``, the algorithm's ``do_step``, advance time, observers'
 ``step_complete``. The run stops at the stop time or when the stop signal (a Boolean
 output the system names, e.g. ``plant.done``) turns true.
+
+Checkpoints (``checkpoint_every_ns``): after the step ending at each multiple of the
+period the execution takes a :class:`~walkassist.recording.format.Checkpoint` (every
+FMU's serialised state, the algorithm's values, the manipulators' and the observers'
+state; :meth:`Execution.checkpoint`) and hands it to the observers (the MCAP logger
+stores it in the recording). ``resume=checkpoint`` initialises the slaves as usual,
+then restores the checkpoint's states and continues from its time, exactly as the
+run it was taken from would have; ``branch=True`` restores the slaves and the
+algorithm but keeps this execution's own manipulators and events (started at the
+checkpoint's time) and applies its tunable parameters there (a study's variant).
 """
 
 from __future__ import annotations
 
+import hashlib
+import io
 import logging
+import pickle
 import shutil
 import tempfile
 from enum import StrEnum
@@ -26,6 +39,7 @@ from typing import Any, Callable, Sequence
 
 from ..errors import (ConfigurationError, FMICallError, FMUError, ParameterError,
                       SimulationError, WalkassistError)
+from ..recording.format import Checkpoint
 from .algorithm import Algorithm, CouplingPlan, FixedStepAlgorithm, LoopSolver, plan_coupling
 from .fmi.description import SlaveDescription, describe_fmu
 from .fmi.importer import load_slave
@@ -73,6 +87,17 @@ class Execution:
         Signal manipulators and timed events (:mod:`.scenario`), checked against the
         system when it loads (every problem at once) and run as manipulators after
         ``manipulators``.
+    checkpoint_every_ns : int, optional
+        Take a checkpoint after the step ending at every multiple of this period [ns]
+        of simulation time (from the start); every FMU must be able to serialise its
+        state. Default none.
+    resume : Checkpoint, optional
+        Continue from this checkpoint (of a run of the same system and FMUs).
+    branch : bool, default False
+        With ``resume``: keep this execution's manipulators, events (they start at the
+        checkpoint's time; none may act before it) and tunable parameters (applied at
+        the checkpoint's time; a fixed parameter may not differ) instead of the
+        checkpoint's.
     """
 
     def __init__(self, system: System, *, observers: Sequence[Observer] = (),
@@ -81,7 +106,9 @@ class Execution:
                  stop_time_ns: int | None = None, scenario: str | None = None,
                  extra_warnings: Sequence[str] = (),
                  events: Scenario | None = None,
-                 loop_solver: LoopSolver | str = LoopSolver.FIXED_POINT) -> None:
+                 loop_solver: LoopSolver | str = LoopSolver.FIXED_POINT,
+                 checkpoint_every_ns: int | None = None,
+                 resume: Checkpoint | None = None, branch: bool = False) -> None:
         self.system = system
         self.system_path = system.path
         self.scenario = scenario
@@ -123,6 +150,19 @@ class Execution:
         #: JSON-ready manipulators and events of the run (provenance), or None
         self.manipulation = None if self.events is None else self.events.record()
         self._held: dict[VariableId, Any] = {}
+        if checkpoint_every_ns is not None and int(checkpoint_every_ns) <= 0:
+            raise ConfigurationError("the checkpoint period must be positive")
+        self.checkpoint_every_ns = None if checkpoint_every_ns is None else int(checkpoint_every_ns)
+        self._next_checkpoint_ns: int | None = None
+        self.resume_from = resume
+        self.branch = bool(branch)
+        if self.branch and resume is None:
+            raise ConfigurationError("a branch needs a checkpoint to start from")
+        if resume is not None and not (self.start_time_ns < resume.time_ns < self.stop_time_ns):
+            raise ConfigurationError(f"the checkpoint at t = {resume.time_ns * 1e-9:g} s is "
+                                     "not inside this run's time", path=resume.source)
+        self._fmu_sha256: dict[str, str] = {}
+        self._quiet = False
         try:
             self._setup()
         except BaseException:
@@ -203,9 +243,39 @@ class Execution:
                 variables={n: {v.name: v for v in d.variables}
                            for n, d in self.descriptions.items()})
             self.manipulators.extend(scenario_manipulators(self.events, targets))
+        if self.checkpoint_every_ns is not None or self.resume_from is not None:
+            self._check_checkpoints()
         for slave in self.slaves.values():  # the workers have loaded meanwhile: wait here
             if isinstance(slave, IsolatedSlave):
                 slave.sync()
+
+    def _check_checkpoints(self) -> None:
+        """Every FMU can serialise its state, and a checkpoint to resume from is of
+        these FMUs; every problem at once."""
+        problems = [f"{name}: the FMU cannot serialise its state (canSerializeFMUstate "
+                    "is not true): no checkpoints"
+                    for name, d in self.descriptions.items() if not d.can_serialize_state]
+        for comp in self.system.components:
+            self._fmu_sha256[comp.name] = _fmu_sha256(self.descriptions[comp.name].path)
+        cp = self.resume_from
+        if cp is not None:
+            if set(cp.states) != set(self.slaves):
+                problems.append(f"the checkpoint holds the components {sorted(cp.states)}, "
+                                f"this system {sorted(self.slaves)}")
+            else:
+                problems += [f"{name}: not the FMU the checkpoint was taken with (SHA-256 "
+                             f"{cp.fmus.get(name, '?')[:12]}..., this one "
+                             f"{sha[:12]}...)" for name, sha in self._fmu_sha256.items()
+                             if cp.fmus.get(name) != sha]
+            if self.branch and self.events is not None:
+                problems += _early_actions(self.events, cp.time_ns)
+        if len(problems) == 1:
+            raise ConfigurationError(problems[0], path=self.system.path
+                                     if cp is None else cp.source)
+        if problems:
+            raise ConfigurationError("cannot checkpoint or resume this run",
+                                     path=self.system.path if cp is None else cp.source,
+                                     problems=problems)
 
     # -- the view -------------------------------------------------------------------
     @property
@@ -289,6 +359,8 @@ class Execution:
 
     # -- running --------------------------------------------------------------------
     def _emit(self, level: int, source: str, message: str) -> None:
+        if self._quiet:  # a resumed run's setup: the recording has these already
+            return
         for obs in self.observers:
             obs.event_logged(self.time_ns, level, source, message)
 
@@ -300,10 +372,14 @@ class Execution:
                     self._emit(level, slave.name, text)
 
     def initialize(self) -> None:
-        """Initialise the slaves and tell the observers."""
+        """Initialise the slaves and tell the observers (a resumed run: then restore the
+        checkpoint's states)."""
+        cp = self.resume_from
         try:
+            self._quiet = cp is not None
             for m in self.manipulators:
-                m.simulation_initializing(self, self.start_time_ns)
+                m.simulation_initializing(self, cp.time_ns if self.branch
+                                          else self.start_time_ns)
             self.algorithm.initialize(self.start_time_ns, self.stop_time_ns)
             self._initialized = True
             # every parameter's value: the applied ones and the FMUs' own defaults
@@ -316,13 +392,25 @@ class Execution:
             all_params.update(self.parameters)
             self.parameters = all_params
             self._drain_messages()
+            observer_states: dict = {}
+            if cp is not None:
+                observer_states = self._restore(cp)
+                self._quiet = False
+                for key, obs in self._observer_keys():
+                    obs.resumed(self, cp, observer_states.get(key))
+            if self.checkpoint_every_ns is not None:
+                every = self.checkpoint_every_ns
+                self._next_checkpoint_ns = self.start_time_ns + every * (
+                    (self.time_ns - self.start_time_ns) // every + 1)
             for obs in self.observers:
                 obs.simulation_initialized(self, self.time_ns)
-            for w in self.warnings:
-                self._emit(EventLevel.WARNING, "master", w)
-            for n in self.notes:
-                self._emit(EventLevel.INFO, "master", n)
+            if cp is None:
+                for w in self.warnings:
+                    self._emit(EventLevel.WARNING, "master", w)
+                for n in self.notes:
+                    self._emit(EventLevel.INFO, "master", n)
         except BaseException as err:
+            self._quiet = False
             self._end(err)
             raise
 
@@ -344,6 +432,101 @@ class Execution:
             self.finished, self.stop_reason = True, StopReason.TERMINATED
         if self.time_ns + self.step_size_ns // 2 >= self.stop_time_ns and not self.finished:
             self.finished, self.stop_reason = True, StopReason.STOP_TIME
+        if (self._next_checkpoint_ns is not None and self.time_ns >= self._next_checkpoint_ns
+                and not self.finished):
+            self._next_checkpoint_ns += self.checkpoint_every_ns * (
+                (self.time_ns - self._next_checkpoint_ns) // self.checkpoint_every_ns + 1)
+            cp = self.checkpoint()
+            for obs in self.observers:
+                obs.checkpoint_saved(self, cp)
+
+    # -- checkpoints ----------------------------------------------------------------
+    def _observer_keys(self):
+        """(key, observer): the key names an observer's state in a checkpoint (its
+        class, numbered among the observers of that class)."""
+        seen: dict[str, int] = {}
+        for obs in self.observers:
+            name = type(obs).__name__
+            seen[name] = seen.get(name, 0) + 1
+            yield f"{name}:{seen[name]}", obs
+
+    def checkpoint(self) -> Checkpoint:
+        """The whole state of the run now, between two steps (see the module docstring):
+        every FMU's serialised state (``get``, ``serialize``, ``free``) and the master's."""
+        states = {}
+        for name, slave in self.slaves.items():
+            state = slave.get_state()
+            try:
+                states[name] = slave.serialize_state(state)
+            finally:
+                slave.free_state(state)
+        master = {
+            "time_ns": self.time_ns, "n_steps": self.n_steps,
+            "step_size_ns": self.step_size_ns, "algorithm": self.algorithm.save_state(),
+            "held": {str(vid): held[0] for vid, held in self._held.items()},
+            "parameters": self.parameters,
+            "manipulators": _dump_objects(self.manipulators),
+            "observers": {key: obs.checkpoint_state() for key, obs in self._observer_keys()},
+        }
+        return Checkpoint(time_ns=self.time_ns, n_steps=self.n_steps,
+                          fmus=dict(self._fmu_sha256), states=states,
+                          master=pickle.dumps(master, protocol=pickle.HIGHEST_PROTOCOL))
+
+    def _restore(self, cp: Checkpoint) -> dict:
+        """Restore a checkpoint into the initialised slaves and the master; returns the
+        observers' states."""
+        try:
+            master = pickle.loads(cp.master)
+        except Exception as err:
+            raise ConfigurationError(f"the checkpoint's master state cannot be read ({err})",
+                                     path=cp.source) from err
+        if master["step_size_ns"] != self.step_size_ns:
+            raise ConfigurationError(
+                f"the checkpoint was taken with steps of {master['step_size_ns'] * 1e-9:g} s, "
+                f"this run's are {self.step_size_ns * 1e-9:g} s", path=cp.source)
+        for name, data in cp.states.items():
+            slave = self.slaves[name]
+            state = slave.deserialize_state(data)
+            try:
+                slave.set_state(state)
+            finally:
+                slave.free_state(state)
+        self.algorithm.restore_state(master["algorithm"])
+        self.time_ns, self.n_steps = master["time_ns"], master["n_steps"]
+        self._cache_time = -1
+        for slave in self.slaves.values():  # what re-initialising said is recorded already
+            slave.messages = []
+        if self.branch:
+            self._apply_branch_parameters(master["parameters"], cp)
+        else:
+            for vid, held in self._held.items():
+                held[0] = master["held"].get(str(vid), held[0])
+            _load_objects(self.manipulators, master["manipulators"])
+        return master["observers"]
+
+    def _apply_branch_parameters(self, base: dict, cp: Checkpoint) -> None:
+        """A branch: this run's parameters that differ from the checkpoint's run's, set
+        at the checkpoint's time (tunable ones; a fixed one is an error)."""
+        changed: dict[str, dict[str, Any]] = {}
+        problems = []
+        for key, value in self.parameters.items():
+            if key in base and base[key] == value:
+                continue
+            vid = VariableId.parse(key)
+            v = self.descriptions[vid.component].variable(vid.variable)
+            if v.variability != "tunable":
+                problems.append(f"{key}: a {v.variability} parameter cannot change at a "
+                                f"branch ({base.get(key)!r} in the checkpoint's run, "
+                                f"{value!r} here)")
+            else:
+                changed.setdefault(vid.component, {})[vid.variable] = value
+        if problems:
+            raise ConfigurationError(problems[0] if len(problems) == 1 else
+                                     "parameters that cannot change at a branch",
+                                     path=cp.source,
+                                     problems=problems if len(problems) > 1 else None)
+        for name, values in changed.items():
+            self.slaves[name].set_values(values)
 
     def _terminate_time_ns(self, t: int) -> int:
         """The end of a step from ``t`` [ns] in which a slave asked to terminate: the
@@ -452,3 +635,60 @@ class Execution:
             except Exception:  # pragma: no cover
                 pass
         self.close()
+
+
+def _fmu_sha256(path: str) -> str:
+    """SHA-256 (hex) of an FMU file, or of an unpacked FMU folder's files."""
+    digest = hashlib.sha256()
+    p = Path(path)
+    files = [p] if p.is_file() else sorted(q for q in p.rglob("*") if q.is_file())
+    for f in files:
+        if f is not p:
+            digest.update(str(f.relative_to(p)).encode() + b"\0")
+        digest.update(f.read_bytes())
+    return digest.hexdigest()
+
+
+def _early_actions(events: Scenario, time_ns: int) -> list[str]:
+    """What of a branch's scenario would act before the checkpoint's time."""
+    out = []
+    for ev in events.events:
+        if ev.time_ns < time_ns:
+            out.append(f"event at t = {ev.time_ns * 1e-9:g} s is before the branch point "
+                       f"t = {time_ns * 1e-9:g} s")
+    for spec in events.manipulators:
+        start = spec.start_ns
+        if spec.enabled and (start is None or start < time_ns):
+            out.append(f"manipulator {spec.name} acts before the "
+                       f"branch point t = {time_ns * 1e-9:g} s (give it start >= "
+                       f"{time_ns * 1e-9:g})")
+    return out
+
+
+def _dump_objects(objects: Sequence[Any]) -> bytes:
+    """The attributes of ``objects`` pickled together; a reference from one to another
+    (timed events to the signal chains they switch) stays a reference to it."""
+    ids = {id(obj): i for i, obj in enumerate(objects)}
+
+    class _Pickler(pickle.Pickler):
+        def persistent_id(self, obj):
+            return ids.get(id(obj))
+
+    buffer = io.BytesIO()
+    _Pickler(buffer, protocol=pickle.HIGHEST_PROTOCOL).dump([vars(o) for o in objects])
+    return buffer.getvalue()
+
+
+def _load_objects(objects: Sequence[Any], data: bytes) -> None:
+    """Restore :func:`_dump_objects`'s attributes into the same (kind of) objects."""
+
+    class _Unpickler(pickle.Unpickler):
+        def persistent_load(self, pid):
+            return objects[pid]
+
+    states = _Unpickler(io.BytesIO(data)).load()
+    if len(states) != len(objects):
+        raise ConfigurationError(f"the checkpoint holds {len(states)} manipulators, this "
+                                 f"run has {len(objects)}: resume with the same scenario")
+    for obj, state in zip(objects, states):
+        vars(obj).update(state)

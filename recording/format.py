@@ -12,6 +12,10 @@ This module is the one place that knows how a recording is laid out
 - **Metadata records.** :data:`PROVENANCE`, :data:`PARAMETERS` (:func:`encode_parameters`,
   :func:`decode_parameter`) and :data:`COMPONENTS` (lean records:
   :func:`encode_component` / :func:`decode_component`; old full records decode alike).
+- **Checkpoints.** The whole state of a run at one time (every FMU's serialised state,
+  the master's own), an MCAP attachment named :data:`CHECKPOINT` (:class:`Checkpoint`,
+  :func:`encode_checkpoint` / :func:`decode_checkpoint`), written by ``--checkpoint-every``
+  and read by ``--resume`` and branched studies.
 - **Values.** Compact JSON (:func:`dumps`: NaN and infinities as ``null``, numpy
   scalars as numbers, Binary as base64 text, arrays as JSON arrays, integers exact to
   64 bits, Float32 exact), Reals rounded to :data:`SIGNIFICANT_DIGITS` (:func:`real_format`,
@@ -29,6 +33,7 @@ import fnmatch
 import functools
 import json
 import math
+import struct
 from dataclasses import dataclass, field
 from typing import Any, Callable, Mapping, Protocol, Sequence
 
@@ -45,6 +50,11 @@ __all__ = [
     "PARAMETERS",
     "COMPONENTS",
     "RECOVERY",
+    "CHECKPOINT",
+    "CHECKPOINT_MEDIA_TYPE",
+    "Checkpoint",
+    "encode_checkpoint",
+    "decode_checkpoint",
     "LOGGED_CAUSALITIES",
     "JSON_TYPES",
     "SIGNIFICANT_DIGITS",
@@ -106,6 +116,10 @@ PARAMETERS = "walkassist.parameters"
 COMPONENTS = "walkassist.components"
 #: Metadata record that ``walkassist recover`` adds: what was lost.
 RECOVERY = "walkassist.recovery"
+#: Attachment name of a checkpoint (:class:`Checkpoint`); its log time is the run's time.
+CHECKPOINT = "walkassist.checkpoint"
+#: Media type of a checkpoint attachment.
+CHECKPOINT_MEDIA_TYPE = "application/vnd.walkassist.checkpoint"
 #: Causalities whose variables are written in every step message; parameters go to
 #: the :data:`PARAMETERS` record instead.
 LOGGED_CAUSALITIES = ("input", "output", "local")
@@ -591,3 +605,81 @@ class Segment:
             fmt = self.fmt
             raw = [rounded_value(fmt, value) for value in raw]
         return dumps(dict(zip(self.names, raw)))[1:-1]
+
+
+# -- checkpoints -----------------------------------------------------------------------
+
+_CHECKPOINT_MAGIC = b"WACHECK1"
+_CHECKPOINT_HEAD = struct.Struct("<I")
+
+
+@dataclass(frozen=True)
+class Checkpoint:
+    """The whole state of a run after the communication step ending at ``time_ns``.
+
+    Attributes
+    ----------
+    time_ns : int
+        Simulation time [ns] of the state (a communication point).
+    n_steps : int
+        Communication steps done until then.
+    fmus : Mapping[str, str]
+        Component -> SHA-256 (hex) of its FMU file: a checkpoint restores only into
+        the same FMUs.
+    states : Mapping[str, bytes]
+        Component -> the FMU's serialised state (``fmi2SerializeFMUstate`` /
+        ``fmi3SerializeFMUState``): opaque bytes of the FMU's own.
+    master : bytes
+        The master's own state (time, the algorithm's value buffers, manipulators,
+        timed events, observers), opaque bytes of the master's (a pickle).
+    source : str or None
+        The file it was read from (set by the reader; not stored).
+    """
+
+    time_ns: int
+    n_steps: int
+    fmus: Mapping[str, str]
+    states: Mapping[str, bytes]
+    master: bytes
+    source: str | None = None
+
+
+def encode_checkpoint(checkpoint: Checkpoint) -> bytes:
+    """The attachment data of a checkpoint: the magic ``WACHECK1``, the length of a
+    JSON header (uint32, little-endian), the header (``time_ns``, ``n_steps``, ``fmus``, and ``parts``: ``[name, length]`` of each blob in order,
+    the components' states then ``""`` for the master's), then the blobs."""
+    parts = [[name, len(data)] for name, data in checkpoint.states.items()]
+    parts.append(["", len(checkpoint.master)])
+    header = json.dumps({"time_ns": int(checkpoint.time_ns), "n_steps": int(checkpoint.n_steps),
+                         "fmus": dict(checkpoint.fmus),
+                         "parts": parts}, separators=(",", ":")).encode()
+    return b"".join((_CHECKPOINT_MAGIC, _CHECKPOINT_HEAD.pack(len(header)), header,
+                     *checkpoint.states.values(), checkpoint.master))
+
+
+def decode_checkpoint(data: bytes, source: str | None = None) -> Checkpoint:
+    """The :class:`Checkpoint` of :func:`encode_checkpoint`'s bytes; ``ValueError``
+    when they are not one."""
+    data = bytes(data)
+    if not data.startswith(_CHECKPOINT_MAGIC):
+        raise ValueError("not a walkassist checkpoint")
+    at = len(_CHECKPOINT_MAGIC)
+    (n,) = _CHECKPOINT_HEAD.unpack_from(data, at)
+    at += _CHECKPOINT_HEAD.size
+    header = json.loads(data[at:at + n])
+    at += n
+    states, master = {}, None
+    for name, length in header["parts"]:
+        blob = data[at:at + length]
+        if len(blob) != length:
+            raise ValueError("checkpoint cut short")
+        at += length
+        if name == "":
+            master = blob
+        else:
+            states[name] = blob
+    if master is None:
+        raise ValueError("checkpoint without the master's state")
+    return Checkpoint(time_ns=int(header["time_ns"]), n_steps=int(header["n_steps"]),
+                      fmus=dict(header["fmus"]),
+                      states=states, master=master, source=source)

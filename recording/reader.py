@@ -33,6 +33,11 @@ __all__ = [
     "ComponentSeries",
     "Run",
     "load_run",
+    "CheckpointRef",
+    "parse_checkpoint_ref",
+    "checkpoint_times",
+    "load_checkpoint",
+    "recorded_messages",
 ]
 
 _MCAP_MAGIC = MAGIC
@@ -456,3 +461,116 @@ def load_run(path: str | os.PathLike, *, components: Iterable[str] | None = None
     ignored = tuple(t for t in topics if t not in wanted)
     return Run(path=path, components=series, metadata=metadata, truncated=truncated,
                ignored_topics=ignored, schemas=parsed)
+
+
+# -- checkpoints -----------------------------------------------------------------------
+
+@dataclass(frozen=True)
+class CheckpointRef:
+    """``RUN.mcap`` or ``RUN.mcap@T``: a recording and the time [s] of one of its
+    checkpoints (``None``: its last)."""
+
+    path: str
+    time_s: float | None = None
+
+    def __str__(self) -> str:
+        return self.path if self.time_s is None else f"{self.path}@{self.time_s:g}"
+
+
+def parse_checkpoint_ref(text: str) -> CheckpointRef:
+    """``"runs/a.mcap@30"`` -> ``CheckpointRef("runs/a.mcap", 30.0)``; a
+    :class:`RecordingError` when the time is not a number."""
+    path, at, time_text = str(text).rpartition("@")
+    if not at or not path:
+        return CheckpointRef(str(text))
+    try:
+        time_s = float(time_text)
+    except ValueError:
+        raise RecordingError(f"checkpoint time {time_text!r} is not a number of seconds "
+                             "(RUN.mcap@T)", path=path) from None
+    if not math.isfinite(time_s) or time_s < 0:
+        raise RecordingError(f"checkpoint time {time_text!r} must be >= 0", path=path)
+    return CheckpointRef(path, time_s)
+
+
+def _attachment_indexes(path: str) -> list:
+    from mcap.reader import make_reader
+
+    _check_path(path)
+    with open(path, "rb") as f:
+        try:
+            summary = make_reader(f).get_summary()
+        except _truncation_errors():
+            summary = None
+    if summary is None:
+        raise RecordingError("the recording has no summary (the run was killed?): run "
+                             "`walkassist recover` on it first", path=path)
+    return sorted((a for a in summary.attachment_indexes if a.name == fmt.CHECKPOINT),
+                  key=lambda a: a.log_time)
+
+
+def checkpoint_times(path: str | os.PathLike) -> list[int]:
+    """Times [ns] of the checkpoints a finished (or recovered) recording holds."""
+    return [a.log_time for a in _attachment_indexes(str(path))]
+
+
+def load_checkpoint(ref: CheckpointRef | str) -> fmt.Checkpoint:
+    """Read one checkpoint of a finished (or recovered) recording: the one at
+    ``ref.time_s`` (within 1 us), else the last.
+
+    Raises
+    ------
+    RecordingError
+        No such file, no summary (a killed run: recover it first), no checkpoint (at
+        that time: the message lists the times there are), or a damaged one.
+    """
+    ref = ref if isinstance(ref, CheckpointRef) else parse_checkpoint_ref(ref)
+    indexes = _attachment_indexes(ref.path)
+    if not indexes:
+        raise RecordingError("the recording holds no checkpoint (run with "
+                             "--checkpoint-every S)", path=ref.path)
+    if ref.time_s is None:
+        chosen = indexes[-1]
+    else:
+        want = round(ref.time_s * 1e9)
+        found = [a for a in indexes if abs(a.log_time - want) <= 1000]
+        if not found:
+            times = [a.log_time * 1e-9 for a in indexes]
+            shown = ", ".join(f"{t:g}" for t in times[:8]) + (" ..." if len(times) > 8 else "")
+            raise RecordingError(f"no checkpoint at t = {ref.time_s:g} s; there are "
+                                 f"{len(times)} at t = {shown} s", path=ref.path)
+        chosen = found[-1]
+    from mcap.records import Attachment
+    from mcap.data_stream import ReadDataStream
+
+    with open(ref.path, "rb") as f:
+        f.seek(chosen.offset + 1 + 8)
+        try:
+            record = Attachment.read(ReadDataStream(f))
+            return fmt.decode_checkpoint(record.data, source=ref.path)
+        except (ValueError, KeyError, struct.error, EOFError) as err:
+            raise RecordingError(f"damaged checkpoint at t = {chosen.log_time * 1e-9:g} s: "
+                                 f"{err}", path=ref.path) from err
+
+
+def recorded_messages(path: str | os.PathLike, count: int):
+    """The first ``count`` messages of a recording in file order (the order they were
+    written), as ``(topic, log_time [ns], data)``; fewer when the file has fewer."""
+    from mcap.records import Channel, Message
+    from mcap.stream_reader import StreamReader
+
+    path = str(path)
+    _check_path(path)
+    if count <= 0:
+        return
+    topics: dict[int, str] = {}
+    n = 0
+    with open(path, "rb") as f:
+        for record in StreamReader(f, skip_magic=False).records:
+            if isinstance(record, Channel):
+                topics[record.id] = record.topic
+            elif isinstance(record, Message):
+                yield topics[record.channel_id], record.log_time, record.data
+                n += 1
+                if n >= count:
+                    return

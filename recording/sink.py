@@ -102,6 +102,11 @@ class McapSink:
     def add_messages(self, time_ns: int, messages: Sequence[tuple[int, bytes]]) -> None:
         self._writer.add_messages(time_ns, messages)
 
+    def add_attachment(self, name: str, media_type: str, time_ns: int, data: bytes) -> None:
+        """Write an attachment (a checkpoint) after the messages so far, on disk at once
+        (only the file has them: not part of :class:`MessageSink`)."""
+        self._writer.add_attachment(name, media_type, time_ns, data)
+
     def flush(self) -> None:
         """Close the chunk in progress and hand everything to the operating system."""
         self._writer.flush()

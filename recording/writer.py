@@ -26,8 +26,9 @@ from typing import BinaryIO, Mapping
 import zstandard
 from mcap.data_stream import RecordBuilder
 from mcap.opcode import Opcode
-from mcap.records import (Channel, Chunk, ChunkIndex, DataEnd, Footer, Header,
-                          Metadata, MetadataIndex, Schema, Statistics, SummaryOffset)
+from mcap.records import (Attachment, AttachmentIndex, Channel, Chunk, ChunkIndex, DataEnd,
+                          Footer, Header, Metadata, MetadataIndex, Schema, Statistics,
+                          SummaryOffset)
 
 __all__ = ["ChunkedWriter", "MAGIC"]
 
@@ -62,6 +63,7 @@ class ChunkedWriter:
         self._channels: list[Channel] = []
         self._chunk_indexes: list[ChunkIndex] = []
         self._metadata_indexes: list[MetadataIndex] = []
+        self._attachment_indexes: list[AttachmentIndex] = []
         self._counts: dict[int, int] = defaultdict(int)
         self._n_messages = 0
         self._start_time = 0
@@ -120,6 +122,19 @@ class ChunkedWriter:
         """Write a metadata record (outside chunks) and index it."""
         offset, length = self._write_record(Metadata(name=name, metadata=dict(data)))
         self._metadata_indexes.append(MetadataIndex(offset=offset, length=length, name=name))
+
+    def add_attachment(self, name: str, media_type: str, log_time: int, data: bytes) -> None:
+        """Close the open chunk, write an attachment record (outside chunks, after the
+        messages so far) and index it; flush the stream (times in nanoseconds)."""
+        self._close_chunk()
+        offset, length = self._write_record(Attachment(
+            log_time=int(log_time), create_time=int(log_time), name=name,
+            media_type=media_type, data=data))
+        self._attachment_indexes.append(AttachmentIndex(
+            offset=offset, length=length, log_time=int(log_time),
+            create_time=int(log_time), data_size=len(data), name=name,
+            media_type=media_type))
+        self._stream.flush()
 
     def add_message(self, channel_id: int, log_time: int, data: bytes,
                     publish_time: int, sequence: int = 0) -> None:
@@ -229,12 +244,15 @@ class ChunkedWriter:
         group(Opcode.CHANNEL, self._channels)
         group(Opcode.STATISTICS, [Statistics(
             message_count=self._n_messages, schema_count=len(self._schemas),
-            channel_count=len(self._channels), attachment_count=0,
+            channel_count=len(self._channels),
+            attachment_count=len(self._attachment_indexes),
             metadata_count=len(self._metadata_indexes),
             chunk_count=len(self._chunk_indexes),
             message_start_time=self._start_time, message_end_time=self._end_time,
             channel_message_counts=dict(self._counts))])
         group(Opcode.CHUNK_INDEX, self._chunk_indexes)
+        if self._attachment_indexes:
+            group(Opcode.ATTACHMENT_INDEX, self._attachment_indexes)
         group(Opcode.METADATA_INDEX, self._metadata_indexes)
         summary_offset_start = summary_start + builder.count
         for offset in groups:

@@ -180,6 +180,9 @@ class SlaveDescription:
     needs_completed_integrator_step : bool
         Model Exchange: whether ``completedIntegratorStep`` must be called after every
         accepted solver step.
+    can_serialize_state : bool
+        ``canSerializeFMUstate`` (and ``canGetAndSetFMUstate``): a saved state can be
+        turned into bytes and back (checkpoints).
     """
 
     path: str
@@ -196,6 +199,7 @@ class SlaveDescription:
     n_states: int = 0
     n_event_indicators: int = 0
     needs_completed_integrator_step: bool = False
+    can_serialize_state: bool = False
 
     @property
     def model_exchange(self) -> bool:
@@ -347,6 +351,8 @@ def describe_fmu(path: str | os.PathLike, *, component: str | None = None,
         guid=(md.guid if version == FMIVersion.FMI2 else md.instantiationToken) or "",
         generation_tool=md.generationTool or "", model_identifier=ident,
         can_get_and_set_state=bool(kind.canGetAndSetFMUstate),
+        can_serialize_state=bool(kind.canGetAndSetFMUstate
+                                 and kind.canSerializeFMUstate),
         variables=tuple(variables),
         units={u.name: {k: getattr(u.baseUnit, k) for k in _BASE_UNIT}
                for u in md.unitDefinitions if u.baseUnit is not None},

@@ -132,6 +132,14 @@ class FMI2Slave(FMUSlave):
         """``fmi2FreeFMUstate``."""
         self._call("freeFMUstate", "fmi2FreeFMUstate", state)
 
+    def serialize_state(self, state) -> bytes:
+        """``fmi2SerializedFMUstateSize`` and ``fmi2SerializeFMUstate``."""
+        return self._call("serializeFMUstate", "fmi2SerializeFMUstate", state)
+
+    def deserialize_state(self, data: bytes):
+        """``fmi2DeSerializeFMUstate``."""
+        return self._call("deSerializeFMUstate", "fmi2DeSerializeFMUstate", bytes(data))
+
 
 class FMI2ModelExchange(ModelExchangeSlave, FMI2Slave):
     """One FMI 2.0 Model Exchange FMU instance, stepped by the master

@@ -110,6 +110,14 @@ class FMI3Slave(FMUSlave):
         """``fmi3FreeFMUState``."""
         self._call("freeFMUState", "fmi3FreeFMUState", state)
 
+    def serialize_state(self, state) -> bytes:
+        """``fmi3SerializedFMUStateSize`` and ``fmi3SerializeFMUState``."""
+        return self._call("serializeFMUState", "fmi3SerializeFMUState", state)
+
+    def deserialize_state(self, data: bytes):
+        """``fmi3DeserializeFMUState``."""
+        return self._call("deserializeFMUState", "fmi3DeserializeFMUState", bytes(data))
+
 
 class FMI3ModelExchange(ModelExchangeSlave, FMI3Slave):
     """One FMI 3.0 Model Exchange FMU instance, stepped by the master

@@ -29,7 +29,9 @@ from __future__ import annotations
 
 import abc
 import ctypes
+import json
 import math
+import struct
 from dataclasses import dataclass
 from enum import Enum
 from typing import Sequence
@@ -393,6 +395,19 @@ class ModelExchangeSlave(FMUSlave):
 
     def free_state(self, state: "_SavedState") -> None:
         super().free_state(state.fmu)
+
+    def serialize_state(self, state: "_SavedState") -> bytes:
+        """The FMU's serialised state after the stepping's own (a uint32 length, then
+        JSON ``[mode, next time event]``)."""
+        head = json.dumps([state.mode.value, state.next_event]).encode()
+        return struct.pack("<I", len(head)) + head + super().serialize_state(state.fmu)
+
+    def deserialize_state(self, data: bytes) -> "_SavedState":
+        """A state of :meth:`serialize_state`'s bytes."""
+        (n,) = struct.unpack_from("<I", data)
+        mode, next_event = json.loads(bytes(data[4:4 + n]))
+        return _SavedState(super().deserialize_state(bytes(data[4 + n:])), Mode(mode),
+                           next_event)
 
     def close(self) -> None:
         if self._solver is not None:

@@ -266,6 +266,16 @@ class Slave(abc.ABC):
     def free_state(self, state) -> None:
         """Free a state saved by :meth:`get_state`."""
 
+    # -- serialised states (only when description.can_serialize_state) ---------------
+    @abc.abstractmethod
+    def serialize_state(self, state) -> bytes:
+        """The bytes of a state saved by :meth:`get_state` (the state stays valid)."""
+
+    @abc.abstractmethod
+    def deserialize_state(self, data: bytes):
+        """A state made from :meth:`serialize_state`'s bytes (of an instance of the same
+        FMU); restore it with :meth:`set_state`, free it with :meth:`free_state`."""
+
 
 def _to_c(type_: str, value: Any):
     """The ctypes-ready value of a Python ``value`` for a variable of ``type_``."""

@@ -94,6 +94,8 @@ class Op(IntEnum):
     FREE_STATE = 12     # argument: state number
     TERMINATE = 13
     CLOSE = 14          # free the instance and exit
+    SERIALIZE_STATE = 15    # argument: state number; its bytes come back
+    DESERIALIZE_STATE = 16  # argument: state number to save under; payload: the bytes
 
 
 #: Offset of a STEP operation's :data:`STEP_ARGS` in the segment.

@@ -673,6 +673,19 @@ class IsolatedSlave(Slave):
             self._queue(encode(Op.FREE_STATE, state), "{p}FreeFMUstate"
                         if self._prefix == "fmi2" else "{p}FreeFMUState", mutates=False)
 
+    def serialize_state(self, state: int) -> bytes:
+        """The bytes of a state saved by :meth:`get_state` (serialised in the worker)."""
+        self._queue(encode(Op.SERIALIZE_STATE, state), "{p}SerializeFMUstate"
+                    if self._prefix == "fmi2" else "{p}SerializeFMUState", mutates=False)
+        return self._flush()[-1]
+
+    def deserialize_state(self, data: bytes) -> int:
+        """A state made from serialised bytes, in the worker; returns its number."""
+        number = next(self._states)
+        self._queue(encode(Op.DESERIALIZE_STATE, number, bytes(data)), "{p}DeSerializeFMUstate"
+                    if self._prefix == "fmi2" else "{p}DeserializeFMUState", mutates=False)
+        return number
+
 
 def load_isolated_slave(name: str, path: str | os.PathLike | SlaveDescription, *,
                         unpack_dir: str, step_timeout: float | None = None,

@@ -112,6 +112,10 @@ class _Server:
             self.slave.set_state(self.states[argument])
         elif op == Op.FREE_STATE:
             self.slave.free_state(self.states.pop(argument))
+        elif op == Op.SERIALIZE_STATE:
+            results.append(self.slave.serialize_state(self.states[argument]))
+        elif op == Op.DESERIALIZE_STATE:
+            self.states[argument] = self.slave.deserialize_state(payload)
         elif op == Op.TERMINATE:
             self.slave.terminate()
         elif op == Op.CLOSE:

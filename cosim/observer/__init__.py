@@ -4,7 +4,10 @@ An observer is told, in this order: :meth:`Observer.simulation_initialized` once
 the slaves are initialised, :meth:`Observer.step_complete` after every communication
 step, :meth:`Observer.event_logged` whenever the master or a component reports an event,
 and :meth:`Observer.simulation_ended` exactly once, also when the run failed (then with
-the error). :meth:`Observer.close` may be called any number of times.
+the error). :meth:`Observer.close` may be called any number of times. A run that takes
+checkpoints asks each observer for its :meth:`Observer.checkpoint_state` and tells it
+:meth:`Observer.checkpoint_saved`; a resumed run tells it :meth:`Observer.resumed` before
+:meth:`Observer.simulation_initialized`.
 
 Observers get an :class:`ExecutionView`: they may read, never write. The base class has
 no-op methods so an observer overrides only the events it needs.
@@ -212,6 +215,20 @@ class Observer:
     def simulation_ended(self, view: ExecutionView, time_ns: int,
                          error: BaseException | None) -> None:
         """The run ended at ``time_ns``: normally (``error is None``) or by ``error``."""
+
+    def checkpoint_state(self) -> Any:
+        """This observer's own state, for a checkpoint of the run (picklable; taken
+        after the step's :meth:`step_complete`), or None: it has none (the default)."""
+        return None
+
+    def checkpoint_saved(self, view: ExecutionView, checkpoint: Any) -> None:
+        """A checkpoint of the run (a ``recording.format.Checkpoint``) was taken at
+        ``checkpoint.time_ns``, after that step's :meth:`step_complete`."""
+
+    def resumed(self, view: ExecutionView, checkpoint: Any, state: Any) -> None:
+        """The run continues from ``checkpoint``, before :meth:`simulation_initialized`
+        (then at the checkpoint's time); ``state`` is what :meth:`checkpoint_state`
+        returned when it was taken (None if this observer was not in that run)."""
 
     def close(self) -> None:
         """Release resources. Safe to call more than once."""

@@ -45,6 +45,7 @@ from typing import Any, Mapping, Sequence
 from ... import __version__ as _WALKASSIST_VERSION
 from ...errors import RecordingError
 from ...recording import format as fmt
+from ...recording.reader import recorded_messages
 from ...recording.sink import McapSink, MessageSink
 from . import ComponentInfo, EventLevel, ExecutionView, Observer, reader
 
@@ -268,6 +269,15 @@ class LoggerExtension:
     def initialized(self, view: ExecutionView, time_ns: int, out: Publisher) -> None:
         """The run starts at ``time_ns``; ``view`` shows the initial values."""
 
+    def checkpoint_state(self):
+        """The extension's own state for a checkpoint of the run (picklable), or None
+        (the default: none)."""
+        return None
+
+    def restore(self, view: ExecutionView, state) -> None:
+        """A resumed run: called instead of :meth:`initialized`, after :meth:`channels`,
+        with what :meth:`checkpoint_state` returned (the default: nothing to do)."""
+
     def sampled(self, view: ExecutionView, time_ns: int, out: Publisher) -> None:
         """The component messages of ``time_ns`` are written; ``view`` shows the values."""
 
@@ -426,6 +436,8 @@ class McapObserver(Observer):
         self._next_flush_ns = 0
         #: Messages written so far (all channels).
         self.messages_written = 0
+        #: (checkpoint, state) of a resumed run, until its messages are copied
+        self._resume = None
         #: Simulation time [ns] up to which every message is on disk (-1: none yet).
         self.flushed_until_ns = -1
 
@@ -438,6 +450,8 @@ class McapObserver(Observer):
         record = provenance(view, self.command_line, git_process=self._git)
         self._git = None
         record["wall_clock"] = self.wall_clock.value
+        if self._resume is not None:
+            record["resumed_from"] = f"{self._resume[0].source}@{self._resume[0].time_ns * 1e-9:.9g}"
         record["wall_clock_variables"] = json.dumps(list(self.wall_clock_variables))
         for name, data in ((fmt.PROVENANCE, record),
                            (fmt.PARAMETERS, fmt.encode_parameters(view.parameters)),
@@ -455,12 +469,69 @@ class McapObserver(Observer):
             for channel in extension.channels(view):
                 self._extension_topics[channel.topic] = self._add_channel(channel)
         self._initialized = True
+        if self._resume is not None:
+            self._copy_resumed(view)
+            self._flush()
+            return
         self._last_time_ns = int(time_ns)
         self._next_flush_ns = int(time_ns) + self.chunk_period_ns
         for extension in self.extensions:
             extension.initialized(view, int(time_ns), self._publisher)
         self._write_step(view, int(time_ns))
         self._flush()  # channels and the first step are on disk at once
+
+    # -- checkpoints ------------------------------------------------------------
+
+    def checkpoint_state(self) -> dict:
+        """How far the recording is (messages written, times) and the extensions'
+        states, for a checkpoint of the run."""
+        return {"messages": self.messages_written, "last_time_ns": self._last_time_ns,
+                "next_flush_ns": self._next_flush_ns,
+                "extensions": [e.checkpoint_state() for e in self.extensions]}
+
+    def checkpoint_saved(self, view: ExecutionView, checkpoint) -> None:
+        """Store the checkpoint in the file (an attachment after the messages so far)."""
+        if self._closed or not self._initialized:
+            return
+        data = fmt.encode_checkpoint(checkpoint)
+        for sink in self._sinks:
+            add = getattr(sink, "add_attachment", None)
+            if add is not None:
+                add(fmt.CHECKPOINT, fmt.CHECKPOINT_MEDIA_TYPE, checkpoint.time_ns, data)
+        self.flushed_until_ns = self._last_time_ns
+
+    def resumed(self, view: ExecutionView, checkpoint, state) -> None:
+        """The run continues from ``checkpoint``: the recording will start with the
+        messages its run had written by then, copied from the checkpoint's file."""
+        if state is None or checkpoint.source is None:
+            raise RecordingError("the checkpoint holds no state of an MCAP recording: "
+                                 "it cannot be continued into one",
+                                 path=checkpoint.source)
+        self._resume = (checkpoint, state)
+
+    def _copy_resumed(self, view: ExecutionView) -> None:
+        """Write the messages of the run resumed from (the first ``messages`` of its
+        file, on the topics this recording has) and take up its state."""
+        checkpoint, state = self._resume
+        found = written = 0
+        for topic, log_time, data in recorded_messages(checkpoint.source, state["messages"]):
+            found += 1
+            channel_id = self._topics.get(topic)
+            if channel_id is None:  # a topic this run does not have
+                continue
+            batch = ((channel_id, data),)
+            for emit in self._emitters:
+                emit(log_time, batch)
+            written += 1
+        if found < state["messages"]:
+            raise RecordingError(f"the recording holds {found} messages before the "
+                                 f"checkpoint, not {state['messages']}",
+                                 path=checkpoint.source)
+        self.messages_written = written
+        self._last_time_ns = int(state["last_time_ns"])
+        self._next_flush_ns = int(state["next_flush_ns"])
+        for extension, ext_state in zip(self.extensions, state["extensions"]):
+            extension.restore(view, ext_state)
 
     def step_complete(self, view: ExecutionView, step_size_ns: int, time_ns: int) -> None:
         """Write one message per component (and the extensions' messages)."""

@@ -25,6 +25,7 @@ This module is vendored into each FMU: relative imports and the standard library
 from __future__ import annotations
 
 import math
+import pickle
 from dataclasses import dataclass
 from enum import Enum
 from typing import Any, ClassVar
@@ -208,13 +209,25 @@ class SlaveBase(Fmi2Slave):
     variables : tuple of Variable
         The FMI interface; value reference = position in this tuple.
     can_get_and_set_fmu_state : bool
-        True if :meth:`get_state` / :meth:`set_state` capture the whole internal state.
+        True if :meth:`get_state` / :meth:`set_state` capture the whole internal state
+        (beyond the variables' values, which the base saves itself); the build then
+        declares ``canGetAndSetFMUstate`` and ``canSerializeFMUstate``.
+    state_attributes : tuple of str
+        Instance attributes that hold the model's state as Python objects (a
+        controller's plan, solver and counters): the default :meth:`get_state` saves a
+        pickled copy of each, :meth:`set_state` restores fresh copies. A slave whose
+        state is a few numbers overrides the two methods instead.
+    restore_failed_step : bool
+        A step that fails is undone (the state saved before it restored), so the
+        outputs stay those of the last good step; costs a :meth:`get_state` per step.
     """
 
     model_name: ClassVar[str] = ""
     model_description: ClassVar[str] = ""
     variables: ClassVar[tuple[Variable, ...]] = ()
     can_get_and_set_fmu_state: ClassVar[bool] = False
+    state_attributes: ClassVar[tuple[str, ...]] = ()
+    restore_failed_step: ClassVar[bool] = True
 
     def __init__(self, **kwargs) -> None:
         super().__init__(**kwargs)
@@ -258,13 +271,21 @@ class SlaveBase(Fmi2Slave):
         raise NotImplementedError
 
     def get_state(self) -> dict:
-        """The whole internal state as a JSON-serialisable dict (override with
-        ``can_get_and_set_fmu_state = True``)."""
-        raise FMUError("this FMU cannot save its state", component=self.modelName)
+        """The internal state beyond the variables' values, as a picklable dict that
+        later steps do not change (a copy): by default a pickled copy of each of
+        :attr:`state_attributes` (override with ``can_get_and_set_fmu_state = True``
+        for a cheaper one)."""
+        if not self.can_get_and_set_fmu_state:
+            raise FMUError("this FMU cannot save its state", component=self.modelName)
+        return {name: pickle.dumps(getattr(self, name), protocol=pickle.HIGHEST_PROTOCOL)
+                for name in self.state_attributes}
 
     def set_state(self, state: dict) -> None:
-        """Restore a state returned by :meth:`get_state`."""
-        raise FMUError("this FMU cannot restore a state", component=self.modelName)
+        """Restore a state returned by :meth:`get_state` (after the variables' values)."""
+        if not self.can_get_and_set_fmu_state:
+            raise FMUError("this FMU cannot restore a state", component=self.modelName)
+        for name in self.state_attributes:
+            setattr(self, name, pickle.loads(state[name]))
 
     def start(self, start_time: float) -> None:
         """Called by ``fmi2SetupExperiment`` with the start time [s] (override if needed)."""
@@ -313,6 +334,16 @@ class SlaveBase(Fmi2Slave):
     def _set_fmu_state(self, state: dict) -> None:
         self._call(self._restore, state)
 
+    # pythonfmu calls these two on the class (fmi2SerializeFMUstate and
+    # fmi2DeSerializeFMUstate); its own JSON cannot hold the models' objects
+    @staticmethod
+    def _fmu_state_to_bytes(state: dict) -> bytes:
+        return pickle.dumps(state, protocol=pickle.HIGHEST_PROTOCOL)
+
+    @staticmethod
+    def _fmu_state_from_bytes(state: bytes) -> dict:
+        return pickle.loads(state)
+
     # -- implementation -------------------------------------------------------------------
 
     def _exit_initialization_mode(self) -> None:
@@ -327,7 +358,7 @@ class SlaveBase(Fmi2Slave):
         if not (step_size > 0.0 and math.isfinite(step_size)):
             raise ParameterError(f"communication step size {step_size!r} must be > 0",
                                  component=self.modelName, time=current_time)
-        if not self.can_get_and_set_fmu_state:
+        if not (self.can_get_and_set_fmu_state and self.restore_failed_step):
             self.step(current_time, step_size)
             self._check_outputs(current_time + step_size)
             return True
@@ -359,9 +390,19 @@ class SlaveBase(Fmi2Slave):
             setter(value)
 
     def _save(self) -> dict:
-        return {"walkassist_state": self.get_state(), "initialized": self._initialized}
+        """The FMU state: every variable's value (parameters, inputs, outputs: tunable
+        parameters and inputs set since are part of it), the model's state, and
+        whether it is initialised."""
+        if not self.can_get_and_set_fmu_state:
+            raise FMUError("this FMU cannot save its state", component=self.modelName)
+        return {"values": {var.name: getattr(self, var.name) for var in self.variables},
+                "walkassist_state": self.get_state(), "initialized": self._initialized}
 
     def _restore(self, state: dict) -> None:
+        if not self.can_get_and_set_fmu_state:
+            raise FMUError("this FMU cannot restore a state", component=self.modelName)
+        for name, value in state["values"].items():
+            setattr(self, name, value)
         self.set_state(state["walkassist_state"])
         self._initialized = bool(state["initialized"])
         self._failed = None

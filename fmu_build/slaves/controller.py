@@ -53,6 +53,12 @@ class ControllerSlave(SlaveBase):
     model_description = ("Flatness-based MPC of the walk-assist robot: re-plans passive, "
                          "passive with free heading, then active (paper eq. 26-27) every "
                          "period and outputs the planned brake gains")
+    # the FMU state: the MPC supervisor whole (plan in use, pending plan, warm starts,
+    # a solve in progress, retry waits, counters), pickled; its steps do not fail on
+    # bad measurements (fallback), so they are not undone
+    can_get_and_set_fmu_state = True
+    state_attributes = ("_ctrl",)
+    restore_failed_step = False
 
     variables = (
         parameter("goal_x", _S.goal.x, "m", "Goal x [m]"),
