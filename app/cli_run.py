@@ -9,6 +9,7 @@
         [--realtime [FACTOR]] [--live [[HOST:]PORT]]
         [--events FILE.toml ...] [--delay TARGET=S ...] [--noise TARGET=DIST:LEVEL[:seed=N] ...]
         [--manipulate TYPE:TARGET=ARGS ...] [--at TIME:comp.var=VALUE ...]
+        [--checkpoint-every S] [--resume RUN.mcap[@T]]
 
 Every run is logged to MCAP by default (``--out``, default
 ``runs/<scenario or system>-<timestamp>.mcap``).
@@ -20,6 +21,13 @@ Exit status 0 on success, 1 when the run failed, 2 for bad input.
 ``--realtime`` paces the run to the wall clock (:mod:`walkassist.cosim.live.realtime`);
 ``--live`` serves the logger's channels and messages to Foxglove WebSocket clients
 (:mod:`walkassist.cosim.live.server`), with or without a recording.
+
+``--checkpoint-every S`` stores the whole state of the run every S seconds of simulation
+time in the recording; ``--resume RUN.mcap[@T]`` continues a run from its last
+checkpoint (or the one at T s), with the recorded command line's system and options
+when no system or scenario is given, into ``RUN-resumed.mcap`` by default: the new
+recording holds the messages of the first run up to the checkpoint, then the same
+messages the first run wrote after it (a killed run: ``walkassist recover`` it first).
 """
 
 from __future__ import annotations
@@ -40,6 +48,7 @@ from ..cosim.observer.mcap_log import WallClock
 from ..cosim.scenario import (Scenario, StageKind, parse_short_event, parse_short_manipulator,
                               read_scenario)
 from ..errors import ConfigurationError
+from ..recording.reader import parse_checkpoint_ref, recorded_command_line
 from .api import run_scenario, run_walkassist
 from .visualisation import walk_assist_logger
 
@@ -118,7 +127,52 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="serve the run live to Foxglove/Lichtblick over WebSocket "
                              f"(default 127.0.0.1:{DEFAULT_PORT}; the MCAP is still "
                              "written); best with --realtime")
+    # -- checkpoints (issue 23) --
+    parser.add_argument("--checkpoint-every", type=float, default=None, metavar="S",
+                        help="store the whole state of the run in the recording every S "
+                             "seconds of simulation time (for --resume and branched "
+                             "studies)")
+    parser.add_argument("--resume", metavar="RUN.mcap[@T]",
+                        help="continue the run recorded in RUN.mcap from its last "
+                             "checkpoint (or the one at T s); without SYSTEM or "
+                             "--scenario, with the recorded command line's")
     _add_event_arguments(parser)
+
+
+#: Options of a recorded command line that a resumed run does not take over (its own
+#: recording, and the resume itself), with whether they take a value.
+_NOT_RESUMED = {"-o": True, "--out": True, "--resume": True, "--live": False}
+
+
+def _resumed_arguments(args: argparse.Namespace) -> argparse.Namespace:
+    """``--resume`` without a system or scenario: the options of the recorded command
+    line, then those given now (which win)."""
+    ref = parse_checkpoint_ref(args.resume)
+    recorded = recorded_command_line(ref.path)
+    if "run" not in recorded:
+        raise ConfigurationError("the recording does not say how its run was made (no "
+                                 "`walkassist run` command line): give the SYSTEM or "
+                                 "--scenario and its options", path=ref.path)
+    kept, items = [], recorded[recorded.index("run") + 1:]
+    i = 0
+    while i < len(items):
+        option, eq, _ = items[i].partition("=")
+        if option in _NOT_RESUMED:
+            takes = _NOT_RESUMED[option] and not eq
+            if option == "--live" and i + 1 < len(items) and not items[i + 1].startswith("-"):
+                takes = True
+            i += 2 if takes else 1
+            continue
+        kept.append(items[i])
+        i += 1
+    given = list(getattr(args, "argv", []) or [])
+    if "run" in given:
+        given = given[given.index("run") + 1:]
+    parser = argparse.ArgumentParser(prog="walkassist run")
+    add_arguments(parser)
+    out = parser.parse_args([*kept, *given])
+    out.argv = ["run", *kept, *given]
+    return out
 
 
 class _InOrder(argparse.Action):
@@ -271,6 +325,21 @@ def default_recording_path(name: str) -> Path:
 
 def main(args: argparse.Namespace) -> int:
     """Run; return the exit status."""
+    resume = None
+    if args.resume is not None:
+        resume = parse_checkpoint_ref(args.resume)
+        if args.scenario is None and args.system is None:
+            args = _resumed_arguments(args)
+        if args.out is None and not args.no_log:
+            source = Path(resume.path)
+            args.out = str(source.with_name(f"{source.stem}-resumed.mcap"))
+        if args.out is not None and Path(args.out).resolve() == Path(resume.path).resolve():
+            raise ConfigurationError("--out must not be the recording resumed from",
+                                     path=args.out)
+    if args.checkpoint_every is not None and not (math.isfinite(args.checkpoint_every)
+                                                   and args.checkpoint_every > 0):
+        raise ConfigurationError(f"--checkpoint-every {args.checkpoint_every:g}: give a "
+                                 "period > 0 [s]")
     if (args.scenario is None) == (args.system is None):
         raise ConfigurationError("give either --scenario NAME or a SYSTEM file, not both "
                                  "or neither")
@@ -310,7 +379,7 @@ def main(args: argparse.Namespace) -> int:
                   isolation=Isolation.from_options(isolate=args.isolate,
                                                    in_process=args.in_process,
                                                    step_timeout=args.step_timeout),
-                  events=events,
+                  events=events, checkpoint_every=args.checkpoint_every, resume=resume,
                   interfaces=Interfaces.from_options(implementation=args.implementation,
                                                      solver=args.solver),
                   loop_solver=args.loop_solver)
@@ -327,6 +396,8 @@ def main(args: argparse.Namespace) -> int:
             live.close()
     summary = result.summary()
     summary["recording"] = None if out is None else str(out)
+    if resume is not None:
+        summary["resumed_from"] = str(resume)
     if pacer is not None:
         summary["realtime"] = pacer.report.summary()
     if live is not None:

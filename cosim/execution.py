@@ -436,6 +436,7 @@ class Execution:
                 and not self.finished):
             self._next_checkpoint_ns += self.checkpoint_every_ns * (
                 (self.time_ns - self._next_checkpoint_ns) // self.checkpoint_every_ns + 1)
+            self._drain_messages()  # the step's log messages go before the checkpoint
             cp = self.checkpoint()
             for obs in self.observers:
                 obs.checkpoint_saved(self, cp)

@@ -38,6 +38,7 @@ __all__ = [
     "checkpoint_times",
     "load_checkpoint",
     "recorded_messages",
+    "recorded_command_line",
 ]
 
 _MCAP_MAGIC = MAGIC
@@ -574,3 +575,20 @@ def recorded_messages(path: str | os.PathLike, count: int):
                 n += 1
                 if n >= count:
                     return
+
+
+def recorded_command_line(path: str | os.PathLike) -> list[str]:
+    """The command line a run was made with (its provenance's ``command_line``: the
+    program name first); ``[]`` when the recording does not say."""
+    from mcap.reader import make_reader
+
+    path = str(path)
+    _check_path(path)
+    with open(path, "rb") as f:
+        try:
+            for record in make_reader(f).iter_metadata():
+                if record.name == fmt.PROVENANCE and "command_line" in record.metadata:
+                    return [str(a) for a in json.loads(record.metadata["command_line"])]
+        except _truncation_errors() as err:
+            raise RecordingError(f"cannot read the provenance: {err}", path=path) from err
+    return []
