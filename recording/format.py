@@ -664,8 +664,12 @@ def decode_checkpoint(data: bytes, source: str | None = None) -> Checkpoint:
     if not data.startswith(_CHECKPOINT_MAGIC):
         raise ValueError("not a walkassist checkpoint")
     at = len(_CHECKPOINT_MAGIC)
+    if len(data) < at + _CHECKPOINT_HEAD.size:
+        raise ValueError("checkpoint cut short")
     (n,) = _CHECKPOINT_HEAD.unpack_from(data, at)
     at += _CHECKPOINT_HEAD.size
+    if len(data) < at + n:
+        raise ValueError("checkpoint cut short")
     header = json.loads(data[at:at + n])
     at += n
     states, master = {}, None

@@ -517,7 +517,7 @@ def checkpoint_times(path: str | os.PathLike) -> list[int]:
 
 def load_checkpoint(ref: CheckpointRef | str) -> fmt.Checkpoint:
     """Read one checkpoint of a finished (or recovered) recording: the one at
-    ``ref.time_s`` (within 1 us), else the last.
+    ``ref.time_s`` (the nearest within 1 us), else the last.
 
     Raises
     ------
@@ -540,7 +540,7 @@ def load_checkpoint(ref: CheckpointRef | str) -> fmt.Checkpoint:
             shown = ", ".join(f"{t:g}" for t in times[:8]) + (" ..." if len(times) > 8 else "")
             raise RecordingError(f"no checkpoint at t = {ref.time_s:g} s; there are "
                                  f"{len(times)} at t = {shown} s", path=ref.path)
-        chosen = found[-1]
+        chosen = min(found, key=lambda a: abs(a.log_time - want))
     from mcap.records import Attachment
     from mcap.data_stream import ReadDataStream
 

@@ -189,3 +189,13 @@ def test_a_start_value_out_of_its_bounds_is_refused():
                      output("y", None, "y"))
     with pytest.raises(ModelBuildError, match="k"):
         build.check_slave_class(Bad, "bad")
+
+
+def test_every_fmu_declares_the_states_it_saves(fmu_paths):
+    """canGetAndSetFMUstate and canSerializeFMUstate are declared (and mean it:
+    tests/app/test_checkpoints.py resumes runs from serialised states)."""
+    from walkassist.cosim.fmi.description import describe_fmu
+
+    for name, path in fmu_paths.items():
+        d = describe_fmu(str(path), component=name)
+        assert d.can_get_and_set_state and d.can_serialize_state, name
