@@ -137,7 +137,7 @@ def test_killed_run_recovered_and_resumed_ends_in_the_same_state(reference, fmu_
 def test_a_solve_in_progress_continues_exactly(fmu_dir, tmp_path):
     """A small evaluation budget: a re-plan runs out of it and its solve is continued
     by the next one; a checkpoint taken in between carries the solve."""
-    params = {"controller.evaluation_budget": 20}
+    params = {"controller.evaluation_budget": 3}
     ref = tmp_path / "budget.mcap"
     ref_result = _run(fmu_dir, ref, parameters=params, checkpoint_every=0.01, record=True)
     overruns = ref_result.recording.signal("controller.overrun_count")
