@@ -8,14 +8,14 @@ the time spent taking and storing the checkpoints (``Execution.checkpoint`` and 
 logger's ``checkpoint_saved``, timed within the run, so free of the noise between runs)
 as a share of that run's wall time, with the checkpoints' size. Goal: <= 5 %.
 
-``study``: a study of ``corridor-100`` whose ``--variants`` variants each change the
-user's push from ``--at`` seconds on, run once from 0 s and once branched from the
-checkpoint at ``--at`` of a base run (``from = "BASE.mcap@T"``; the base run is timed
-apart), one Dask-less process each way; prints both wall times and their ratio. Goal:
-branched >= 3x faster (20 variants at 90 s).
+``study``: a study of ``corridor-100`` whose ``--variants`` variants each override the
+user's push (12 to 20 N) from ``--at`` seconds on, run through ``run_study`` (Dask,
+``--workers``) once from 0 s and once branched from the checkpoint at ``--at`` of a base
+run (``from = "BASE.mcap@T"``; the base run is timed apart); prints both wall times and
+their ratio. Goal: branched >= 3x faster (20 variants at 90 s).
 
 Usage: ``python bench/checkpoints.py [run|study] [--repeat 5] [--fmu-dir DIR]
-[--variants 20] [--at 90]`` (``make bench`` builds the FMUs first).
+[--variants 20] [--at 90] [--workers 2]`` (``make bench`` builds the FMUs first).
 """
 
 from __future__ import annotations
@@ -94,6 +94,48 @@ def bench_run(args) -> None:
           f"goal <= 5 %)")
 
 
+def bench_study(args) -> None:
+    """The same study of ``--variants`` variants, from 0 s and branched at ``--at``."""
+    from walkassist.cosim.observer.mcap_log import WallClock
+    from walkassist.sweep.study import read_study, run_study
+
+    fmu_dir = os.path.abspath(args.fmu_dir or "build/fmus")
+    with tempfile.TemporaryDirectory() as tmp:
+        tmp = Path(tmp)
+        t0 = time.perf_counter()
+        base = run_scenario(args.study_scenario, fmu_dir=fmu_dir, checkpoint_every=1.0,
+                            observers=[walk_assist_logger(tmp / "base.mcap",
+                                                          wall_clock=WallClock.OMIT)])
+        base_wall = time.perf_counter() - t0
+        print(f"base run: {args.study_scenario}, {base.end_time:.2f} s simulated, "
+              f"{base_wall:.1f} s wall, a checkpoint every second")
+        lo, hi = 12.0, 20.0
+        values = [round(lo + (hi - lo) * i / max(args.variants - 1, 1), 6)
+                  for i in range(args.variants)]
+        walls = {}
+        for branch in (False, True):
+            text = (f'[study]\nname = "bench"\nscenario = "{args.study_scenario}"\n'
+                    f'fmu_dir = "{fmu_dir}"\n'
+                    + (f'from = "base.mcap@{args.at:g}"\n' if branch else "")
+                    + f'\n[[manipulator]]\nname = "push"\ntype = "override"\n'
+                    f'target = "human.F"\nvalue = 16.0\nstart = {args.at:g}\n'
+                    f'\n[[axes]]\nmanipulator = "push.value"\nvalues = {values}\n')
+            path = tmp / f"study-{int(branch)}.toml"
+            path.write_text(text)
+            study = read_study(path)
+            t0 = time.perf_counter()
+            result = run_study(study, tmp / f"out-{int(branch)}", workers=args.workers,
+                               progress=False)
+            walls[branch] = time.perf_counter() - t0
+            failed = [r for r in result.rows if r["status"] != "ok"]
+            print(f"{'branched at ' + format(args.at, 'g') + ' s' if branch else 'from 0 s'}: "
+                  f"{len(result.rows)} runs ({len(failed)} failed) in {walls[branch]:.1f} s "
+                  f"wall ({args.workers} workers)")
+    print(f"{args.variants}-variant study of {args.study_scenario}: branched at "
+          f"{args.at:g} s {walls[False] / walls[True]:.2f}x faster than from 0 s "
+          f"(goal >= 3x; the base run, {base_wall:.1f} s, not counted)")
+
+
 def main(argv=None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("part", nargs="?", choices=("run", "study"), default="run")
@@ -102,11 +144,13 @@ def main(argv=None) -> int:
     parser.add_argument("--fmu-dir", default=None)
     parser.add_argument("--variants", type=int, default=20)
     parser.add_argument("--at", type=float, default=90.0)
+    parser.add_argument("--study-scenario", default="corridor-100")
+    parser.add_argument("--workers", type=int, default=2)
     args = parser.parse_args(argv)
     if args.part == "run":
         bench_run(args)
     else:
-        from study_bench import bench_study  # noqa: F401  (placeholder)
+        bench_study(args)
     return 0
 
 

@@ -556,25 +556,79 @@ def load_checkpoint(ref: CheckpointRef | str) -> fmt.Checkpoint:
 
 def recorded_messages(path: str | os.PathLike, count: int):
     """The first ``count`` messages of a recording in file order (the order they were
-    written), as ``(topic, log_time [ns], data)``; fewer when the file has fewer."""
-    from mcap.records import Channel, Message
-    from mcap.stream_reader import StreamReader
+    written), as ``(topic, log_time [ns], data)``; fewer when the file has fewer (or is
+    cut: the messages before the cut).
 
+    A plain record walk (``struct`` and zstd; a resumed run copies many thousands of
+    messages: several times faster than the ``mcap`` stream reader)."""
     path = str(path)
     _check_path(path)
     if count <= 0:
         return
+    import zstandard
+
+    decompress = zstandard.ZstdDecompressor().decompress
     topics: dict[int, str] = {}
     n = 0
     with open(path, "rb") as f:
-        for record in StreamReader(f, skip_magic=False).records:
-            if isinstance(record, Channel):
-                topics[record.id] = record.topic
-            elif isinstance(record, Message):
-                yield topics[record.channel_id], record.log_time, record.data
-                n += 1
-                if n >= count:
-                    return
+        data = f.read()
+    for opcode, body in _records(data, len(_MCAP_MAGIC)):
+        if opcode == _OP_CHANNEL:
+            _channel_topic(body, topics)
+        elif opcode == _OP_CHUNK:
+            (size,) = _U64.unpack_from(body, 16)
+            (clen,) = _U32.unpack_from(body, 28)
+            at = 32 + clen
+            compression = bytes(body[32:at]).decode()
+            (rlen,) = _U64.unpack_from(body, at)
+            records = body[at + 8:at + 8 + rlen]
+            if compression == "zstd":
+                records = decompress(records, max_output_size=size)
+            elif compression:
+                raise RecordingError(f"chunk compression {compression!r} not supported",
+                                     path=path)
+            for op, inner in _records(records, 0):
+                if op == _OP_CHANNEL:
+                    _channel_topic(inner, topics)
+                elif op == _OP_MESSAGE:
+                    channel_id, _seq, log_time = _MESSAGE_FIELDS.unpack_from(inner)
+                    yield topics[channel_id], log_time, bytes(inner[22:])
+                    n += 1
+                    if n >= count:
+                        return
+        elif opcode == _OP_MESSAGE:
+            channel_id, _seq, log_time = _MESSAGE_FIELDS.unpack_from(body)
+            yield topics[channel_id], log_time, bytes(body[22:])
+            n += 1
+            if n >= count:
+                return
+        elif opcode == _OP_FOOTER:
+            return
+
+
+_U32, _U64 = struct.Struct("<I"), struct.Struct("<Q")
+_RECORD = struct.Struct("<BQ")
+_MESSAGE_FIELDS = struct.Struct("<HIQ")  # channel id, sequence, log time (publish time next)
+_OP_CHANNEL, _OP_MESSAGE, _OP_CHUNK, _OP_FOOTER = 0x04, 0x05, 0x06, 0x02
+
+
+def _records(data, at: int):
+    """``(opcode, body)`` of the records of ``data`` from ``at``, up to a cut."""
+    view = memoryview(data)
+    end = len(data)
+    while at + 9 <= end:
+        opcode, length = _RECORD.unpack_from(data, at)
+        stop = at + 9 + length
+        if stop > end:
+            return
+        yield opcode, view[at + 9:stop]
+        at = stop
+
+
+def _channel_topic(body, topics: dict[int, str]) -> None:
+    channel_id = int.from_bytes(body[0:2], "little")  # then the schema id (uint16)
+    (n,) = _U32.unpack_from(body, 4)
+    topics[channel_id] = bytes(body[8:8 + n]).decode()
 
 
 def recorded_command_line(path: str | os.PathLike) -> list[str]:

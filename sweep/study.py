@@ -21,6 +21,12 @@ Runs execute on a Dask cluster: by default a ``distributed.LocalCluster`` of wor
 processes with one thread and one BLAS thread each; with ``scheduler=ADDRESS`` an existing
 cluster, whose workers must have walkassist installed and see the same file system.
 
+A study may *branch*: ``from = "RUN.mcap@T"`` in ``[study]`` starts every run from the
+checkpoint at T s of that recording (``walkassist run --checkpoint-every``) instead of
+from the start: the slaves' states are restored, each run's tunable parameters, events
+and manipulators apply from T on, and its recording starts with the base run's messages
+up to T (the master's ``branch``: ``docs/architecture.md``, Checkpoints).
+
 The command ``walkassist sweep STUDY.toml [--out DIR] [--workers N] [--scheduler ADDR]``
 is :func:`main`. The study file format is described in ``docs/studies.md``.
 """
@@ -58,6 +64,7 @@ from ..cosim.isolation.master import Isolation
 from ..cosim.scenario import Scenario, parse_scenario, read_toml
 from ..cosim.ssp.reader import read_system
 from ..errors import ConfigurationError, WalkassistError
+from ..recording.reader import load_checkpoint, parse_checkpoint_ref
 
 __all__ = [
     "Axis",
@@ -212,6 +219,9 @@ class Study:
     summary : tuple of str
         ``columns`` of ``[summary]``: the metrics of the study's summary table
         (``summary.md``, one row per run beside the axis columns); empty: none.
+    branch_from : str
+        ``from`` of ``[study]``: ``"/abs/RUN.mcap@T"``, the checkpoint every run starts
+        from (``""``: none, from the start).
     """
 
     name: str
@@ -229,6 +239,7 @@ class Study:
     events: str = ""
     isolation: Isolation | None = None
     summary: tuple[str, ...] = ()
+    branch_from: str = ""
 
 
 @dataclass(frozen=True)
@@ -262,6 +273,10 @@ class RunSpec:
         The study's manipulators and events (TOML, :attr:`Study.events`).
     isolation : Isolation or None
         The study's (not part of the hash: it does not change the results).
+    branch_from : str
+        The checkpoint the run starts from (:attr:`Study.branch_from`; ``""``: none).
+    branch_sha256 : str
+        Content hash of the recording it is in (part of the hash when set).
     """
 
     study: str
@@ -278,12 +293,16 @@ class RunSpec:
     fmu_dir: str = ""
     events: str = ""
     isolation: Isolation | None = None
+    branch_from: str = ""
+    branch_sha256: str = ""
 
     def hash_inputs(self) -> dict[str, Any]:
         """The inputs that identify the run (file contents by hash, not by path; the
         study's manipulators and events only when it has some, so that the names of the
         runs of studies without them stay as they were)."""
         extra = {"events": self.events} if self.events else {}
+        if self.branch_from:  # the checkpoint by its file's contents and its time
+            extra["branch"] = [self.branch_sha256, parse_checkpoint_ref(self.branch_from).time_s]
         return {**extra,
             "recipe": _RECIPE,
             "scenario": self.scenario,
@@ -314,7 +333,7 @@ def _canonical(value: Any) -> Any:
 # --------------------------------------------------------------------------------------
 
 _STUDY_KEYS = {"name", "scenario", "system", "stop_time", "step_size", "algorithm",
-               "fmu_dir", "isolate", "in_process", "step_timeout"}
+               "fmu_dir", "isolate", "in_process", "step_timeout", "from"}
 _AXIS_KEYS = {"name", "variable", "variables", "replace", "values", "range", "random",
               "fmus", "manipulator", "scenarios"}
 
@@ -456,6 +475,7 @@ def read_study(path: str | os.PathLike) -> Study:
         problems.append("[summary] has one key, columns: a list of metric names")
         columns = []
     isolation = _read_isolation(head, problems)
+    branch_from = _read_branch(head.get("from"), base, problems)
     if problems:
         raise ConfigurationError("invalid study", path=str(path), problems=problems)
     return Study(
@@ -474,7 +494,26 @@ def read_study(path: str | os.PathLike) -> Study:
         events=events.to_toml() if events else "",
         isolation=isolation,
         summary=tuple(columns),
+        branch_from=branch_from,
     )
+
+
+def _read_branch(value: Any, base: Path, problems: list[str]) -> str:
+    """``from = "RUN.mcap@T"`` (relative to the study file): ``"/abs/RUN.mcap@T"``, its
+    checkpoint checked to exist; ``""`` without it."""
+    if value is None:
+        return ""
+    if not isinstance(value, str) or not value:
+        problems.append("[study] from must be \"RUN.mcap@T\" (a recording with checkpoints)")
+        return ""
+    try:
+        ref = parse_checkpoint_ref(value)
+        ref = type(ref)(str((base / ref.path).resolve()), ref.time_s)
+        load_checkpoint(ref)
+    except WalkassistError as err:
+        problems.append(f"[study] from: {err}")
+        return ""
+    return str(ref)
 
 
 def _read_isolation(head: dict, problems: list[str]) -> Isolation | None:
@@ -782,8 +821,11 @@ def expand_runs(study: Study, *, system_sha256: str | None = None) -> list[RunSp
             parameters=tuple(sorted(merged.items())),
             replace=tuple((c, p, sha(p)) for c, p in sorted(replace.items())),
             labels=tuple(labels), fmu_dir=study.fmu_dir, events=study.events,
-            isolation=study.isolation)
+            isolation=study.isolation, branch_from=study.branch_from,
+            branch_sha256=branch_sha)
 
+    branch_sha = (file_sha256(parse_checkpoint_ref(study.branch_from).path)
+                  if study.branch_from else "")
     runs: list[RunSpec] = []
     points = [axis.assignments() for axis in study.axes]
     for combo in itertools.product(*points):
@@ -904,7 +946,8 @@ def _simulate(spec: RunSpec, mcap_path: str) -> None:
         run_walkassist(system, parameters=parameters, replacements=replacements,
                        stop_time=spec.stop_time, step_size=spec.step_size,
                        algorithm=spec.algorithm, observers=(observer,),
-                       scenario=spec.scenario, isolation=spec.isolation, events=events)
+                       scenario=spec.scenario, isolation=spec.isolation, events=events,
+                       resume=spec.branch_from or None, branch=bool(spec.branch_from))
 
 
 def _run_events(spec: RunSpec) -> Scenario | None:
@@ -969,6 +1012,8 @@ def execute_run(spec: RunSpec, runs_dir: str) -> dict[str, Any]:
         "parameters": {k: _canonical(v) for k, v in spec.parameters},
         "replace": {c: {"path": p, "sha256": h} for c, p, h in spec.replace},
     }
+    if spec.branch_from:
+        row["inputs"]["from"] = {"checkpoint": spec.branch_from, "sha256": spec.branch_sha256}
     row["worker"] = {"pid": os.getpid(), **{k: os.environ.get(k) for k in BLAS_ENV}}
     start, cpu_start = time.perf_counter(), time.process_time()
     try:

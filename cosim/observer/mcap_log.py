@@ -514,15 +514,23 @@ class McapObserver(Observer):
         file, on the topics this recording has) and take up its state."""
         checkpoint, state = self._resume
         found = written = 0
+        batch: list = []  # the messages of one log time, handed over together
+        batch_time = None
         for topic, log_time, data in recorded_messages(checkpoint.source, state["messages"]):
             found += 1
             channel_id = self._topics.get(topic)
             if channel_id is None:  # a topic this run does not have
                 continue
-            batch = ((channel_id, data),)
-            for emit in self._emitters:
-                emit(log_time, batch)
+            if log_time != batch_time and batch:
+                for emit in self._emitters:
+                    emit(batch_time, batch)
+                batch = []
+            batch_time = log_time
+            batch.append((channel_id, data))
             written += 1
+        if batch:
+            for emit in self._emitters:
+                emit(batch_time, batch)
         if found < state["messages"]:
             raise RecordingError(f"the recording holds {found} messages before the "
                                  f"checkpoint, not {state['messages']}",

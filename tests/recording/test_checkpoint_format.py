@@ -62,6 +62,10 @@ def test_the_writer_indexes_attachments_and_the_reader_finds_them(tmp_path):
     cp = load_checkpoint(CheckpointRef(str(path), 1.9e-6))
     assert cp == fmt.Checkpoint(**{**_checkpoint(1900).__dict__, "source": str(path)})
     assert [m[1] for m in recorded_messages(path, 3)] == [0, 100, 200]
+    with open(path, "rb") as f:  # the record walk reads what the mcap reader reads
+        expected = [(c.topic, m.log_time, m.data)
+                    for _, c, m in make_reader(f).iter_messages(log_time_order=False)]
+    assert list(recorded_messages(path, 10 ** 6)) == expected
 
 
 def test_a_killed_file_is_recovered_first(tmp_path):
