@@ -608,6 +608,8 @@ class FixedStepAlgorithm:
         component's observed values (the outputs the next step hands on) and their
         time. Plain Python values."""
         return {"index": self._index, "iterations": self.iterations,
+                "loop_counts": (self.evaluations, self.loop_steps, self.unconverged_steps,
+                                self.max_residual),
                 "ports": {port.name: (port.value_time,
                                       [None if blk.type in _POINTERS else list(blk.values)
                                        for blk in port.observed])
@@ -618,6 +620,8 @@ class FixedStepAlgorithm:
         (String and Binary values are read from the slaves again)."""
         self._index = int(state["index"])
         self.iterations = int(state["iterations"])
+        (self.evaluations, self.loop_steps, self.unconverged_steps,
+         self.max_residual) = state["loop_counts"]
         for port in self._order:
             value_time, blocks = state["ports"][port.name]
             port.value_time = value_time
