@@ -138,8 +138,12 @@ MUTANTS = (
     _m(ALG, "the order's ties go to the last ready component",
        "pick = ready[0] if ready else remaining[0]", "pick = ready[-1] if ready else remaining[0]"),
     _m(ALG, "iteration stops after the first pass", """\
-                if previous is not None and all(""", """\
-                if all("""),
+                if previous is not None:
+                    change = _relative(current, previous)
+                    if change <= self.tolerance:
+                        break""", """\
+                if previous is None or _relative(current, previous) <= self.tolerance:
+                    break"""),
     _m(ALG, "a non-finite input is passed on unchecked",
        "                if total - total != 0.0:", "                if False:"),
     # -- manipulators -----------------------------------------------------------------
