@@ -12,7 +12,7 @@ export OPENBLAS_NUM_THREADS ?= 1
 export OMP_NUM_THREADS ?= 1
 export MKL_NUM_THREADS ?= 1
 
-.PHONY: venv fmus demo test test-lowest lock paper bench mutants viewer-check clean
+.PHONY: venv fmus demo test test-native test-lowest lock paper bench mutants viewer-check viewer-check-needs clean
 
 venv: $(STAMP)
 
@@ -52,9 +52,18 @@ fmus: $(STAMP)
 demo: fmus
 	$(BIN)/walkassist run --scenario paper-flat-16 --out runs/demo.mcap
 	$(BIN)/walkassist analyze runs/demo.mcap --out runs/demo-report
+	@echo "the walkassist command is $(BIN)/walkassist (or run 'source $(BIN)/activate' first)"
 
 test: fmus
 	$(BIN)/python -m pytest
+
+# The controller and application tests once more under the native numerics profile (each
+# library's own paths for this CPU; `make test` runs the portable one): a test whose
+# outcome hangs on the last bits fails here, in CI, not on a user's machine of another
+# CPU (docs/architecture.md, "Numerics profiles"). Part of CI (.ci/run).
+NUMERICS_TESTS := tests/models/controller tests/fmu_build/test_controller_fmu.py tests/app
+test-native: fmus
+	WALKASSIST_NUMERICS=native $(BIN)/python -m pytest -p no:cacheprovider $(NUMERICS_TESTS)
 
 # The mutation check (CI runs it after `make test`, a few minutes): plants chosen bugs in the
 # core modules one at a time and runs the matching test modules against each.
@@ -66,14 +75,17 @@ mutants: $(STAMP)
 # MPL-2.0) installed from npm into build/viewer, a demo and a slope recording and a live
 # run opened in headless Chromium; screenshots and report.json in build/viewer/shots.
 VIEWER := build/viewer
-$(VIEWER)/node_modules/.installed: tools/viewer_check/package.json
+$(VIEWER)/node_modules/.installed: tools/viewer_check/package.json | viewer-check-needs
 	mkdir -p $(VIEWER)
 	cp tools/viewer_check/package.json $(VIEWER)/
 	cd $(VIEWER) && npm install --no-audit --no-fund --loglevel=error
 	touch $@
 
-viewer-check: fmus $(VIEWER)/node_modules/.installed
+# checked before anything is downloaded or built (the npm install is 237 MB)
+viewer-check-needs:
 	@command -v chromium >/dev/null || { echo "viewer-check needs Debian's chromium (apt-get install chromium)"; exit 2; }
+
+viewer-check: viewer-check-needs fmus $(VIEWER)/node_modules/.installed
 	$(BIN)/walkassist run --scenario paper-flat-16 --no-progress --out $(VIEWER)/demo.mcap > /dev/null
 	$(BIN)/walkassist run --scenario paper-slope-16 --no-progress --out $(VIEWER)/slope.mcap > /dev/null
 	cd $(VIEWER) && node $(CURDIR)/tools/viewer_check/check.mjs --out shots \

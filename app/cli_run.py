@@ -34,11 +34,13 @@ from __future__ import annotations
 
 import argparse
 import json
+import logging
 import math
 import sys
 import time
 from pathlib import Path
 
+from ..blas import numerics_record, numerics_summary
 from ..cosim.algorithm import Algorithm, LoopSolver
 from ..cosim.api import Interfaces
 from ..cosim.isolation.master import Isolation
@@ -54,6 +56,8 @@ from .visualisation import walk_assist_logger
 
 __all__ = ["add_arguments", "main", "parse_replacements", "format_summary",
            "default_recording_path", "LATCHED_TOPICS", "command_line_events"]
+
+_log = logging.getLogger(__name__)
 
 #: Topics written once (the scene of :mod:`.visualisation`): a live client that connects
 #: later gets their last message at once (see ``--live``).
@@ -383,6 +387,14 @@ def main(args: argparse.Namespace) -> int:
                   interfaces=Interfaces.from_options(implementation=args.implementation,
                                                      solver=args.solver),
                   loop_solver=args.loop_solver)
+    _log.debug("run: %s, stop time %s, step %s, algorithm %s, %d parameter(s), "
+               "%d manipulator/event option(s)",
+               f"scenario {args.scenario}" if args.scenario else f"system {args.system}",
+               "the system's" if args.stop_time is None else f"{args.stop_time:g} s",
+               "the system's" if args.step is None else f"{args.step:g} s",
+               args.algorithm or "the system's", len(args.param), len(args.events))
+    _log.debug("recording: %s", "none (--no-log)" if out is None else out)
+    _log.debug("numerics: %s", numerics_summary(numerics_record()))
     result = None
     try:
         if args.scenario is not None:
@@ -395,6 +407,8 @@ def main(args: argparse.Namespace) -> int:
         if live is not None:
             live.close()
     summary = result.summary()
+    _log.debug("ended at t = %g s: %s", summary.get("end_time", math.nan),
+               summary.get("stop_reason"))
     summary["recording"] = None if out is None else str(out)
     if resume is not None:
         summary["resumed_from"] = str(resume)

@@ -16,6 +16,10 @@ import tempfile
 import time
 from pathlib import Path
 
+from walkassist.blas import pin_process  # noqa: E402
+
+pin_process()  # the numerics profile, before numpy loads (walkassist/blas.py)
+
 from walkassist.analysis import stability
 from walkassist.analysis.metrics import compute_metrics
 from walkassist.recording.reader import load_run

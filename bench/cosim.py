@@ -15,13 +15,14 @@ Timings on a shared machine are noisy: the best of ``--repeat`` runs is reported
 from __future__ import annotations
 
 import argparse
-import os
 import sys
 import tempfile
 import time
 from pathlib import Path
 
-os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
+from walkassist.blas import pin_process  # noqa: E402
+
+pin_process()  # the numerics profile, before numpy loads (walkassist/blas.py)
 
 from walkassist.cosim.algorithm import Algorithm  # noqa: E402
 from walkassist.cosim.api import run_system  # noqa: E402

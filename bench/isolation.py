@@ -34,7 +34,9 @@ import tempfile
 import time
 from pathlib import Path
 
-os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
+from walkassist.blas import pin_process  # noqa: E402
+
+pin_process()  # the numerics profile, before numpy loads (walkassist/blas.py)
 
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT / "tests" / "support"))

@@ -23,7 +23,6 @@ Usage: ``python bench/live.py [--repeat 5] [--fmu-dir DIR]``.
 from __future__ import annotations
 
 import argparse
-import os
 import statistics
 import subprocess
 import sys
@@ -31,7 +30,9 @@ import tempfile
 import time
 from pathlib import Path
 
-os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
+from walkassist.blas import pin_process  # noqa: E402
+
+pin_process()  # the numerics profile, before numpy loads (walkassist/blas.py)
 
 from walkassist.app import run_scenario  # noqa: E402
 from walkassist.app.cli_run import LATCHED_TOPICS  # noqa: E402

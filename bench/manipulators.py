@@ -16,11 +16,12 @@ Timings on a shared machine are noisy: the best of ``--repeat`` runs is reported
 from __future__ import annotations
 
 import argparse
-import os
 import time
 from array import array
 
-os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
+from walkassist.blas import pin_process  # noqa: E402
+
+pin_process()  # the numerics profile, before numpy loads (walkassist/blas.py)
 
 from walkassist.app.api import run_scenario  # noqa: E402
 from walkassist.cosim.manipulator import SignalChain  # noqa: E402

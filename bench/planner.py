@@ -25,10 +25,12 @@ Goals: per case, gap median <= 0.1 %, p95 <= 1 %, max <= 5 %; latency median <= 
 and max <= 10 ms (wall, on a quiet machine: the load average is printed; the CPU time
 is beside it because wall time on a shared machine includes waiting for a core).
 
-Small-matrix numerics run with one BLAS thread (set here before numpy loads).
+Small-matrix numerics run with one BLAS thread (set here before numpy loads). Both
+numerics profiles (walkassist/blas.py) are measured in one run, one after the other, each
+in a process of its own, and compared at the end (``--numerics portable|native``: one).
 
 Usage: ``python bench/planner.py [--paper] [--case NAME ...] [--repeat N]
-[--independent] [--figure PATH]`` (``--paper``: the paper's four cases only; the
+[--independent] [--figure PATH] [--numerics P]`` (``--paper``: the paper's four cases only; the
 library's 2 km corridor alone is 20 000 re-plans and takes minutes with the gaps).
 """
 
@@ -36,16 +38,21 @@ from __future__ import annotations
 
 import os
 
-for _var in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
-    os.environ[_var] = "1"
+from walkassist.blas import pin_process  # noqa: E402
+
+pin_process()  # the numerics profile, before numpy loads (walkassist/blas.py)
 
 import argparse  # noqa: E402
+import json  # noqa: E402
 import math  # noqa: E402
+import subprocess  # noqa: E402
+import sys  # noqa: E402
 import time  # noqa: E402
 from dataclasses import replace  # noqa: E402
 
 import numpy as np  # noqa: E402
 
+from walkassist.blas import native_env, numerics_record, numerics_summary  # noqa: E402
 from walkassist.models.controller.closed_loop import (LIBRARY_CASES, PAPER_CASES,  # noqa: E402
                                                       run_closed_loop)
 from walkassist.models.controller import planner as _planner  # noqa: E402
@@ -182,7 +189,11 @@ def main() -> int:
     parser.add_argument("--independent", action="store_true",
                         help="also SciPy's minimize as a reference solver (slow)")
     parser.add_argument("--figure", help="write the gap and latency distributions here (PNG)")
+    parser.add_argument("--numerics", choices=("both", "portable", "native"), default="both",
+                        help="the numerics profile(s) measured (default both)")
     args = parser.parse_args()
+    if args.numerics == "both":
+        return _both_profiles()
     cases = PAPER_CASES if args.paper else PAPER_CASES + LIBRARY_CASES
     if args.case:
         cases = [c for c in PAPER_CASES + LIBRARY_CASES if c.name in args.case]
@@ -243,6 +254,34 @@ def main() -> int:
     if args.figure:
         _figure(args.figure, rows)
         print(f"figure: {args.figure}")
+    print("numerics " + json.dumps({
+        "profile": numerics_summary(numerics_record()), "missed": missed,
+        **{f"{kind}_{stat}_ms": round(float(f(np.asarray(v)) * 1e3), 3)
+           for kind, v in (("wall", all_wall), ("cpu", all_cpu))
+           for stat, f in (("median", np.median), ("max", np.max))}}))
+    return 0
+
+
+def _both_profiles() -> int:
+    """This script once per profile, each in a process of its own; then the comparison."""
+    argv = [a for a in sys.argv[1:] if not a.startswith("--numerics")]
+    found = {}
+    for profile, env in (("portable", None), ("native", native_env())):
+        print(f"== WALKASSIST_NUMERICS={profile}", flush=True)
+        done = subprocess.run([sys.executable, __file__, *argv, "--numerics", profile],
+                              env=env, capture_output=True, text=True, check=True)
+        lines = done.stdout.splitlines()
+        print("\n".join(line for line in lines if not line.startswith("numerics ")))
+        found[profile] = json.loads(next(line for line in lines
+                                         if line.startswith("numerics "))[len("numerics "):])
+    print("== portable vs native, all re-plans (ms)")
+    for profile, f in found.items():
+        print(f"{profile:9s} wall median {f['wall_median_ms']:6.2f} max {f['wall_max_ms']:6.2f} | "
+              f"cpu median {f['cpu_median_ms']:6.2f} max {f['cpu_max_ms']:6.2f} | {f['profile']}")
+    p, n = found["portable"], found["native"]
+    print(f"portable / native: cpu median x{p['cpu_median_ms'] / n['cpu_median_ms']:.2f}, "
+          f"max x{p['cpu_max_ms'] / n['cpu_max_ms']:.2f}; "
+          f"load average {os.getloadavg()[0]:.1f}")
     return 0
 
 

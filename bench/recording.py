@@ -25,14 +25,15 @@ machine the between-run figures are noisy; the in-run share is the one to trust.
 from __future__ import annotations
 
 import argparse
-import os
 import statistics
 import sys
 import tempfile
 import time
 from pathlib import Path
 
-os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
+from walkassist.blas import pin_process  # noqa: E402
+
+pin_process()  # the numerics profile, before numpy loads (walkassist/blas.py)
 
 from mcap.reader import make_reader  # noqa: E402
 

@@ -19,6 +19,10 @@ import sys
 import tempfile
 from pathlib import Path
 
+from walkassist.blas import pin_process  # noqa: E402
+
+pin_process()  # the numerics profile, before numpy loads (walkassist/blas.py)
+
 from walkassist.sweep.study import read_study, run_study
 
 STUDY = """

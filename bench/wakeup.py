@@ -18,6 +18,10 @@ import statistics
 import sys
 import time
 
+from walkassist.blas import pin_process  # noqa: E402
+
+pin_process()  # the numerics profile, before numpy loads (walkassist/blas.py)
+
 from walkassist.cosim.isolation import cpu_latency
 
 

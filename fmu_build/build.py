@@ -10,7 +10,8 @@ What the build does, per FMU:
    causality/variability/start combinations that FMI 2.0 allows, known units, real
    dependencies (an output may depend only on inputs). All problems are gathered into one
    :class:`~walkassist.errors.ModelBuildError` naming the FMU and the variables.
-2. **Vendors the sources**: ``walkassist/errors.py``, ``models/`` and
+2. **Vendors the sources**: ``walkassist/errors.py``, ``walkassist/blas.py`` (the
+   numerics profile, applied when the FMU is imported), ``models/`` and
    ``fmu_build/slaves/`` are copied into ``resources/<package>/`` with the same layout as
    the installed ``walkassist`` package (so their relative imports work unchanged), where
    ``<package>`` = ``walkassist_<name>_<hash>`` and ``<hash>`` is the SHA-256 of the
@@ -41,7 +42,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from xml.sax.saxutils import quoteattr
 
-from .. import __version__, errors, models
+from .. import __version__, blas, errors, models
 from ..errors import ModelBuildError
 
 __all__ = [
@@ -244,13 +245,14 @@ def _start_fits(v) -> bool:
 def vendored_sources() -> dict[str, bytes]:
     """The sources copied into every FMU: relative path in the package -> bytes.
 
-    ``errors.py``, ``models/**.py`` and ``fmu_build/slaves/*.py`` of the running
+    ``errors.py``, ``blas.py``, ``models/**.py`` and ``fmu_build/slaves/*.py`` of the running
     ``walkassist``, plus empty ``__init__.py`` files for the package root and
     ``fmu_build`` (the real ones may import build-time code).
     """
     files: dict[str, bytes] = {
         "__init__.py": b'"""Vendored walkassist sources of one FMU (generated)."""\n',
         "errors.py": Path(errors.__file__).read_bytes(),
+        "blas.py": Path(blas.__file__).read_bytes(),
         "fmu_build/__init__.py": b"",
     }
     for base, prefix in ((Path(models.__path__[0]), "models"),

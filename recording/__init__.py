@@ -9,4 +9,10 @@ writer, reader and recovery. It imports nothing of the master or the application
 - :mod:`.writer`: the chunked MCAP writer (chunks closed by time as well as size);
 - :mod:`.reader`: :func:`load_run` -> :class:`Run`, the signals of a recording;
 - :mod:`.recover`: ``walkassist recover``, the recording of a killed run with indexes.
+
+The reader's entry points are here too: ``from walkassist.recording import load_run``.
 """
+
+from .reader import Run, load_run
+
+__all__ = ["Run", "load_run"]

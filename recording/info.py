@@ -118,6 +118,11 @@ def _last_master_log(path: str) -> tuple[tuple[int, str] | None, bool]:
     return last, footer
 
 
+def _count(n: int, noun: str) -> str:
+    """``1 variable``, ``18 variables``."""
+    return f"{n} {noun}{'' if n == 1 else 's'}"
+
+
 def _float(text: str | None, scale: float = 1.0) -> float | None:
     try:
         return float(text) * scale if text not in (None, "") else None
@@ -215,7 +220,8 @@ def format_info(info: RunInfo) -> str:
         model = ", ".join(str(x) for x in (c["model_name"], c["fmi_version"] and
                                            f"FMI {c['fmi_version']}") if x)
         lines.append(f"  {name:<12} {model + ', ' if model else ''}"
-                     f"{c['n_variables']} variables, {c['n_samples']} samples")
+                     f"{_count(c['n_variables'], 'variable')}, "
+                     f"{_count(c['n_samples'], 'sample')}")
     lines.append(f"duration:   {info.end_time - info.start_time:g} s simulated "
                  f"(t = {info.start_time:g} .. {info.end_time:g} s)")
     ended = f"ended:      {_EARLY_REASONS.get(info.stop_reason, _ENDINGS[info.ending])}"

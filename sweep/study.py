@@ -58,7 +58,7 @@ from ..app.api import run_walkassist
 from ..app.scenarios import (LOCAL_FMU_DIR, SYSTEMS_DIR, default_fmu_dir, get_scenario,
                              load_scenario, scenario_events)
 from ..app.visualisation import walk_assist_logger
-from ..blas import BLAS_ENV
+from ..blas import BLAS_ENV, numerics_record, numerics_summary, worker_env
 from ..cosim.fmi.description import describe_fmu
 from ..cosim.isolation.master import Isolation
 from ..cosim.scenario import Scenario, parse_scenario, read_toml
@@ -998,8 +998,10 @@ def execute_run(spec: RunSpec, runs_dir: str) -> dict[str, Any]:
         when ok), the labels of its axes, the metrics, ``wall_time_s`` and
         ``cpu_time_s`` [s] (the worker process's CPU time during the run) and ``mcap``;
         ``traceback`` only for errors that are not a :class:`WalkassistError` (bugs);
-        ``inputs`` (everything the run was made of) and ``worker`` (process id and BLAS
-        thread settings) are kept in the run's JSON file, not in the table.
+        ``inputs`` (everything the run was made of) and ``worker`` (process id, BLAS
+        thread settings and ``numerics``, the profile and kernels it ran:
+        :func:`walkassist.blas.numerics_summary`) are kept in the run's JSON file, not in
+        the table.
     """
     name = spec.name
     mcap = Path(runs_dir) / f"{name}.mcap"
@@ -1014,7 +1016,8 @@ def execute_run(spec: RunSpec, runs_dir: str) -> dict[str, Any]:
     }
     if spec.branch_from:
         row["inputs"]["from"] = {"checkpoint": spec.branch_from, "sha256": spec.branch_sha256}
-    row["worker"] = {"pid": os.getpid(), **{k: os.environ.get(k) for k in BLAS_ENV}}
+    row["worker"] = {"pid": os.getpid(), **{k: os.environ.get(k) for k in BLAS_ENV},
+                     "numerics": numerics_summary(numerics_record())}
     start, cpu_start = time.perf_counter(), time.process_time()
     try:
         mcap.parent.mkdir(parents=True, exist_ok=True)
@@ -1200,19 +1203,20 @@ def _dispatch(todo: list[RunSpec], runs_dir: str, workers: int, scheduler: str |
     started = time.perf_counter()
     # A run that kills its worker (a crashing FMU) is tried on one other worker, then
     # reported: KilledWorker after the second loss instead of dask's default fourth.
-    with dask.config.set({"distributed.nanny.pre-spawn-environ": dict(BLAS_ENV),
+    environ = worker_env()  # the threads and the numerics profile of this process
+    with dask.config.set({"distributed.nanny.pre-spawn-environ": environ,
                           "distributed.scheduler.allowed-failures": 1}):
         if scheduler is None:
             if workers < 1:
                 raise ConfigurationError(f"--workers must be at least 1, got {workers}")
-            saved = {k: os.environ.get(k) for k in BLAS_ENV}
-            os.environ.update(BLAS_ENV)  # inherited by the spawned worker processes
+            saved = {k: os.environ.get(k) for k in environ}
+            os.environ.update(environ)  # inherited by the spawned worker processes
             try:
                 cluster = LocalCluster(n_workers=workers, threads_per_worker=1,
                                        processes=True, host="127.0.0.1",
                                        # its HTTP server (always started) on a free port
                                        dashboard_address="127.0.0.1:0",
-                                       env=dict(BLAS_ENV))
+                                       env=dict(environ))
             finally:
                 for k, v in saved.items():
                     if v is None:

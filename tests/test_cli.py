@@ -3,6 +3,7 @@
 import subprocess
 import sys
 
+from live_support import paper_fmu_dir  # noqa: F401 (fixture)
 from walkassist import cli
 from walkassist.errors import ConfigurationError, WalkassistError
 
@@ -69,3 +70,62 @@ def test_short_and_fmpy_spellings_of_options():
     args = parser.parse_args(["--scenario", "x", "-o", "a.mcap", "--step-size", "0.02"])
     assert args.out == "a.mcap" and args.step == 0.02
     assert parser.parse_args(["--scenario", "x", "--step", "0.05"]).step == 0.05
+
+
+# -- a first run that never stumbles (issue 24): each through the command line ----------
+
+def _walkassist(*argv, cwd=None, timeout=300):
+    return subprocess.run([sys.executable, "-m", "walkassist", *argv], capture_output=True,
+                          text=True, cwd=cwd, timeout=timeout)
+
+
+def test_bare_walkassist_prints_its_usage_and_exits_2():
+    done = _walkassist()
+    assert done.returncode == 2 and done.stdout == ""
+    assert done.stderr.startswith("usage: walkassist ") and "run" in done.stderr
+    assert _walkassist("--help").returncode == 0
+
+
+def test_a_misspelled_option_of_run_prints_runs_usage():
+    done = _walkassist("run", "--scenario", "paper-flat-16", "--stop-tim", "1")
+    assert done.returncode == 2
+    assert done.stderr.startswith("usage: walkassist run ")
+    assert done.stderr.splitlines()[-1] == ("walkassist run: error: unrecognized arguments: "
+                                            "--stop-tim 1")
+
+
+def test_verbose_run_prints_debug_lines(tmp_path, paper_fmu_dir):  # noqa: F811 (fixture)
+    done = _walkassist("-v", "run", "--scenario", "paper-flat-16", "--fmu-dir",
+                       str(paper_fmu_dir), "--stop-time", "0.05", "--no-progress",
+                       "-o", str(tmp_path / "v.mcap"))
+    assert done.returncode == 0, done.stderr
+    debug = [line for line in done.stderr.splitlines() if line.startswith("walkassist: debug: ")]
+    assert "walkassist: debug: run: scenario paper-flat-16, stop time 0.05 s, step the " \
+           "system's, algorithm the system's, 0 parameter(s), 0 manipulator/event " \
+           "option(s)" in debug
+    assert any(line.startswith("walkassist: debug: numerics: portable: ") for line in debug)
+    quiet = _walkassist("run", "--scenario", "paper-flat-16", "--fmu-dir",
+                        str(paper_fmu_dir), "--stop-time", "0.05", "--no-progress",
+                        "-o", str(tmp_path / "q.mcap"))
+    assert "debug" not in quiet.stderr
+
+
+def test_an_output_folder_that_cannot_be_made_is_one_line_and_nothing_is_left(tmp_path):
+    done = _walkassist("build", "--out", "/proc/nope")
+    assert done.returncode == 2 and done.stdout == ""
+    assert done.stderr.splitlines() == ["walkassist build: error: /proc/nope: No such file "
+                                        "or directory"]
+    blocked = tmp_path / "a-file"
+    blocked.write_text("")
+    done = _walkassist("build", "--out", str(blocked / "fmus"))
+    assert done.returncode == 2 and len(done.stderr.splitlines()) == 1
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["a-file"]
+
+
+def test_export_ssp_to_a_path_it_cannot_write_is_one_line(tmp_path,
+                                                        paper_fmu_dir):  # noqa: F811
+    fmus = str(paper_fmu_dir)
+    done = _walkassist("export-ssp", "--scenario", "paper-flat-16", "--fmu-dir", fmus,
+                       "/proc/nope/x.ssp")
+    assert done.returncode == 2 and done.stdout == ""
+    assert len(done.stderr.splitlines()) == 1 and "/proc/nope" in done.stderr

@@ -16,6 +16,12 @@ Sub-packages, one concern each:
 - :mod:`walkassist.sweep` -- parameter studies on Dask.
 """
 
+from . import blas
+
 __all__ = ["__version__"]
 
 __version__ = "0.1.0"
+
+# One BLAS thread and the numerics profile (walkassist/blas.py), before the models import
+# numpy: a program that imports walkassist first computes as the walkassist command does.
+blas.use_numerics()

@@ -20,10 +20,10 @@ import logging
 import sys
 
 from . import __version__
-from .blas import use_one_blas_thread
-from .errors import WalkassistError
+from . import blas
+from .errors import EXIT_BAD_INPUT, WalkassistError
 
-use_one_blas_thread()  # before any subcommand imports numpy
+blas.use_numerics()  # before any subcommand imports numpy (walkassist/blas.py)
 
 __all__ = ["main", "SUBCOMMANDS", "configure_logging"]
 
@@ -93,7 +93,9 @@ def configure_logging(verbosity: int) -> None:
     logger.setLevel(_LEVELS[max(-2, min(1, verbosity))])
 
 
-def _build_parser(command: str | None) -> argparse.ArgumentParser:
+def _build_parser(command: str | None) -> tuple[argparse.ArgumentParser,
+                                                argparse.ArgumentParser | None]:
+    """The top-level parser, and the parser of ``command`` (None when not a command)."""
     parser = argparse.ArgumentParser(
         prog="walkassist",
         description="Co-simulation of a walk-assist robot (walker, human, controller FMUs).",
@@ -102,26 +104,43 @@ def _build_parser(command: str | None) -> argparse.ArgumentParser:
     parser.add_argument("--version", action="version", version=f"walkassist {__version__}")
     sub = parser.add_subparsers(dest="command", metavar="COMMAND")
     verbosity = _verbosity_options(top=False)
+    chosen = None
     for name, (module_name, help_text) in SUBCOMMANDS.items():
         sp = sub.add_parser(name, help=help_text, description=help_text, parents=[verbosity])
         if name == command:
             module = importlib.import_module(module_name)
             module.add_arguments(sp)
             sp.set_defaults(_main=module.main)
-    return parser
+            chosen = sp
+    return parser, chosen
 
 
 def main(argv: list[str] | None = None) -> int:
-    """Run the command line; return the exit status (0 ok, 1 run failed, 2 bad input)."""
+    """Run the command line; return the exit status (0 ok, 1 run failed, 2 bad input:
+    also no command, an unknown option, and a path that cannot be read or written).
+
+    As the ``walkassist`` command (``argv`` None) it first restarts itself once when the
+    numerics profile asks for it (:func:`walkassist.blas.pin_process`: libm's variants
+    are chosen when a process starts)."""
+    if argv is None:
+        blas.pin_process()
     argv = list(sys.argv[1:] if argv is None else argv)
+    try:
+        blas.profile()
+    except WalkassistError as err:
+        print(f"walkassist: error: {err}", file=sys.stderr)
+        return err.exit_status
     command = next((a for a in argv if not a.startswith("-")), None)
     if command not in SUBCOMMANDS:
         command = None
-    parser = _build_parser(command)
-    args = parser.parse_args(argv)
+    parser, command_parser = _build_parser(command)
+    args, unknown = parser.parse_known_args(argv)
+    if unknown:  # with the usage of the command it was meant for (argparse: exit 2)
+        (command_parser or parser).error(f"unrecognized arguments: {' '.join(unknown)}")
     if getattr(args, "_main", None) is None:
-        parser.print_help()
-        return 0 if not argv or argv[0] in ("-h", "--help") else 2
+        asked = bool(argv) and argv[0] in ("-h", "--help")
+        parser.print_help(sys.stdout if asked else sys.stderr)
+        return 0 if asked else 2
     configure_logging(args.verbose - args.quiet)
     args.argv = argv  # the command line as given (a run's provenance records it)
     try:
@@ -129,6 +148,15 @@ def main(argv: list[str] | None = None) -> int:
     except WalkassistError as err:
         print(f"walkassist {args.command}: error: {err}", file=sys.stderr)
         return err.exit_status
+    except OSError as err:
+        if err.filename is None:  # not about a file the command was given: a bug
+            raise
+        # a path that cannot be read or written (a folder where a file goes, no such
+        # folder, no permission): bad input, one line naming it
+        path = err.filename if err.filename2 is None else err.filename2
+        print(f"walkassist {args.command}: error: {path}: {err.strerror or err}",
+              file=sys.stderr)
+        return EXIT_BAD_INPUT
     except KeyboardInterrupt:
         print(f"walkassist {args.command}: interrupted", file=sys.stderr)
         return 130

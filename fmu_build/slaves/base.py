@@ -31,10 +31,16 @@ from enum import Enum
 from typing import Any, ClassVar
 
 from pythonfmu import Fmi2Slave
-from pythonfmu.enums import Fmi2Causality, Fmi2Variability
+from pythonfmu.enums import Fmi2Causality, Fmi2Status, Fmi2Variability
 from pythonfmu.variables import Boolean, Integer, Real, String
 
+from ... import blas
 from ...errors import FMUError, NonFiniteValueError, ParameterError, WalkassistError
+
+# The numerics profile (walkassist/blas.py), before the models import numpy: in a process
+# that imported it first (a tool that loads the FMU) it is too late, and each instance
+# logs a warning naming what runs instead (_numerics_warning).
+blas.use_numerics()
 
 __all__ = [
     "VarType",
@@ -177,6 +183,23 @@ _PYTHONFMU_VARIABILITY = {Variability.FIXED: Fmi2Variability.fixed,
                           Variability.CONTINUOUS: Fmi2Variability.continuous}
 #: References held for :func:`retain_namespace`.
 _NAMESPACE_REFERENCES: list = []
+#: the warning of :func:`_numerics_warning`, found once per process ("" for none)
+_NUMERICS_WARNING: list[str] = []
+
+
+def _numerics_warning() -> str:
+    """What this process computes with that the numerics profile does not ask for (the
+    portable profile could not pin a process that imported numpy before this FMU), as
+    one message; "" when nothing."""
+    if not _NUMERICS_WARNING:
+        problems = blas.numerics_problems()
+        _NUMERICS_WARNING.append(
+            "numerics: not the portable profile (numpy was loaded before this FMU), results "
+            f"may differ from other machines in the last bits: {'; '.join(problems)} (set "
+            f"{blas.PROFILE_VARIABLE}=native to accept the process's own, or load the FMU "
+            "in a process that imports numpy after it)" if problems else "")
+    return _NUMERICS_WARNING[0]
+
 
 
 def retain_namespace(namespace: dict) -> None:
@@ -347,6 +370,9 @@ class SlaveBase(Fmi2Slave):
     # -- implementation -------------------------------------------------------------------
 
     def _exit_initialization_mode(self) -> None:
+        warning = _numerics_warning()
+        if warning:
+            self.log(warning, Fmi2Status.warning)
         self.initialize()
         self._check_outputs(None)
         self._initialized = True

@@ -219,3 +219,47 @@ def test_horizon_and_budget_parameters_reach_the_model(fmu_paths, fmu_run):
     run.step(0.01)
     assert run.get("mode") == int(ControllerMode.FALLBACK) and run.get("overrun_count") == 1
     assert min(run.get("K_r", "K_l")) > 0.0
+
+
+_LOADED_BY_ANOTHER_TOOL = """
+import sys
+import numpy  # the tool's own numpy first: the FMU comes too late to pin the numerics
+sys.path.insert(0, {support!r})
+from fmu_support import FmuRun
+run = FmuRun({fmu!r})
+run.init()
+run.step(0.01)
+for status, message in run.log:
+    if "numerics" in message:
+        print(status, message)
+run.close()
+"""
+
+
+@pytest.mark.parametrize("numerics", ["portable", "native"])
+def test_an_fmu_loaded_after_numpy_warns_naming_the_kernel_in_use(fmu_paths, numerics):
+    """What the FMU can do in another tool's process: not re-pin, but say what runs."""
+    import os
+    import subprocess
+    import sys
+    from pathlib import Path
+
+    script = _LOADED_BY_ANOTHER_TOOL.format(support=str(Path(__file__).parents[1] / "support"),
+                                            fmu=str(fmu_paths["controller"]))
+    keep = {k: v for k, v in os.environ.items()
+            if k not in ("OPENBLAS_CORETYPE", "NPY_DISABLE_CPU_FEATURES", "GLIBC_TUNABLES")}
+    out = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True,
+                         check=True, timeout=120,
+                         env={**keep, "OPENBLAS_CORETYPE": "Nehalem",
+                              "WALKASSIST_NUMERICS": numerics}).stdout.splitlines()
+    if numerics == "native":
+        assert out == []
+        return
+    assert len(out) == 1 and out[0].startswith("1 numerics: not the portable profile")  # warning
+    assert "runs its Nehalem kernels, not Prescott" in out[0]
+
+
+def test_an_fmu_in_a_pinned_process_says_nothing_of_the_numerics(fmu_paths, fmu_run):
+    run = fmu_run(fmu_paths["controller"]).init()
+    run.step(0.01)
+    assert not [m for _, m in run.log if "numerics" in m]

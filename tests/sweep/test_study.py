@@ -351,6 +351,9 @@ def test_local_sweep_table_and_failure_row(local_sweep, small_study):
         record = json.loads(Path(row["mcap"]).with_suffix(".json").read_text())
         assert record["inputs"]["parameters"] == dict(spec.parameters)
         assert record["worker"]["OPENBLAS_NUM_THREADS"] == "1"
+        # the command's numerics profile reached the worker processes, in time
+        assert record["worker"]["numerics"].startswith("portable: OpenBLAS ")
+        assert "not as asked" not in record["worker"]["numerics"]
         pids.add(record["worker"]["pid"])
     assert len(pids) == 2  # both worker processes ran runs
     # different users give different results
