@@ -104,6 +104,19 @@ class RunResult:
         }
 
 
+def _step_size_ns(step_size: float) -> int:
+    """A communication step given in seconds, in the master's nanoseconds; a step that
+    is not positive, or below the resolution of 1 ns, is a :class:`ConfigurationError`."""
+    step = float(step_size)
+    if not (math.isfinite(step) and step > 0.0):
+        raise ConfigurationError(f"step size {step_size!r} s: it must be positive")
+    step_ns = s_to_ns(step)
+    if step_ns < 1:
+        raise ConfigurationError(f"step size {step_size!r} s: below the master's time "
+                                 "resolution, 1 ns")
+    return step_ns
+
+
 def parameter_values(system: System, assignments: Mapping[str, Any] | Sequence[str],
                      *, source: str = "command line") -> tuple[ParameterValue, ...]:
     """Parameter values from ``{"comp.var": value}`` or ``["comp.var=value", ...]``.
@@ -362,7 +375,7 @@ def run_system(system: System | str | os.PathLike, *,
         obs_list = list(observers) + ([recorder] if recorder else [])
         ex = Execution(system, observers=obs_list, manipulators=manipulators,
                        algorithm=algorithm,
-                       step_size_ns=None if step_size is None else s_to_ns(step_size),
+                       step_size_ns=None if step_size is None else _step_size_ns(step_size),
                        stop_time_ns=None if stop_time is None else s_to_ns(stop_time),
                        scenario=scenario, extra_warnings=warnings, events=script or None,
                        loop_solver=loop_solver or LoopSolver.FIXED_POINT,

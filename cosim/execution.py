@@ -116,7 +116,8 @@ class Execution:
         self.manipulators = list(manipulators)
         self.algorithm_kind = Algorithm.parse(algorithm or system.algorithm)
         self.loop_solver = LoopSolver.parse(loop_solver)
-        self.step_size_ns = int(step_size_ns) if step_size_ns else s_to_ns(system.step_size)
+        self.step_size_ns = (s_to_ns(system.step_size) if step_size_ns is None
+                             else int(step_size_ns))
         if self.step_size_ns <= 0:
             raise ConfigurationError("the step size must be positive")
         self.start_time_ns = s_to_ns(system.start_time)

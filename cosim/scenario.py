@@ -506,6 +506,13 @@ def _parse_manipulator(item: Any, where: str, problems: list[str]) -> Manipulato
                            where)
 
 
+def _field(at: str, name: str) -> str:
+    """Where a problem is: ``manipulator[2].delay`` in a file, ``command line: --delay
+    controller.F=0.2 (delay)`` for a command-line option (whose text it is)."""
+    option = at.startswith("--") or ": --" in at
+    return f"{at} ({name})" if option else f"{at}.{name}"
+
+
 def _number(value: Any) -> bool:
     return not isinstance(value, bool) and isinstance(value, (int, float))
 
@@ -518,19 +525,19 @@ def _check_settings(specs: Sequence[ManipulatorSpec], problems: list[str]) -> No
         for key, value in s.settings:
             if key == "distribution":
                 if value not in {d.value for d in Distribution}:
-                    problems.append(f"{at}.distribution: unknown distribution {value!r}{var}; "
+                    problems.append(f"{_field(at, 'distribution')}: unknown distribution {value!r}{var}; "
                                     f"choose {' or '.join(d.value for d in Distribution)}")
             elif key == "seed":
                 if isinstance(value, bool) or not isinstance(value, int) or value < 0:
-                    problems.append(f"{at}.seed: must be a non-negative integer, got {value!r}")
+                    problems.append(f"{_field(at, 'seed')}: must be a non-negative integer, got {value!r}")
             elif value is not None and not _number(value):
-                problems.append(f"{at}.{key}: must be a number, got {value!r}{var}")
+                problems.append(f"{_field(at, key)}: must be a number, got {value!r}{var}")
             elif key in ("delay", "std", "half_width", "duration") and value < 0:
-                problems.append(f"{at}.{key}: negative {key} {value!r}{var}")
+                problems.append(f"{_field(at, key)}: negative {key} {value!r}{var}")
             elif key in ("step", "rate", "period") and not value > 0:
-                problems.append(f"{at}.{key}: must be positive, got {value!r}{var}")
+                problems.append(f"{_field(at, key)}: must be positive, got {value!r}{var}")
             elif key == "probability" and not 0 <= value <= 1:
-                problems.append(f"{at}.probability: must be in [0, 1], got {value!r}{var}")
+                problems.append(f"{_field(at, 'probability')}: must be in [0, 1], got {value!r}{var}")
         if s.kind is StageKind.SATURATE:
             lo, hi = s.setting("min"), s.setting("max")
             if lo is None and hi is None:
@@ -777,23 +784,23 @@ def check_scenario(scenario: Scenario, *, variables: Mapping[str, Mapping[str, A
     targets: dict[VariableId, list] = {}
     for s in scenario.manipulators:
         at = s.where or s.name
-        on_grid(s.start_ns, f"{at}.start")
+        on_grid(s.start_ns, f"{_field(at, 'start')}")
         if s.stop_ns is not None and s.stop_ns < stop_time_ns:
-            on_grid(s.stop_ns, f"{at}.stop")
+            on_grid(s.stop_ns, f"{_field(at, 'stop')}")
         ends: list[tuple[VariableId, VariableId | None]] = []
         if isinstance(s.target, Connection):
-            ok = all(variable(v, f"{at}.target") is not None for v in (s.target.start, s.target.end))
+            ok = all(variable(v, f"{_field(at, 'target')}") is not None for v in (s.target.start, s.target.end))
             if ok and into.get(s.target.end) != s.target:
-                problems.append(f"{at}.target: no connection {s.target} in the system")
+                problems.append(f"{_field(at, 'target')}: no connection {s.target} in the system")
             elif ok:
                 v = variables[s.target.end.component][s.target.end.variable]
                 if v.type != "Real" or getattr(v, "shape", ()):
-                    problems.append(f"{at}.target: {s.target.end} is not a scalar Real; "
+                    problems.append(f"{_field(at, 'target')}: {s.target.end} is not a scalar Real; "
                                     "manipulators act on scalar Real signals")
                     continue
                 ends.append((s.target.end, s.target.start))
         else:
-            v = variable(s.target, f"{at}.target")
+            v = variable(s.target, f"{_field(at, 'target')}")
             if v is None:
                 continue
             if v.causality == "input":
@@ -801,15 +808,15 @@ def check_scenario(scenario: Scenario, *, variables: Mapping[str, Mapping[str, A
                 ends.append((s.target, c.start if c else None))
             elif v.causality == "output":
                 if not outof.get(s.target):
-                    problems.append(f"{at}.target: output {s.target} feeds no input: nothing "
+                    problems.append(f"{_field(at, 'target')}: output {s.target} feeds no input: nothing "
                                     "would receive the manipulated value")
                 ends.extend((c.end, c.start) for c in outof.get(s.target, ()))
             else:
-                problems.append(f"{at}.target: {s.target} is a {v.causality}; manipulators act "
+                problems.append(f"{_field(at, 'target')}: {s.target} is a {v.causality}; manipulators act "
                                 "on inputs, outputs and connections")
                 continue
             if v.type != "Real" or getattr(v, "shape", ()):
-                problems.append(f"{at}.target: {s.target} is "
+                problems.append(f"{_field(at, 'target')}: {s.target} is "
                                 f"{'an array' if getattr(v, 'shape', ()) else v.type}; "
                                 "manipulators act on scalar Real signals")
                 continue
@@ -819,7 +826,7 @@ def check_scenario(scenario: Scenario, *, variables: Mapping[str, Mapping[str, A
             if _number(delay) and delay >= 0:
                 delay_ns = int(round(delay * 1e9))
                 if delay_ns % sample_ns:
-                    problems.append(f"{at}.delay: {delay!r} s is not a multiple of the step "
+                    problems.append(f"{_field(at, 'delay')}: {delay!r} s is not a multiple of the step "
                                     f"{sample_ns * 1e-9:g} s of {end.component} ({end}); "
                                     "delays are exact on the communication grid")
             entry = targets.setdefault(end, [src, sample_ns, []])
@@ -835,25 +842,25 @@ def check_scenario(scenario: Scenario, *, variables: Mapping[str, Mapping[str, A
         names.setdefault(s.name, []).append(s)
     for ev in scenario.events:
         at = ev.where or ev.describe()
-        on_grid(ev.time_ns, f"{at}.time")
+        on_grid(ev.time_ns, f"{_field(at, 'time')}")
         if ev.action in (EventAction.SET, EventAction.RAMP):
             try:
                 vid = VariableId.parse(ev.target)
             except (ValueError, ConfigurationError):
                 continue  # reported while reading
-            v = variable(vid, f"{at}.{ev.action.value}")
+            v = variable(vid, f"{_field(at, ev.action.value)}")
             if v is None:
                 continue
             if v.causality not in ("parameter", "input"):
-                problems.append(f"{at}.{ev.action.value}: {vid} is a {v.causality}; events set "
+                problems.append(f"{_field(at, ev.action.value)}: {vid} is a {v.causality}; events set "
                                 "parameters and unconnected inputs")
             elif v.causality == "input" and vid in into:
-                problems.append(f"{at}.{ev.action.value}: {vid} is connected from "
+                problems.append(f"{_field(at, ev.action.value)}: {vid} is connected from "
                                 f"{into[vid].start}: events set unconnected inputs (manipulate "
                                 "the connection with an override instead)")
             if (v.causality == "parameter" and getattr(v, "variability", "") in ("fixed", "constant")
                     and (ev.time_ns > start_time_ns or ev.action is EventAction.RAMP)):
-                problems.append(f"{at}.{ev.action.value}: {vid} is a {v.variability} parameter: "
+                problems.append(f"{_field(at, ev.action.value)}: {vid} is a {v.variability} parameter: "
                                 "FMI allows changing it only before initialisation (an event "
                                 "at the start time); later, manipulate the signal it drives "
                                 "(e.g. an override on an output)")
@@ -861,17 +868,17 @@ def check_scenario(scenario: Scenario, *, variables: Mapping[str, Mapping[str, A
                 problems.append(f"{at}: a ramp needs a Real variable, {vid} is {v.type}")
             if (ev.action is EventAction.RAMP
                     and ev.time_ns + ev.duration_ns > stop_time_ns):
-                problems.append(f"{at}.duration: the ramp ends after the stop time "
+                problems.append(f"{_field(at, 'duration')}: the ramp ends after the stop time "
                                 f"{stop_time_ns * 1e-9:g} s")
         else:
             found = names.get(ev.target)
             if not found:
-                problems.append(f"{at}.{ev.action.value}: no manipulator named {ev.target!r} "
+                problems.append(f"{_field(at, ev.action.value)}: no manipulator named {ev.target!r} "
                                 f"(names: {', '.join(names) or 'none'})")
                 continue
             for key, value in ev.settings:
                 if not any(key in SETTINGS[s.kind] for s in found):
-                    problems.append(f"{at}.{key}: manipulator {ev.target!r} has no setting "
+                    problems.append(f"{_field(at, key)}: manipulator {ev.target!r} has no setting "
                                     f"{key!r}")
             if ev.settings:
                 again: list[str] = []
@@ -881,7 +888,8 @@ def check_scenario(scenario: Scenario, *, variables: Mapping[str, Mapping[str, A
                 problems.extend(f"{at}: {p}" for p in again)
     if problems:
         where = ", ".join(scenario.sources) or path
-        raise ConfigurationError(f"{len(problems)} problem(s) in the scenario",
+        raise ConfigurationError(f"{len(problems)} problem{'' if len(problems) == 1 else 's'} "
+                                 "in the scenario",
                                  path=where, problems=problems)
     return tuple(SignalTarget(end, src, n, tuple(stages))
                  for end, (src, n, stages) in targets.items())

@@ -31,6 +31,7 @@ from mcap.exceptions import McapError
 from mcap.records import Channel, Footer, Message
 from mcap.stream_reader import StreamReader
 
+from ..blas import numerics_summary
 from .export import load_all_components
 from .format import LOG_TOPIC, RUN_ENDED, RUN_FAILED, parse_stop_reason
 from .reader import Run
@@ -204,6 +205,8 @@ def format_info(info: RunInfo) -> str:
             prov.get("python") and f"Python {prov['python']}", prov.get("platform")]
     if any(made):
         lines.append("made by:    " + ", ".join(m for m in made if m))
+    if prov.get("numerics"):
+        lines.append(f"numerics:   {numerics_summary(prov)}")
     try:
         command = " ".join(json.loads(prov["command_line"]))
     except (KeyError, TypeError, ValueError):

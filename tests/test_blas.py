@@ -107,23 +107,36 @@ def _messages(path) -> list[tuple[str, int, bytes]]:
         return [(c.topic, m.log_time, m.data) for _, c, m in make_reader(f).iter_messages()]
 
 
-def _run(tmp_path, fmu_dir, scenario, kernel, numerics="portable"):
+def _run(tmp_path, fmu_dir, scenario, kernel, numerics="portable", *, info=None):
     out = tmp_path / f"{scenario}-{kernel}-{numerics}.mcap"
     subprocess.run([sys.executable, "-m", "walkassist", "-q", "run", "--scenario", scenario,
                     "--fmu-dir", str(fmu_dir), "--no-progress", "--log-wall-clock", "omit",
                     "--log-digits", "exact", "--out", str(out)],
                    env=_env(OPENBLAS_CORETYPE=kernel, WALKASSIST_NUMERICS=numerics),
                    check=True, capture_output=True, timeout=300)
+    if info is not None:
+        info.extend(subprocess.run([sys.executable, "-m", "walkassist", "info", str(out)],
+                                   capture_output=True, text=True, check=True,
+                                   env=_env()).stdout.splitlines())
     return _messages(out)
 
 
+@pytest.mark.skipif(not _X86, reason="the x86-64 profile")
 @pytest.mark.parametrize("scenario", ["paper-flat-16", "start-at-rest"])
 def test_two_kernels_give_identical_messages_under_the_portable_profile(
         tmp_path, paper_fmu_dir, scenario):  # noqa: F811 (fixture)
     """Every double of every message (``--log-digits exact``), the wall-clock ones zeroed."""
+    info = []
     prescott = _run(tmp_path, paper_fmu_dir, scenario, "Prescott")
-    haswell = _run(tmp_path, paper_fmu_dir, scenario, "Haswell")
+    haswell = _run(tmp_path, paper_fmu_dir, scenario, "Haswell", info=info)
     assert len(prescott) > 900 and prescott == haswell
+    # the provenance says which profile and kernels ran (walkassist info)
+    numerics = [line for line in info if line.startswith("numerics:")]
+    assert len(numerics) == 1 and numerics[0].startswith(
+        "numerics:   portable: OpenBLAS Prescott (2 libraries), numpy baseline ")
+    assert numerics[0].endswith(", libm no FMA variants")
+    assert any(line.startswith("  human        human_paper, FMI 2.0, 1 variable, ")
+               for line in info)
 
 
 def test_the_kernels_differ_in_the_last_bits_under_the_native_profile(

@@ -87,11 +87,11 @@ def test_bare_walkassist_prints_its_usage_and_exits_2():
 
 
 def test_a_misspelled_option_of_run_prints_runs_usage():
-    done = _walkassist("run", "--scenario", "paper-flat-16", "--stop-tim", "1")
+    done = _walkassist("run", "--scenario", "paper-flat-16", "--no-progess")
     assert done.returncode == 2
     assert done.stderr.startswith("usage: walkassist run ")
     assert done.stderr.splitlines()[-1] == ("walkassist run: error: unrecognized arguments: "
-                                            "--stop-tim 1")
+                                            "--no-progess")
 
 
 def test_verbose_run_prints_debug_lines(tmp_path, paper_fmu_dir):  # noqa: F811 (fixture)
@@ -129,3 +129,38 @@ def test_export_ssp_to_a_path_it_cannot_write_is_one_line(tmp_path,
                        "/proc/nope/x.ssp")
     assert done.returncode == 2 and done.stdout == ""
     assert len(done.stderr.splitlines()) == 1 and "/proc/nope" in done.stderr
+
+
+def test_a_step_of_zero_or_below_a_nanosecond_is_one_line(paper_fmu_dir):  # noqa: F811
+    for step, message in (("0", "step size 0.0 s: it must be positive"),
+                          ("1e-10", "step size 1e-10 s: below the master's time resolution, "
+                                    "1 ns"),
+                          ("-0.01", "step size -0.01 s: it must be positive")):
+        done = _walkassist("run", "--scenario", "paper-flat-16", "--fmu-dir",
+                           str(paper_fmu_dir), "--step", step, "--no-log", "--no-progress")
+        assert done.returncode == 2 and done.stdout == ""
+        assert done.stderr.splitlines() == [f"walkassist run: error: {message}"]
+
+
+def test_export_ssp_onto_a_folder_is_one_line_and_leaves_nothing(tmp_path,
+                                                                paper_fmu_dir):  # noqa: F811
+    (tmp_path / "runs").mkdir()
+    done = _walkassist("export-ssp", "--scenario", "paper-flat-16", "--fmu-dir",
+                       str(paper_fmu_dir), "runs", cwd=tmp_path)
+    assert done.returncode == 2 and done.stdout == ""
+    assert done.stderr.splitlines() == [
+        "walkassist export-ssp: error: runs: is a folder: give the archive's file name, "
+        "e.g. runs/paper-flat-16.ssp"]
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["runs"]
+    assert list((tmp_path / "runs").iterdir()) == []
+
+
+def test_a_manipulator_error_names_the_option_as_written(paper_fmu_dir):  # noqa: F811
+    done = _walkassist("run", "--scenario", "paper-flat-16", "--fmu-dir", str(paper_fmu_dir),
+                       "--delay", "controller.F=0.015", "--no-log", "--no-progress")
+    assert done.returncode == 2
+    assert done.stderr.splitlines() == [
+        "walkassist run: error: command line: 1 problem in the scenario",
+        "  - command line: --delay controller.F=0.015 (delay): 0.015 s is not a multiple of "
+        "the step 0.01 s of controller (controller.F); delays are exact on the communication "
+        "grid"]

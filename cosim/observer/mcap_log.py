@@ -43,6 +43,7 @@ from pathlib import Path
 from typing import Any, Mapping, Sequence
 
 from ... import __version__ as _WALKASSIST_VERSION
+from ...blas import numerics_record
 from ...errors import RecordingError
 from ...recording import format as fmt
 from ...recording.reader import recorded_messages
@@ -152,7 +153,10 @@ def provenance(view: ExecutionView, command_line: Sequence[str] | None = None, *
     Keys: ``system`` and ``system.sha256`` (the system file), ``scenario``,
     ``fmu.<component>`` and ``fmu.<component>.sha256``, ``version.<package>``,
     ``git_commit`` (``git describe --dirty`` of the source tree, or ``"unknown"``),
-    ``command_line`` (JSON list), ``python``, ``platform``, ``step_size_ns``,
+    ``command_line`` (JSON list), ``python``, ``platform``, the numerics that ran in the
+    master's process (``numerics``, ``numerics.blas``, ... of
+    :func:`walkassist.blas.numerics_record`; isolated workers inherit its environment),
+    ``step_size_ns``,
     ``start_time_ns``, ``stop_time_ns``, and the coupling as the master ran it:
     ``algorithm`` (``"gauss-seidel"`` or ``"jacobi"``), ``coupling_order`` (JSON list of
     the component names in stepping order) and ``connections`` (JSON list of
@@ -182,6 +186,7 @@ def provenance(view: ExecutionView, command_line: Sequence[str] | None = None, *
                                              else command_line))
     record["python"] = host["python"]
     record["platform"] = host["platform"]
+    record.update(numerics_record())  # at the run: the libraries loaded by then
     record["step_size_ns"] = str(view.step_size_ns)
     record["start_time_ns"] = str(view.start_time_ns)
     record["stop_time_ns"] = "" if view.stop_time_ns is None else str(view.stop_time_ns)

@@ -221,5 +221,6 @@ def check_system(system: System, descriptions: Mapping[str, Any]) -> None:
             problems.append(f"{system.stop_signal}: the stop signal must be a Boolean output, "
                             f"it is a {v.type} {v.causality}")
     if problems:
-        raise SystemStructureError(f"{len(problems)} problem(s) in the system",
+        raise SystemStructureError(f"{len(problems)} problem{'' if len(problems) == 1 else 's'} "
+                                   "in the system",
                                    path=system.path, problems=problems)

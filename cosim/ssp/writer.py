@@ -13,7 +13,7 @@ from pathlib import Path
 from typing import Any, Iterable, Mapping
 from xml.etree import ElementTree as ET
 
-from ...errors import FMUError, SystemStructureError
+from ...errors import ConfigurationError, FMUError, SystemStructureError
 from ..fmi.description import Implementation
 from .system import ANNOTATION_TYPE, SOLVER_ATTRIBUTES, ParameterValue, System, _q
 from .units import base_unit
@@ -188,12 +188,17 @@ def write_ssp(system: System, out: str | os.PathLike, *, name: str | None = None
     ------
     FMUError
         When a component's FMU file does not exist.
+    ConfigurationError
+        When ``out`` is a folder. A failed write leaves no file behind.
     """
     out = Path(out)
     name = name or system.name
     missing = [c for c in system.components if not Path(c.source).is_file()]
     if missing:
         raise FMUError("FMU not found", path=missing[0].source, component=missing[0].name)
+    if out.is_dir():
+        raise ConfigurationError("is a folder: give the archive's file name, e.g. "
+                                 f"{out / (name + '.ssp')}", path=out)
     out.parent.mkdir(parents=True, exist_ok=True)
     with tempfile.TemporaryDirectory(prefix="walkassist-export-") as tmp:
         tmp = Path(tmp)
@@ -211,9 +216,12 @@ def write_ssp(system: System, out: str | os.PathLike, *, name: str | None = None
         write_ssd(system, tmp / "SystemStructure.ssd", sources=sources, parameter_sets=[ssv],
                   units=units)
         partial = out.with_suffix(out.suffix + ".part")
-        with zipfile.ZipFile(partial, "w", zipfile.ZIP_DEFLATED) as zf:
-            zf.write(tmp / "SystemStructure.ssd", "SystemStructure.ssd")
-            for f in sorted((tmp / "resources").iterdir()):
-                zf.write(f, f"resources/{f.name}")
-        os.replace(partial, out)
+        try:
+            with zipfile.ZipFile(partial, "w", zipfile.ZIP_DEFLATED) as zf:
+                zf.write(tmp / "SystemStructure.ssd", "SystemStructure.ssd")
+                for f in sorted((tmp / "resources").iterdir()):
+                    zf.write(f, f"resources/{f.name}")
+            os.replace(partial, out)
+        finally:  # nothing left behind when it fails
+            partial.unlink(missing_ok=True)
     return out

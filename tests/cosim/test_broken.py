@@ -110,7 +110,7 @@ def test_input_driven_twice(tmp_path, capsys, linear_fmus, odd_fmus):
 def test_problems_are_gathered_into_one_error(tmp_path, capsys, linear_fmus):
     path = _ssd(tmp_path, _pair(*linear_fmus, [("A.y", "B.speed"), ("A.nope", "B.u")]))
     status, _, err = _run(capsys, path, "--no-log")
-    assert status == 2 and "2 problem(s)" in err
+    assert status == 2 and "2 problems in the system" in err
     assert "B.speed: unknown variable" in err and "A.nope: unknown variable" in err
 
 
