@@ -12,7 +12,7 @@ export OPENBLAS_NUM_THREADS ?= 1
 export OMP_NUM_THREADS ?= 1
 export MKL_NUM_THREADS ?= 1
 
-.PHONY: venv fmus demo test test-native test-lowest lock paper bench mutants viewer-check viewer-check-needs clean
+.PHONY: venv fmus demo docs-figures test test-native test-lowest lock paper bench mutants viewer-check viewer-check-needs clean
 
 venv: $(STAMP)
 
@@ -93,6 +93,12 @@ viewer-check: viewer-check-needs fmus $(VIEWER)/node_modules/.installed
 	  --live-layout $(CURDIR)/docs/foxglove/walkassist-live-layout.json \
 	  --recording demo=demo.mcap --recording slope=slope.mcap \
 	  --live-command "$(CURDIR)/$(BIN)/walkassist run --scenario paper-slope-16 --fmu-dir $(CURDIR)/build/fmus --realtime --no-progress --live 127.0.0.1:{port} --out live.mcap"
+
+# The results the README and docs quote (the demo's goal error, the force-sensor study's
+# tables, the paper claims), from fresh runs, written between their <!--fig:NAME-->
+# markers (tools/docs_figures.py; tests/docs/test_figures.py checks them; a few minutes).
+docs-figures: fmus
+	$(BIN)/python tools/docs_figures.py --write
 
 bench: fmus
 	for b in bench/*.py; do $(BIN)/python $$b || exit 1; done
