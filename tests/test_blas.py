@@ -87,6 +87,20 @@ def test_every_library_runs_the_portable_paths_whatever_kernel_was_set():
         "portable: OpenBLAS Prescott (2 libraries), numpy baseline ")
 
 
+@pytest.mark.skipif(not _X86, reason="the x86-64 profile")
+def test_walkassist_numerics_says_what_runs_and_gives_a_workers_environment():
+    done = subprocess.run([sys.executable, "-m", "walkassist", "numerics"], env=_env(),
+                          capture_output=True, text=True, check=True)
+    assert done.stdout.startswith("portable: OpenBLAS Prescott (2 libraries), numpy baseline ")
+    lines = subprocess.run([sys.executable, "-m", "walkassist", "numerics", "--env"],
+                           env=_env(OPENBLAS_CORETYPE="Haswell"), capture_output=True,
+                           text=True, check=True).stdout.splitlines()
+    env = dict(line.split("=", 1) for line in lines)
+    assert env["WALKASSIST_NUMERICS"] == "portable" and env["OPENBLAS_CORETYPE"] == "Prescott"
+    assert env["OPENBLAS_NUM_THREADS"] == "1" and " " not in env["NPY_DISABLE_CPU_FEATURES"]
+    assert "-FMA" in env["GLIBC_TUNABLES"]  # one word each: for env $(...)
+
+
 def test_native_keeps_what_the_environment_asks_for():
     record = json.loads(_child(_REPORT, WALKASSIST_NUMERICS="native", OPENBLAS_CORETYPE="Nehalem"))
     assert {k["kernel"] for k in json.loads(record["numerics.blas"])} == {"Nehalem"}

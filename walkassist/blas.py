@@ -52,7 +52,7 @@ from .errors import ConfigurationError
 __all__ = ["BLAS_ENV", "PROFILE_VARIABLE", "Profile", "profile", "profile_env",
            "worker_env", "native_env", "use_numerics", "restart_command", "pin_process", "blas_kernels",
            "numpy_simd", "libm_pinned", "numerics_record", "numerics_problems",
-           "numerics_summary"]
+           "numerics_summary", "add_arguments", "main"]
 
 #: Environment that pins the numerical libraries to one thread (kept when already set).
 BLAS_ENV: dict[str, str] = {
@@ -185,8 +185,8 @@ def profile_env(chosen: Profile, environ: Mapping[str, str] | None = None) -> di
 def worker_env(environ: Mapping[str, str] | None = None) -> dict[str, str]:
     """Everything a process started elsewhere (a Dask worker, on this machine or
     another) needs to compute as this one: the thread counts, ``WALKASSIST_NUMERICS``
-    and its profile's variables. ``python -m walkassist.blas`` prints them as
-    ``KEY=VALUE`` lines, for ``env $(python -m walkassist.blas) dask worker ...``."""
+    and its profile's variables. ``walkassist numerics --env`` prints them as
+    ``KEY=VALUE`` lines, for ``env $(walkassist numerics --env) dask worker ...``."""
     environ = os.environ if environ is None else environ
     try:
         chosen = profile(environ)
@@ -414,5 +414,22 @@ def numerics_summary(record: Mapping[str, str]) -> str:
     return text + (f" (not as asked: {'; '.join(problems)})" if problems else "")
 
 
-if __name__ == "__main__":  # pragma: no cover - a shell helper, tested through worker_env
-    print("\n".join(f"{k}={v}" for k, v in worker_env().items()))
+def add_arguments(parser) -> None:
+    """Options of ``walkassist numerics``."""
+    parser.add_argument("--env", action="store_true",
+                        help="print the variables a worker process needs (KEY=VALUE lines, "
+                             "for `env $(walkassist numerics --env) dask worker ...`)")
+
+
+def main(args) -> int:
+    """``walkassist numerics``: the profile and what this process runs (OpenBLAS's
+    kernels of numpy and scipy, numpy's loops, libm's variants); ``--env``: the
+    variables of :func:`worker_env`."""
+    if args.env:
+        print("\n".join(f"{k}={v}" for k, v in worker_env().items()))
+        return 0
+    import numpy  # noqa: F401, PLC0415 (loads numpy's OpenBLAS, so that it can be asked)
+    import scipy.linalg  # noqa: F401, PLC0415 (and scipy's)
+
+    print(numerics_summary(numerics_record()))
+    return 0

@@ -41,6 +41,7 @@ SUBCOMMANDS: dict[str, tuple[str, str]] = {
     "analyze": ("walkassist.analysis.cli", "analyse a run: metrics, figures, stability"),
     "sweep": ("walkassist.sweep.study", "run a parameter study on Dask"),
     "analyze-study": ("walkassist.sweep.summary", "summary figures of a study"),
+    "numerics": ("walkassist.blas", "the numerics profile and the kernels this machine runs"),
 }
 
 

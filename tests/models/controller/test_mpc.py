@@ -438,13 +438,21 @@ def test_the_work_of_every_replan_is_bounded_and_mostly_small(name):
 def test_a_goal_close_beside_and_behind_is_reached():
     """(0, 0, pi/2) to (1, -1, -pi/2), a tight turn: the cold solves (passive 160
     evaluations without a plan, free heading infeasible, active 80) are spread over
-    eight re-plans while the walker brakes, then passive again."""
+    re-plans while the walker brakes, then it plans and never falls back again. How many
+    re-plans the cold solves take is a discrete outcome of the last bits: 7-10 under
+    OpenBLAS's Prescott, Nehalem and Haswell kernels, 66 under Sandybridge's (one thread,
+    native numerics, measured): the physics bounds only that the gentle fallback braking
+    keeps the walker rolling meanwhile."""
     case = PaperCase("beside-behind", 10.0, goal=(1.0, -1.0, -math.pi / 2))
     res = run_closed_loop(case)
     dist, dtheta = res.final_error(case.goal_state())
     print(f"beside-behind: {res.time[-1]:.2f} s, {dist * 100:.2f} cm, modes {res.mode_time}")
     assert res.done and dist < 0.05 and dtheta < math.radians(2.0)
-    assert 0.0 < res.mode_time["fallback"] < 2.5  # 1.5 s measured (issue 25's planner)
+    fallback = res.mode == int(ControllerMode.FALLBACK)
+    first_plan = np.flatnonzero(~fallback)[0]
+    assert first_plan > 1 and res.mode_time["fallback"] > 0.0  # the cold solves took re-plans
+    assert not fallback[first_plan:].any()  # one spell, before the first plan
+    assert res.state[:first_plan + 1, 3].min() > 0.1  # braked, never stopped [m/s]
     assert max(res.replan_evaluations) <= ControllerSettings().evaluation_budget
 
 
@@ -455,9 +463,10 @@ def test_a_start_at_rest_falls_back_only_before_its_first_plan():
     res = run_closed_loop(case)
     planned = np.flatnonzero(res.mode != int(ControllerMode.FALLBACK))[0]
     # pushed from rest to 0.05 m/s, then planned: the re-plan at which the first plan
-    # passes is a discrete choice that differs by one period between BLAS kernels (0.9 s
-    # or 1.0 s; 0.5 s with the planner of issue 25); the physics bounds it below by the
-    # plannable speed, above by the push's speed-up, well inside 1.5 s
+    # passes is a discrete choice that differs between BLAS kernels (with the planner of
+    # issue 25: 0.6 s under Sandybridge, 0.7 s under Prescott, Nehalem and the portable
+    # profile, 1.0 s under Haswell; one thread, measured); the physics bounds it below
+    # by the plannable speed, above by the push's speed-up, well inside 1.5 s
     assert res.state[planned, 3] >= 0.05 and res.time[planned] < 1.5
     assert np.all(res.mode[planned:] != int(ControllerMode.FALLBACK))
     assert res.done
