@@ -122,10 +122,16 @@ const browser = await puppeteer.launch({
     "--disable-dev-shm-usage", "--no-first-run"],
 });
 const sleep = (ms) => new Promise((ok) => setTimeout(ok, ms));
+// How long to wait for the app (navigation, a panel, a button): generous, since the check
+// runs on shared 2-core machines, where a loaded one took more than puppeteer's default
+// 30 s to load the page. A wait is not a speed check; VIEWER_CHECK_WAIT_MS overrides it.
+const WAIT_MS = Number(process.env.VIEWER_CHECK_WAIT_MS || 180000);
 const report = { viewer: "Foxglove Studio 1.48.0 (@foxglove/studio-base)", checks: [] };
 
 async function openApp(query) {
   const page = await browser.newPage();
+  page.setDefaultNavigationTimeout(WAIT_MS);
+  page.setDefaultTimeout(WAIT_MS);
   await page.setViewport({ width: Number(opts.width), height: Number(opts.height) });
   const seen = { pageErrors: [], consoleErrors: [], notFound: [] };
   page.on("response", (response) => {
@@ -136,7 +142,7 @@ async function openApp(query) {
     if (msg.type() === "error") { seen.consoleErrors.push(msg.text().slice(0, 500)); }
   });
   await page.goto(`${base}/${query}`);
-  await page.waitForFunction(() => window.walkassistRendered === true, { timeout: 60000 });
+  await page.waitForFunction(() => window.walkassistRendered === true, { timeout: WAIT_MS });
   return { page, seen };
 }
 
@@ -145,7 +151,7 @@ async function clickTitle(page, title) {
   const visible = (t) => [...document.querySelectorAll(`button[title="${t}"]`)]
     .find((el) => el.getClientRects().length > 0 && !el.disabled);
   try {
-    await page.waitForFunction(visible, { timeout: 30000 }, title);
+    await page.waitForFunction(visible, { timeout: WAIT_MS }, title);
   } catch (err) {
     const shot = path.join(opts.out, "failed.png");
     await page.screenshot({ path: shot });
@@ -158,7 +164,7 @@ async function clickTitle(page, title) {
 async function clickText(page, selector, text) {
   try {
     await page.waitForFunction((sel, txt) => [...document.querySelectorAll(sel)]
-      .some((el) => el.innerText.trim().split("\n")[0] === txt), { timeout: 30000 }, selector, text);
+      .some((el) => el.innerText.trim().split("\n")[0] === txt), { timeout: WAIT_MS }, selector, text);
   } catch (err) {
     const shot = path.join(opts.out, "failed.png");
     await page.screenshot({ path: shot });
@@ -173,10 +179,10 @@ async function importLayout(page, file) {
   FILES.set(path.basename(file), file);
   await page.evaluate((url) => { window.walkassistLayoutUrl = url; }, `${base}/files/${path.basename(file)}`);
   await clickTitle(page, "Layouts");
-  const button = await page.waitForSelector('button[aria-label="Import layout"]', { timeout: 30000 });
+  const button = await page.waitForSelector('button[aria-label="Import layout"]', { timeout: WAIT_MS });
   await button.click();
   const name = path.basename(file, ".json");
-  await page.waitForFunction((n) => document.body.innerText.includes(n), { timeout: 30000 }, name);
+  await page.waitForFunction((n) => document.body.innerText.includes(n), { timeout: WAIT_MS }, name);
   await clickTitle(page, "Layouts"); // close the sidebar again: the panels get the width
 }
 
@@ -268,7 +274,7 @@ for (const spec of opts.recording) {
   FILES.set(path.basename(file), file);
   const url = `${base}/files/${path.basename(file)}`;
   const { page, seen } = await openApp(`?ds=remote-file&ds.url=${encodeURIComponent(url)}`);
-  await page.waitForFunction(() => document.body.innerText.includes("/walker/pose"), { timeout: 60000 });
+  await page.waitForFunction(() => document.body.innerText.includes("/walker/pose"), { timeout: WAIT_MS });
   const duration = await durationOf(page);
   if (!duration) { throw new Error(`${name}: the app shows no duration`); }
   await importLayout(page, opts.layout);
@@ -313,7 +319,7 @@ if (opts["live-command"]) {
   await clickText(page, "button, [role=tab]", "Foxglove WebSocket");
   await sleep(1000);
   const field = "[role=dialog] input";
-  await page.waitForSelector(field, { timeout: 30000 });
+  await page.waitForSelector(field, { timeout: WAIT_MS });
   await page.click(field, { clickCount: 3 });
   await page.keyboard.press("Backspace");
   await page.type(field, `ws://127.0.0.1:${relay.address().port}`);

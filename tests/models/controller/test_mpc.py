@@ -436,13 +436,12 @@ def test_the_work_of_every_replan_is_bounded_and_mostly_small(name):
 
 
 def test_a_goal_close_beside_and_behind_is_reached():
-    """(0, 0, pi/2) to (1, -1, -pi/2), a tight turn: the cold solves (passive 160
-    evaluations without a plan, free heading infeasible, active 80) are spread over
+    """(0, 0, pi/2) to (1, -1, -pi/2), a tight turn: the cold solves are spread over
     re-plans while the walker brakes, then it plans and never falls back again. How many
-    re-plans the cold solves take is a discrete outcome of the last bits: 7-10 under
-    OpenBLAS's Prescott, Nehalem and Haswell kernels, 66 under Sandybridge's (one thread,
-    native numerics, measured): the physics bounds only that the gentle fallback braking
-    keeps the walker rolling meanwhile."""
+    re-plans the cold solves take is a discrete outcome of the last bits: 7-15 under the
+    OpenBLAS kernels Prescott, Nehalem, Sandybridge and Haswell (one thread, native
+    numerics), 65 under the portable profile (measured): the physics bounds only that
+    the gentle fallback braking keeps the walker rolling meanwhile."""
     case = PaperCase("beside-behind", 10.0, goal=(1.0, -1.0, -math.pi / 2))
     res = run_closed_loop(case)
     dist, dtheta = res.final_error(case.goal_state())
