@@ -43,7 +43,9 @@ def test_info_of_a_run_stopped_by_its_signal(runs, capsys):
     assert f"t = 0 .. {end:g} s" in text
     for name in ("walker", "human", "controller"):
         series = run.components[name]
-        assert f"{len(series.signals)} variables, {len(series)} samples" in text
+        n = len(series.signals)
+        assert f"{n} variable{'' if n == 1 else 's'}, {len(series)} samples" in text
+    assert "human_paper, FMI 2.0, 1 variable, " in text  # not "1 variables"
     assert "master:     gauss-seidel, step 0.01 s, stop time 40 s" in text
     assert "command:    walkassist run --scenario paper-flat-10 --fmu-dir" in text
     info = run_info(runs["early"])
