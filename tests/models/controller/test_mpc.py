@@ -433,7 +433,7 @@ def test_the_work_of_every_replan_is_bounded_and_mostly_small(name):
     assert res.done and dist < 0.05 and dtheta < math.radians(2.0)
     assert evals.max() <= ControllerSettings().evaluation_budget
     # a handful: how many a real-time iteration takes is a count the last bits move
-    # (sharp-heading: 7 under the portable profile, at most 6 under the native kernels)
+    # (sharp-heading: 7 under the portable profile, at most 6 natively on this machine)
     assert np.median(evals) <= 10
 
 
