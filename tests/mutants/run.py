@@ -324,8 +324,10 @@ MUTANTS = (
                             fmt.run_ended(getattr(view, "stop_reason", None)))""", """\
         if error is None:
             pass"""),
-    _m(LOG, "flushed_until_ns not advanced",
-       "        self.flushed_until_ns = self._last_time_ns\n", "        pass\n"),
+    _m(LOG, "flushed_until_ns not advanced", """\
+            sink.flush()
+        self.flushed_until_ns = self._last_time_ns""", """\
+            sink.flush()"""),
     _m(WRI, "ChunkedWriter.flush leaves the stream's buffer", """\
         self._close_chunk()
         self._stream.flush()
